@@ -1,0 +1,85 @@
+# Vehicle configuration of the parallel PHEV of the paper (SEAT Ibiza ST-like body).
+# SI units throughout (REP-103); a unit appears in a name only where it is not SI.
+# Values marked "Table I" are the paper's; every other value says where it comes from.
+# The table cache is keyed by a hash of this file's parsed content (and of solver.yaml's grids),
+# so editing any value here rebuilds the lookup tables on the next run.
+
+body:
+  mass: 1450.0                # kg, Table I (incl. battery and e-motor)
+  frontal_area: 2.2           # m^2, Table I
+  drag_coefficient: 0.325     # -, Table I
+  rolling_resistance: 0.01    # -, Table I
+  wheel_radius: 0.29          # m, Table I
+  # kg m^2, all four wheels incl. brake discs: 1.0 kg m^2 per wheel is typical for 15" wheels
+  # of a B-segment car (assumption; the paper names J_wheel but gives no value).
+  wheel_inertia: 4.0
+  # kg/m^3, ISA sea level rounded. Kept constant as in the paper for comparability, although the
+  # shipped mountain drive runs at 2500-3400 m where air is ~25 % thinner.
+  air_density: 1.2
+  gravity: 9.81               # m/s^2
+
+transmission:
+  # 7-speed dry dual-clutch gearbox, VW 0AM "DQ200" published ratios (as fitted with the 1.4 TSI in
+  # SEAT/VW B-segment cars); two output shafts with different final drives. The paper gives none.
+  gear_ratios: [3.765, 2.273, 1.531, 1.122, 1.176, 0.951, 0.795]
+  final_drive: [4.438, 4.438, 4.438, 4.438, 3.227, 3.227, 3.227]
+  # -, constant gearbox + final drive efficiency (assumption: typical dry DCT incl. final drive).
+  efficiency: 0.95
+
+engine:
+  # Honda Insight 1.0 L fuel-rate map (ANL data via ADVISOR), see maps/PROVENANCE.md.
+  map: maps/engine_honda_insight_1l0_fuel.csv
+  # Scaling to the paper's 51 kW / 110 Nm engine: torque axis and fuel rate scaled by the same factor
+  # 110 / 90.8398 (keeps BSFC at equal relative load), speed axis unchanged, then capped.
+  torque_scale: 1.21092
+  fuel_scale: 1.21092
+  speed_scale: 1.0
+  torque_max: 110.0           # N m, Table I
+  power_max: 51000.0          # W, Table I
+  # rad/s, lowest engine speed with the clutch closed (1000 rpm: below it a DCT slips or lugs the engine;
+  # assumption). The map itself starts at 800 rpm.
+  speed_min_coupled: 104.72
+  speed_max: 628.3            # rad/s, 6000 rpm: top row of the map
+  # Idle / zero-torque fuel: the map has no column at 0 N m. Fuel rate is linear in torque at fixed speed
+  # over the map's lower columns (Willans line; the data's first differences are constant), so the column
+  # at 0 N m is the linear extrapolation of the first two columns. A coupled engine at 0 N m burns that;
+  # a decoupled engine is stopped (start-stop) and burns nothing. Negative engine torque is not used.
+  lower_heating_value: 4.26e+7 # J/kg, ADVISOR gasoline
+  fuel_density: 749.0         # kg/m^3, ADVISOR gasoline
+
+motor:
+  # 58 kW PM motor efficiency map (ADVISOR MC_PM58), see maps/PROVENANCE.md.
+  map: maps/motor_pm58_efficiency.csv
+  # Scaling to the paper's 80 kW / 400 Nm machine on the engine shaft: speed axis x1.5 (0-6000 rpm, so it
+  # reaches engine speeds), torque axis unchanged; 400 N m holds to ~1875 rpm.
+  speed_scale: 1.5
+  torque_scale: 1.0
+  torque_max: 400.0           # N m, Table I
+  power_max: 80000.0          # W, Table I
+  speed_max: 628.3            # rad/s, top row of the scaled map (6000 rpm)
+  # Rows / columns whose every entry equals this are placeholders in the source, not measurements.
+  # Their losses are replaced by linear extrapolation of the losses of the two nearest measured
+  # rows / columns (clipped at >= 0): copper loss at standstill, no-load loss at zero torque.
+  efficiency_placeholder: 0.3
+  # Losses are taken as symmetric in torque for generating (ADVISOR's own assumption).
+
+inverter:
+  efficiency: 0.92            # -, paper section 2.2.2
+
+battery:
+  capacity_kwh: 4.0           # kWh, Table I
+  open_circuit_voltage: 300.0 # V, Table I (constant, as in the paper)
+  internal_resistance: 0.36667  # ohm, Table I
+  # A, current limits (assumption: ~15 C pulse for a 13.3 Ah high-power pack; the paper gives none).
+  # They bound the battery power to about +-60 kW chemical and keep the cell far from the
+  # resistance-limited maximum V0^2/(4 R) = 61 kW at the terminals.
+  current_max_discharge: 200.0
+  current_max_charge: 200.0
+  soc_min: 0.15               # -, usable window (assumption for a PHEV pack)
+  soc_max: 0.95
+
+emissions:
+  # Paper eq. 42 corrected: 110 g CO2 per MJ of electricity (~396 g/kWh, EU 2009 mix, paper ref. [21])
+  # and 3.17 kg CO2 per kg of gasoline (the paper's "31.733 g/kg" is a typo for ~3173 g/kg).
+  co2_electricity_g_per_mj: 110.0
+  co2_per_fuel_mass: 3.17     # kg/kg

@@ -1,0 +1,248 @@
+"""Load and validate vehicle.yaml and solver.yaml.
+
+Each file is checked against a schema: every field present, of the right type, finite and in range,
+no unknown (mistyped) fields. Errors name the file and the dotted field path.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from .errors import ConfigError
+
+PACKAGE_ROOT = Path(__file__).resolve().parents[2]
+
+
+def default_config_dir() -> Path:
+    """Directory holding vehicle.yaml / solver.yaml: $EMS_DP_CONFIG_DIR, the source tree, or share/."""
+    env = os.environ.get("EMS_DP_CONFIG_DIR")
+    if env:
+        return Path(env)
+    here = PACKAGE_ROOT / "config"
+    if here.is_dir():
+        return here
+    # installed by colcon: <prefix>/share/ems_dp/config
+    return Path(__file__).resolve().parents[4] / "share" / "ems_dp" / "config"
+
+
+# Schema: field -> (kind, low, high). kind: "float", "pos" (float > low), "str", "floatlist",
+# "bool". Bounds are inclusive unless kind is "pos".
+_F = "float"
+VEHICLE_SCHEMA: dict[str, dict[str, tuple]] = {
+    "body": {
+        "mass": (_F, 100.0, 10000.0),
+        "frontal_area": (_F, 0.1, 20.0),
+        "drag_coefficient": (_F, 0.05, 2.0),
+        "rolling_resistance": (_F, 0.0, 0.1),
+        "wheel_radius": (_F, 0.1, 1.0),
+        "wheel_inertia": (_F, 0.0, 100.0),
+        "air_density": (_F, 0.3, 1.5),
+        "gravity": (_F, 9.0, 10.5),
+    },
+    "transmission": {
+        "gear_ratios": ("floatlist", 0.1, 10.0),
+        "final_drive": ("floatlist", 0.5, 20.0),
+        "efficiency": (_F, 0.5, 1.0),
+    },
+    "engine": {
+        "map": ("str", None, None),
+        "torque_scale": (_F, 0.1, 10.0),
+        "fuel_scale": (_F, 0.1, 10.0),
+        "speed_scale": (_F, 0.1, 10.0),
+        "torque_max": (_F, 1.0, 2000.0),
+        "power_max": (_F, 1000.0, 1e6),
+        "speed_min_coupled": (_F, 0.0, 2000.0),
+        "speed_max": (_F, 10.0, 2000.0),
+        "lower_heating_value": (_F, 1e7, 1e8),
+        "fuel_density": (_F, 500.0, 1000.0),
+    },
+    "motor": {
+        "map": ("str", None, None),
+        "speed_scale": (_F, 0.1, 10.0),
+        "torque_scale": (_F, 0.1, 10.0),
+        "torque_max": (_F, 1.0, 5000.0),
+        "power_max": (_F, 1000.0, 1e6),
+        "speed_max": (_F, 10.0, 5000.0),
+        "efficiency_placeholder": (_F, 0.0, 1.0),
+    },
+    "inverter": {"efficiency": (_F, 0.5, 1.0)},
+    "battery": {
+        "capacity_kwh": (_F, 0.1, 200.0),
+        "open_circuit_voltage": (_F, 10.0, 1500.0),
+        "internal_resistance": (_F, 1e-4, 10.0),
+        "current_max_discharge": (_F, 1.0, 5000.0),
+        "current_max_charge": (_F, 1.0, 5000.0),
+        "soc_min": (_F, 0.0, 1.0),
+        "soc_max": (_F, 0.0, 1.0),
+    },
+    "emissions": {
+        "co2_electricity_g_per_mj": (_F, 0.0, 1000.0),
+        "co2_per_fuel_mass": (_F, 0.0, 10.0),
+    },
+}
+
+SOLVER_SCHEMA: dict[str, Any] = {
+    "time_step": (_F, 0.1, 10.0),
+    "energy_step": (_F, 10.0, 1e5),
+    "tables": {
+        "power_min": (_F, -1e6, 0.0),
+        "power_max": (_F, 0.0, 1e6),
+        "power_step": (_F, 10.0, 1e5),
+        "speed_max_kmh": (_F, 10.0, 400.0),
+        "speed_step_kmh": (_F, 0.05, 10.0),
+    },
+    "standard_dp": {"motor_torque_step": (_F, 0.01, 50.0)},
+    "lookup_dp": {"correct_power_rounding": ("bool", None, None),
+                  "correct_speed_rounding": ("bool", None, None)},
+}
+
+
+def _check_value(src: str, path: str, value: Any, spec: tuple) -> Any:
+    kind, lo, hi = spec
+    if kind == "str":
+        if not isinstance(value, str) or not value:
+            raise ConfigError(f"{src}: field '{path}' must be a non-empty string, got {value!r}")
+        return value
+    if kind == "bool":
+        if not isinstance(value, bool):
+            raise ConfigError(f"{src}: field '{path}' must be true or false, got {value!r}")
+        return value
+    if kind == "floatlist":
+        if not isinstance(value, list) or not value:
+            raise ConfigError(f"{src}: field '{path}' must be a non-empty list of numbers, got {value!r}")
+        return tuple(_check_value(src, f"{path}[{i}]", v, (_F, lo, hi)) for i, v in enumerate(value))
+    # float
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"{src}: field '{path}' must be a number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ConfigError(f"{src}: field '{path}' must be finite, got {value}")
+    if value < lo or value > hi:
+        raise ConfigError(f"{src}: field '{path}' = {value:g} is out of range [{lo:g}, {hi:g}]")
+    return value
+
+
+def _validate(src: str, data: Any, schema: dict, prefix: str = "") -> dict:
+    if not isinstance(data, dict):
+        where = f"section '{prefix.rstrip('.')}'" if prefix else "top level"
+        raise ConfigError(f"{src}: {where} must be a mapping, got {type(data).__name__}")
+    out = {}
+    for key, spec in schema.items():
+        path = prefix + key
+        if key not in data:
+            raise ConfigError(f"{src}: missing field '{path}'")
+        if isinstance(spec, dict):
+            out[key] = _validate(src, data[key], spec, path + ".")
+        else:
+            out[key] = _check_value(src, path, data[key], spec)
+    unknown = sorted(set(data) - set(schema))
+    if unknown:
+        raise ConfigError(f"{src}: unknown field '{prefix + str(unknown[0])}' (mistyped?)")
+    return out
+
+
+def _read_yaml(path: Path) -> Any:
+    try:
+        text = Path(path).read_text()
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read config ({exc.strerror})") from None
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """Validated vehicle.yaml; `data` is the nested dict of checked values, `base_dir` resolves maps."""
+
+    data: dict
+    base_dir: Path
+    source: str
+
+    def __getitem__(self, section: str) -> dict:
+        return self.data[section]
+
+    @property
+    def battery_capacity(self) -> float:
+        """Nominal battery energy, J."""
+        return self.data["battery"]["capacity_kwh"] * 3.6e6
+
+    def map_path(self, which: str) -> Path:
+        return (self.base_dir / self.data[which]["map"]).resolve()
+
+
+@dataclass(frozen=True)
+class SolverConfig:
+    """Validated solver.yaml."""
+
+    data: dict
+    source: str
+
+    def __getitem__(self, section: str):
+        return self.data[section]
+
+
+def load_vehicle_config(path: str | os.PathLike | None = None) -> VehicleConfig:
+    """Load and validate vehicle.yaml (default: the shipped config)."""
+    path = Path(path) if path is not None else default_config_dir() / "vehicle.yaml"
+    src = str(path)
+    data = _validate(src, _read_yaml(path), VEHICLE_SCHEMA)
+    tr = data["transmission"]
+    if len(tr["gear_ratios"]) != len(tr["final_drive"]):
+        raise ConfigError(f"{src}: 'transmission.final_drive' has {len(tr['final_drive'])} entries, "
+                          f"'transmission.gear_ratios' has {len(tr['gear_ratios'])}: they must match")
+    if len(tr["gear_ratios"]) > 16:
+        raise ConfigError(f"{src}: 'transmission.gear_ratios' has more than 16 gears")
+    b = data["battery"]
+    if not b["soc_min"] < b["soc_max"]:
+        raise ConfigError(f"{src}: 'battery.soc_min' ({b['soc_min']}) must be below 'battery.soc_max' "
+                          f"({b['soc_max']})")
+    e = data["engine"]
+    if not e["speed_min_coupled"] < e["speed_max"]:
+        raise ConfigError(f"{src}: 'engine.speed_min_coupled' must be below 'engine.speed_max'")
+    cfg = VehicleConfig(data=data, base_dir=path.resolve().parent, source=src)
+    for which in ("engine", "motor"):
+        if not cfg.map_path(which).is_file():
+            raise ConfigError(f"{src}: '{which}.map' file not found: {cfg.map_path(which)}")
+    return cfg
+
+
+def load_solver_config(path: str | os.PathLike | None = None) -> SolverConfig:
+    """Load and validate solver.yaml (default: the shipped config)."""
+    path = Path(path) if path is not None else default_config_dir() / "solver.yaml"
+    src = str(path)
+    data = _validate(src, _read_yaml(path), SOLVER_SCHEMA)
+    t = data["tables"]
+    if t["power_max"] - t["power_min"] < t["power_step"]:
+        raise ConfigError(f"{src}: 'tables.power_max' - 'tables.power_min' must span at least one "
+                          f"'tables.power_step'")
+    for lo, hi, step, name in ((t["power_min"], t["power_max"], t["power_step"], "power"),
+                               (0.0, t["speed_max_kmh"], t["speed_step_kmh"], "speed")):
+        n = (hi - lo) / step
+        if abs(n - round(n)) > 1e-9:
+            raise ConfigError(f"{src}: 'tables.{name}_step' must divide the {name} range evenly")
+    k = t["power_min"] / t["power_step"]
+    if abs(k - round(k)) > 1e-9:
+        raise ConfigError(f"{src}: 'tables.power_min' must be a multiple of 'tables.power_step' "
+                          f"(the axis must contain 0 W)")
+    return SolverConfig(data=data, source=src)
+
+
+def config_hash(vehicle: VehicleConfig, solver: SolverConfig, extra: dict | None = None) -> str:
+    """SHA-256 over the parsed vehicle config, the map files' bytes and the table grids."""
+    h = hashlib.sha256()
+    payload = {"vehicle": vehicle.data, "tables": solver.data["tables"],
+               "time_step": solver.data["time_step"], "energy_step": solver.data["energy_step"],
+               "extra": extra or {}}
+    h.update(json.dumps(payload, sort_keys=True).encode())
+    for which in ("engine", "motor"):
+        h.update(vehicle.map_path(which).read_bytes())
+    return h.hexdigest()

@@ -1,0 +1,34 @@
+"""Consumption metrics of paper Table IV, with eq. 41-42 corrected.
+
+- eq. 41: E_total = E_electric + E_fuel = dSOC * E_battery,nom + m_fuel * H_i. The paper's bracket puts
+  dSOC in front of both terms; the fuel energy does not scale with the SOC change. H_i is the lower
+  heating value (the paper says "higher", but H_i denotes the lower one and is what engine maps use).
+- eq. 42: m_CO2 = 110 g/MJ * E_electric + 3.17 kg/kg * m_fuel. The paper prints 31.733 g/kg, which is
+  a typo for ~3173 g/kg (gasoline is ~86.5 % carbon by mass: 0.865 * 44/12 = 3.17).
+Electricity is counted at the battery (charging losses neglected, as in the paper).
+"""
+from __future__ import annotations
+
+from .model import Params
+
+
+def consumption(params: Params, distance: float, soc_initial: float, soc_final: float, fuel_kg: float) -> dict:
+    """Table IV figures for a drive of `distance` metres. Keys are the `compare --json` names."""
+    km = distance / 1e3
+    e_el = (soc_initial - soc_final) * params.e_cap               # J, from the battery
+    fuel_l = fuel_kg / params.fuel_density * 1e3                    # L
+    e_total = e_el + fuel_kg * params.lhv                          # J, eq. 41 corrected
+    co2 = params.co2_el * e_el + params.co2_fuel * fuel_kg         # kg, eq. 42 corrected
+    return {
+        "soc_final": soc_final,
+        "fuel_g": fuel_kg * 1e3,
+        "fuel_l_per_100km": fuel_l / km * 100.0 if km > 0 else float("nan"),
+        "battery_kwh_per_100km": e_el / 3.6e6 / km * 100.0 if km > 0 else float("nan"),
+        "total_energy_mj": e_total / 1e6,
+        "co2_g_per_km": co2 * 1e3 / km if km > 0 else float("nan"),
+    }
+
+
+def relative_error_pct(a: float, ref: float) -> float:
+    """Signed error of a against ref, percent."""
+    return (a - ref) / abs(ref) * 100.0 if ref != 0 else float("nan")

@@ -1,0 +1,57 @@
+"""Per-step power demand of a drive, paper eq. 30-33.
+
+Step k runs from sample k to k+1. Speed and slope are averaged over the step (eq. 30, 31), the
+acceleration is the step's finite difference, and the wheel power is F_wheel(v_mean, a, slope) * v_mean
+(eq. 32). A step whose mean speed is below STANDSTILL_SPEED is a standstill: brakes hold the car,
+engine off, no traction power.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .model import Params, road_force
+from .route import Drive
+
+STANDSTILL_SPEED = 0.5 / 3.6  # m/s (0.5 km/h: below half the default 1 km/h table step)
+
+
+@dataclass(frozen=True)
+class Demand:
+    """Per-step demand arrays, length n_steps (SI)."""
+
+    dt: float                # s
+    speed: np.ndarray        # m/s, step mean (eq. 30)
+    accel: np.ndarray        # m/s^2
+    sin_slope: np.ndarray    # -, step mean (eq. 31)
+    force: np.ndarray        # N, wheel force (eq. 1)
+    power: np.ndarray        # W, wheel power (eq. 32)
+    stopped: np.ndarray      # bool, standstill step
+
+    @property
+    def n_steps(self) -> int:
+        return len(self.speed)
+
+    def slice(self, k0: int, k1: int | None = None) -> "Demand":
+        s = slice(k0, k1)
+        return Demand(self.dt, self.speed[s], self.accel[s], self.sin_slope[s], self.force[s],
+                      self.power[s], self.stopped[s])
+
+
+def step_demand(speed_samples, sin_slope_samples, dt: float, params: Params) -> Demand:
+    """Demand for the steps between consecutive samples of speed (m/s) and sin(slope)."""
+    v = np.asarray(speed_samples, float)
+    s = np.asarray(sin_slope_samples, float)
+    vm = 0.5 * (v[1:] + v[:-1])
+    sm = 0.5 * (s[1:] + s[:-1])
+    a = np.diff(v) / dt
+    stopped = vm < STANDSTILL_SPEED
+    f = np.array([road_force(vi, ai, si, params) for vi, ai, si in zip(vm, a, sm)])
+    pw = np.where(stopped, 0.0, f * vm)
+    return Demand(dt=dt, speed=vm, accel=a, sin_slope=sm, force=f, power=pw, stopped=stopped)
+
+
+def drive_demand(drive: Drive, params: Params) -> Demand:
+    """Demand for every step of a drive."""
+    return step_demand(drive.speed, drive.sin_slope, drive.dt, params)

@@ -1,0 +1,103 @@
+"""The result of a solve: a per-step plan of gear, clutch and torque set-points with predictions.
+
+A `Plan` is what both solvers return and what the forward model, the metrics, the CLI and the ROS
+planner consume. Step i of a plan is step `start_step + i` of the drive it was solved for.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .model import MODE_HYBRID
+
+# Per-step flags (bit mask)
+FLAG_BRAKE_BELOW_TABLE = 1   # braking deeper than the table's lowest power row: friction takes it
+FLAG_BEYOND_DRIVETRAIN = 2   # demand the drivetrain cannot meet: planned as best effort
+FLAG_SPEED_BEYOND_TABLE = 4  # speed above the table's top speed: planned at the top speed row
+
+STATUS_OK = "ok"
+STATUS_BEST_EFFORT = "best_effort"        # some steps flagged FLAG_BEYOND_DRIVETRAIN / SPEED
+STATUS_TARGET_ADJUSTED = "target_adjusted"  # final-SOC target unreachable, nearest reachable used
+
+
+@dataclass
+class Plan:
+    """Planned trajectory. Arrays of length n_steps unless noted; SI units."""
+
+    solver: str                 # "lookup" or "standard"
+    start_step: int             # index of the first planned step in the drive
+    dt: float                   # s
+    gear: np.ndarray            # int, 1..G; 0 = standstill / neutral
+    mode: np.ndarray            # int, MODE_STANDSTILL / MODE_ELECTRIC / MODE_HYBRID
+    t_ice: np.ndarray           # N m, engine torque set-point
+    t_em: np.ndarray            # N m, motor torque set-point (feed-forward)
+    soc: np.ndarray             # -, predicted SOC at each step boundary, length n_steps + 1
+    fuel: np.ndarray            # kg, predicted fuel per step
+    flags: np.ndarray           # int, FLAG_* bit mask per step
+    soc_target: float           # -, requested final SOC
+    soc_target_used: float      # -, final SOC target actually planned for
+    solve_seconds: float = 0.0  # s, wall time of the solve
+    status: str = STATUS_OK
+    message: str = ""
+    stats: dict = field(default_factory=dict)
+
+    @property
+    def n_steps(self) -> int:
+        return len(self.gear)
+
+    @property
+    def clutch_closed(self) -> np.ndarray:
+        """True where the engine is coupled and running."""
+        return self.mode == MODE_HYBRID
+
+    @property
+    def fuel_total(self) -> float:
+        """Predicted fuel over the plan, kg."""
+        return float(np.sum(self.fuel))
+
+    @property
+    def soc_final(self) -> float:
+        return float(self.soc[-1])
+
+    def to_dict(self) -> dict:
+        return {
+            "solver": self.solver, "start_step": self.start_step, "dt": self.dt,
+            "soc_target": self.soc_target, "soc_target_used": self.soc_target_used,
+            "solve_seconds": self.solve_seconds, "status": self.status, "message": self.message,
+            "stats": self.stats,
+            "gear": self.gear.tolist(), "mode": self.mode.tolist(), "t_ice": self.t_ice.tolist(),
+            "t_em": self.t_em.tolist(), "soc": self.soc.tolist(), "fuel": self.fuel.tolist(),
+            "flags": self.flags.tolist(),
+        }
+
+    def save(self, path) -> None:
+        """Write as JSON."""
+        Path(path).write_text(json.dumps(self.to_dict()))
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Plan":
+        arr = {k: np.asarray(d[k]) for k in ("gear", "mode", "t_ice", "t_em", "soc", "fuel", "flags")}
+        return cls(solver=d["solver"], start_step=int(d["start_step"]), dt=float(d["dt"]),
+                   soc_target=float(d["soc_target"]), soc_target_used=float(d["soc_target_used"]),
+                   solve_seconds=float(d.get("solve_seconds", 0.0)), status=d.get("status", STATUS_OK),
+                   message=d.get("message", ""), stats=d.get("stats", {}),
+                   gear=arr["gear"].astype(int), mode=arr["mode"].astype(int),
+                   t_ice=arr["t_ice"].astype(float), t_em=arr["t_em"].astype(float),
+                   soc=arr["soc"].astype(float), fuel=arr["fuel"].astype(float),
+                   flags=arr["flags"].astype(int))
+
+    @classmethod
+    def load(cls, path) -> "Plan":
+        return cls.from_dict(json.loads(Path(path).read_text()))
+
+    def setpoint(self, step: int) -> dict:
+        """Set-point for absolute drive step `step` (must lie inside the plan)."""
+        i = step - self.start_step
+        if not 0 <= i < self.n_steps:
+            raise IndexError(f"step {step} outside plan [{self.start_step}, {self.start_step + self.n_steps})")
+        return {"step": step, "gear": int(self.gear[i]), "mode": int(self.mode[i]),
+                "engine_on": bool(self.mode[i] == MODE_HYBRID), "t_ice": float(self.t_ice[i]),
+                "t_em": float(self.t_em[i]), "soc_predicted": float(self.soc[i + 1])}
