@@ -453,6 +453,11 @@ def load_tables_file(path: Path, expected_key: str | None = None) -> Tables:
     return tab
 
 
+def table_key(vehicle: VehicleConfig, solver: SolverConfig) -> str:
+    """Cache key: vehicle config, map files, table grids, table format and table code."""
+    return config_hash(vehicle, solver, {"format": TABLE_FORMAT, "code": _code_hash()})
+
+
 def cache_path(key: str, cache_dir: Path | None = None) -> Path:
     return (cache_dir or default_cache_dir()) / f"ltdp_{key[:24]}.npz"
 
@@ -464,7 +469,7 @@ def load_or_build(vehicle: VehicleConfig, solver: SolverConfig, params: Params |
     rebuild=False refuses (CacheError) instead of rebuilding a missing or invalid cache.
     """
     log = log or (lambda msg: print(msg, file=sys.stderr))
-    key = config_hash(vehicle, solver, {"format": TABLE_FORMAT, "code": _code_hash()})
+    key = table_key(vehicle, solver)
     path = cache_path(key, cache_dir)
     if path.exists():
         try:

@@ -1,0 +1,271 @@
+"""`ems-dp` command-line tool: tables, plan, simulate, compare.
+
+Every command reads the same drive options (--cycle, --start, --duration) and SOC options; bad input
+ends with a one-line `ems-dp: error: ...` on stderr and exit status 2, before any output is written.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .config import PACKAGE_ROOT, default_config_dir, load_solver_config, load_vehicle_config
+from .errors import EmsDpError
+from .forward_model import simulate
+from .metrics import consumption, relative_error_pct
+from .model import build_params
+from .power_demand import drive_demand
+from .route import load_drive
+from .setpoints import Plan
+from .shortest_path import LookupDP
+from .standard_dp import StandardDP
+from .tables import cache_path, load_or_build, table_key
+
+METRIC_KEYS = ("soc_final", "fuel_g", "fuel_l_per_100km", "battery_kwh_per_100km", "total_energy_mj",
+               "co2_g_per_km")
+ERROR_KEYS = ("fuel_l_per_100km", "battery_kwh_per_100km", "total_energy_mj", "co2_g_per_km")
+
+
+def default_cycle() -> Path:
+    here = PACKAGE_ROOT / "data" / "cycles" / "vail_to_golden_i70.csv"
+    if here.is_file():
+        return here
+    return default_config_dir().parent / "data" / "cycles" / "vail_to_golden_i70.csv"
+
+
+class _Ctx:
+    """Loaded configuration shared by the subcommands."""
+
+    def __init__(self, args):
+        self.args = args
+        self.quiet = getattr(args, "quiet", False)
+        self.vehicle = load_vehicle_config(args.config)
+        self.solver = load_solver_config(args.solver_config)
+        self.params = build_params(self.vehicle)
+        self.cache_dir = Path(args.cache_dir) if args.cache_dir else None
+
+    def log(self, msg: str) -> None:
+        if not self.quiet:
+            print(msg, file=sys.stderr, flush=True)
+
+    def drive(self):
+        a = self.args
+        d = load_drive(a.cycle, dt_expected=self.solver["time_step"])
+        d = d.segment(a.start, a.duration)
+        return d
+
+    def tables(self, rebuild=True):
+        return load_or_build(self.vehicle, self.solver, self.params, self.cache_dir, rebuild=rebuild,
+                             log=self.log)
+
+    def soc(self):
+        return self.args.soc_initial, self.args.soc_final
+
+
+def _add_common(p: argparse.ArgumentParser, drive=True, soc=True):
+    p.add_argument("--config", default=None, help="vehicle YAML (default: shipped config/vehicle.yaml)")
+    p.add_argument("--solver-config", default=None, help="solver YAML (default: config/solver.yaml)")
+    p.add_argument("--cache-dir", default=None, help="table cache directory "
+                   "(default: $EMS_DP_CACHE_DIR or ~/.cache/ems_dp/tables)")
+    p.add_argument("--quiet", action="store_true", help="no progress messages on stderr")
+    if drive:
+        p.add_argument("--cycle", default=str(default_cycle()), help="drive CSV (time_s, speed_mps, "
+                       "elevation_m | grade); default: the shipped Vail-Golden drive")
+        p.add_argument("--start", type=float, default=0.0, help="segment start, s (default 0)")
+        p.add_argument("--duration", type=float, default=None, help="segment duration, s (default: to the end)")
+    if soc:
+        p.add_argument("--soc-initial", type=float, default=0.9, help="initial SOC (default 0.9)")
+        p.add_argument("--soc-final", type=float, default=0.3, help="final SOC target (default 0.3)")
+
+
+def _solve(ctx: _Ctx, solver: str, demand):
+    soc0, soc1 = ctx.soc()
+    if solver == "lookup":
+        lt = LookupDP.from_config(ctx.tables(), ctx.params, ctx.solver)
+        return lt.solve(demand, soc0, soc1)
+    sd = StandardDP.from_config(ctx.params, ctx.solver)
+    return sd.solve(demand, soc0, soc1, progress=ctx.log)
+
+
+def cmd_tables(ctx: _Ctx) -> int:
+    a = ctx.args
+    if a.rebuild:
+        path = cache_path(table_key(ctx.vehicle, ctx.solver), ctx.cache_dir)
+        if path.exists():
+            path.unlink()
+    tab = ctx.tables(rebuild=not a.check)
+    info = {"path": str(cache_path(tab.key, ctx.cache_dir)), "key": tab.key, "size_mb": tab.nbytes / 1e6,
+            "shape": list(tab.fuel.shape), "power_w": [float(tab.power[0]), float(tab.power[-1])],
+            "speed_kmh": [0.0, float(tab.speed[-1] * 3.6)],
+            "d_energy_j": [tab.m_min * tab.energy_step, (tab.m_min + tab.n_m - 1) * tab.energy_step],
+            "feasible_fraction": float(np.isfinite(tab.fuel).mean()), "build_seconds": tab.build_seconds}
+    if a.json:
+        print(json.dumps(info))
+    else:
+        print(tab.describe())
+        print(f"cache: {info['path']}")
+        print(f"feasible edges: {100 * info['feasible_fraction']:.1f} %, build time {tab.build_seconds:.1f} s")
+    return 0
+
+
+def cmd_plan(ctx: _Ctx) -> int:
+    a = ctx.args
+    drive = ctx.drive()
+    demand = drive_demand(drive, ctx.params)
+    plan = _solve(ctx, a.solver, demand)
+    plan.stats["cycle"] = drive.name
+    plan.stats["distance_m"] = drive.distance
+    if a.out:
+        plan.save(a.out)
+    summary = {"solver": plan.solver, "steps": plan.n_steps, "solve_s": plan.solve_seconds,
+               "fuel_g_predicted": plan.fuel_total * 1e3, "soc_final_predicted": plan.soc_final,
+               "status": plan.status, "message": plan.message, "out": a.out}
+    if a.json:
+        print(json.dumps(summary))
+    else:
+        print(f"{plan.solver} plan: {plan.n_steps} steps in {plan.solve_seconds:.3f} s, predicted fuel "
+              f"{plan.fuel_total * 1e3:.1f} g, final SOC {plan.soc_final:.4f}, status {plan.status}"
+              + (f" ({plan.message})" if plan.message else "") + (f" -> {a.out}" if a.out else ""))
+    return 0
+
+
+def _sim_summary(ctx, drive, plan, soc0):
+    res = simulate(ctx.params, drive, plan, soc_initial=soc0)
+    m = consumption(ctx.params, drive.distance, soc0, res.soc_final, res.fuel_total)
+    m["speed_rms_error_mps"] = res.speed_rms_error
+    m["speed_max_error_mps"] = res.speed_max_error
+    return res, m
+
+
+def cmd_simulate(ctx: _Ctx) -> int:
+    a = ctx.args
+    try:
+        plan = Plan.load(a.plan)
+    except (OSError, ValueError, KeyError) as exc:
+        raise EmsDpError(f"{a.plan}: cannot read plan ({exc})") from None
+    drive = ctx.drive()
+    if plan.n_steps != drive.n_steps:
+        raise EmsDpError(f"{a.plan}: plan has {plan.n_steps} steps, the drive segment has {drive.n_steps}")
+    _, m = _sim_summary(ctx, drive, plan, float(plan.soc[0]))
+    if a.json:
+        print(json.dumps(m))
+    else:
+        for k, v in m.items():
+            print(f"{k:26s} {v:.4f}")
+    return 0
+
+
+def cmd_compare(ctx: _Ctx) -> int:
+    a = ctx.args
+    drive = ctx.drive()
+    demand = drive_demand(drive, ctx.params)
+    soc0, soc1 = ctx.soc()
+    t_tab = time.perf_counter()
+    tab = ctx.tables()
+    t_tab = time.perf_counter() - t_tab
+    lt = LookupDP.from_config(tab, ctx.params, ctx.solver)
+    sd = StandardDP.from_config(ctx.params, ctx.solver)
+    # JIT warm-up so that solve times are the algorithms', not the compiler's
+    lt.warm_up()
+    sd.solve(demand.slice(0, min(3, demand.n_steps)), soc0, ctx.params.e_min / ctx.params.e_cap)
+    ctx.log("standard DP ...")
+    ps = sd.solve(demand, soc0, soc1, progress=ctx.log)
+    runs = [lt.solve(demand, soc0, soc1) for _ in range(3)]
+    pl = runs[-1]
+    lt_s = statistics.median(r.solve_seconds for r in runs)
+    ctx.log("forward simulation ...")
+    rs, ms = _sim_summary(ctx, drive, ps, soc0)
+    rl, ml = _sim_summary(ctx, drive, pl, soc0)
+    out = {
+        "cycle": {"name": drive.name, "duration_s": drive.duration, "distance_km": drive.distance / 1e3,
+                  "start_s": a.start, "soc_initial": soc0, "soc_final_target": soc1},
+        "standard": {"solve_s": ps.solve_seconds, **{k: ms[k] for k in METRIC_KEYS},
+                     "fuel_g_predicted": ps.fuel_total * 1e3,
+                     "speed_rms_error_mps": ms["speed_rms_error_mps"]},
+        "lookup": {"solve_s": lt_s, **{k: ml[k] for k in METRIC_KEYS},
+                   "fuel_g_predicted": pl.fuel_total * 1e3, "speed_rms_error_mps": ml["speed_rms_error_mps"],
+                   "status": pl.status},
+        "error_pct": {k: relative_error_pct(ml[k], ms[k]) for k in ERROR_KEYS},
+        "speedup": ps.solve_seconds / lt_s,
+        "tables": {"seconds": t_tab, "build_seconds": tab.build_seconds, "size_mb": tab.nbytes / 1e6,
+                   "shape": list(tab.fuel.shape)},
+        "agreement": {"mode": float(np.mean(pl.mode == ps.mode)), "gear": float(np.mean(pl.gear == ps.gear)),
+                      "t_ice_rms_nm": float(np.sqrt(np.mean((pl.t_ice - ps.t_ice) ** 2)))},
+        "timing": "after JIT warm-up, one core; lookup solve_s is the median of 3 solves",
+    }
+    out["error_pct"]["fuel_g"] = relative_error_pct(ml["fuel_g"], ms["fuel_g"])
+    if a.json:
+        print(json.dumps(out))
+        return 0
+    c = out["cycle"]
+    print(f"Drive {c['name']}: {c['start_s']:g} s + {c['duration_s']:g} s, {c['distance_km']:.2f} km, "
+          f"SOC {soc0:g} -> {soc1:g}")
+    print()
+    print("Table III: calculation time (tables not included)")
+    print(f"  standard DP          {ps.solve_seconds:10.3f} s")
+    print(f"  lookup-table DP      {lt_s:10.3f} s")
+    print(f"  improvement factor   {out['speedup']:10.1f}")
+    print(f"  (tables: {tab.describe()}; obtained in {t_tab:.2f} s)")
+    print()
+    print("Table IV: consumption (forward simulation of each plan)")
+    print(f"  {'':24s}{'standard DP':>14s}{'lookup DP':>14s}{'error %':>10s}")
+    rows = (("SOC_final", "soc_final", "{:.4f}"), ("fuel / l/100km", "fuel_l_per_100km", "{:.3f}"),
+            ("fuel / g", "fuel_g", "{:.1f}"), ("E_battery / kWh/100km", "battery_kwh_per_100km", "{:.3f}"),
+            ("E_total / MJ", "total_energy_mj", "{:.3f}"), ("m_CO2 / g/km", "co2_g_per_km", "{:.2f}"))
+    for label, k, fmt in rows:
+        err = out["error_pct"].get(k)
+        e = f"{err:+10.3f}" if err is not None else f"{'-':>10s}"
+        print(f"  {label:24s}{fmt.format(ms[k]):>14s}{fmt.format(ml[k]):>14s}{e}")
+    print(f"  speed tracking RMS error: standard {ms['speed_rms_error_mps']:.3f} m/s, "
+          f"lookup {ml['speed_rms_error_mps']:.3f} m/s")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="ems-dp", description=__doc__.splitlines()[0])
+    ap.add_argument("--version", action="version", version=f"ems-dp {__version__}")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    p = sub.add_parser("tables", help="build or inspect the lookup-table cache")
+    _add_common(p, drive=False, soc=False)
+    p.add_argument("--rebuild", action="store_true", help="discard the cached tables and build anew")
+    p.add_argument("--check", action="store_true", help="only load and verify; fail if missing or invalid")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_tables)
+    p = sub.add_parser("plan", help="plan a drive with either solver")
+    _add_common(p)
+    p.add_argument("--solver", choices=("lookup", "standard"), default="lookup")
+    p.add_argument("--out", default=None, help="write the plan as JSON")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_plan)
+    p = sub.add_parser("simulate", help="forward-simulate a plan (JSON from `plan --out`)")
+    _add_common(p, soc=False)
+    p.add_argument("--plan", required=True)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_simulate)
+    p = sub.add_parser("compare", help="paper Tables III and IV on one drive: standard DP vs LT-DP")
+    _add_common(p)
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_compare)
+    return ap
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        ctx = _Ctx(args)
+        return args.func(ctx)
+    except EmsDpError as exc:
+        print(f"ems-dp: error: {exc}", file=sys.stderr)
+        return 2
+    except BrokenPipeError:  # pragma: no cover
+        return 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,54 @@
+"""Shared fixtures: the shipped configuration, its tables (built once per session in a temp cache)."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / "config"
+CYCLES = ROOT / "data" / "cycles"
+VAIL = CYCLES / "vail_to_golden_i70.csv"
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _cache_dir(tmp_path_factory):
+    d = tmp_path_factory.mktemp("table_cache")
+    old = os.environ.get("EMS_DP_CACHE_DIR")
+    os.environ["EMS_DP_CACHE_DIR"] = str(d)
+    yield d
+    if old is None:
+        os.environ.pop("EMS_DP_CACHE_DIR", None)
+    else:
+        os.environ["EMS_DP_CACHE_DIR"] = old
+
+
+@pytest.fixture(scope="session")
+def vehicle():
+    from ems_dp.config import load_vehicle_config
+    return load_vehicle_config(CONFIG / "vehicle.yaml")
+
+
+@pytest.fixture(scope="session")
+def solver_cfg():
+    from ems_dp.config import load_solver_config
+    return load_solver_config(CONFIG / "solver.yaml")
+
+
+@pytest.fixture(scope="session")
+def params(vehicle):
+    from ems_dp.model import build_params
+    return build_params(vehicle)
+
+
+@pytest.fixture(scope="session")
+def tables(vehicle, solver_cfg, params, _cache_dir):
+    from ems_dp.tables import load_or_build
+    return load_or_build(vehicle, solver_cfg, params, cache_dir=_cache_dir, log=lambda m: None)
+
+
+@pytest.fixture(scope="session")
+def vail():
+    from ems_dp.route import load_drive
+    return load_drive(VAIL)

@@ -1,0 +1,127 @@
+"""The ems-dp command line: compare's JSON contract, and one-line errors for every bad input."""
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from ems_dp.cli import main
+
+from conftest import CONFIG, VAIL
+
+
+def _run(capsys, *argv):
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_compare_json_contract(capsys):
+    code, out, err = _run(capsys, "compare", "--cycle", str(VAIL), "--start", "200", "--duration", "240",
+                          "--soc-initial", "0.9", "--soc-final", "0.85", "--json")
+    assert code == 0, err
+    d = json.loads(out)
+    assert set(d) >= {"cycle", "standard", "lookup", "error_pct", "speedup"}
+    assert set(d["cycle"]) >= {"name", "duration_s", "distance_km"}
+    for s in ("standard", "lookup"):
+        assert set(d[s]) >= {"solve_s", "soc_final", "fuel_g", "fuel_l_per_100km", "battery_kwh_per_100km",
+                             "total_energy_mj", "co2_g_per_km"}
+    assert set(d["error_pct"]) >= {"fuel_l_per_100km", "battery_kwh_per_100km", "total_energy_mj",
+                                   "co2_g_per_km"}
+    assert d["cycle"]["duration_s"] == 240
+    assert abs(d["error_pct"]["fuel_l_per_100km"]) < 1.0
+    assert d["speedup"] > 1.0
+    assert "standard DP" in err          # progress goes to stderr
+
+
+def test_plan_then_simulate(tmp_path, capsys):
+    out = tmp_path / "plan.json"
+    code, _, err = _run(capsys, "plan", "--duration", "120", "--soc-final", "0.85", "--out", str(out), "--quiet")
+    assert code == 0, err
+    code, o, err = _run(capsys, "simulate", "--duration", "120", "--plan", str(out), "--json")
+    assert code == 0, err
+    assert json.loads(o)["soc_final"] > 0.8
+    code, _, err = _run(capsys, "simulate", "--duration", "100", "--plan", str(out))
+    assert code == 2 and "plan has 120 steps" in err
+
+
+def test_tables_command(capsys):
+    code, out, err = _run(capsys, "tables", "--json", "--quiet")
+    assert code == 0, err
+    info = json.loads(out)
+    assert info["shape"][2] > 100 and info["size_mb"] > 1
+
+
+def _bad(tmp_path, name, text):
+    p = tmp_path / name
+    p.write_text(text)
+    return str(p)
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--cycle", "/nonexistent.csv"], "cannot read drive file"),
+    (["--cycle", "@bad_header"], "missing column 'speed_mps'"),
+    (["--cycle", "@nan"], "row 2: speed_mps is not finite"),
+    (["--cycle", "@negative"], "row 3: speed_mps is negative"),
+    (["--cycle", "@backwards"], "time_s does not increase"),
+    (["--cycle", "@gap"], "time must be uniform"),
+    (["--start", "5000", "--duration", "2000"], "beyond the drive"),
+    (["--soc-initial", "0.99"], "initial SOC 0.99 is outside the usable window"),
+    (["--duration", "60", "--soc-initial", "0.5", "--soc-final", "0.9"], "reachable final SOC is ["),
+    (["--config", "@config_missing"], "missing field 'body.mass'"),
+    (["--config", "@config_range"], "'battery.internal_resistance' = -1 is out of range"),
+])
+def test_bad_inputs_one_line_error(tmp_path, capsys, args, needle):
+    files = {
+        "bad_header": "time_s,v\n0,1\n1,1\n",
+        "nan": "time_s,speed_mps\n0,1\n1,nan\n2,1\n",
+        "negative": "time_s,speed_mps\n0,1\n1,1\n2,-1\n",
+        "backwards": "time_s,speed_mps\n0,1\n2,1\n1,1\n",
+        "gap": "time_s,speed_mps\n0,1\n1,1\n3,1\n",
+    }
+    resolved = []
+    for a in args:
+        if a.startswith("@config"):
+            shutil.copytree(CONFIG / "maps", tmp_path / "maps", dirs_exist_ok=True)
+            data = yaml.safe_load((CONFIG / "vehicle.yaml").read_text())
+            if a == "@config_missing":
+                data["body"].pop("mass")
+            else:
+                data["battery"]["internal_resistance"] = -1
+            p = tmp_path / "vehicle.yaml"
+            p.write_text(yaml.safe_dump(data))
+            resolved.append(str(p))
+        elif a.startswith("@"):
+            resolved.append(_bad(tmp_path, a[1:] + ".csv", files[a[1:]]))
+        else:
+            resolved.append(a)
+    code, out, err = _run(capsys, "plan", "--quiet", *resolved)
+    assert code == 2
+    assert out == ""
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("ems-dp: error:")
+    assert needle in lines[0]
+
+
+def test_corrupt_cache_is_rebuilt_not_used(tmp_path, capsys):
+    env_cache = Path(os.environ["EMS_DP_CACHE_DIR"])
+    files = list(env_cache.glob("ltdp_*.npz"))
+    assert files
+    cache = tmp_path / "c"
+    cache.mkdir()
+    target = cache / files[0].name
+    target.write_bytes(files[0].read_bytes()[:5000])       # truncated copy of a valid cache
+    code, out, err = _run(capsys, "tables", "--cache-dir", str(cache), "--check")
+    assert code == 2 and "corrupt or truncated" in err
+    code, out, err = _run(capsys, "tables", "--cache-dir", str(cache))
+    assert code == 0 and "rebuilding" in err
+
+
+def test_console_script_runs():
+    exe = Path(sys.executable).parent / "ems-dp"
+    r = subprocess.run([str(exe), "--version"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0 and r.stdout.startswith("ems-dp")

@@ -1,0 +1,98 @@
+"""Config and map validation: every bad field is refused with a message naming it."""
+import shutil
+
+import pytest
+import yaml
+
+from ems_dp.config import load_solver_config, load_vehicle_config
+from ems_dp.errors import ConfigError
+from ems_dp.maps import load_engine_map, load_motor_map, read_map_csv
+
+from conftest import CONFIG
+
+
+def _write_vehicle(tmp_path, mutate):
+    data = yaml.safe_load((CONFIG / "vehicle.yaml").read_text())
+    mutate(data)
+    shutil.copytree(CONFIG / "maps", tmp_path / "maps")
+    p = tmp_path / "vehicle.yaml"
+    p.write_text(yaml.safe_dump(data))
+    return p
+
+
+def test_shipped_configs_load(vehicle, solver_cfg):
+    assert vehicle["body"]["mass"] == 1450.0
+    assert len(vehicle["transmission"]["gear_ratios"]) == 7
+    assert solver_cfg["energy_step"] == 1000.0
+
+
+@pytest.mark.parametrize("mutate, needle", [
+    (lambda d: d["body"].pop("mass"), "missing field 'body.mass'"),
+    (lambda d: d["body"].__setitem__("mass", -3.0), "'body.mass' = -3 is out of range"),
+    (lambda d: d["body"].__setitem__("mass", "heavy"), "'body.mass' must be a number"),
+    (lambda d: d["body"].__setitem__("masss", 1.0), "unknown field 'body.masss'"),
+    (lambda d: d["battery"].__setitem__("soc_min", 0.99), "'battery.soc_min'"),
+    (lambda d: d["transmission"]["final_drive"].pop(), "'transmission.final_drive' has 6 entries"),
+    (lambda d: d["engine"].__setitem__("map", "maps/nope.csv"), "'engine.map' file not found"),
+    (lambda d: d.pop("battery"), "missing field 'battery'"),
+    (lambda d: d["inverter"].__setitem__("efficiency", float("nan")), "'inverter.efficiency' must be finite"),
+])
+def test_bad_vehicle_config(tmp_path, mutate, needle):
+    with pytest.raises(ConfigError, match=None) as ei:
+        load_vehicle_config(_write_vehicle(tmp_path, mutate))
+    assert needle in str(ei.value)
+    assert "\n" not in str(ei.value)
+
+
+def test_bad_yaml_and_missing_file(tmp_path):
+    p = tmp_path / "v.yaml"
+    p.write_text("body: [unclosed\n")
+    with pytest.raises(ConfigError, match="not valid YAML"):
+        load_vehicle_config(p)
+    with pytest.raises(ConfigError, match="cannot read config"):
+        load_vehicle_config(tmp_path / "absent.yaml")
+
+
+def test_bad_solver_config(tmp_path):
+    data = yaml.safe_load((CONFIG / "solver.yaml").read_text())
+    data["tables"]["power_min"] = -120500.0
+    data["tables"]["power_max"] = 109500.0
+    p = tmp_path / "s.yaml"
+    p.write_text(yaml.safe_dump(data))
+    with pytest.raises(ConfigError, match="multiple of 'tables.power_step'"):
+        load_solver_config(p)
+    data["tables"]["power_min"] = -120000.0
+    data["lookup_dp"]["correct_power_rounding"] = "yes"
+    p.write_text(yaml.safe_dump(data))
+    with pytest.raises(ConfigError, match="'lookup_dp.correct_power_rounding' must be true or false"):
+        load_solver_config(p)
+
+
+@pytest.mark.parametrize("edit, needle", [
+    (lambda rows: rows.__setitem__(6, rows[6].replace("83.7758", "999.0")), "strictly increasing"),
+    (lambda rows: rows.__setitem__(7, rows[7].replace("0.1909", "nan")), "NaN or infinite"),
+    (lambda rows: rows.__setitem__(7, rows[7] + ",1.0"), "fields, header has"),
+    (lambda rows: rows.__setitem__(5, rows[5].replace("fuel_g_per_s@7.5926nm", "fuel@7.59nm")), "is not"),
+])
+def test_bad_engine_map(tmp_path, edit, needle):
+    rows = (CONFIG / "maps" / "engine_honda_insight_1l0_fuel.csv").read_text().splitlines()
+    edit(rows)
+    p = tmp_path / "m.csv"
+    p.write_text("\n".join(rows) + "\n")
+    with pytest.raises(ConfigError) as ei:
+        read_map_csv(p, "fuel_g_per_s")
+    assert needle in str(ei.value)
+
+
+def test_map_scaling_and_assumptions(vehicle):
+    e = load_engine_map(vehicle)
+    assert e.torque[0] == 0.0
+    assert e.torque[-1] == pytest.approx(110.0, abs=0.01)       # scaled to the paper's 110 N m
+    # Willans extrapolation: the 0 N m column continues the first two columns' straight line
+    slope = (e.fuel_rate[:, 2] - e.fuel_rate[:, 1]) / (e.torque[2] - e.torque[1])
+    assert e.fuel_rate[:, 0] == pytest.approx(e.fuel_rate[:, 1] - slope * e.torque[1], rel=1e-9)
+    m = load_motor_map(vehicle)
+    assert m.speed[-1] == pytest.approx(628.3185, abs=1e-3)      # speed axis x1.5 -> 6000 rpm
+    assert (m.loss >= 0).all()
+    # placeholders replaced: the zero-speed row has copper losses that grow with torque
+    assert m.loss[0, -1] > m.loss[0, 1] > 0

@@ -1,0 +1,154 @@
+"""Both DP solvers against brute-force enumeration on tiny problems, and against each other."""
+import itertools
+
+import numpy as np
+import pytest
+
+from ems_dp.errors import InfeasibleError
+from ems_dp.forward_model import simulate
+from ems_dp.power_demand import drive_demand, step_demand
+from ems_dp.setpoints import FLAG_BEYOND_DRIVETRAIN, STATUS_BEST_EFFORT, STATUS_TARGET_ADJUSTED
+from ems_dp.shortest_path import LookupDP, follow_path, lattice_sweep
+from ems_dp.standard_dp import StandardDP, max_controls, step_controls
+
+
+def _sweep(cost, d_off, win_lo, win_hi, j0, target_lo, N):
+    K = cost.shape[0]
+    arg = np.zeros((K, N), np.int16)
+    lo, hi = np.empty(K + 1, np.int64), np.empty(K + 1, np.int64)
+    cur, nxt = np.empty(N, np.float32), np.empty(N, np.float32)
+    best, kbad = lattice_sweep(cost.astype(np.float32), d_off, win_lo, win_hi, j0, target_lo, np.inf,
+                               arg, lo, hi, cur, nxt)
+    path_im, path_j = np.empty(K, np.int64), np.empty(K + 1, np.int64)
+    if np.isfinite(best):
+        follow_path(arg, d_off, j0, path_im, path_j)
+    return best, kbad, path_im, path_j
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_lattice_sweep_equals_brute_force(seed):
+    rng = np.random.default_rng(seed)
+    K, n_m, N = 4, 5, 14
+    cost = rng.uniform(0, 1, (K, n_m))
+    cost[rng.uniform(size=cost.shape) < 0.25] = np.inf
+    cost[:, 0] = np.where(np.isfinite(cost[:, 0]), cost[:, 0], 0.5)   # keep at least one edge
+    d_off = rng.integers(1, 4, K).astype(np.int64)            # successor = j + d_off - im
+    win_lo = rng.integers(0, 3, K + 1).astype(np.int64)
+    win_hi = (N - 1 - rng.integers(0, 3, K + 1)).astype(np.int64)
+    j0 = 7
+    target_lo = int(rng.integers(3, 9))
+    best, kbad, path_im, path_j = _sweep(cost, d_off, win_lo, win_hi, j0, target_lo, N)
+    bf = np.inf
+    for seq in itertools.product(range(n_m), repeat=K):
+        j, c, ok = j0, 0.0, True
+        for k, im in enumerate(seq):
+            c += cost[k, im]
+            j = j + d_off[k] - im
+            if not (win_lo[k + 1] <= j <= win_hi[k + 1]):
+                ok = False
+                break
+        if ok and j >= target_lo and c < bf:
+            bf = c
+    if np.isfinite(bf):
+        assert best == pytest.approx(bf, rel=1e-6)
+        # the recovered path realises that cost and meets every constraint
+        assert sum(cost[k, im] for k, im in enumerate(path_im)) == pytest.approx(bf, rel=1e-6)
+        assert path_j[-1] >= target_lo
+        assert all(win_lo[k] <= path_j[k] <= win_hi[k] for k in range(1, K + 1))
+    else:
+        assert not np.isfinite(best)
+
+
+def test_standard_dp_against_brute_force(params):
+    # three steps of a hilly start, coarse torque grid so that enumeration stays small
+    v = np.array([10.0, 12.0, 13.0, 13.5])
+    dem = step_demand(v, np.array([0.03, 0.03, 0.02, 0.02]), 1.0, params)
+    sd = StandardDP(params, energy_step=1000.0, motor_torque_step=20.0)
+    n_ctrl = max_controls(params, 20.0)
+    n = 2 * params.mot_t.shape[0] - 1
+    tk, pk = np.empty(n), np.empty(n)
+    steps = []
+    for k in range(dem.n_steps):
+        bufs = [np.empty(n_ctrl), np.empty(n_ctrl), np.empty(n_ctrl, np.int64), np.empty(n_ctrl),
+                np.empty(n_ctrl)]
+        m = step_controls(dem.power[k], dem.speed[k], dem.stopped[k], 1.0, params, 20.0, tk, pk, *bufs)
+        steps.append((bufs[0][:m].copy(), bufs[1][:m].copy()))
+    e0 = 0.5 * params.e_cap
+    e_target = e0 - 40e3      # end at or above e0 - 40 kJ
+    de = [s[0] for s in steps]
+    fu = [s[1] for s in steps]
+    tot_de = de[0][:, None, None] + de[1][None, :, None] + de[2][None, None, :]
+    tot_f = fu[0][:, None, None] + fu[1][None, :, None] + fu[2][None, None, :]
+    ok = e0 - tot_de >= e_target
+    bf = tot_f[ok].min()
+    plan = sd.solve(dem, e0 / params.e_cap, e_target / params.e_cap)
+    assert plan.soc[-1] * params.e_cap >= e_target - 1e-6
+    assert plan.fuel_total >= bf - 1e-12          # no plan beats the exhaustive optimum
+    assert plan.fuel_total <= bf * 1.02 + 1e-6    # and interpolation costs at most a little
+
+
+@pytest.fixture(scope="module")
+def short(vail, params):
+    d = vail.segment(0, 400)
+    return d, drive_demand(d, params)
+
+
+def test_lookup_vs_standard_on_a_short_drive(short, tables, params, solver_cfg):
+    d, dem = short
+    lt = LookupDP.from_config(tables, params, solver_cfg)
+    sd = StandardDP.from_config(params, solver_cfg)
+    pl = lt.solve(dem, 0.9, 0.8)
+    ps = sd.solve(dem, 0.9, 0.8)
+    assert pl.soc_final >= 0.8 - 1e-9 and ps.soc_final >= 0.8 - 1e-9
+    assert pl.fuel_total == pytest.approx(ps.fuel_total, rel=0.01)
+    rl, rs = simulate(params, d, pl), simulate(params, d, ps)
+    assert rl.fuel_total == pytest.approx(rs.fuel_total, rel=0.005)
+    assert rl.soc_final == pytest.approx(rs.soc_final, abs=0.01)
+    assert rl.speed_rms_error < 0.1 and rs.speed_rms_error < 0.1
+    # set-points are consistent: hybrid steps have the engine on and coupled
+    assert np.all(pl.t_ice[pl.mode != 2] == 0)
+
+
+def test_replan_from_any_step(short, tables, params, solver_cfg):
+    d, dem = short
+    lt = LookupDP.from_config(tables, params, solver_cfg)
+    full = lt.solve(dem, 0.9, 0.8)
+    k0 = 150
+    soc_meas = full.soc[k0] - 0.003
+    re = lt.solve(dem.slice(k0), soc_meas, 0.8, start_step=k0)
+    assert re.start_step == k0 and re.n_steps == dem.n_steps - k0
+    assert re.soc[0] == pytest.approx(soc_meas, abs=1e-12)      # lattice anchored at the measurement
+    assert re.soc_final >= 0.8 - 1e-9
+    assert re.setpoint(k0 + 3)["step"] == k0 + 3
+
+
+def test_unreachable_target(short, tables, params, solver_cfg):
+    dem = short[1].slice(0, 100)
+    lt = LookupDP.from_config(tables, params, solver_cfg)
+    with pytest.raises(InfeasibleError, match=r"unreachable.*reachable final SOC is \[") as ei:
+        lt.solve(dem, 0.5, 0.94)
+    lo, hi = ei.value.reachable
+    assert lo < hi < 0.94
+    adj = lt.solve(dem, 0.5, 0.94, on_unreachable="nearest")
+    assert adj.status == STATUS_TARGET_ADJUSTED
+    assert adj.soc_final == pytest.approx(hi, abs=1e-4)
+    with pytest.raises(InfeasibleError, match="unreachable"):
+        StandardDP.from_config(params, solver_cfg).solve(dem, 0.5, 0.94)
+
+
+@pytest.mark.parametrize("soc0, soc1, needle", [(0.99, 0.3, "initial SOC 0.99 is outside"),
+                                                (0.9, 0.05, "final SOC target 0.05 is outside"),
+                                                (float("nan"), 0.3, "initial SOC must be a finite")])
+def test_soc_outside_window(short, tables, params, solver_cfg, soc0, soc1, needle):
+    lt = LookupDP.from_config(tables, params, solver_cfg)
+    with pytest.raises(InfeasibleError, match=needle):
+        lt.solve(short[1], soc0, soc1)
+
+
+def test_demand_beyond_drivetrain_is_best_effort(tables, params, solver_cfg):
+    v = np.array([20.0, 20.0, 26.0, 26.0, 26.0])     # 6 m/s^2 at 80 km/h: ~200 kW
+    dem = step_demand(v, np.zeros(5), 1.0, params)
+    plan = LookupDP.from_config(tables, params, solver_cfg).solve(dem, 0.8, 0.7)
+    assert plan.status == STATUS_BEST_EFFORT
+    assert plan.flags[1] & FLAG_BEYOND_DRIVETRAIN
+    assert "best effort" in plan.message
