@@ -1,0 +1,11 @@
+# Parameters of the planner node (ros2 run ems_dp planner --ros-args --params-file config/planner.param.yaml)
+/**:
+  ros__parameters:
+    vehicle_config: ""          # '' = the shipped config/vehicle.yaml
+    solver_config: ""           # '' = the shipped config/solver.yaml
+    cache_dir: ""               # '' = $EMS_DP_CACHE_DIR or ~/.cache/ems_dp/tables
+    soc_target: 0.3             # -, final SOC at the end of the trip (charge-depleting)
+    soc_drift_threshold: 0.01   # -, replan when the measured SOC leaves the plan by more
+    replan_period_steps: 60     # steps between periodic replans (0 = off)
+    diagnostics_period: 1.0     # s
+    autostart: true             # configure + activate without a lifecycle manager

@@ -1,0 +1,6 @@
+# Parameters of the recorder node
+/**:
+  ros__parameters:
+    bag: ""                     # bag directory ('' = bags/ems_dp_<date>_<time>)
+    chunk_size: 1048576         # bytes per MCAP chunk
+    compression: zstd           # zstd | lz4 | none

@@ -1,0 +1,12 @@
+# Predicted route ahead of the vehicle on a uniform time grid. SI units (REP-103).
+# Exactly one of `elevation` and `slope` is filled, with the same length as `speed`.
+
+std_msgs/Header header        # stamp: time the prediction was made
+uint32 route_id               # identifies one drive; a new id means a new trip (plan from scratch)
+uint32 start_step             # drive step index of the first sample
+float64 start_time            # s, drive time of the first sample (= start_step * time_step)
+float64 time_step             # s, sample spacing (> 0; must equal the planner's table time step)
+float64[] speed               # m/s, predicted vehicle speed at each sample (finite, >= 0)
+float64[] elevation           # m, road elevation at each sample (empty if slope is given)
+float64[] slope               # -, sin(road angle) at each sample, uphill positive (empty if elevation given)
+bool ends_trip                # true if the last sample is the end of the trip (the final-SOC target applies there)

@@ -1,0 +1,18 @@
+cmake_minimum_required(VERSION 3.16)
+project(ems_dp_msgs)
+
+find_package(ament_cmake REQUIRED)
+find_package(rosidl_default_generators REQUIRED)
+find_package(std_msgs REQUIRED)
+
+# msg/ is a link to the repository's top-level msg/ folder: one copy of the definitions.
+rosidl_generate_interfaces(${PROJECT_NAME}
+  "msg/RoutePrediction.msg"
+  "msg/SetPoint.msg"
+  "msg/Plan.msg"
+  "msg/PowertrainState.msg"
+  DEPENDENCIES std_msgs
+)
+
+ament_export_dependencies(rosidl_default_runtime)
+ament_package()

@@ -1,0 +1,165 @@
+"""The planner's logic without ROS: accept routes and SOC, decide replans, solve, serve set-points.
+
+The ROS planner node (and the replay tool) wrap this class. All decisions are functions of the inputs
+and the drive step, never of wall-clock time, so a recorded drive replays to the same plans.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import EmsDpError
+from .power_demand import Demand, step_demand
+from .route import make_drive
+from .setpoints import Plan
+from .shortest_path import LookupDP
+from .validation import check_route, check_soc
+
+TRIGGER_INITIAL = "initial"
+TRIGGER_ROUTE = "route"
+TRIGGER_SOC_DRIFT = "soc_drift"
+TRIGGER_PERIODIC = "periodic"
+
+
+@dataclass
+class Route:
+    """A validated route prediction (samples from start_step on)."""
+
+    route_id: int
+    start_step: int
+    start_time: float       # s, clock time of sample start_step
+    time_step: float        # s
+    speed: np.ndarray       # m/s per sample
+    sin_slope: np.ndarray   # - per sample
+    ends_trip: bool
+    stamp: float            # s, header stamp of the prediction
+    demand: Demand          # per step between samples
+
+    @property
+    def end_step(self) -> int:
+        """One past the last plannable step."""
+        return self.start_step + self.demand.n_steps
+
+
+@dataclass
+class PlannerSettings:
+    soc_target: float = 0.3          # -, final SOC at the end of the trip
+    soc_drift: float = 0.01          # -, |measured - planned SOC| that triggers a replan
+    replan_period: int = 60          # steps between periodic replans (0 = never)
+
+
+class PlannerCore:
+    """Holds the current route, SOC and plan; decides when to replan."""
+
+    def __init__(self, lookup: LookupDP, settings: PlannerSettings | None = None):
+        self.lookup = lookup
+        self.params = lookup.params
+        self.settings = settings or PlannerSettings()
+        self.route: Route | None = None
+        self.soc: float | None = None
+        self.soc_stamp: float | None = None
+        self.plan: Plan | None = None
+        self.plan_id = 0
+        self.plan_route_stamp = 0.0
+        self.plan_trigger = ""
+        self.last_replan_step: int | None = None
+        self._route_pending = False
+
+    # -- inputs ---------------------------------------------------------------------------------
+    def accept_route(self, route_id: int, start_step: int, start_time: float, time_step: float, speed,
+                     elevation, slope, ends_trip: bool, stamp: float) -> str | None:
+        """Validate and take a route prediction; returns the rejection reason or None."""
+        why = check_route(speed, elevation, slope, float(time_step), self.lookup.tables.dt, float(start_time))
+        if why:
+            return why
+        speed = np.asarray(speed, dtype=float)
+        elevation = np.asarray(elevation, dtype=float)
+        slope = np.asarray(slope, dtype=float)
+        t = np.arange(speed.size) * time_step
+        try:
+            drive = make_drive(t, speed, elevation=elevation if elevation.size else None,
+                               grade=None if elevation.size else slope / np.sqrt(1.0 - slope ** 2),
+                               name=f"route {route_id}")
+        except EmsDpError as exc:
+            return str(exc)
+        demand = step_demand(drive.speed, drive.sin_slope, time_step, self.params)
+        if self.route is not None and route_id != self.route.route_id:
+            self.plan = None            # a new trip: the old plan means nothing
+            self.last_replan_step = None
+        self.route = Route(route_id=int(route_id), start_step=int(start_step), start_time=float(start_time),
+                           time_step=float(time_step), speed=drive.speed, sin_slope=drive.sin_slope,
+                           ends_trip=bool(ends_trip), stamp=float(stamp), demand=demand)
+        self._route_pending = True
+        return None
+
+    def accept_soc(self, soc, stamp: float) -> str | None:
+        """Validate and take a battery SOC (0..1) measured at clock time `stamp` (s)."""
+        why = check_soc(soc)
+        if why:
+            return why
+        if self.soc_stamp is not None and stamp < self.soc_stamp:
+            return f"header stamp {stamp:.3f} s is older than the previous {self.soc_stamp:.3f} s"
+        self.soc = float(soc)
+        self.soc_stamp = float(stamp)
+        return None
+
+    def step_at(self, stamp: float) -> int | None:
+        """Drive step that begins at clock time `stamp` (s), from the route's time base."""
+        r = self.route
+        if r is None:
+            return None
+        return r.start_step + int(math.floor((stamp - r.start_time) / r.time_step + 0.5))
+
+    # -- decisions --------------------------------------------------------------------------------
+    def replan_trigger(self, step: int) -> str | None:
+        """Why a replan is due at `step` (from the SOC measured at its start), or None."""
+        r = self.route
+        if r is None or self.soc is None or not r.start_step <= step < r.end_step:
+            return None
+        if self.plan is None:
+            return TRIGGER_INITIAL
+        if self._route_pending:
+            return TRIGGER_ROUTE
+        i = step - self.plan.start_step
+        if not 0 <= i < self.plan.n_steps:
+            return TRIGGER_ROUTE
+        if abs(self.soc - self.plan.soc[i]) > self.settings.soc_drift:
+            return TRIGGER_SOC_DRIFT
+        if self.settings.replan_period > 0 and self.last_replan_step is not None \
+                and step - self.last_replan_step >= self.settings.replan_period:
+            return TRIGGER_PERIODIC
+        return None
+
+    def solve(self, step: int, soc: float) -> Plan:
+        """Plan from `step` with measured `soc` to the end of the route (runs in a worker thread)."""
+        r = self.route
+        demand = r.demand.slice(step - r.start_step)
+        soc = min(max(soc, self.params.e_min / self.params.e_cap), self.params.e_max / self.params.e_cap)
+        return self.lookup.solve(demand, soc, self.settings.soc_target, start_step=step,
+                                 on_unreachable="nearest")
+
+    def mark_solving(self, step: int) -> None:
+        """Record that a replan for `step` was started (clears the pending-route trigger)."""
+        self._route_pending = False
+        self.last_replan_step = step
+
+    def install(self, plan: Plan, trigger: str, route_stamp: float) -> int:
+        """Make `plan` current; returns its plan id."""
+        self.plan_id += 1
+        self.plan = plan
+        self.plan_trigger = trigger
+        self.plan_route_stamp = route_stamp
+        return self.plan_id
+
+    # -- outputs ----------------------------------------------------------------------------------
+    def setpoint(self, step: int) -> dict | None:
+        """Set-point for `step` from the current plan, or None if the plan does not cover it."""
+        p = self.plan
+        if p is None or not p.start_step <= step < p.start_step + p.n_steps:
+            return None
+        sp = p.setpoint(step)
+        sp["plan_id"] = self.plan_id
+        sp["route_id"] = self.route.route_id if self.route else 0
+        return sp

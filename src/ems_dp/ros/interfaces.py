@@ -1,0 +1,134 @@
+"""Topic names, QoS profiles and message <-> core conversions shared by the ems_dp nodes."""
+from __future__ import annotations
+
+import array
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from ems_dp_msgs.msg import Plan as PlanMsg
+from ems_dp_msgs.msg import PowertrainState, RoutePrediction, SetPoint
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import BatteryState
+
+from ..model import MODE_HYBRID
+from ..setpoints import STATUS_BEST_EFFORT, STATUS_OK, STATUS_TARGET_ADJUSTED, Plan
+
+TOPIC_ROUTE = "/ems/route"
+TOPIC_BATTERY = "/ems/battery_state"
+TOPIC_SETPOINT = "/ems/setpoint"
+TOPIC_PLAN = "/ems/plan"
+TOPIC_STATE = "/ems/powertrain_state"
+TOPIC_CLOCK = "/clock"
+TOPIC_DIAGNOSTICS = "/diagnostics"
+
+# topic -> (ROS type name, message class); what the recorder logs by default
+TOPIC_TYPES = {
+    TOPIC_ROUTE: ("ems_dp_msgs/msg/RoutePrediction", RoutePrediction),
+    TOPIC_BATTERY: ("sensor_msgs/msg/BatteryState", BatteryState),
+    TOPIC_SETPOINT: ("ems_dp_msgs/msg/SetPoint", SetPoint),
+    TOPIC_PLAN: ("ems_dp_msgs/msg/Plan", PlanMsg),
+    TOPIC_STATE: ("ems_dp_msgs/msg/PowertrainState", PowertrainState),
+    TOPIC_CLOCK: ("rosgraph_msgs/msg/Clock", Clock),
+    TOPIC_DIAGNOSTICS: ("diagnostic_msgs/msg/DiagnosticArray", DiagnosticArray),
+}
+
+# Latched: late joiners (a restarted planner, the recorder) get the last route / plan.
+QOS_LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL, history=HistoryPolicy.KEEP_LAST)
+QOS_STREAM = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
+TOPIC_QOS = {TOPIC_ROUTE: QOS_LATCHED, TOPIC_PLAN: QOS_LATCHED}
+
+STATUS_CODES = {STATUS_OK: PlanMsg.STATUS_OK, STATUS_BEST_EFFORT: PlanMsg.STATUS_BEST_EFFORT,
+                STATUS_TARGET_ADJUSTED: PlanMsg.STATUS_TARGET_ADJUSTED}
+
+
+def qos_for(topic: str) -> QoSProfile:
+    return TOPIC_QOS.get(topic, QOS_STREAM)
+
+
+def to_time(seconds: float) -> Time:
+    sec = int(np.floor(seconds))
+    return Time(sec=sec, nanosec=int(round((seconds - sec) * 1e9)) % 1_000_000_000)
+
+
+def to_seconds(t: Time) -> float:
+    return t.sec + t.nanosec * 1e-9
+
+
+def f64(a) -> array.array:
+    """numpy -> array('d') without a Python-level loop."""
+    out = array.array("d")
+    out.frombytes(np.ascontiguousarray(a, dtype=np.float64).tobytes())
+    return out
+
+
+def u8(a) -> array.array:
+    out = array.array("B")
+    out.frombytes(np.ascontiguousarray(a, dtype=np.uint8).tobytes())
+    return out
+
+
+def view(a) -> np.ndarray:
+    """array.array / sequence field -> numpy view (float64 fields arrive as array.array)."""
+    if isinstance(a, array.array):
+        return np.frombuffer(a, dtype=np.float64 if a.typecode == "d" else np.uint8)
+    return np.asarray(a)
+
+
+def plan_to_msg(plan: Plan, plan_id: int, route_id: int, trigger: str, stamp: float) -> PlanMsg:
+    m = PlanMsg()
+    m.header.stamp = to_time(stamp)
+    m.route_id = int(route_id)
+    m.plan_id = int(plan_id)
+    m.start_step = int(plan.start_step)
+    m.time_step = float(plan.dt)
+    m.status = STATUS_CODES.get(plan.status, PlanMsg.STATUS_FAILED)
+    m.message = plan.message
+    m.trigger = trigger
+    m.solve_time = float(plan.solve_seconds)
+    m.soc_initial = float(plan.soc[0])
+    m.soc_target = float(plan.soc_target)
+    m.soc_target_used = float(plan.soc_target_used)
+    m.fuel_predicted = float(plan.fuel_total)
+    m.gear = u8(plan.gear)
+    m.mode = u8(plan.mode)
+    m.engine_torque = f64(plan.t_ice)
+    m.motor_torque = f64(plan.t_em)
+    m.soc = f64(plan.soc)
+    m.fuel = f64(plan.fuel)
+    m.flags = u8(plan.flags)
+    return m
+
+
+def setpoint_to_msg(sp: dict, stamp: float) -> SetPoint:
+    m = SetPoint()
+    m.header.stamp = to_time(stamp)
+    m.route_id = int(sp["route_id"])
+    m.plan_id = int(sp["plan_id"])
+    m.step = int(sp["step"])
+    m.gear = int(sp["gear"])
+    m.mode = int(sp["mode"])
+    m.clutch_closed = bool(sp["mode"] == MODE_HYBRID)
+    m.engine_on = bool(sp["mode"] == MODE_HYBRID)
+    m.engine_torque = float(sp["t_ice"])
+    m.motor_torque = float(sp["t_em"])
+    m.soc_predicted = float(sp["soc_predicted"])
+    return m
+
+
+def setpoint_from_msg(m: SetPoint) -> dict:
+    return {"step": int(m.step), "gear": int(m.gear), "mode": int(m.mode), "t_ice": float(m.engine_torque),
+            "t_em": float(m.motor_torque), "plan_id": int(m.plan_id), "route_id": int(m.route_id)}
+
+
+def status(name: str, level: int, message: str, values: dict) -> DiagnosticStatus:
+    s = DiagnosticStatus()
+    s.level = level if isinstance(level, bytes) else bytes([level])  # byte field: OK = b"\x00"
+    s.name = name
+    s.message = message
+    s.hardware_id = "ems_dp"
+    s.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+    return s

@@ -1,0 +1,165 @@
+"""Start the ems_dp nodes as separate processes over DDS (what `ros2 launch` would do).
+
+ros2launch is not installable here, so the closed-loop demo and the tests use this small launcher. It
+imports no rclpy: it builds the environment of the colcon install tree and starts one Python process
+per node with `--ros-args --params-file config/<node>.param.yaml` plus overrides.
+"""
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..config import PACKAGE_ROOT, default_config_dir
+
+NODES = {
+    "planner": "ems_dp.ros.planner_node",
+    "powertrain_sim": "ems_dp.ros.powertrain_sim_node",
+    "route_provider": "ems_dp.ros.route_provider_node",
+    "recorder": "ems_dp.ros.recorder_node",
+}
+
+
+def install_dir() -> Path:
+    env = os.environ.get("EMS_DP_ROS_INSTALL")
+    return Path(env) if env else PACKAGE_ROOT / "ros2_ws" / "install"
+
+
+def ros_env(domain_id: int | None = None, base: dict | None = None) -> dict:
+    """Environment for a node process: the message package from the install tree, the venv's ROS."""
+    env = dict(os.environ if base is None else base)
+    inst = install_dir() / "ems_dp_msgs"
+    if not (inst / "share" / "ems_dp_msgs").is_dir():
+        raise FileNotFoundError(f"{inst}: ems_dp_msgs is not built; run `make setup`")
+    py = f"python{sys.version_info.major}.{sys.version_info.minor}"
+
+    def prepend(key, value):
+        env[key] = value + (os.pathsep + env[key] if env.get(key) else "")
+
+    prepend("PYTHONPATH", str(inst / "lib" / py / "site-packages"))
+    prepend("LD_LIBRARY_PATH", str(inst / "lib"))
+    env["AMENT_PREFIX_PATH"] = os.pathsep.join([str(inst), sys.prefix])
+    env["ROS_DOMAIN_ID"] = str(domain_id if domain_id is not None else random.randint(1, 101))
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def node_command(node: str, params: dict | None = None, param_file: Path | None = None) -> list[str]:
+    cmd = [sys.executable, "-m", NODES[node], "--ros-args"]
+    pf = param_file or default_config_dir() / f"{node}.param.yaml"
+    if pf.is_file():
+        cmd += ["--params-file", str(pf)]
+    for k, v in (params or {}).items():
+        if isinstance(v, bool):
+            v = "true" if v else "false"
+        elif isinstance(v, str):
+            v = "'" + v.replace("'", "''") + "'"     # YAML string, also when empty or numeric-looking
+        elif isinstance(v, (list, tuple)):
+            v = "[" + ",".join(json.dumps(x) for x in v) + "]"
+        cmd += ["-p", f"{k}:={v}"]
+    return cmd
+
+
+@dataclass
+class Launched:
+    name: str
+    proc: subprocess.Popen
+    log: Path
+
+
+@dataclass
+class Session:
+    """A set of node processes sharing one ROS domain; logs go to log_dir/<node>.log."""
+
+    log_dir: Path
+    domain_id: int = field(default_factory=lambda: random.randint(1, 101))
+    procs: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        self.log_dir = Path(self.log_dir)
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        self.env = ros_env(self.domain_id)
+
+    def start(self, node: str, params: dict | None = None, name: str | None = None) -> Launched:
+        name = name or node
+        log = self.log_dir / f"{name}.log"
+        fh = open(log, "ab")
+        proc = subprocess.Popen(node_command(node, params), env=self.env, stdout=fh, stderr=subprocess.STDOUT,
+                                cwd=str(PACKAGE_ROOT), start_new_session=True)
+        fh.close()
+        self.procs[name] = Launched(name, proc, log)
+        return self.procs[name]
+
+    def stop(self, name: str, sig=signal.SIGINT, timeout: float = 10.0) -> int | None:
+        lp = self.procs.get(name)
+        if lp is None or lp.proc.poll() is not None:
+            return lp.proc.returncode if lp else None
+        lp.proc.send_signal(sig)
+        try:
+            return lp.proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            lp.proc.kill()
+            return lp.proc.wait(5)
+
+    def stop_all(self) -> None:
+        for name in list(self.procs):
+            self.stop(name)
+
+    def wait(self, name: str, timeout: float) -> int | None:
+        try:
+            return self.procs[name].proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            return None
+
+    def log_text(self, name: str) -> str:
+        return self.procs[name].log.read_text(errors="replace")
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.stop_all()
+
+
+def run_closed_loop(bag: Path, log_dir: Path, start: float = 0.0, duration: float = 0.0, soc_initial: float = 0.9,
+                    soc_target: float = 0.3, mode: str = "lockstep", drive_file: str = "", timeout: float = 600.0,
+                    planner_params: dict | None = None, sim_params: dict | None = None,
+                    route_params: dict | None = None, progress=None) -> dict:
+    """Route provider + planner + simulator + recorder over DDS; returns the simulator's summary."""
+    log_dir = Path(log_dir)
+    summary_file = log_dir / "summary.json"
+    if summary_file.exists():
+        summary_file.unlink()
+    drive = {"drive_file": drive_file, "start": float(start), "duration": float(duration)}
+    with Session(log_dir) as s:
+        s.start("recorder", {"bag": str(bag)})
+        s.start("route_provider", {**drive, **(route_params or {})})
+        s.start("planner", {"soc_target": float(soc_target), **(planner_params or {})})
+        t0 = time.monotonic()
+        s.start("powertrain_sim", {**drive, "soc_initial": float(soc_initial), "mode": mode,
+                                   "summary_file": str(summary_file), **(sim_params or {})})
+        if progress:
+            progress(f"closed loop running (ROS_DOMAIN_ID={s.domain_id}, logs in {log_dir})")
+        rc = s.wait("powertrain_sim", timeout)
+        wall = time.monotonic() - t0
+        time.sleep(0.5)   # let the recorder take the last messages
+        s.stop("route_provider")
+        s.stop("planner")
+        s.stop("recorder")
+        if rc is None:
+            raise TimeoutError(f"closed loop did not finish within {timeout} s; see {log_dir}")
+        if rc != 0 or not summary_file.exists():
+            raise RuntimeError(f"powertrain simulator exited with {rc}; see {s.procs['powertrain_sim'].log}")
+    out = json.loads(summary_file.read_text())
+    out["loop_wall_s"] = wall
+    out["bag"] = str(bag)
+    out["domain_id"] = s.domain_id
+    return out

@@ -1,0 +1,95 @@
+"""Validators for data crossing the system boundary (route predictions, battery states, set-points).
+
+Each returns None when the input is acceptable, or a one-line reason that names the offending field.
+They are pure functions so that the ROS callbacks, the replay tool and the tests share them.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .model import MODE_ELECTRIC, MODE_HYBRID, MODE_STANDSTILL, Params
+
+MAX_ROUTE_SAMPLES = 200_000
+MAX_SPEED = 100.0  # m/s, plausibility bound of a predicted speed (360 km/h)
+
+
+def _bad_index(a: np.ndarray, mask: np.ndarray) -> int:
+    return int(np.flatnonzero(mask)[0])
+
+
+def check_route(speed, elevation, slope, time_step: float, expected_time_step: float,
+                start_time: float) -> str | None:
+    """Route prediction arrays: finite, in range, consistent lengths, time step of the tables."""
+    if not (isinstance(time_step, float) and math.isfinite(time_step)) or time_step <= 0:
+        return f"time_step must be finite and > 0, got {time_step}"
+    if abs(time_step - expected_time_step) > 1e-9:
+        return f"time_step {time_step:g} s differs from the planner's {expected_time_step:g} s"
+    if not math.isfinite(start_time):
+        return f"start_time must be finite, got {start_time}"
+    v = np.asarray(speed, dtype=float)
+    n = v.size
+    if n < 2:
+        return f"speed needs at least 2 samples, got {n}"
+    if n > MAX_ROUTE_SAMPLES:
+        return f"speed has {n} samples, more than {MAX_ROUTE_SAMPLES}"
+    if not np.all(np.isfinite(v)):
+        return f"speed[{_bad_index(v, ~np.isfinite(v))}] is not finite"
+    if np.any(v < 0):
+        i = _bad_index(v, v < 0)
+        return f"speed[{i}] = {v[i]:g} m/s is negative"
+    if np.any(v > MAX_SPEED):
+        i = _bad_index(v, v > MAX_SPEED)
+        return f"speed[{i}] = {v[i]:g} m/s is above {MAX_SPEED:g} m/s"
+    e = np.asarray(elevation, dtype=float)
+    s = np.asarray(slope, dtype=float)
+    if (e.size == 0) == (s.size == 0):
+        return "exactly one of elevation and slope must be given"
+    name, arr = ("elevation", e) if e.size else ("slope", s)
+    if arr.size != n:
+        return f"{name} has {arr.size} samples, speed has {n}"
+    if not np.all(np.isfinite(arr)):
+        return f"{name}[{_bad_index(arr, ~np.isfinite(arr))}] is not finite"
+    if name == "slope" and np.any(np.abs(arr) > 0.5):
+        i = _bad_index(arr, np.abs(arr) > 0.5)
+        return f"slope[{i}] = {arr[i]:g} is outside [-0.5, 0.5]"
+    if name == "elevation" and np.any(np.abs(arr) > 10000):
+        i = _bad_index(arr, np.abs(arr) > 10000)
+        return f"elevation[{i}] = {arr[i]:g} m is implausible"
+    return None
+
+
+def check_soc(soc) -> str | None:
+    """Battery SOC (sensor_msgs/BatteryState.percentage, 0..1)."""
+    try:
+        soc = float(soc)
+    except (TypeError, ValueError):
+        return f"percentage is not a number ({soc!r})"
+    if not math.isfinite(soc):
+        return f"percentage is not finite ({soc})"
+    if not 0.0 <= soc <= 1.0:
+        return f"percentage {soc:g} is outside [0, 1]"
+    return None
+
+
+def check_setpoint(gear: int, mode: int, engine_torque: float, motor_torque: float, params: Params) -> str | None:
+    """A set-point the powertrain can physically attempt (limits checked at their maxima)."""
+    n_g = len(params.ratios)
+    if mode not in (MODE_STANDSTILL, MODE_ELECTRIC, MODE_HYBRID):
+        return f"mode {mode} is unknown"
+    if not 0 <= gear <= n_g:
+        return f"gear {gear} is not in 0..{n_g}"
+    if mode != MODE_STANDSTILL and gear == 0:
+        return "gear 0 (neutral) with a driving mode"
+    for name, t, lim in (("engine_torque", engine_torque, params.eng_tmax),
+                         ("motor_torque", motor_torque, params.mot_tmax)):
+        if not math.isfinite(t):
+            return f"{name} is not finite ({t})"
+        if abs(t) > lim * 1.05:
+            return f"{name} {t:g} N m exceeds the limit {lim:g} N m"
+    if engine_torque < -1e-6:
+        return f"engine_torque {engine_torque:g} N m is negative"
+    if mode != MODE_HYBRID and engine_torque > 1e-6:
+        return f"engine_torque {engine_torque:g} N m with the engine off"
+    return None
