@@ -13,22 +13,22 @@ from ems_dp.standard_dp import StandardDP, max_controls, step_controls
 
 
 def _sweep(cost, d_off, win_lo, win_hi, j0, target_lo, N):
-    K = cost.shape[0]
-    arg = np.zeros((K, N), np.int16)
+    K, n_m = cost.shape
+    pad = int(np.max(np.abs(d_off))) + n_m + 4
+    J = np.empty((K + 1, N + 2 * pad), np.float32)
     lo, hi = np.empty(K + 1, np.int64), np.empty(K + 1, np.int64)
-    cur, nxt = np.empty(N, np.float32), np.empty(N, np.float32)
-    best, kbad = lattice_sweep(cost.astype(np.float32), d_off, win_lo, win_hi, j0, target_lo, np.inf,
-                               arg, lo, hi, cur, nxt)
+    c32 = cost.astype(np.float32)
+    best, kbad = lattice_sweep(c32, d_off, win_lo, win_hi, j0, target_lo, np.inf, J, pad, lo, hi)
     path_im, path_j = np.empty(K, np.int64), np.empty(K + 1, np.int64)
     if np.isfinite(best):
-        follow_path(arg, d_off, j0, path_im, path_j)
+        follow_path(c32, J, pad, d_off, j0, path_im, path_j)
     return best, kbad, path_im, path_j
 
 
 @pytest.mark.parametrize("seed", range(12))
 def test_lattice_sweep_equals_brute_force(seed):
     rng = np.random.default_rng(seed)
-    K, n_m, N = 4, 5, 14
+    K, n_m, N = 5, 6, 14
     cost = rng.uniform(0, 1, (K, n_m))
     cost[rng.uniform(size=cost.shape) < 0.25] = np.inf
     cost[:, 0] = np.where(np.isfinite(cost[:, 0]), cost[:, 0], 0.5)   # keep at least one edge

@@ -34,18 +34,23 @@ def check_soc(params: Params, soc_initial: float, soc_final: float) -> None:
             raise InfeasibleError(f"{name} {s:g} is outside the usable window [{lo:g}, {hi:g}]")
 
 
+PAD_EXTRA = 4
+
+
 # No fastmath: +inf marks infeasible edges and nodes, and fastmath would assume it never occurs.
 @njit(cache=True, nogil=True)
-def lattice_sweep(cost, d_off, win_lo, win_hi, j0, target_lo, penalty, arg, cone_lo, cone_hi, cur, nxt):
+def lattice_sweep(cost, d_off, win_lo, win_hi, j0, target_lo, penalty, J, pad, cone_lo, cone_hi):
     """Backward min-plus sweep on the moving lattice.
 
-    cost[k, im]: edge fuel (kg, +inf infeasible); successor of node j at step k via edge im is
+    cost[k, im]: edge fuel (kg, +inf infeasible); the successor of node j at step k via edge im is
     j + d_off[k] - im. win_lo/win_hi[k]: node range inside the SOC window; target_lo: first terminal
-    node meeting the final-SOC target; terminal nodes below it cost penalty per node of shortfall
-    (+inf: a hard constraint). Fills arg[k, j] (best edge), cone_lo/hi (forward-reachable
-    nodes). Returns (cost-to-go at j0, first step whose cone is empty or -1).
+    node meeting the final-SOC target; terminal nodes below it cost `penalty` per node of shortfall
+    (+inf: a hard constraint). J[k, pad + j] receives the cost-to-go; every entry outside the forward
+    cone (cone_lo/hi, filled here) is +inf, which is what lets the inner loop run without bounds
+    checks, four edges at a time. Returns (cost-to-go at j0, first step whose cone is empty or -1).
     """
     K, n_m = cost.shape
+    W = J.shape[1]
     cone_lo[0] = j0
     cone_hi[0] = j0
     for k in range(K):
@@ -64,49 +69,70 @@ def lattice_sweep(cost, d_off, win_lo, win_hi, j0, target_lo, penalty, arg, cone
             return np.inf, k
         cone_lo[k + 1] = lo
         cone_hi[k + 1] = hi
+    rowK = J[K]
+    for x in range(W):
+        rowK[x] = np.inf
     for j in range(cone_lo[K], cone_hi[K] + 1):
-        nxt[j] = 0.0 if j >= target_lo else penalty * (target_lo - j)
+        rowK[pad + j] = 0.0 if j >= target_lo else penalty * (target_lo - j)
     for k in range(K - 1, -1, -1):
         lo_k = cone_lo[k]
         hi_k = cone_hi[k]
-        lo_n = cone_lo[k + 1]
-        hi_n = cone_hi[k + 1]
-        for j in range(lo_k, hi_k + 1):
-            cur[j] = np.inf
-        argk = arg[k]
+        n = hi_k - lo_k + 1
+        row = J[k]
+        for x in range(W):
+            row[x] = np.inf
+        nxt = J[k + 1]
         d = d_off[k]
-        for im in range(n_m):
+        im_lo = 0
+        while not cost[k, im_lo] < np.inf:
+            im_lo += 1
+        im_hi = n_m - 1
+        while not cost[k, im_hi] < np.inf:
+            im_hi -= 1
+        dst = row[pad + lo_k: pad + hi_k + 1]
+        im = im_lo
+        # four edges per pass over the nodes: one load/store of the destination per four edges
+        while im + 3 <= im_hi:
+            c0 = cost[k, im]
+            c1 = cost[k, im + 1]
+            c2 = cost[k, im + 2]
+            c3 = cost[k, im + 3]
+            base = pad + lo_k + d - im - 3
+            s = nxt[base: base + n + 3]
+            for t in range(n):
+                a = min(c0 + s[t + 3], c1 + s[t + 2])
+                b = min(c2 + s[t + 1], c3 + s[t])
+                dst[t] = min(dst[t], min(a, b))
+            im += 4
+        while im <= im_hi:
             c = cost[k, im]
-            if not c < np.inf:
-                continue
-            off = d - im
-            jlo = max(lo_k, lo_n - off)
-            jhi = min(hi_k, hi_n - off)
-            if jhi < jlo:
-                continue
-            # slices, so that the index is provably non-negative and LLVM vectorises the loop
-            src = nxt[jlo + off: jhi + off + 1]
-            dst = cur[jlo: jhi + 1]
-            ag = argk[jlo: jhi + 1]
-            imv = np.int16(im)
-            for t in range(jhi - jlo + 1):
-                v = c + src[t]
-                if v < dst[t]:
-                    dst[t] = v
-                    ag[t] = imv
-        for j in range(lo_k, hi_k + 1):
-            nxt[j] = cur[j]
-    return nxt[j0], -1
+            base = pad + lo_k + d - im
+            s = nxt[base: base + n]
+            for t in range(n):
+                dst[t] = min(dst[t], c + s[t])
+            im += 1
+    return J[0, pad + j0], -1
 
 
 @njit(cache=True, nogil=True)
-def follow_path(arg, d_off, j0, path_im, path_j):
+def follow_path(cost, J, pad, d_off, j0, path_im, path_j):
+    """Recover the optimal edges by re-evaluating each step against the stored cost-to-go."""
+    K, n_m = cost.shape
     j = j0
     path_j[0] = j0
-    for k in range(arg.shape[0]):
-        im = arg[k, j]
-        path_im[k] = im
-        j = j + d_off[k] - im
+    for k in range(K):
+        nxt = J[k + 1]
+        best = np.inf
+        bi = -1
+        for im in range(n_m):
+            c = cost[k, im]
+            if c < np.inf:
+                v = c + nxt[pad + j + d_off[k] - im]
+                if v < best:
+                    best = v
+                    bi = im
+        path_im[k] = bi
+        j = j + d_off[k] - bi
         path_j[k + 1] = j
 
 
@@ -122,6 +148,7 @@ class LookupDP:
         self.params = params
         self.correct_power = correct_power
         self.correct_speed = correct_speed
+        self._J = None
         t = tables
         self._p0 = float(t.power[0])
         self._dp = float(t.power[1] - t.power[0])
@@ -130,6 +157,13 @@ class LookupDP:
         feasible = np.isfinite(t.fuel).any(axis=2)
         self._top_row = np.array([np.flatnonzero(feasible[:, iv]).max() if feasible[:, iv].any() else -1
                                   for iv in range(len(t.speed))])
+
+    def _buffer(self, rows: int, cols: int) -> np.ndarray:
+        """Cost-to-go storage reused across solves (a fresh 90 MB array costs ~20 ms of page faults)."""
+        buf = self._J
+        if buf is None or buf.shape[1] != cols or buf.shape[0] < rows:
+            buf = self._J = np.empty((max(rows, 1), cols), np.float32)
+        return buf[:rows]
 
     @classmethod
     def from_config(cls, tables, params, solver_cfg):
@@ -216,16 +250,16 @@ class LookupDP:
         d_off = (c - t.m_min).astype(np.int64)
         e_target = soc_final * p.e_cap
         target_lo = int(math.ceil(e_target / de - o[K] - 1e-9) - n_base)
-        arg = np.empty((K, N), np.int16)
+        # every read j + d_off - im (+3 for the unrolled loop) must stay inside the padded row
+        pad = int(np.max(np.abs(d_off))) + t.n_m + PAD_EXTRA
+        J = self._buffer(K + 1, N + 2 * pad)
         cone_lo = np.empty(K + 1, np.int64)
         cone_hi = np.empty(K + 1, np.int64)
-        cur = np.empty(N, np.float32)
-        nxt = np.empty(N, np.float32)
         cost32 = np.ascontiguousarray(cost, dtype=np.float32)
         status, message = STATUS_OK, ""
         soc_used = soc_final
         args = (cost32, d_off, win_lo, win_hi, j0)
-        bufs = (arg, cone_lo, cone_hi, cur, nxt)
+        bufs = (J, pad, cone_lo, cone_hi)
         j_opt, k_bad = lattice_sweep(*args, target_lo, np.inf, *bufs)
         if k_bad >= 0:
             raise InfeasibleError(f"no feasible edge at step {start_step + k_bad} "
@@ -238,7 +272,7 @@ class LookupDP:
             # highest reachable final node; then a hard re-solve to it gives the fuel-optimal path.
             lo_soc = (cone_lo[K] + n_base + o[K]) * de / p.e_cap
             _, _ = lattice_sweep(*args, target_lo, np.float32(100.0), *bufs)
-            follow_path(arg, d_off, j0, path_im, path_j)
+            follow_path(cost32, J, pad, d_off, j0, path_im, path_j)
             j_end = int(path_j[-1])
             reach = (lo_soc, (j_end + n_base + o[K]) * de / p.e_cap)
             msg = (f"final SOC target {soc_final:.4f} is unreachable from SOC {soc_initial:.4f} over "
@@ -250,7 +284,7 @@ class LookupDP:
                 raise InfeasibleError(msg, reachable=reach)
             soc_used = reach[1]
             status, message = STATUS_TARGET_ADJUSTED, msg + f"; planned to {soc_used:.4f}"
-        follow_path(arg, d_off, j0, path_im, path_j)
+        follow_path(cost32, J, pad, d_off, j0, path_im, path_j)
         kk = np.arange(K)
         gear = t.gear[ip, iv, path_im].astype(np.int64)
         fuel = t.fuel[ip, iv, path_im].astype(np.float64)
