@@ -7,5 +7,6 @@
     soc_target: 0.3             # -, final SOC at the end of the trip (charge-depleting)
     soc_drift_threshold: 0.01   # -, replan when the measured SOC leaves the plan by more
     replan_period_steps: 60     # steps between periodic replans (0 = off)
+    preallocate_steps: 2000     # route steps whose solver memory (~47 kB/step) is reserved at configure
     diagnostics_period: 1.0     # s
     autostart: true             # configure + activate without a lifecycle manager

@@ -227,6 +227,116 @@ def cmd_compare(ctx: _Ctx) -> int:
     return 0
 
 
+def _offline_lookup(ctx: _Ctx, drive, soc0, soc1):
+    """Offline LT-DP plan of the whole drive, forward-simulated: the closed loop's reference."""
+    lt = LookupDP.from_config(ctx.tables(), ctx.params, ctx.solver)
+    plan = lt.solve(drive_demand(drive, ctx.params), soc0, soc1)
+    return _sim_summary(ctx, drive, plan, soc0)[1]
+
+
+def _side_by_side(title_a, a, title_b, b, keys):
+    lines = [f"  {'':26s}{title_a:>16s}{title_b:>16s}{'diff %':>10s}"]
+    for label, k, fmt in keys:
+        va, vb = a.get(k), b.get(k)
+        if va is None or vb is None:
+            continue
+        d = relative_error_pct(va, vb) if k != "soc_final" else float("nan")
+        ds = f"{d:+10.3f}" if d == d else f"{'-':>10s}"
+        lines.append(f"  {label:26s}{fmt.format(va):>16s}{fmt.format(vb):>16s}{ds}")
+    return "\n".join(lines)
+
+
+SUMMARY_ROWS = (("fuel / l/100km", "fuel_l_per_100km", "{:.3f}"), ("fuel / g", "fuel_g", "{:.1f}"),
+                ("battery / kWh/100km", "battery_kwh_per_100km", "{:.3f}"), ("SOC final", "soc_final", "{:.4f}"),
+                ("E_total / MJ", "total_energy_mj", "{:.3f}"), ("CO2 / g/km", "co2_g_per_km", "{:.2f}"))
+
+
+def cmd_loop(ctx: _Ctx) -> int:
+    """The closed loop over DDS: route provider, planner, simulator and recorder processes."""
+    from .replay import load_recording, summarize
+    from .ros.launch import run_closed_loop
+    a = ctx.args
+    drive = ctx.drive()
+    soc0, soc1 = ctx.soc()
+    from .shortest_path import check_soc as _check
+    _check(ctx.params, soc0, soc1)
+    ctx.tables()  # build the cache once here, not in the planner process
+    bag = Path(a.bag) if a.bag else PACKAGE_ROOT / "bags" / time.strftime("run_%Y%m%d_%H%M%S")
+    logs = Path(a.log_dir) if a.log_dir else bag.parent / (bag.name + "_logs")
+    route = {"horizon": a.horizon, "noise_std": a.noise_std}
+    res = run_closed_loop(bag, logs, start=a.start, duration=a.duration or 0.0, soc_initial=soc0, soc_target=soc1,
+                          mode=a.mode, drive_file=str(Path(a.cycle).resolve()), timeout=a.timeout,
+                          sim_params={"max_rate": a.max_rate, "speed_factor": a.speed_factor},
+                          route_params=route, progress=ctx.log)
+    rec = summarize(load_recording(bag))
+    res.update({k: rec[k] for k in ("replans", "solve_p50_ms", "solve_p99_ms", "solve_max_ms", "triggers")})
+    res["messages"] = rec["messages"]
+    offline = None if a.no_offline else _offline_lookup(ctx, drive, soc0, soc1)
+    if a.json:
+        print(json.dumps({"closed_loop": res, "offline_lookup": offline}))
+        return 0
+    print(f"Closed loop over DDS: {drive.name} {a.start:g} s + {drive.duration:g} s, {drive.distance / 1e3:.2f} km, "
+          f"{a.mode}, ROS_DOMAIN_ID={res['domain_id']}")
+    if offline:
+        print(_side_by_side("closed loop", res, "offline LT-DP", offline, SUMMARY_ROWS))
+    print(f"  fallback steps {res['fallback_steps']}, replans {res['replans']} {res['triggers']}, "
+          f"solve time p50 {res['solve_p50_ms']:.0f} ms, p99 {res['solve_p99_ms']:.0f} ms, "
+          f"max {res['solve_max_ms']:.0f} ms")
+    print(f"  set-point wait p50 {res['setpoint_wait_p50_s'] * 1e3:.1f} ms, max {res['setpoint_wait_max_s'] * 1e3:.1f} ms;"
+          f" drive loop {res['wall_s']:.1f} s wall, processes {res['loop_wall_s']:.1f} s")
+    print(f"  bag: {bag}")
+    return 0
+
+
+def cmd_replay(ctx: _Ctx) -> int:
+    from .closed_loop import run_inprocess
+    from .planner_core import PlannerSettings
+    from .replay import load_recording, replay, summarize
+    a = ctx.args
+    try:
+        rec = load_recording(a.bag)
+    except (OSError, ValueError) as exc:
+        raise EmsDpError(f"{a.bag}: cannot read bag ({exc})") from None
+    lt = LookupDP.from_config(ctx.tables(), ctx.params, ctx.solver)
+    if not a.resimulate:
+        try:
+            out = replay(rec, lt)
+        except ValueError as exc:
+            raise EmsDpError(f"{a.bag}: {exc}") from None
+        if a.json:
+            print(json.dumps(out))
+        else:
+            print(f"replayed {out['plans']} plans; {out['setpoints_compared']} of {out['setpoints_recorded']} "
+                  f"recorded set-points compared, {out['setpoints_differing']} differ "
+                  f"(gear mismatches {out['gear_mismatches']}, max |dT_ice| {out['engine_torque_max_abs_diff']:.3g} N m, "
+                  f"max |dT_em| {out['motor_torque_max_abs_diff']:.3g} N m)")
+            print("identical to the recording" if out["identical"] else "differs from the recording")
+        return 0 if out["identical"] or a.allow_differences else 3
+    recorded = summarize(rec)
+    if not rec.routes or not rec.states:
+        raise EmsDpError(f"{a.bag}: the bag holds no route or powertrain state to re-simulate")
+    from .route import make_drive
+    from .replay import _arr
+    r = rec.routes[0]
+    speed = _arr(r.speed)
+    drive = make_drive(np.arange(speed.size) * r.time_step, speed, grade=np.tan(np.arcsin(_arr(r.slope))),
+                       name="recorded route")
+    soc0 = float(rec.battery[0][1]) if rec.battery else ctx.args.soc_initial
+    settings = PlannerSettings(soc_target=a.soc_final if a.soc_final is not None else float(rec.plans[0].soc_target),
+                               soc_drift=a.soc_drift, replan_period=a.replan_period)
+    new = run_inprocess(lt, drive, soc0, settings)
+    recorded.update(consumption(ctx.params, drive.distance, soc0, recorded.get("soc_final", soc0),
+                                recorded.get("fuel_g", 0.0) / 1e3))
+    if a.json:
+        print(json.dumps({"recorded": recorded, "resimulated": new}))
+        return 0
+    print(f"re-simulated the recorded drive ({drive.n_steps} steps, {drive.distance / 1e3:.2f} km) from SOC {soc0:.4f}")
+    print(_side_by_side("recorded", recorded, "re-simulated", new, SUMMARY_ROWS))
+    print(f"  replans: recorded {recorded['replans']}, re-simulated {new['replans']}; fallback steps: recorded "
+          f"{recorded.get('fallback_steps')}, re-simulated {new['fallback_steps']}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="ems-dp", description=__doc__.splitlines()[0])
     ap.add_argument("--version", action="version", version=f"ems-dp {__version__}")
@@ -252,6 +362,31 @@ def build_parser() -> argparse.ArgumentParser:
     _add_common(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_compare)
+    p = sub.add_parser("loop", help="closed loop over DDS (planner, simulator, route provider, recorder)")
+    _add_common(p)
+    p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("--max-rate", type=float, default=200.0,
+                   help="lockstep: at most this many steps per wall second (0 = unlimited; default 200)")
+    p.add_argument("--speed-factor", type=float, default=1.0, help="realtime: drive seconds per wall second")
+    p.add_argument("--horizon", type=float, default=0.0, help="route prediction horizon, s (0 = whole trip)")
+    p.add_argument("--noise-std", type=float, default=0.0, help="speed prediction noise, m/s")
+    p.add_argument("--bag", default=None, help="bag directory to write (default bags/run_<time>)")
+    p.add_argument("--log-dir", default=None, help="node logs (default: beside the bag)")
+    p.add_argument("--timeout", type=float, default=900.0, help="wall s before giving up")
+    p.add_argument("--no-offline", action="store_true", help="skip the offline LT-DP comparison")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_loop)
+    p = sub.add_parser("replay", help="re-solve a recorded drive's plans, or re-simulate it with other settings")
+    _add_common(p, drive=False, soc=False)
+    p.add_argument("bag", help="bag directory (metadata.yaml + .mcap) or .mcap file")
+    p.add_argument("--resimulate", action="store_true", help="re-run the recorded drive in closed loop")
+    p.add_argument("--soc-initial", type=float, default=0.9, help=argparse.SUPPRESS)
+    p.add_argument("--soc-final", type=float, default=None, help="final SOC target (default: the recorded one)")
+    p.add_argument("--soc-drift", type=float, default=0.01, help="replan threshold for --resimulate")
+    p.add_argument("--replan-period", type=int, default=60, help="steps between replans for --resimulate")
+    p.add_argument("--allow-differences", action="store_true", help="exit 0 even if set-points differ")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_replay)
     return ap
 
 

@@ -161,17 +161,21 @@ class LookupDP:
     def _buffer(self, rows: int, cols: int) -> np.ndarray:
         """Cost-to-go storage reused across solves (a fresh 90 MB array costs ~20 ms of page faults)."""
         buf = self._J
-        if buf is None or buf.shape[1] != cols or buf.shape[0] < rows:
+        if buf is None or buf.size < rows * cols:
             buf = self._J = np.empty((max(rows, 1), cols), np.float32)
-        return buf[:rows]
+        return buf.reshape(-1)[: rows * cols].reshape(rows, cols)
 
     @classmethod
     def from_config(cls, tables, params, solver_cfg):
         ld = solver_cfg["lookup_dp"]
         return cls(tables, params, ld["correct_power_rounding"], ld["correct_speed_rounding"])
 
-    def warm_up(self) -> None:
-        """Compile / load the numba kernels (run once before the first real-time solve)."""
+    def warm_up(self, preallocate_steps: int = 0) -> None:
+        """Compile / load the numba kernels and pre-fault the cost-to-go buffer for that many steps.
+
+        Run once before the first real-time solve: the first touch of a ~90 MB buffer (1903 steps)
+        costs as much as the solve itself.
+        """
         t = self.tables
         n = 4
         v = np.full(n + 1, 10.0)
@@ -179,6 +183,11 @@ class LookupDP:
         d = step_demand(v, np.zeros(n + 1), t.dt, self.params)
         mid = 0.5 * (self.params.e_min + self.params.e_max) / self.params.e_cap
         self.solve(d, mid, self.params.e_min / self.params.e_cap, on_unreachable="nearest")
+        if preallocate_steps > 0:
+            n = math.ceil(self.params.e_max / t.energy_step) - math.floor(self.params.e_min / t.energy_step) + 5
+            cols = n + 2 * (t.n_m + PAD_EXTRA + 4)
+            buf = self._buffer(preallocate_steps + 1, cols)
+            buf.fill(np.inf)
 
     # -- eq. 34-39: lookups --------------------------------------------------------------------
     def edges(self, demand: Demand):
@@ -260,7 +269,9 @@ class LookupDP:
         soc_used = soc_final
         args = (cost32, d_off, win_lo, win_hi, j0)
         bufs = (J, pad, cone_lo, cone_hi)
+        t_sweep = time.perf_counter()
         j_opt, k_bad = lattice_sweep(*args, target_lo, np.inf, *bufs)
+        t_sweep = time.perf_counter() - t_sweep
         if k_bad >= 0:
             raise InfeasibleError(f"no feasible edge at step {start_step + k_bad} "
                                   f"(power {demand.power[k_bad] / 1e3:.1f} kW at "
@@ -308,7 +319,7 @@ class LookupDP:
         plan = Plan(solver="lookup", start_step=start_step, dt=t.dt, gear=gear, mode=mode, t_ice=t_ice,
                     t_em=t_em, soc=soc, fuel=fuel, flags=flags, soc_target=soc_final,
                     soc_target_used=soc_used, status=status, message=message,
-                    stats={"nodes": int(N), "edges_per_step": int(t.n_m),
+                    stats={"sweep_s": t_sweep, "nodes": int(N), "edges_per_step": int(t.n_m),
                            "cone_nodes": int(np.sum(cone_hi - cone_lo + 1)),
                            "brake_below_table_steps": int(np.count_nonzero(flags & FLAG_BRAKE_BELOW_TABLE))})
         plan.solve_seconds = time.perf_counter() - t0

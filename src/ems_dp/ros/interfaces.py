@@ -78,7 +78,7 @@ def view(a) -> np.ndarray:
     return np.asarray(a)
 
 
-def plan_to_msg(plan: Plan, plan_id: int, route_id: int, trigger: str, stamp: float) -> PlanMsg:
+def plan_to_msg(plan: Plan, plan_id: int, route_id: int, trigger: str, stamp: float, route_stamp: float) -> PlanMsg:
     m = PlanMsg()
     m.header.stamp = to_time(stamp)
     m.route_id = int(route_id)
@@ -88,6 +88,7 @@ def plan_to_msg(plan: Plan, plan_id: int, route_id: int, trigger: str, stamp: fl
     m.status = STATUS_CODES.get(plan.status, PlanMsg.STATUS_FAILED)
     m.message = plan.message
     m.trigger = trigger
+    m.route_stamp = to_time(route_stamp)
     m.solve_time = float(plan.solve_seconds)
     m.soc_initial = float(plan.soc[0])
     m.soc_target = float(plan.soc_target)

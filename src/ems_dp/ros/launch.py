@@ -88,12 +88,14 @@ class Session:
         self.log_dir.mkdir(parents=True, exist_ok=True)
         self.env = ros_env(self.domain_id)
 
-    def start(self, node: str, params: dict | None = None, name: str | None = None) -> Launched:
+    def start(self, node: str, params: dict | None = None, name: str | None = None, nice: int = 0) -> Launched:
+        """Start a node process; `nice` > 0 lowers its CPU priority (e.g. a simulator below the planner)."""
         name = name or node
         log = self.log_dir / f"{name}.log"
         fh = open(log, "ab")
         proc = subprocess.Popen(node_command(node, params), env=self.env, stdout=fh, stderr=subprocess.STDOUT,
-                                cwd=str(PACKAGE_ROOT), start_new_session=True)
+                                cwd=str(PACKAGE_ROOT), start_new_session=True,
+                                preexec_fn=(lambda: os.nice(nice)) if nice else None)
         fh.close()
         self.procs[name] = Launched(name, proc, log)
         return self.procs[name]
@@ -132,8 +134,12 @@ class Session:
 def run_closed_loop(bag: Path, log_dir: Path, start: float = 0.0, duration: float = 0.0, soc_initial: float = 0.9,
                     soc_target: float = 0.3, mode: str = "lockstep", drive_file: str = "", timeout: float = 600.0,
                     planner_params: dict | None = None, sim_params: dict | None = None,
-                    route_params: dict | None = None, progress=None) -> dict:
-    """Route provider + planner + simulator + recorder over DDS; returns the simulator's summary."""
+                    route_params: dict | None = None, sim_nice: int = 10, progress=None) -> dict:
+    """Route provider + planner + simulator + recorder over DDS; returns the simulator's summary.
+
+    The simulator runs at a lower CPU priority (sim_nice): in lockstep it would otherwise take every
+    cycle it can and the planner's replans would measure the test harness, not the planner.
+    """
     log_dir = Path(log_dir)
     summary_file = log_dir / "summary.json"
     if summary_file.exists():
@@ -145,7 +151,7 @@ def run_closed_loop(bag: Path, log_dir: Path, start: float = 0.0, duration: floa
         s.start("planner", {"soc_target": float(soc_target), **(planner_params or {})})
         t0 = time.monotonic()
         s.start("powertrain_sim", {**drive, "soc_initial": float(soc_initial), "mode": mode,
-                                   "summary_file": str(summary_file), **(sim_params or {})})
+                                   "summary_file": str(summary_file), **(sim_params or {})}, nice=sim_nice)
         if progress:
             progress(f"closed loop running (ROS_DOMAIN_ID={s.domain_id}, logs in {log_dir})")
         rc = s.wait("powertrain_sim", timeout)

@@ -53,6 +53,8 @@ class PlannerNode(LifecycleNode):
         self.declare_parameter("soc_drift_threshold", 0.01,
                                _float("|measured - planned SOC| that triggers a replan", 0.0, 1.0))
         self.declare_parameter("replan_period_steps", 60, _int("steps between periodic replans, 0 = off", 0, 1000000))
+        self.declare_parameter("preallocate_steps", 2000,
+                               _int("route steps whose solver memory is reserved at configure", 0, 1000000))
         self.declare_parameter("diagnostics_period", 1.0, _float("s between diagnostics", 0.05, 60.0))
         self.declare_parameter("autostart", True, ParameterDescriptor(description="configure + activate at start"))
         self.core: PlannerCore | None = None
@@ -80,7 +82,7 @@ class PlannerNode(LifecycleNode):
             tables = load_or_build(vehicle, solver, params, cache_dir=gp("cache_dir") or None,
                                    log=lambda m: self.get_logger().info(m))
             lookup = LookupDP.from_config(tables, params, solver)
-            lookup.warm_up()
+            lookup.warm_up(gp("preallocate_steps"))
             self.get_logger().info(f"tables ready and JIT warm in {time.perf_counter() - t0:.1f} s")
         except EmsDpError as exc:
             self.get_logger().error(f"cannot configure: {exc}")
@@ -150,8 +152,14 @@ class PlannerNode(LifecycleNode):
                 self._solving = True
                 self.core.mark_solving(step)
                 route_stamp = self.core.route.stamp
-                fut = self._pool.submit(self.core.solve, step, self.core.soc)
+                fut = self._pool.submit(self._solve, step, self.core.soc)
                 fut.add_done_callback(lambda f, tr=trigger, rs=route_stamp: self._on_solved(f, tr, rs))
+
+    def _solve(self, step: int, soc: float):
+        c0 = time.thread_time()
+        plan = self.core.solve(step, soc)
+        plan.stats["solve_cpu_s"] = time.thread_time() - c0
+        return plan
 
     def _publish_setpoint(self, step: int) -> None:
         sp = self.core.setpoint(step)
@@ -178,12 +186,13 @@ class PlannerNode(LifecycleNode):
             plan_id = self.core.install(plan, trigger, route_stamp)
             self._solve_times.append(plan.solve_seconds)
             self._replans += 1
-            msg = plan_to_msg(plan, plan_id, self.core.route.route_id, trigger, time.time())
+            msg = plan_to_msg(plan, plan_id, self.core.route.route_id, trigger, time.time(), route_stamp)
             self._pub_plan.publish(msg)
             if self._waiting_step is not None:
                 self._publish_setpoint(self._waiting_step)
         self.get_logger().info(f"plan {plan_id} ({trigger}) from step {plan.start_step}: "
-                               f"{plan.n_steps} steps in {plan.solve_seconds * 1e3:.0f} ms, "
+                               f"{plan.n_steps} steps in {plan.solve_seconds * 1e3:.0f} ms "
+                               f"(cpu {plan.stats.get('solve_cpu_s', 0) * 1e3:.0f} ms, sweep {plan.stats.get('sweep_s', 0) * 1e3:.0f} ms), "
                                f"fuel {plan.fuel_total * 1e3:.1f} g, status {plan.status}")
 
     def _diagnostics(self) -> None:

@@ -3,7 +3,8 @@
 Each step it publishes the battery state (sensor_msgs/BatteryState, percentage 0..1), the powertrain
 state and /clock, all stamped with the drive time at the step's start, then waits for that step's
 set-point and advances the model.
-- lockstep: waits up to `setpoint_timeout` (wall s) per step: deterministic, as fast as the planner allows.
+- lockstep: waits up to `setpoint_timeout` (wall s) per step: deterministic, as fast as the planner allows
+  (or at most `max_rate` steps per wall second, which leaves CPU to the planner on a small machine).
 - realtime: steps at dt / speed_factor wall seconds; a set-point must arrive within the step.
 A missing, late or invalid set-point runs the step on the built-in safe fallback rule (logged, counted).
 At the end it publishes a final state with `finished`, writes `summary_file` (JSON) and exits.
@@ -48,6 +49,7 @@ class PowertrainSimNode(Node):
         dp("soc_initial", 0.9, _f("initial SOC", 0.0, 1.0))
         dp("mode", "lockstep", ParameterDescriptor(description="lockstep | realtime"))
         dp("speed_factor", 1.0, _f("realtime: drive seconds per wall second", 0.01, 1000.0))
+        dp("max_rate", 0.0, _f("lockstep: at most this many steps per wall second (0 = unlimited)", 0.0, 1e6))
         dp("setpoint_timeout", 0.5, _f("lockstep: wall s to wait for a step's set-point", 0.001, 60.0))
         dp("startup_timeout", 120.0, _f("wall s to wait for the first set-point", 0.0, 3600.0))
         dp("substeps", 10, ParameterDescriptor(description="internal steps per drive step",
@@ -73,6 +75,8 @@ class PowertrainSimNode(Node):
         self._late = 0
         self._wrong_route = 0
         self._wait_s: list[float] = []
+        self.published = 0    # messages on each of /clock, powertrain state, battery state
+        self.received = 0
         self.pub_batt = self.create_publisher(BatteryState, TOPIC_BATTERY, QOS_STREAM)
         self.pub_state = self.create_publisher(PowertrainState, TOPIC_STATE, QOS_STREAM)
         self.pub_clock = self.create_publisher(Clock, TOPIC_CLOCK, 10)
@@ -90,6 +94,7 @@ class PowertrainSimNode(Node):
                 self._late += 1
                 return
             self._setpoints[sp["step"]] = sp
+            self.received += 1
             self._cv.notify_all()
 
     def _publish(self, t: float) -> None:
@@ -118,6 +123,7 @@ class PowertrainSimNode(Node):
         self.pub_clock.publish(Clock(clock=stamp))
         self.pub_state.publish(s)
         self.pub_batt.publish(b)
+        self.published += 1
 
     def _wait_for(self, step: int, deadline: float) -> dict | None:
         with self._cv:
@@ -167,8 +173,11 @@ class PowertrainSimNode(Node):
                 log.warn(f"step {k}: fallback rule ({rep.reason})", throttle_duration_sec=2.0)
             if self.mode == "realtime":
                 pause = t_start + (k + 1) * dt / gp("speed_factor") - time.monotonic()
-                if pause > 0:
-                    time.sleep(pause)
+            else:
+                rate = gp("max_rate")
+                pause = t_start + (k + 1) / rate - time.monotonic() if rate > 0 else 0.0
+            if pause > 0:
+                time.sleep(pause)
         self._publish(self.sim.step * dt)
         wall = time.monotonic() - t_wall0
         self._write_summary(wall)
@@ -183,7 +192,10 @@ class PowertrainSimNode(Node):
                    "invalid_setpoints": self.sim.invalid_setpoints, "late_setpoints": self._late,
                    "wall_s": wall, "distance_km": self.drive.distance / 1e3,
                    "setpoint_wait_p50_s": waits[len(waits) // 2] if waits else 0.0,
-                   "setpoint_wait_max_s": waits[-1] if waits else 0.0, "mode": self.mode}
+                   "setpoint_wait_max_s": waits[-1] if waits else 0.0, "mode": self.mode,
+                   "published": {TOPIC_CLOCK: self.published, TOPIC_STATE: self.published,
+                                 TOPIC_BATTERY: self.published},
+                   "setpoints_received": self.received + self._late + self._wrong_route}
         self.get_logger().info("finished: " + json.dumps(summary))
         arr = DiagnosticArray()
         arr.status = [status("ems_dp: powertrain_sim", DiagnosticStatus.OK if not self.sim.fallback_steps

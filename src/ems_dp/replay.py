@@ -1,0 +1,122 @@
+"""Recorded drives: read a bag's messages into arrays, summarise it, replay its plans.
+
+Replay feeds the recorded route predictions to a fresh PlannerCore and re-solves every recorded plan
+from its recorded start step and measured SOC, then compares the new set-points with the recorded ones
+step by step. With the configuration of the recording the plans are reproduced exactly. No ROS needed.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .bag import read_messages
+from .closed_loop import solve_time_stats
+from .planner_core import PlannerCore, PlannerSettings
+from .shortest_path import LookupDP
+
+
+def _arr(x, dtype=float) -> np.ndarray:
+    """A decoded array field as numpy (uint8[] may decode as bytes)."""
+    if isinstance(x, (bytes, bytearray)):
+        return np.frombuffer(x, np.uint8).astype(dtype)
+    return np.asarray(x, dtype=dtype)
+
+
+def _t(stamp) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+@dataclass
+class Recording:
+    routes: list = field(default_factory=list)       # RoutePrediction messages
+    plans: list = field(default_factory=list)        # Plan messages
+    setpoints: list = field(default_factory=list)    # SetPoint messages
+    states: list = field(default_factory=list)       # PowertrainState messages
+    battery: list = field(default_factory=list)      # (stamp, percentage)
+    counts: dict = field(default_factory=dict)       # topic -> messages
+
+
+def load_recording(bag) -> Recording:
+    rec = Recording()
+    for topic, m, _t_ns in read_messages(bag):
+        rec.counts[topic] = rec.counts.get(topic, 0) + 1
+        if topic == "/ems/route":
+            rec.routes.append(m)
+        elif topic == "/ems/plan":
+            rec.plans.append(m)
+        elif topic == "/ems/setpoint":
+            rec.setpoints.append(m)
+        elif topic == "/ems/powertrain_state":
+            rec.states.append(m)
+        elif topic == "/ems/battery_state":
+            rec.battery.append((_t(m.header.stamp), float(m.percentage)))
+    return rec
+
+
+def summarize(rec: Recording) -> dict:
+    """Closed-loop figures of a recorded drive (from the last powertrain state and the plans)."""
+    out = {"messages": dict(rec.counts)}
+    if rec.states:
+        last = rec.states[-1]
+        out.update({"steps": int(last.step), "soc_final": float(last.soc), "fuel_g": float(last.fuel_used) * 1e3,
+                    "distance_km": float(last.distance) / 1e3, "fallback_steps": int(last.fallback_steps),
+                    "finished": bool(last.finished)})
+    triggers = [p.trigger for p in rec.plans]
+    out["triggers"] = {t: triggers.count(t) for t in sorted(set(triggers))}
+    out.update(solve_time_stats(p.solve_time for p in rec.plans))
+    return out
+
+
+def _core_with_route(lookup: LookupDP, route, settings: PlannerSettings) -> PlannerCore:
+    core = PlannerCore(lookup, settings)
+    why = core.accept_route(route.route_id, route.start_step, route.start_time, route.time_step,
+                            _arr(route.speed), _arr(route.elevation), _arr(route.slope), route.ends_trip, _t(route.header.stamp))
+    if why:
+        raise ValueError(f"recorded route rejected: {why}")
+    return core
+
+
+def replay(rec: Recording, lookup: LookupDP) -> dict:
+    """Re-solve every recorded plan; compare plans and set-points with the recording."""
+    if not rec.routes or not rec.plans:
+        raise ValueError("the bag holds no route prediction or no plan to replay")
+    by_stamp = {_t(r.header.stamp): r for r in rec.routes}
+    new_plans = {}
+    plan_diff = {"gear_mismatch_steps": 0, "t_ice_max_abs": 0.0, "t_em_max_abs": 0.0, "soc_max_abs": 0.0}
+    for p in rec.plans:
+        route = by_stamp.get(_t(p.route_stamp), rec.routes[-1])
+        settings = PlannerSettings(soc_target=float(p.soc_target))
+        core = _core_with_route(lookup, route, settings)
+        plan = core.solve(int(p.start_step), float(p.soc_initial))
+        new_plans[int(p.plan_id)] = plan
+        n = min(plan.n_steps, len(_arr(p.gear)))
+        plan_diff["gear_mismatch_steps"] += int(np.count_nonzero(plan.gear[:n] != _arr(p.gear, int)[:n]))
+        for key, new, old in (("t_ice_max_abs", plan.t_ice, p.engine_torque), ("t_em_max_abs", plan.t_em, p.motor_torque),
+                              ("soc_max_abs", plan.soc, p.soc)):
+            old = _arr(old)
+            m = min(len(new), len(old))
+            if m:
+                plan_diff[key] = max(plan_diff[key], float(np.max(np.abs(new[:m] - old[:m]))))
+    compared = differ = 0
+    sp_max = {"gear": 0, "engine_torque": 0.0, "motor_torque": 0.0}
+    for sp in rec.setpoints:
+        plan = new_plans.get(int(sp.plan_id))
+        if plan is None:
+            continue
+        i = int(sp.step) - plan.start_step
+        if not 0 <= i < plan.n_steps:
+            continue
+        compared += 1
+        dg = int(plan.gear[i]) != int(sp.gear)
+        dti = abs(plan.t_ice[i] - sp.engine_torque)
+        dtm = abs(plan.t_em[i] - sp.motor_torque)
+        sp_max["gear"] += int(dg)
+        sp_max["engine_torque"] = max(sp_max["engine_torque"], float(dti))
+        sp_max["motor_torque"] = max(sp_max["motor_torque"], float(dtm))
+        if dg or dti > 1e-9 or dtm > 1e-9:
+            differ += 1
+    return {"plans": len(rec.plans), "setpoints_recorded": len(rec.setpoints), "setpoints_compared": compared,
+            "setpoints_differing": differ, "gear_mismatches": sp_max["gear"],
+            "engine_torque_max_abs_diff": sp_max["engine_torque"], "motor_torque_max_abs_diff": sp_max["motor_torque"],
+            "plan_diff": plan_diff, "identical": differ == 0 and compared > 0}

@@ -1,0 +1,150 @@
+"""ROS 2 tests: real node processes over Fast DDS on localhost, a unique ROS_DOMAIN_ID per session."""
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ems_dp.bag import read_messages
+from ems_dp.forward_model import simulate
+from ems_dp.power_demand import drive_demand
+from ems_dp.replay import load_recording
+from ems_dp.ros.launch import Session, install_dir, ros_env, run_closed_loop
+from ems_dp.shortest_path import LookupDP
+
+from conftest import VAIL
+
+START, DURATION = 200.0, 300.0
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _built():
+    inst = install_dir()
+    assert (inst / "ems_dp_msgs" / "share" / "ems_dp_msgs").is_dir(), \
+        f"{inst}: the colcon workspace is not built (make setup builds it)"
+
+
+@pytest.fixture(scope="module")
+def loop_run(tmp_path_factory, tables):
+    """One short closed loop with replanning off, so it must reproduce the offline plan."""
+    d = tmp_path_factory.mktemp("loop")
+    res = run_closed_loop(d / "bag", d / "logs", start=START, duration=DURATION, soc_initial=0.9, soc_target=0.85,
+                          drive_file=str(VAIL), timeout=240,
+                          planner_params={"replan_period_steps": 0, "soc_drift_threshold": 1.0},
+                          sim_params={"max_rate": 0.0})
+    return d, res
+
+
+def test_closed_loop_matches_offline_simulation(loop_run, vail, params, tables, solver_cfg):
+    d, res = loop_run
+    assert res["steps"] == DURATION
+    assert res["fallback_steps"] == 0 and res["missing_setpoints"] == 0 and res["invalid_setpoints"] == 0
+    drive = vail.segment(START, DURATION)
+    plan = LookupDP.from_config(tables, params, solver_cfg).solve(drive_demand(drive, params), 0.9, 0.85)
+    sim = simulate(params, drive, plan)
+    assert res["fuel_g"] == pytest.approx(sim.fuel_total * 1e3, rel=0.005)
+    assert res["soc_final"] == pytest.approx(sim.soc_final, abs=1e-3)
+
+
+def test_bag_is_read_by_independent_readers(loop_run):
+    d, res = loop_run
+    bag = d / "bag"
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+    store = get_typestore(Stores.ROS2_JAZZY)
+    with Reader(bag) as r:
+        counts = {c.topic: c.msgcount for c in r.connections}
+        types = {c.topic: c.msgtype for c in r.connections}
+        extra = {}
+        for c in r.connections:
+            if c.msgtype.startswith("ems_dp_msgs/"):
+                extra.update(get_types_from_msg(c.msgdef.data, c.msgtype))
+        store.register(extra)
+        decoded = {}
+        for c, _t, raw in r.messages():
+            decoded.setdefault(c.topic, []).append(store.deserialize_cdr(raw, c.msgtype))
+    assert types == {"/ems/route": "ems_dp_msgs/msg/RoutePrediction", "/ems/battery_state": "sensor_msgs/msg/BatteryState",
+                     "/ems/setpoint": "ems_dp_msgs/msg/SetPoint", "/ems/plan": "ems_dp_msgs/msg/Plan",
+                     "/ems/powertrain_state": "ems_dp_msgs/msg/PowertrainState", "/clock": "rosgraph_msgs/msg/Clock",
+                     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray"}
+    # nothing lost between the simulator's publishers and the bag
+    for topic, n in res["published"].items():
+        assert counts[topic] == n, topic
+    assert counts["/ems/route"] == 1 and counts["/ems/plan"] == 1
+    steps = {m.step for m in decoded["/ems/setpoint"]}
+    assert steps == set(range(int(DURATION)))
+    assert decoded["/ems/powertrain_state"][-1].finished
+    soc = [m.percentage for m in decoded["/ems/battery_state"]]
+    assert 0.84 < soc[-1] < 0.86
+    # mcap-ros2-support decodes every message from the stored schemas, without ROS
+    n = sum(1 for _ in read_messages(bag))
+    assert n == sum(counts.values())
+    meta = (bag / "metadata.yaml").read_text()
+    assert "storage_identifier: mcap" in meta and "offered_qos_profiles" in meta
+
+
+def test_replay_of_this_run_is_identical(loop_run, tables, params, solver_cfg):
+    from ems_dp.replay import replay
+    d, _ = loop_run
+    out = replay(load_recording(d / "bag"), LookupDP.from_config(tables, params, solver_cfg))
+    assert out["identical"] and out["setpoints_compared"] >= DURATION
+
+
+def test_planner_killed_and_restarted(tmp_path, vail, tables):
+    """The simulator drives on the fallback while the planner is down; a new planner resumes from the SOC."""
+    duration = 240
+    logs = tmp_path / "logs"
+    drive = {"drive_file": str(VAIL), "start": START, "duration": float(duration)}
+    with Session(logs) as s:
+        s.start("recorder", {"bag": str(tmp_path / "bag")})
+        s.start("route_provider", drive)
+        s.start("planner", {"soc_target": 0.85})
+        s.start("powertrain_sim", {**drive, "soc_initial": 0.9, "mode": "lockstep", "setpoint_timeout": 0.05,
+                                   "max_rate": 100.0, "summary_file": str(tmp_path / "summary.json")})
+        # let it drive a while, then kill the planner hard
+        deadline = time.monotonic() + 60
+        while "driving" not in s.log_text("powertrain_sim") and time.monotonic() < deadline:
+            time.sleep(0.2)
+        time.sleep(0.6)
+        s.stop("planner", sig=9)
+        time.sleep(1.5)
+        s.start("planner", {"soc_target": 0.85}, name="planner2")
+        assert s.wait("powertrain_sim", 120) == 0
+        time.sleep(0.3)
+        s.stop("recorder")
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["steps"] == duration
+    assert summary["fallback_steps"] > 0            # it kept driving on the fallback
+    rec = load_recording(tmp_path / "bag")
+    assert len(rec.plans) >= 2
+    resumed = [p for p in rec.plans if p.start_step > 0 and p.trigger == "initial"]
+    assert resumed, [(p.start_step, p.trigger) for p in rec.plans]
+    p = resumed[0]
+    # the restarted planner planned from the measured SOC at that step
+    soc_at = {round(t): s for t, s in rec.battery}
+    assert p.soc_initial == pytest.approx(soc_at[p.start_step], abs=1e-9)
+    # the bag shows the gap, and set-points resumed to the end
+    sp_steps = sorted({m.step for m in rec.setpoints})
+    gaps = np.flatnonzero(np.diff(sp_steps) > 1)
+    assert gaps.size >= 1
+    assert sp_steps[-1] == duration - 1
+    last_states = rec.states[-20:]
+    assert not any(m.fallback for m in last_states)
+
+
+def test_install_tree_and_console_entry_points():
+    inst = install_dir()
+    exes = {p.name for p in (inst / "ems_dp" / "lib" / "ems_dp").iterdir()}
+    assert {"planner", "powertrain_sim", "route_provider", "recorder"} <= exes
+    assert (inst / "ems_dp" / "share" / "ems_dp" / "package.xml").is_file()
+    assert (inst / "ems_dp" / "share" / "ament_index" / "resource_index" / "packages" / "ems_dp").is_file()
+    assert (inst / "ems_dp_msgs" / "share" / "ems_dp_msgs" / "msg" / "SetPoint.msg").is_file()
+    env = ros_env(domain_id=0)
+    r = subprocess.run([sys.executable, "-c", "from ems_dp_msgs.msg import Plan, SetPoint, RoutePrediction, "
+                        "PowertrainState; print(Plan.STATUS_TARGET_ADJUSTED)"], env=env, capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 0 and r.stdout.strip() == "2", r.stderr
