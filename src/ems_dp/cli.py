@@ -269,7 +269,9 @@ def cmd_loop(ctx: _Ctx) -> int:
                           sim_params={"max_rate": a.max_rate, "speed_factor": a.speed_factor},
                           route_params=route, progress=ctx.log)
     rec = summarize(load_recording(bag))
-    res.update({k: rec[k] for k in ("replans", "solve_p50_ms", "solve_p99_ms", "solve_max_ms", "triggers")})
+    res.update({k: rec[k] for k in ("replans", "solve_p50_ms", "solve_p99_ms", "solve_max_ms", "triggers",
+                                    "setpoint_latency_p50_ms", "setpoint_latency_max_ms",
+                                    "setpoint_latency_during_replans_max_ms", "steps_during_replans") if k in rec})
     res["messages"] = rec["messages"]
     offline = None if a.no_offline else _offline_lookup(ctx, drive, soc0, soc1)
     if a.json:
@@ -282,7 +284,11 @@ def cmd_loop(ctx: _Ctx) -> int:
     print(f"  fallback steps {res['fallback_steps']}, replans {res['replans']} {res['triggers']}, "
           f"solve time p50 {res['solve_p50_ms']:.0f} ms, p99 {res['solve_p99_ms']:.0f} ms, "
           f"max {res['solve_max_ms']:.0f} ms")
-    print(f"  set-point wait p50 {res['setpoint_wait_p50_s'] * 1e3:.1f} ms, max {res['setpoint_wait_max_s'] * 1e3:.1f} ms;"
+    print(f"  set-point latency (battery state -> set-point, in the bag) p50 "
+          f"{res.get('setpoint_latency_p50_ms', float('nan')):.1f} ms, max {res.get('setpoint_latency_max_ms', float('nan')):.1f} ms;"
+          f" while a replan was solving: max {res.get('setpoint_latency_during_replans_max_ms', float('nan')):.1f} ms "
+          f"over {res.get('steps_during_replans', 0)} steps")
+    print(f"  simulator wait per step p50 {res['setpoint_wait_p50_s'] * 1e3:.1f} ms, max {res['setpoint_wait_max_s'] * 1e3:.1f} ms;"
           f" drive loop {res['wall_s']:.1f} s wall, processes {res['loop_wall_s']:.1f} s")
     print(f"  bag: {bag}")
     return 0

@@ -35,12 +35,14 @@ class Recording:
     states: list = field(default_factory=list)       # PowertrainState messages
     battery: list = field(default_factory=list)      # (stamp, percentage)
     counts: dict = field(default_factory=dict)       # topic -> messages
+    log_times: dict = field(default_factory=dict)    # topic -> [log time ns] in bag order
 
 
 def load_recording(bag) -> Recording:
     rec = Recording()
-    for topic, m, _t_ns in read_messages(bag):
+    for topic, m, t_ns in read_messages(bag):
         rec.counts[topic] = rec.counts.get(topic, 0) + 1
+        rec.log_times.setdefault(topic, []).append(t_ns)
         if topic == "/ems/route":
             rec.routes.append(m)
         elif topic == "/ems/plan":
@@ -65,7 +67,37 @@ def summarize(rec: Recording) -> dict:
     triggers = [p.trigger for p in rec.plans]
     out["triggers"] = {t: triggers.count(t) for t in sorted(set(triggers))}
     out.update(solve_time_stats(p.solve_time for p in rec.plans))
+    out.update(setpoint_latency(rec))
     return out
+
+
+def setpoint_latency(rec: Recording) -> dict:
+    """Battery state -> set-point response time per step (recorder receive times), overall and while a
+    replan was being solved (from the step that triggered it until its plan message arrived)."""
+    tb = rec.log_times.get("/ems/battery_state", [])
+    ts = rec.log_times.get("/ems/setpoint", [])
+    if not tb or not ts:
+        return {}
+    batt_t = {}
+    for (stamp, _soc), t in zip(rec.battery, tb):
+        batt_t.setdefault(int(round(stamp)), t)     # first battery state of each step (drive time = step)
+    sp_t = {}
+    for m, t in zip(rec.setpoints, ts):
+        sp_t.setdefault(int(m.step), t)
+    # step 0 waits for the initial plan by design; it is not a replan
+    lat = {k: (sp_t[k] - batt_t[k]) * 1e-9 for k in sp_t if k > 0 and k in batt_t and sp_t[k] >= batt_t[k]}
+    during = []
+    for p, t_plan in zip(rec.plans, rec.log_times.get("/ems/plan", [])):
+        t0 = batt_t.get(int(p.start_step))
+        if t0 is None:
+            continue
+        during += [v for k, v in lat.items() if t0 <= batt_t[k] <= t_plan]
+    v = np.array(list(lat.values()))
+    d = np.array(during)
+    return {"setpoint_latency_p50_ms": float(np.percentile(v, 50) * 1e3) if v.size else float("nan"),
+            "setpoint_latency_max_ms": float(v.max() * 1e3) if v.size else float("nan"),
+            "setpoint_latency_during_replans_max_ms": float(d.max() * 1e3) if d.size else float("nan"),
+            "steps_during_replans": int(d.size)}
 
 
 def _core_with_route(lookup: LookupDP, route, settings: PlannerSettings) -> PlannerCore:
