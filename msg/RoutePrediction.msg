@@ -10,3 +10,5 @@ float64[] speed               # m/s, predicted vehicle speed at each sample (fin
 float64[] elevation           # m, road elevation at each sample (empty if slope is given)
 float64[] slope               # -, sin(road angle) at each sample, uphill positive (empty if elevation given)
 bool ends_trip                # true if the last sample is the end of the trip (the final-SOC target applies there)
+float64 trip_remaining_distance  # m, from the first sample to the end of the trip (0 = unknown); with a
+                                 # shorter horizon the planner spends the battery in proportion to distance

@@ -96,7 +96,7 @@ def test_replay_of_this_run_is_identical(loop_run, tables, params, solver_cfg):
 
 def test_planner_killed_and_restarted(tmp_path, vail, tables):
     """The simulator drives on the fallback while the planner is down; a new planner resumes from the SOC."""
-    duration = 240
+    duration = 600
     logs = tmp_path / "logs"
     drive = {"drive_file": str(VAIL), "start": START, "duration": float(duration)}
     with Session(logs) as s:
@@ -104,16 +104,18 @@ def test_planner_killed_and_restarted(tmp_path, vail, tables):
         s.start("route_provider", drive)
         s.start("planner", {"soc_target": 0.85})
         s.start("powertrain_sim", {**drive, "soc_initial": 0.9, "mode": "lockstep", "setpoint_timeout": 0.05,
-                                   "max_rate": 100.0, "summary_file": str(tmp_path / "summary.json")})
+                                   "max_rate": 40.0, "summary_file": str(tmp_path / "summary.json")})
         # let it drive a while, then kill the planner hard
         deadline = time.monotonic() + 60
         while "driving" not in s.log_text("powertrain_sim") and time.monotonic() < deadline:
             time.sleep(0.2)
-        time.sleep(0.6)
+        time.sleep(2.0)
         s.stop("planner", sig=9)
-        time.sleep(1.5)
+        time.sleep(1.0)
         s.start("planner", {"soc_target": 0.85}, name="planner2")
+        # DDS discovery of a restarted participant can take seconds: the drive lasts ~15 s
         assert s.wait("powertrain_sim", 120) == 0
+        assert "plan 1 (initial)" in s.log_text("planner2"), s.log_text("planner2")
         time.sleep(0.3)
         s.stop("recorder")
     summary = json.loads((tmp_path / "summary.json").read_text())
@@ -148,3 +150,20 @@ def test_install_tree_and_console_entry_points():
                         "PowertrainState; print(Plan.STATUS_TARGET_ADJUSTED)"], env=env, capture_output=True,
                        text=True, timeout=60)
     assert r.returncode == 0 and r.stdout.strip() == "2", r.stderr
+
+
+def test_horizon_noise_and_realtime(tmp_path):
+    """A sliding 120 s horizon with speed-prediction noise, in real time at 20x: the loop completes."""
+    res = run_closed_loop(tmp_path / "bag", tmp_path / "logs", start=START, duration=200, soc_initial=0.9,
+                          soc_target=0.8, drive_file=str(VAIL), mode="realtime", timeout=120,
+                          sim_params={"speed_factor": 20.0},
+                          route_params={"horizon": 120.0, "update_period": 20, "noise_std": 0.5, "seed": 3})
+    assert res["steps"] == 200
+    assert res["fallback_steps"] <= 2      # real time on a loaded 2-core machine: a rare late set-point
+    rec = load_recording(tmp_path / "bag")
+    assert len(rec.routes) >= 5
+    assert all(not r.ends_trip for r in rec.routes[:3]) and rec.routes[-1].ends_trip
+    # spent in proportion to distance: no early depletion to the trip target inside the first horizon
+    first = rec.plans[0]
+    assert first.soc_target > 0.8 + 0.01
+    assert res["soc_final"] == pytest.approx(0.8, abs=0.03)

@@ -321,12 +321,13 @@ def cmd_replay(ctx: _Ctx) -> int:
     recorded = summarize(rec)
     if not rec.routes or not rec.states:
         raise EmsDpError(f"{a.bag}: the bag holds no route or powertrain state to re-simulate")
+    from .replay import recorded_drive
     from .route import make_drive
-    from .replay import _arr
-    r = rec.routes[0]
-    speed = _arr(r.speed)
-    drive = make_drive(np.arange(speed.size) * r.time_step, speed, grade=np.tan(np.arcsin(_arr(r.slope))),
-                       name="recorded route")
+    try:
+        speed, slope, dt = recorded_drive(rec)
+    except ValueError as exc:
+        raise EmsDpError(f"{a.bag}: {exc}") from None
+    drive = make_drive(np.arange(speed.size) * dt, speed, grade=np.tan(np.arcsin(slope)), name="recorded route")
     soc0 = float(rec.battery[0][1]) if rec.battery else ctx.args.soc_initial
     settings = PlannerSettings(soc_target=a.soc_final if a.soc_final is not None else float(rec.plans[0].soc_target),
                                soc_drift=a.soc_drift, replan_period=a.replan_period)

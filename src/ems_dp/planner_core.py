@@ -35,6 +35,7 @@ class Route:
     sin_slope: np.ndarray   # - per sample
     ends_trip: bool
     stamp: float            # s, header stamp of the prediction
+    trip_distance: float    # m, first sample to the trip end (0 = unknown)
     demand: Demand          # per step between samples
 
     @property
@@ -69,11 +70,13 @@ class PlannerCore:
 
     # -- inputs ---------------------------------------------------------------------------------
     def accept_route(self, route_id: int, start_step: int, start_time: float, time_step: float, speed,
-                     elevation, slope, ends_trip: bool, stamp: float) -> str | None:
+                     elevation, slope, ends_trip: bool, stamp: float, trip_distance: float = 0.0) -> str | None:
         """Validate and take a route prediction; returns the rejection reason or None."""
         why = check_route(speed, elevation, slope, float(time_step), self.lookup.tables.dt, float(start_time))
         if why:
             return why
+        if not (math.isfinite(trip_distance) and trip_distance >= 0):
+            return f"trip_remaining_distance must be finite and >= 0, got {trip_distance}"
         speed = np.asarray(speed, dtype=float)
         elevation = np.asarray(elevation, dtype=float)
         slope = np.asarray(slope, dtype=float)
@@ -90,7 +93,8 @@ class PlannerCore:
             self.last_replan_step = None
         self.route = Route(route_id=int(route_id), start_step=int(start_step), start_time=float(start_time),
                            time_step=float(time_step), speed=drive.speed, sin_slope=drive.sin_slope,
-                           ends_trip=bool(ends_trip), stamp=float(stamp), demand=demand)
+                           ends_trip=bool(ends_trip), stamp=float(stamp), demand=demand,
+                           trip_distance=float(trip_distance))
         self._route_pending = True
         return None
 
@@ -132,13 +136,37 @@ class PlannerCore:
             return TRIGGER_PERIODIC
         return None
 
-    def solve(self, step: int, soc: float) -> Plan:
-        """Plan from `step` with measured `soc` to the end of the route (runs in a worker thread)."""
+    def horizon_target(self, step: int, soc: float) -> float:
+        """Final-SOC target at the end of the route's horizon.
+
+        If the route reaches the trip end, the trip's target. Otherwise the battery is spent in proportion
+        to distance: target = soc - (soc - trip target) * horizon distance / remaining trip distance.
+        With the trip distance unknown, the trip target applies at the horizon end (flagged by the node).
+        """
+        r = self.route
+        tgt = self.settings.soc_target
+        if r.ends_trip or r.trip_distance <= 0:
+            return tgt
+        i0 = step - r.start_step
+        v = r.speed
+        ds = 0.5 * (v[1:] + v[:-1]) * r.time_step
+        passed = float(np.sum(ds[:i0]))
+        horizon = float(np.sum(ds[i0:]))
+        remaining = max(r.trip_distance - passed, horizon)
+        if remaining <= 0:
+            return tgt
+        return max(tgt, soc - (soc - tgt) * horizon / remaining) if soc > tgt else tgt
+
+    def solve(self, step: int, soc: float, target: float | None = None) -> Plan:
+        """Plan from `step` with measured `soc` to the end of the route (runs in a worker thread).
+
+        target: final SOC at the route's end; default `horizon_target(step, soc)`.
+        """
         r = self.route
         demand = r.demand.slice(step - r.start_step)
         soc = min(max(soc, self.params.e_min / self.params.e_cap), self.params.e_max / self.params.e_cap)
-        return self.lookup.solve(demand, soc, self.settings.soc_target, start_step=step,
-                                 on_unreachable="nearest")
+        tgt = self.horizon_target(step, soc) if target is None else target
+        return self.lookup.solve(demand, soc, tgt, start_step=step, on_unreachable="nearest")
 
     def mark_solving(self, step: int) -> None:
         """Record that a replan for `step` was started (clears the pending-route trigger)."""

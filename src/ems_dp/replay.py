@@ -103,10 +103,30 @@ def setpoint_latency(rec: Recording) -> dict:
 def _core_with_route(lookup: LookupDP, route, settings: PlannerSettings) -> PlannerCore:
     core = PlannerCore(lookup, settings)
     why = core.accept_route(route.route_id, route.start_step, route.start_time, route.time_step,
-                            _arr(route.speed), _arr(route.elevation), _arr(route.slope), route.ends_trip, _t(route.header.stamp))
+                            _arr(route.speed), _arr(route.elevation), _arr(route.slope), route.ends_trip, _t(route.header.stamp),
+                            float(getattr(route, "trip_remaining_distance", 0.0)))
     if why:
         raise ValueError(f"recorded route rejected: {why}")
     return core
+
+
+def recorded_drive(rec: Recording):
+    """The whole drive (speed, sin slope per sample, time step) stitched from the recorded predictions."""
+    if not rec.routes:
+        raise ValueError("the bag holds no route prediction")
+    n = max(int(r.start_step) + len(_arr(r.speed)) for r in rec.routes)
+    speed = np.full(n, np.nan)
+    slope = np.full(n, np.nan)
+    for r in rec.routes:        # later predictions overwrite earlier ones where they overlap
+        s0 = int(r.start_step)
+        v = _arr(r.speed)
+        speed[s0:s0 + v.size] = v
+        sl = _arr(r.slope)
+        if sl.size:
+            slope[s0:s0 + sl.size] = sl
+    if np.isnan(speed).any() or np.isnan(slope).any():
+        raise ValueError("the recorded predictions do not cover the drive (or give elevation only)")
+    return speed, slope, float(rec.routes[0].time_step)
 
 
 def replay(rec: Recording, lookup: LookupDP) -> dict:
@@ -120,7 +140,7 @@ def replay(rec: Recording, lookup: LookupDP) -> dict:
         route = by_stamp.get(_t(p.route_stamp), rec.routes[-1])
         settings = PlannerSettings(soc_target=float(p.soc_target))
         core = _core_with_route(lookup, route, settings)
-        plan = core.solve(int(p.start_step), float(p.soc_initial))
+        plan = core.solve(int(p.start_step), float(p.soc_initial), target=float(p.soc_target))
         new_plans[int(p.plan_id)] = plan
         n = min(plan.n_steps, len(_arr(p.gear)))
         plan_diff["gear_mismatch_steps"] += int(np.count_nonzero(plan.gear[:n] != _arr(p.gear, int)[:n]))

@@ -129,7 +129,8 @@ class PlannerNode(LifecycleNode):
     def _on_route(self, m: RoutePrediction) -> None:
         with self._lock:
             why = self.core.accept_route(m.route_id, m.start_step, m.start_time, m.time_step, view(m.speed),
-                                         view(m.elevation), view(m.slope), m.ends_trip, to_seconds(m.header.stamp))
+                                         view(m.elevation), view(m.slope), m.ends_trip, to_seconds(m.header.stamp),
+                                         m.trip_remaining_distance)
         if why:
             self._reject("route", why)
         else:

@@ -58,6 +58,9 @@ class RouteProviderNode(Node):
             d = load_drive(gp("drive_file") or default_cycle(), dt_expected=dt)
             d = d.segment(gp("start"), gp("duration") or None)
             self.speed, self.slope, self.dt = d.speed, d.sin_slope, d.dt
+        # distance from each sample to the trip end (what the planner needs with a short horizon)
+        ds = 0.5 * (self.speed[1:] + self.speed[:-1]) * self.dt
+        self.to_go = np.concatenate([np.cumsum(ds[::-1])[::-1], [0.0]])
         self.route_id = gp("route_id")
         self.horizon = int(round(gp("horizon") / self.dt)) if gp("horizon") > 0 else 0
         self.update_period = gp("update_period")
@@ -94,6 +97,7 @@ class RouteProviderNode(Node):
         m.speed = f64(self._noisy(self.speed[step:end]))
         m.slope = f64(self.slope[step:end])
         m.ends_trip = end == n
+        m.trip_remaining_distance = float(self.to_go[step])
         self.pub.publish(m)
         self.last_start = step
         self.get_logger().info(f"route {self.route_id}: published steps {step}..{end - 1}")
