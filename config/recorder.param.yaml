@@ -4,3 +4,4 @@
     bag: ""                     # bag directory ('' = bags/ems_dp_<date>_<time>)
     chunk_size: 1048576         # bytes per MCAP chunk
     compression: zstd           # zstd | lz4 | none
+    flush_period: 2.0           # s (wall): close a chunk at least this often (crash loses at most this)

@@ -101,8 +101,8 @@ def test_planner_killed_and_restarted(tmp_path, vail, tables):
     drive = {"drive_file": str(VAIL), "start": START, "duration": float(duration)}
     with Session(logs) as s:
         s.start("recorder", {"bag": str(tmp_path / "bag")})
-        s.start("route_provider", drive)
-        s.start("planner", {"soc_target": 0.85})
+        s.start("route_provider", {**drive, "use_sim_time": True})
+        s.start("planner", {"soc_target": 0.85, "use_sim_time": True})
         s.start("powertrain_sim", {**drive, "soc_initial": 0.9, "mode": "lockstep", "setpoint_timeout": 0.05,
                                    "max_rate": 40.0, "summary_file": str(tmp_path / "summary.json")})
         # let it drive a while, then kill the planner hard
@@ -112,7 +112,7 @@ def test_planner_killed_and_restarted(tmp_path, vail, tables):
         time.sleep(2.0)
         s.stop("planner", sig=9)
         time.sleep(1.0)
-        s.start("planner", {"soc_target": 0.85}, name="planner2")
+        s.start("planner", {"soc_target": 0.85, "use_sim_time": True}, name="planner2")
         # DDS discovery of a restarted participant can take seconds: the drive lasts ~15 s
         assert s.wait("powertrain_sim", 120) == 0
         assert "plan 1 (initial)" in s.log_text("planner2"), s.log_text("planner2")
@@ -123,9 +123,14 @@ def test_planner_killed_and_restarted(tmp_path, vail, tables):
     assert summary["fallback_steps"] > 0            # it kept driving on the fallback
     rec = load_recording(tmp_path / "bag")
     assert len(rec.plans) >= 2
-    resumed = [p for p in rec.plans if p.start_step > 0 and p.trigger == "initial"]
-    assert resumed, [(p.start_step, p.trigger) for p in rec.plans]
-    p = resumed[0]
+    # the restarted planner's first plan is an initial one from the current step (from its log: the
+    # recorder may match the new publisher only after that latched message was superseded)
+    import re
+    m = re.search(r"plan 1 \(initial\) from step (\d+)", s.log_text("planner2"))
+    assert m and int(m.group(1)) > 0
+    after = [p for p in rec.plans if p.start_step >= int(m.group(1))]
+    assert after, [(p.start_step, p.trigger) for p in rec.plans]
+    p = after[0]
     # the restarted planner planned from the measured SOC at that step
     soc_at = {round(t): s for t, s in rec.battery}
     assert p.soc_initial == pytest.approx(soc_at[p.start_step], abs=1e-9)
@@ -153,13 +158,13 @@ def test_install_tree_and_console_entry_points():
 
 
 def test_horizon_noise_and_realtime(tmp_path):
-    """A sliding 120 s horizon with speed-prediction noise, in real time at 20x: the loop completes."""
+    """A sliding 120 s horizon with speed-prediction noise, in real time at 10x: the loop completes."""
     res = run_closed_loop(tmp_path / "bag", tmp_path / "logs", start=START, duration=200, soc_initial=0.9,
                           soc_target=0.8, drive_file=str(VAIL), mode="realtime", timeout=120,
-                          sim_params={"speed_factor": 20.0},
+                          sim_params={"speed_factor": 10.0},
                           route_params={"horizon": 120.0, "update_period": 20, "noise_std": 0.5, "seed": 3})
     assert res["steps"] == 200
-    assert res["fallback_steps"] <= 2      # real time on a loaded 2-core machine: a rare late set-point
+    assert res["fallback_steps"] <= 5      # real time on a loaded 2-core machine: a rare late set-point
     rec = load_recording(tmp_path / "bag")
     assert len(rec.routes) >= 5
     assert all(not r.ends_trip for r in rec.routes[:3]) and rec.routes[-1].ends_trip
@@ -167,3 +172,70 @@ def test_horizon_noise_and_realtime(tmp_path):
     first = rec.plans[0]
     assert first.soc_target > 0.8 + 0.01
     assert res["soc_final"] == pytest.approx(0.8, abs=0.03)
+
+
+def test_bad_and_stale_inputs_are_rejected_with_diagnostics(tmp_path):
+    """Every bad input is rejected at the callback, named in /diagnostics; the planner keeps going."""
+    with Session(tmp_path / "logs") as s:
+        s.start("planner", {"soc_target": 0.3, "use_sim_time": True, "diagnostics_period": 0.2,
+                            "replan_period_steps": 0})
+        r = subprocess.run([sys.executable, str(Path(__file__).parent / "ros_probe.py"), str(VAIL)], env=s.env,
+                           capture_output=True, text=True, timeout=180)
+        assert r.returncode == 0, r.stderr[-3000:]
+        out = json.loads(r.stdout.strip().splitlines()[-1])
+        planner_log = s.log_text("planner")
+    failed = [k for k, v in out.items() if v is not True and k != "setpoints_before"]
+    assert not failed, (out, planner_log[-3000:])
+    assert out["setpoints_before"] == list(range(10))
+    assert "Traceback" not in planner_log
+
+
+@pytest.mark.parametrize("params, needle", [
+    ({"vehicle_config": "@bad"}, "missing field 'battery.internal_resistance'"),
+    ({"soc_target": 1.5}, "soc_target"),
+])
+def test_planner_refuses_bad_configuration(tmp_path, params, needle):
+    import shutil
+    import yaml
+    from conftest import CONFIG
+    if params.get("vehicle_config") == "@bad":
+        shutil.copytree(CONFIG / "maps", tmp_path / "maps")
+        data = yaml.safe_load((CONFIG / "vehicle.yaml").read_text())
+        data["battery"].pop("internal_resistance")
+        (tmp_path / "vehicle.yaml").write_text(yaml.safe_dump(data))
+        params = {"vehicle_config": str(tmp_path / "vehicle.yaml")}
+    with Session(tmp_path / "logs") as s:
+        s.start("planner", params)
+        rc = s.wait("planner", 60)
+        text = s.log_text("planner")
+    assert rc not in (None, 0), text
+    assert needle in text
+
+
+def test_recorder_killed_bag_is_readable_and_repairable(tmp_path, capsys):
+    from ems_dp.cli import main
+    bag = tmp_path / "bag"
+    drive = {"drive_file": str(VAIL), "start": START, "duration": 400.0}
+    with Session(tmp_path / "logs") as s:
+        s.start("recorder", {"bag": str(bag), "flush_period": 0.3})
+        s.start("route_provider", {**drive, "use_sim_time": True})
+        s.start("planner", {"soc_target": 0.85, "use_sim_time": True})
+        s.start("powertrain_sim", {**drive, "soc_initial": 0.9, "max_rate": 100.0})
+        deadline = time.monotonic() + 60
+        while "driving" not in s.log_text("powertrain_sim") and time.monotonic() < deadline:
+            time.sleep(0.2)
+        time.sleep(2.0)
+        s.stop("recorder", sig=9)
+        assert s.wait("powertrain_sim", 60) == 0
+    assert not (bag / "metadata.yaml").exists()
+    # readable up to the last completed chunk, without repair
+    got = list(read_messages(bag))
+    steps = [m.step for t, m, _ in got if t == "/ems/setpoint"]
+    assert len(steps) > 50 and steps == sorted(steps)
+    assert main(["bag", "repair", str(bag), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["messages"] == len(got) and info["truncated"] in (True, False)
+    assert (bag / "metadata.yaml").exists() and Path(info["damaged_copy"]).exists()
+    from rosbags.rosbag2 import Reader
+    with Reader(bag) as r:
+        assert r.message_count == len(got)

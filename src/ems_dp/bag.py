@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import re
+import struct
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -123,6 +124,11 @@ class BagWriter:
                                        metadata={"offered_qos_profiles": qos})
         self.topics[name] = _Topic(name, type_name, cid, qos)
 
+    def flush(self) -> None:
+        """Close the chunk in progress and hand it to the OS: a crash after this loses nothing before it."""
+        if not self.closed:
+            self._w.flush()
+
     def write(self, topic: str, data: bytes, log_time_ns: int) -> None:
         t = self.topics[topic]
         self._w.add_message(channel_id=t.channel_id, log_time=log_time_ns, data=data,
@@ -180,17 +186,99 @@ def mcap_file(bag: Path) -> Path:
     return files[0]
 
 
+def _complete(path: Path) -> bool:
+    """True if the MCAP file ends with its footer magic (closed cleanly)."""
+    with open(path, "rb") as fh:
+        fh.seek(0, os.SEEK_END)
+        if fh.tell() < 16:
+            return False
+        fh.seek(-8, os.SEEK_END)
+        return fh.read(8) == b"\x89MCAP0\r\n"
+
+
+def recover(path: Path):
+    """Schemas, channels and messages of an MCAP file up to its last complete record (crash-safe)."""
+    from mcap.exceptions import McapError
+    from mcap.records import Channel, Message
+    from mcap.stream_reader import StreamReader
+    schemas, channels, messages = {}, {}, []
+    truncated = False
+    with open(path, "rb") as fh:
+        try:
+            for rec in StreamReader(fh).records:
+                if isinstance(rec, Schema):
+                    schemas[rec.id] = rec
+                elif isinstance(rec, Channel):
+                    channels[rec.id] = rec
+                elif isinstance(rec, Message):
+                    messages.append(rec)
+        except (McapError, EOFError, ValueError, OSError, struct.error):
+            truncated = True
+    return schemas, channels, messages, truncated
+
+
 def read_messages(bag, topics=None):
     """Yield (topic, decoded message, log_time_ns) from a bag, decoding CDR from the stored schemas.
 
-    Needs no ROS installation (mcap-ros2-support's dynamic decoder).
+    Needs no ROS installation (mcap-ros2-support's dynamic decoder). A file that was not closed (the
+    recorder was killed) is read up to its last complete chunk.
     """
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
-    with open(mcap_file(bag), "rb") as fh:
-        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
-        for _schema, channel, message, decoded in reader.iter_decoded_messages(topics=topics):
-            yield channel.topic, decoded, message.log_time
+    path = mcap_file(bag)
+    if _complete(path):
+        with open(path, "rb") as fh:
+            reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+            for _schema, channel, message, decoded in reader.iter_decoded_messages(topics=topics):
+                yield channel.topic, decoded, message.log_time
+        return
+    schemas, channels, messages, _ = recover(path)
+    factory = DecoderFactory()
+    decoders = {}
+    for m in messages:
+        ch = channels.get(m.channel_id)
+        if ch is None or (topics and ch.topic not in topics):
+            continue
+        if ch.id not in decoders:
+            decoders[ch.id] = factory.decoder_for(ch.message_encoding, schemas[ch.schema_id])
+        yield ch.topic, decoders[ch.id](m.data), m.log_time
+
+
+def repair(bag) -> dict:
+    """Rewrite a bag whose recorder died: every complete message into a new indexed MCAP, metadata.yaml.
+
+    The damaged file is kept beside it as `<name>.mcap.damaged`. Returns message counts.
+    """
+    bag = Path(bag)
+    path = mcap_file(bag)
+    schemas, channels, messages, truncated = recover(path)
+    if not channels:
+        raise ValueError(f"{path}: no channel could be recovered")
+    damaged = path.with_name(path.name + ".damaged")
+    os.replace(path, damaged)
+    tmp = path.with_name(path.name + ".tmp")
+    counts = {}
+    t_min = min((m.log_time for m in messages), default=0)
+    t_max = max((m.log_time for m in messages), default=0)
+    with open(tmp, "wb") as fh:
+        w = Writer(fh, compression=CompressionType.ZSTD)
+        w.start(profile="ros2", library="ems_dp repair")
+        sid = {k: w.register_schema(name=s.name, encoding=s.encoding, data=s.data) for k, s in schemas.items()}
+        cid = {k: w.register_channel(topic=c.topic, message_encoding=c.message_encoding,
+                                     schema_id=sid.get(c.schema_id, 0), metadata=dict(c.metadata))
+               for k, c in channels.items()}
+        for m in messages:
+            w.add_message(channel_id=cid[m.channel_id], log_time=m.log_time, data=m.data,
+                          publish_time=m.publish_time, sequence=m.sequence)
+            counts[m.channel_id] = counts.get(m.channel_id, 0) + 1
+        w.finish()
+    os.replace(tmp, path)
+    topics = [(c.topic, schemas[c.schema_id].name if c.schema_id in schemas else "", c.metadata.get(
+        "offered_qos_profiles", ""), counts.get(k, 0)) for k, c in channels.items()]
+    if bag.is_dir():
+        write_metadata(bag, [path.name], topics, t_min, t_max)
+    return {"messages": len(messages), "truncated": truncated, "topics": {t[0]: t[3] for t in topics},
+            "damaged_copy": str(damaged)}
 
 
 def schema_of(bag, type_name: str) -> Schema | None:

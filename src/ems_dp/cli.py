@@ -344,6 +344,21 @@ def cmd_replay(ctx: _Ctx) -> int:
     return 0
 
 
+def cmd_bag(ctx) -> int:
+    from .bag import repair
+    from .replay import load_recording, summarize
+    a = ctx.args
+    try:
+        if a.action == "repair":
+            out = repair(a.bag)
+        else:
+            out = summarize(load_recording(a.bag))
+    except (OSError, ValueError) as exc:
+        raise EmsDpError(f"{a.bag}: {exc}") from None
+    print(json.dumps(out) if a.json else "\n".join(f"{k}: {v}" for k, v in out.items()))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="ems-dp", description=__doc__.splitlines()[0])
     ap.add_argument("--version", action="version", version=f"ems-dp {__version__}")
@@ -394,13 +409,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--allow-differences", action="store_true", help="exit 0 even if set-points differ")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_replay)
+    p = sub.add_parser("bag", help="inspect a bag, or repair one whose recorder was killed")
+    p.add_argument("action", choices=("info", "repair"))
+    p.add_argument("bag")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_bag, needs_config=False)
     return ap
 
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        ctx = _Ctx(args)
+        ctx = _Ctx(args) if getattr(args, "needs_config", True) else argparse.Namespace(args=args)
         return args.func(ctx)
     except EmsDpError as exc:
         print(f"ems-dp: error: {exc}", file=sys.stderr)

@@ -49,6 +49,13 @@ class PlannerSettings:
     soc_target: float = 0.3          # -, final SOC at the end of the trip
     soc_drift: float = 0.01          # -, |measured - planned SOC| that triggers a replan
     replan_period: int = 60          # steps between periodic replans (0 = never)
+    battery_timeout: float = 3.0     # s, battery state older than this: warn in diagnostics
+    stale_limit: float = 10.0        # s, battery state older than this: no set-points from the old plan
+    route_max_age: float = 0.0       # s, route prediction older than this is stale (0 = never)
+
+
+# watchdog levels
+FRESH, STALE_WARN, STALE_STOP = 0, 1, 2
 
 
 class PlannerCore:
@@ -72,11 +79,19 @@ class PlannerCore:
     def accept_route(self, route_id: int, start_step: int, start_time: float, time_step: float, speed,
                      elevation, slope, ends_trip: bool, stamp: float, trip_distance: float = 0.0) -> str | None:
         """Validate and take a route prediction; returns the rejection reason or None."""
-        why = check_route(speed, elevation, slope, float(time_step), self.lookup.tables.dt, float(start_time))
+        why = check_route(speed, elevation, slope, float(time_step), self.lookup.tables.dt, float(start_time),
+                          max_speed=float(self.lookup.tables.speed[-1]))
         if why:
             return why
         if not (math.isfinite(trip_distance) and trip_distance >= 0):
             return f"trip_remaining_distance must be finite and >= 0, got {trip_distance}"
+        if self.route is not None and route_id == self.route.route_id:
+            if stamp < self.route.stamp:
+                return (f"header stamp {stamp:.3f} s goes backwards (previous route prediction "
+                        f"{self.route.stamp:.3f} s)")
+            if start_time < self.route.start_time:
+                return (f"start_time {start_time:.3f} s goes backwards (previous prediction started at "
+                        f"{self.route.start_time:.3f} s)")
         speed = np.asarray(speed, dtype=float)
         elevation = np.asarray(elevation, dtype=float)
         slope = np.asarray(slope, dtype=float)
@@ -89,8 +104,11 @@ class PlannerCore:
             return str(exc)
         demand = step_demand(drive.speed, drive.sin_slope, time_step, self.params)
         if self.route is not None and route_id != self.route.route_id:
-            self.plan = None            # a new trip: the old plan means nothing
+            # a new trip: the old plan, SOC and time base mean nothing
+            self.plan = None
             self.last_replan_step = None
+            self.soc = None
+            self.soc_stamp = None
         self.route = Route(route_id=int(route_id), start_step=int(start_step), start_time=float(start_time),
                            time_step=float(time_step), speed=drive.speed, sin_slope=drive.sin_slope,
                            ends_trip=bool(ends_trip), stamp=float(stamp), demand=demand,
@@ -115,6 +133,23 @@ class PlannerCore:
         if r is None:
             return None
         return r.start_step + int(math.floor((stamp - r.start_time) / r.time_step + 0.5))
+
+    def freshness(self, now: float) -> tuple[int, str]:
+        """Watchdog on the inputs' header stamps against the clock `now` (s): (level, reason)."""
+        st = self.settings
+        if self.soc_stamp is not None:
+            age = now - self.soc_stamp
+            if age > st.stale_limit:
+                return STALE_STOP, f"battery state stale: newest stamp is {age:.1f} s old (limit {st.stale_limit:g} s)"
+        if self.route is not None and st.route_max_age > 0:
+            age = now - self.route.stamp
+            if age > 2 * st.route_max_age:
+                return STALE_STOP, f"route prediction stale: {age:.1f} s old (limit {2 * st.route_max_age:g} s)"
+            if age > st.route_max_age:
+                return STALE_WARN, f"route prediction aging: {age:.1f} s old (max {st.route_max_age:g} s)"
+        if self.soc_stamp is not None and now - self.soc_stamp > st.battery_timeout:
+            return STALE_WARN, f"battery state late: newest stamp is {now - self.soc_stamp:.1f} s old"
+        return FRESH, ""
 
     # -- decisions --------------------------------------------------------------------------------
     def replan_trigger(self, step: int) -> str | None:

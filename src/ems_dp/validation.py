@@ -20,8 +20,11 @@ def _bad_index(a: np.ndarray, mask: np.ndarray) -> int:
 
 
 def check_route(speed, elevation, slope, time_step: float, expected_time_step: float,
-                start_time: float) -> str | None:
-    """Route prediction arrays: finite, in range, consistent lengths, time step of the tables."""
+                start_time: float, max_speed: float = MAX_SPEED) -> str | None:
+    """Route prediction arrays: finite, in range, consistent lengths, time step of the tables.
+
+    max_speed (m/s): the highest speed the planner can plan for (the tables' top speed).
+    """
     if not (isinstance(time_step, float) and math.isfinite(time_step)) or time_step <= 0:
         return f"time_step must be finite and > 0, got {time_step}"
     if abs(time_step - expected_time_step) > 1e-9:
@@ -39,9 +42,9 @@ def check_route(speed, elevation, slope, time_step: float, expected_time_step: f
     if np.any(v < 0):
         i = _bad_index(v, v < 0)
         return f"speed[{i}] = {v[i]:g} m/s is negative"
-    if np.any(v > MAX_SPEED):
-        i = _bad_index(v, v > MAX_SPEED)
-        return f"speed[{i}] = {v[i]:g} m/s is above {MAX_SPEED:g} m/s"
+    if np.any(v > max_speed):
+        i = _bad_index(v, v > max_speed)
+        return f"speed[{i}] = {v[i]:g} m/s is above the planner's {max_speed:g} m/s ({max_speed * 3.6:g} km/h)"
     e = np.asarray(elevation, dtype=float)
     s = np.asarray(slope, dtype=float)
     if (e.size == 0) == (s.size == 0):
@@ -62,10 +65,9 @@ def check_route(speed, elevation, slope, time_step: float, expected_time_step: f
 
 def check_soc(soc) -> str | None:
     """Battery SOC (sensor_msgs/BatteryState.percentage, 0..1)."""
-    try:
-        soc = float(soc)
-    except (TypeError, ValueError):
+    if isinstance(soc, bool) or not isinstance(soc, (int, float, np.floating, np.integer)):
         return f"percentage is not a number ({soc!r})"
+    soc = float(soc)
     if not math.isfinite(soc):
         return f"percentage is not finite ({soc})"
     if not 0.0 <= soc <= 1.0:

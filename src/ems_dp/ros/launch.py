@@ -48,6 +48,9 @@ def ros_env(domain_id: int | None = None, base: dict | None = None) -> dict:
     env["ROS_DOMAIN_ID"] = str(domain_id if domain_id is not None else random.randint(1, 101))
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+    # UDP only (config/fastdds_udp.xml): Fast DDS's shared-memory transport keeps port files of SIGKILLed
+    # processes in /dev/shm, and a later participant that reuses such a port can be left without data.
+    env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(default_config_dir() / "fastdds_udp.xml"))
     env["PYTHONUNBUFFERED"] = "1"
     return env
 
@@ -147,8 +150,10 @@ def run_closed_loop(bag: Path, log_dir: Path, start: float = 0.0, duration: floa
     drive = {"drive_file": drive_file, "start": float(start), "duration": float(duration)}
     with Session(log_dir) as s:
         s.start("recorder", {"bag": str(bag)})
-        s.start("route_provider", {**drive, **(route_params or {})})
-        s.start("planner", {"soc_target": float(soc_target), **(planner_params or {})})
+        # planner and route provider follow the simulator's /clock, so that header-stamp watchdogs
+        # compare like with like
+        s.start("route_provider", {**drive, "use_sim_time": True, **(route_params or {})})
+        s.start("planner", {"soc_target": float(soc_target), "use_sim_time": True, **(planner_params or {})})
         t0 = time.monotonic()
         s.start("powertrain_sim", {**drive, "soc_initial": float(soc_initial), "mode": mode,
                                    "summary_file": str(summary_file), **(sim_params or {})}, nice=sim_nice)

@@ -16,10 +16,13 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import rclpy
+import rclpy.executors
+import rclpy.exceptions
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from ems_dp_msgs.msg import Plan as PlanMsg
 from ems_dp_msgs.msg import RoutePrediction, SetPoint
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from sensor_msgs.msg import BatteryState
 
@@ -53,6 +56,12 @@ class PlannerNode(LifecycleNode):
         self.declare_parameter("soc_drift_threshold", 0.01,
                                _float("|measured - planned SOC| that triggers a replan", 0.0, 1.0))
         self.declare_parameter("replan_period_steps", 60, _int("steps between periodic replans, 0 = off", 0, 1000000))
+        self.declare_parameter("battery_timeout", 3.0,
+                               _float("s; battery state older than this is reported late", 0.0, 3600.0))
+        self.declare_parameter("stale_limit", 10.0,
+                               _float("s; battery state older than this stops set-points from the old plan", 0.0, 3600.0))
+        self.declare_parameter("route_max_age", 0.0,
+                               _float("s; route prediction older than this is stale (0 = never)", 0.0, 1e7))
         self.declare_parameter("preallocate_steps", 2000,
                                _int("route steps whose solver memory is reserved at configure", 0, 1000000))
         self.declare_parameter("diagnostics_period", 1.0, _float("s between diagnostics", 0.05, 60.0))
@@ -67,7 +76,10 @@ class PlannerNode(LifecycleNode):
         self._replans = 0
         self._rejected = {"route": 0, "battery_state": 0}
         self._last_rejection = ""
+        self._rejection_time = -1e18
         self._last_error = ""
+        self._stale = (0, "")
+        self._last_batt_wall = None
         self._subs = []
         self._timer = None
 
@@ -89,7 +101,10 @@ class PlannerNode(LifecycleNode):
             return TransitionCallbackReturn.FAILURE
         self.core = PlannerCore(lookup, PlannerSettings(soc_target=gp("soc_target"),
                                                         soc_drift=gp("soc_drift_threshold"),
-                                                        replan_period=gp("replan_period_steps")))
+                                                        replan_period=gp("replan_period_steps"),
+                                                        battery_timeout=gp("battery_timeout"),
+                                                        stale_limit=gp("stale_limit"),
+                                                        route_max_age=gp("route_max_age")))
         self._pub_sp = self.create_lifecycle_publisher(SetPoint, TOPIC_SETPOINT, QOS_STREAM)
         self._pub_plan = self.create_lifecycle_publisher(PlanMsg, TOPIC_PLAN, QOS_LATCHED)
         self._pub_diag = self.create_publisher(DiagnosticArray, TOPIC_DIAGNOSTICS, 10)
@@ -98,7 +113,9 @@ class PlannerNode(LifecycleNode):
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         self._subs = [self.create_subscription(RoutePrediction, TOPIC_ROUTE, self._on_route, QOS_LATCHED),
                       self.create_subscription(BatteryState, TOPIC_BATTERY, self._on_battery, QOS_STREAM)]
-        self._timer = self.create_timer(self.get_parameter("diagnostics_period").value, self._diagnostics)
+        # wall-clock timer: with use_sim_time a lockstep simulation runs the sim clock at ~200x
+        self._timer = self.create_timer(self.get_parameter("diagnostics_period").value, self._diagnostics,
+                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
         return super().on_activate(state)
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -121,9 +138,13 @@ class PlannerNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     # -- callbacks ---------------------------------------------------------------------------------
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
     def _reject(self, what: str, why: str) -> None:
         self._rejected[what] += 1
         self._last_rejection = f"{what}: {why}"
+        self._rejection_time = time.monotonic()
         self.get_logger().warn(f"rejected {what}: {why}", throttle_duration_sec=5.0)
 
     def _on_route(self, m: RoutePrediction) -> None:
@@ -138,23 +159,38 @@ class PlannerNode(LifecycleNode):
 
     def _on_battery(self, m: BatteryState) -> None:
         stamp = to_seconds(m.header.stamp)
+        now = self._now()
+        age = now - stamp
         with self._lock:
+            limit = self.core.settings.stale_limit
+            if age > limit:
+                self._reject("battery_state", f"header stamp is {age:.1f} s older than the clock "
+                                              f"(stale_limit {limit:g} s)")
+                return
+            if now > 0 and age < -limit:   # (a sim clock reads 0 until its first /clock message)
+                self._reject("battery_state", f"header stamp lies {-age:.1f} s in the future")
+                return
             why = self.core.accept_soc(m.percentage, stamp)
             if why:
                 self._reject("battery_state", why)
                 return
+            self._last_batt_wall = time.monotonic()
+            self._stale = self.core.freshness(now)
             step = self.core.step_at(stamp)
             if step is None:
                 return
             self._last_step = step
             self._publish_setpoint(step)
             trigger = self.core.replan_trigger(step)
-            if trigger and not self._solving:
-                self._solving = True
-                self.core.mark_solving(step)
-                route_stamp = self.core.route.stamp
-                fut = self._pool.submit(self._solve, step, self.core.soc)
-                fut.add_done_callback(lambda f, tr=trigger, rs=route_stamp: self._on_solved(f, tr, rs))
+            if not trigger or self._solving:
+                return
+            self._solving = True
+            self.core.mark_solving(step)
+            route_stamp = self.core.route.stamp
+            soc = self.core.soc
+        # outside the lock: a solve that is already done runs its callback right here
+        fut = self._pool.submit(self._solve, step, soc)
+        fut.add_done_callback(lambda f, tr=trigger, rs=route_stamp: self._on_solved(f, tr, rs))
 
     def _solve(self, step: int, soc: float):
         c0 = time.thread_time()
@@ -163,6 +199,8 @@ class PlannerNode(LifecycleNode):
         return plan
 
     def _publish_setpoint(self, step: int) -> None:
+        if self._stale[0] >= 2:
+            return      # inputs too old: no set-points from an outdated plan
         sp = self.core.setpoint(step)
         if sp is None:
             self._waiting_step = step
@@ -201,6 +239,10 @@ class PlannerNode(LifecycleNode):
             core = self.core
             if core is None:
                 return
+            self._stale = core.freshness(self._now())
+            quiet = time.monotonic() - self._last_batt_wall if self._last_batt_wall is not None else 0.0
+            if self._stale[0] == 0 and quiet > core.settings.battery_timeout:
+                self._stale = (1, f"no battery state received for {quiet:.1f} s")
             st = self._solve_times
             plan = core.plan
             age = (self._last_step - plan.start_step) if (plan is not None and self._last_step is not None) else -1
@@ -212,13 +254,21 @@ class PlannerNode(LifecycleNode):
                       "rejected_route": self._rejected["route"],
                       "rejected_battery_state": self._rejected["battery_state"],
                       "last_rejection": self._last_rejection, "last_error": self._last_error,
-                      "plan_status": plan.status if plan else "none"}
-            if self._last_error:
+                      "plan_status": plan.status if plan else "none",
+                      "plan_message": plan.message if plan else "", "inputs": self._stale[1] or "fresh"}
+            recent = time.monotonic() - self._rejection_time < 5.0
+            if self._stale[0] >= 2:
+                level, text = DiagnosticStatus.ERROR, f"{self._stale[1]}: set-points stopped"
+            elif self._last_error:
                 level, text = DiagnosticStatus.ERROR, f"replan failed: {self._last_error}"
+            elif recent:
+                level, text = DiagnosticStatus.WARN, f"rejected {self._last_rejection}"
+            elif self._stale[0] == 1:
+                level, text = DiagnosticStatus.WARN, self._stale[1]
             elif plan is None:
                 level, text = DiagnosticStatus.WARN, "no plan yet (waiting for route and battery state)"
-            elif self._last_rejection:
-                level, text = DiagnosticStatus.WARN, f"last rejected input: {self._last_rejection}"
+            elif plan.status != "ok":
+                level, text = DiagnosticStatus.WARN, f"plan {plan.status}: {plan.message}"
             else:
                 level, text = DiagnosticStatus.OK, "planning"
         arr = DiagnosticArray()
@@ -229,7 +279,12 @@ class PlannerNode(LifecycleNode):
 
 def main(args=None) -> int:
     rclpy.init(args=args if args is not None else sys.argv)
-    node = PlannerNode()
+    try:
+        node = PlannerNode()
+    except (rclpy.exceptions.InvalidParameterValueException, rclpy.exceptions.ParameterException) as exc:
+        print(f"ems_planner: error: {exc}", file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
     if node.get_parameter("autostart").value:
         if node.trigger_configure() != TransitionCallbackReturn.SUCCESS:
             node.get_logger().error("configure failed")

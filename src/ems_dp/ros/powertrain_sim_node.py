@@ -17,9 +17,11 @@ import threading
 import time
 
 import rclpy
+import rclpy.executors
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from ems_dp_msgs.msg import PowertrainState, SetPoint
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.clock import Clock as RosClock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import BatteryState
@@ -83,6 +85,8 @@ class PowertrainSimNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, TOPIC_DIAGNOSTICS, 10)
         self.create_subscription(SetPoint, TOPIC_SETPOINT, self._on_setpoint, QOS_STREAM)
         self.finished = threading.Event()
+        self._last_reason = ""
+        self.create_timer(1.0, self._diagnostics, clock=RosClock(clock_type=ClockType.STEADY_TIME))
 
     def _on_setpoint(self, m: SetPoint) -> None:
         sp = setpoint_from_msg(m)
@@ -170,6 +174,7 @@ class PowertrainSimNode(Node):
                 self._wait_s.append(time.monotonic() - t0)
             rep = self.sim.run_step(sp)
             if rep.fallback:
+                self._last_reason = f"step {k}: {rep.reason}"
                 log.warn(f"step {k}: fallback rule ({rep.reason})", throttle_duration_sec=2.0)
             if self.mode == "realtime":
                 pause = t_start + (k + 1) * dt / gp("speed_factor") - time.monotonic()
@@ -182,6 +187,18 @@ class PowertrainSimNode(Node):
         wall = time.monotonic() - t_wall0
         self._write_summary(wall)
         self.finished.set()
+
+    def _diagnostics(self) -> None:
+        sim = self.sim
+        values = {"step": sim.step, "fallback_steps": sim.fallback_steps, "missing_setpoints": sim.missing_setpoints,
+                  "invalid_setpoints": sim.invalid_setpoints, "late_setpoints": self._late,
+                  "wrong_route_setpoints": self._wrong_route, "last_fallback": self._last_reason,
+                  "soc": f"{sim.model.soc:.4f}"}
+        fb = sim.last is not None and sim.last.fallback
+        arr = DiagnosticArray()
+        arr.status = [status("ems_dp: powertrain_sim", DiagnosticStatus.WARN if fb else DiagnosticStatus.OK,
+                             f"fallback rule: {self._last_reason}" if fb else "following set-points", values)]
+        self.pub_diag.publish(arr)
 
     def _write_summary(self, wall: float) -> None:
         m = self.sim.model

@@ -1,7 +1,9 @@
 """Recorder node: logs every ems_dp topic to a rosbag2-compatible MCAP bag.
 
 Raw (serialized CDR) subscriptions, so nothing is decoded and re-encoded; chunked, zstd-compressed;
-closed cleanly (index, summary, metadata.yaml) on SIGINT or SIGTERM.
+a chunk is closed at least every `flush_period` s, so a killed recorder loses at most that much
+(`ems-dp bag repair` re-indexes such a bag); closed cleanly (index, summary, metadata.yaml) on
+SIGINT or SIGTERM.
 """
 from __future__ import annotations
 
@@ -26,6 +28,7 @@ class RecorderNode(Node):
         self.declare_parameter("topics", list(TOPIC_TYPES))
         self.declare_parameter("chunk_size", 1 << 20)
         self.declare_parameter("compression", "zstd")
+        self.declare_parameter("flush_period", 2.0)
         path = self.get_parameter("bag").value or time.strftime("bags/ems_dp_%Y%m%d_%H%M%S")
         self.writer = BagWriter(path, chunk_size=self.get_parameter("chunk_size").value,
                                 compression=self.get_parameter("compression").value)
@@ -41,10 +44,16 @@ class RecorderNode(Node):
                                            q.durability == DurabilityPolicy.TRANSIENT_LOCAL, q.depth))
             self.create_subscription(cls, topic, lambda data, t=topic: self._on_msg(t, data), q, raw=True)
         self.get_logger().info(f"recording {len(self.writer.topics)} topics to {path}")
+        # close a chunk every flush_period (wall s): a killed recorder loses at most that much
+        self._last_flush = time.monotonic()
+        self.flush_period = self.get_parameter("flush_period").value
 
     def _on_msg(self, topic: str, data: bytes) -> None:
         self.writer.write(topic, data, time.time_ns())
         self.counts[topic] = self.counts.get(topic, 0) + 1
+        if self.flush_period > 0 and time.monotonic() - self._last_flush > self.flush_period:
+            self.writer.flush()
+            self._last_flush = time.monotonic()
 
     def close(self) -> None:
         self.writer.close()

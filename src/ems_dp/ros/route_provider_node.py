@@ -11,6 +11,7 @@ import sys
 
 import numpy as np
 import rclpy
+import rclpy.executors
 from ems_dp_msgs.msg import PowertrainState, RoutePrediction
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.node import Node

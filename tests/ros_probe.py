@@ -1,0 +1,169 @@
+"""Test helper, run in its own process with the ROS environment: plays the powertrain towards a running
+planner, injects bad and stale inputs, and prints what came back (set-points, plans, diagnostics) as JSON.
+"""
+import json
+import sys
+import time
+
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray
+from ems_dp_msgs.msg import Plan, RoutePrediction, SetPoint
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import BatteryState
+
+from ems_dp.ros.interfaces import QOS_LATCHED, QOS_STREAM, f64
+from ems_dp.route import load_drive
+
+
+def stamp(t):
+    return Time(sec=int(t), nanosec=int(round((t - int(t)) * 1e9)))
+
+
+class Probe:
+    def __init__(self, drive_file):
+        self.node = rclpy.create_node("ems_probe")
+        n = self.node
+        self.pub_route = n.create_publisher(RoutePrediction, "/ems/route", QOS_LATCHED)
+        self.pub_batt = n.create_publisher(BatteryState, "/ems/battery_state", QOS_STREAM)
+        self.pub_clock = n.create_publisher(Clock, "/clock", 10)
+        self.setpoints, self.plans, self.diag = [], [], []
+        n.create_subscription(SetPoint, "/ems/setpoint", lambda m: self.setpoints.append(m), QOS_STREAM)
+        n.create_subscription(Plan, "/ems/plan", lambda m: self.plans.append(m), QOS_LATCHED)
+        n.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
+        self.drive = load_drive(drive_file).segment(200, 300)
+
+    def _on_diag(self, m):
+        for s in m.status:
+            if s.name == "ems_dp: planner":
+                self.diag.append({"level": int.from_bytes(s.level, "little") if isinstance(s.level, bytes) else s.level,
+                                  "message": s.message, **{kv.key: kv.value for kv in s.values}})
+
+    def spin(self, sec):
+        end = time.monotonic() + sec
+        while time.monotonic() < end:
+            rclpy.spin_once(self.node, timeout_sec=0.02)
+
+    def route(self, route_id=7, speed=None, slope=None, time_step=1.0, start_time=0.0, start_step=0, t=0.0,
+              ends_trip=True):
+        m = RoutePrediction()
+        m.header.stamp = stamp(t)
+        m.route_id = route_id
+        m.start_step = start_step
+        m.start_time = start_time
+        m.time_step = time_step
+        m.speed = f64(self.drive.speed if speed is None else speed)
+        m.slope = f64(self.drive.sin_slope if slope is None else slope)
+        m.ends_trip = ends_trip
+        self.pub_route.publish(m)
+
+    def battery(self, t, soc, clock=None):
+        self.pub_clock.publish(Clock(clock=stamp(t if clock is None else clock)))
+        b = BatteryState()
+        b.header.stamp = stamp(t)
+        b.percentage = float(soc)
+        self.pub_batt.publish(b)
+
+    def wait_setpoint(self, step, timeout=3.0):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if any(m.step == step for m in self.setpoints):
+                return True
+            rclpy.spin_once(self.node, timeout_sec=0.02)
+        return False
+
+    def wait_diag(self, needle, timeout=4.0):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            for d in self.diag:
+                if needle in json.dumps(d):
+                    return d
+            rclpy.spin_once(self.node, timeout_sec=0.05)
+        return None
+
+
+def main():
+    rclpy.init()
+    p = Probe(sys.argv[1])
+    out = {}
+    p.spin(1.0)
+    p.route()
+    # wait until the planner has the route and answers
+    ok = False
+    for _ in range(60):
+        p.battery(0.0, 0.9)
+        if p.wait_setpoint(0, 0.5):
+            ok = True
+            break
+    out["started"] = ok
+    for k in range(1, 10):
+        p.battery(float(k), 0.9 - 0.0005 * k)
+        p.wait_setpoint(k, 2.0)
+    out["setpoints_before"] = sorted({m.step for m in p.setpoints})
+    cases = {
+        "route_nan": dict(speed=np.where(np.arange(301) == 3, np.nan, p.drive.speed)),
+        "route_negative": dict(speed=np.where(np.arange(301) == 5, -1.0, p.drive.speed)),
+        "route_length": dict(slope=p.drive.sin_slope[:-2]),
+        "route_dt_zero": dict(time_step=0.0),
+        "route_dt_negative": dict(time_step=-1.0),
+        "route_too_fast": dict(speed=np.where(np.arange(301) == 7, 60.0, p.drive.speed)),
+        "route_backwards": dict(t=-5.0),
+    }
+    needles = {"route_nan": "speed[3] is not finite", "route_negative": "speed[5] = -1 m/s is negative",
+               "route_length": "slope has 299 samples, speed has 301", "route_dt_zero": "time_step must be finite and > 0",
+               "route_dt_negative": "time_step must be finite and > 0", "route_too_fast": "speed[7] = 60 m/s is above",
+               "route_backwards": "goes backwards"}
+    for name, kw in cases.items():
+        p.route(**kw)
+        out[name] = p.wait_diag(needles[name]) is not None
+        p.diag.clear()
+    for name, (t, soc, needle) in {"battery_over": (10.0, 1.5, "percentage 1.5 is outside [0, 1]"),
+                                   "battery_nan": (10.0, float("nan"), "percentage is not finite"),
+                                   "battery_backwards": (5.0, 0.89, "is older than the previous")}.items():
+        p.battery(t, soc, clock=10.0)
+        out[name] = p.wait_diag(needle) is not None
+        p.diag.clear()
+    # the planner keeps running on its last valid inputs
+    for k in range(10, 20):
+        p.battery(float(k), 0.895)
+    out["continues"] = all(p.wait_setpoint(k, 2.0) for k in range(10, 20))
+    # a stale battery state: the clock has moved on 60 s
+    p.battery(20.0, 0.895, clock=80.0)
+    d = p.wait_diag("older than the clock")
+    out["stale_rejected"] = d is not None
+    n_sp = len(p.setpoints)
+    p.diag.clear()
+    out["stale_stops_setpoints"] = p.wait_diag("set-points stopped", 4.0) is not None
+    p.spin(0.5)
+    out["no_setpoints_while_stale"] = len(p.setpoints) == n_sp
+    # fresh again: set-points resume
+    p.battery(80.0, 0.89)
+    out["resumes"] = p.wait_setpoint(80, 3.0)
+    # unreachable target: a new 30 s trip starting at SOC 0.16 cannot recharge to the target
+    p.route(route_id=8, speed=p.drive.speed[:31], slope=p.drive.sin_slope[:31], start_time=100.0, t=100.0)
+    p.spin(0.5)
+    n_plans = len(p.plans)
+    p.battery(100.0, 0.16)
+    p.wait_setpoint(0, 3.0)
+    p.spin(0.5)
+    new = [m for m in p.plans[n_plans:] if m.route_id == 8]
+    out["target_adjusted"] = bool(new) and new[-1].status == Plan.STATUS_TARGET_ADJUSTED and "unreachable" in new[-1].message
+    # a demand beyond the drivetrain: 0 -> 100 km/h in 3 s
+    v = np.concatenate([np.zeros(3), np.linspace(0, 27.8, 4), np.full(20, 27.8)])
+    p.route(route_id=9, speed=v, slope=np.zeros(v.size), start_time=200.0, t=200.0)
+    p.spin(0.5)
+    n_plans = len(p.plans)
+    p.battery(200.0, 0.8)
+    p.wait_setpoint(0, 3.0)
+    p.spin(0.5)
+    new = [m for m in p.plans[n_plans:] if m.route_id == 9]
+    out["best_effort"] = bool(new) and new[-1].status == Plan.STATUS_BEST_EFFORT and any(
+        f & Plan.FLAG_BEYOND_DRIVETRAIN for f in bytes(new[-1].flags))
+    print(json.dumps(out))
+    p.node.destroy_node()
+    rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()

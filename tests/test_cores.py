@@ -1,0 +1,110 @@
+"""Planner and simulator logic without ROS: triggers, watchdogs, fallback on bad set-points."""
+import numpy as np
+import pytest
+
+from ems_dp.closed_loop import run_inprocess
+from ems_dp.model import MODE_ELECTRIC, MODE_HYBRID
+from ems_dp.planner_core import (FRESH, STALE_STOP, STALE_WARN, TRIGGER_INITIAL, TRIGGER_PERIODIC,
+                                 TRIGGER_SOC_DRIFT, PlannerCore, PlannerSettings)
+from ems_dp.shortest_path import LookupDP
+from ems_dp.simulator_core import SimulatorCore, fallback_setpoint
+
+
+@pytest.fixture
+def lookup(tables, params, solver_cfg):
+    return LookupDP.from_config(tables, params, solver_cfg)
+
+
+@pytest.fixture
+def seg(vail):
+    return vail.segment(200, 200)
+
+
+def _core(lookup, seg, **kw):
+    core = PlannerCore(lookup, PlannerSettings(soc_target=0.85, **kw))
+    assert core.accept_route(1, 0, 0.0, 1.0, seg.speed, np.empty(0), seg.sin_slope, True, 0.0) is None
+    return core
+
+
+def test_triggers(lookup, seg):
+    core = _core(lookup, seg, replan_period=50, soc_drift=0.01)
+    assert core.replan_trigger(0) is None            # no SOC yet
+    core.accept_soc(0.9, 0.0)
+    assert core.replan_trigger(0) == TRIGGER_INITIAL
+    core.mark_solving(0)
+    core.install(core.solve(0, 0.9), TRIGGER_INITIAL, 0.0)
+    assert core.replan_trigger(10) is None
+    core.accept_soc(float(core.plan.soc[10]) - 0.02, 10.0)
+    assert core.replan_trigger(10) == TRIGGER_SOC_DRIFT
+    core.accept_soc(float(core.plan.soc[60]), 60.0)
+    assert core.replan_trigger(60) == TRIGGER_PERIODIC
+    assert core.setpoint(5)["plan_id"] == 1 and core.setpoint(500) is None
+
+
+def test_input_rejections(lookup, seg):
+    core = _core(lookup, seg)
+    assert "goes backwards" in core.accept_route(1, 0, 0.0, 1.0, seg.speed, [], seg.sin_slope, True, -1.0)
+    assert "start_time" in core.accept_route(1, 0, -5.0, 1.0, seg.speed, [], seg.sin_slope, True, 1.0)
+    assert "above the planner" in core.accept_route(1, 0, 0.0, 1.0, seg.speed + 50, [], seg.sin_slope, True, 1.0)
+    assert core.accept_soc(0.9, 5.0) is None
+    assert "older than the previous" in core.accept_soc(0.9, 4.0)
+    assert "outside [0, 1]" in core.accept_soc(-0.1, 6.0)
+    # a new trip resets the time base
+    assert core.accept_route(2, 0, 0.0, 1.0, seg.speed, [], seg.sin_slope, True, 0.0) is None
+    assert core.accept_soc(0.9, 0.0) is None
+
+
+def test_watchdog(lookup, seg):
+    core = _core(lookup, seg, battery_timeout=3.0, stale_limit=10.0, route_max_age=30.0)
+    core.accept_soc(0.9, 100.0)
+    core.route.stamp = 100.0
+    assert core.freshness(101.0)[0] == FRESH
+    assert core.freshness(104.5) == (STALE_WARN, "battery state late: newest stamp is 4.5 s old")
+    lvl, why = core.freshness(111.0)
+    assert lvl == STALE_STOP and "battery state stale" in why
+    core.accept_soc(0.9, 135.0)
+    lvl, why = core.freshness(135.0)
+    assert lvl == STALE_WARN and "route prediction aging" in why
+    core.accept_soc(0.9, 170.0)
+    assert core.freshness(170.0)[0] == STALE_STOP
+
+
+def test_horizon_target_spreads_the_battery(lookup, seg):
+    core = PlannerCore(lookup, PlannerSettings(soc_target=0.3))
+    d_h = float(np.sum(0.5 * (seg.speed[1:] + seg.speed[:-1])))
+    core.accept_route(1, 0, 0.0, 1.0, seg.speed, [], seg.sin_slope, False, 0.0, trip_distance=4 * d_h)
+    assert core.horizon_target(0, 0.9) == pytest.approx(0.9 - 0.6 / 4)
+    core.accept_route(1, 0, 0.0, 1.0, seg.speed, [], seg.sin_slope, False, 1.0, trip_distance=0.0)
+    assert core.horizon_target(0, 0.9) == 0.3       # unknown trip length: the trip target at the horizon
+
+
+@pytest.mark.parametrize("sp, reason", [
+    (None, "missing"),
+    ({"gear": 9, "mode": MODE_HYBRID, "t_ice": 50.0, "t_em": 0.0}, "gear 9 is not in 0..7"),
+    ({"gear": 3, "mode": 7, "t_ice": 0.0, "t_em": 0.0}, "mode 7 is unknown"),
+    ({"gear": 3, "mode": MODE_HYBRID, "t_ice": float("nan"), "t_em": 0.0}, "engine_torque is not finite"),
+    ({"gear": 3, "mode": MODE_ELECTRIC, "t_ice": 0.0, "t_em": 900.0}, "motor_torque 900 N m exceeds"),
+    ({"gear": 3, "mode": MODE_ELECTRIC, "t_ice": 30.0, "t_em": 0.0}, "with the engine off"),
+])
+def test_simulator_falls_back_on_bad_setpoints(params, seg, sp, reason):
+    sim = SimulatorCore(params, seg, 0.9)
+    for _ in range(30):               # get moving
+        sim.run_step(None)
+    rep = sim.run_step(sp)
+    assert rep.fallback and reason in rep.reason
+    assert sim.fallback_steps == 31
+
+
+def test_fallback_rule_is_charge_sustaining(params):
+    g, mode, t_ice, t_em = fallback_setpoint(params, 25.0, 30e3, False, 0.16)
+    assert mode == MODE_HYBRID and t_ice > 0
+    g, mode, t_ice, t_em = fallback_setpoint(params, 25.0, 5e3, False, 0.8)
+    assert mode == MODE_ELECTRIC and t_ice == 0
+    g, mode, *_ = fallback_setpoint(params, 0.0, 0.0, True, 0.5)
+    assert g == 0
+
+
+def test_inprocess_loop_tracks_the_target(lookup, seg):
+    out = run_inprocess(lookup, seg, 0.9, PlannerSettings(soc_target=0.85))
+    assert out["steps"] == seg.n_steps and out["fallback_steps"] == 0
+    assert out["soc_final"] == pytest.approx(0.85, abs=0.005)
