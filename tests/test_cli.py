@@ -35,7 +35,7 @@ def test_compare_json_contract(capsys):
     assert d["cycle"]["duration_s"] == 240
     assert abs(d["error_pct"]["fuel_l_per_100km"]) < 1.0
     assert d["speedup"] > 1.0
-    assert "standard DP" in err          # progress goes to stderr
+    assert err == ""                      # --json: quiet (no progress, no log lines)
 
 
 def test_plan_then_simulate(tmp_path, capsys):

@@ -44,7 +44,8 @@ class _Ctx:
 
     def __init__(self, args):
         self.args = args
-        self.quiet = getattr(args, "quiet", False)
+        # --json keeps stderr for errors only
+        self.quiet = getattr(args, "quiet", False) or getattr(args, "json", False)
         self.vehicle = load_vehicle_config(args.config)
         self.solver = load_solver_config(args.solver_config)
         self.params = build_params(self.vehicle)
@@ -53,6 +54,13 @@ class _Ctx:
     def log(self, msg: str) -> None:
         if not self.quiet:
             print(msg, file=sys.stderr, flush=True)
+
+    def progress(self, label: str, total: int):
+        """A progress callback for a long step, or None (quiet, --json)."""
+        if self.quiet or getattr(self.args, "json", False):
+            return None
+        from .progress import Progress
+        return Progress(label)
 
     def drive(self):
         a = self.args
@@ -90,7 +98,7 @@ def _solve(ctx: _Ctx, solver: str, demand):
         lt = LookupDP.from_config(ctx.tables(), ctx.params, ctx.solver)
         return lt.solve(demand, soc0, soc1)
     sd = StandardDP.from_config(ctx.params, ctx.solver)
-    return sd.solve(demand, soc0, soc1, progress=ctx.log)
+    return sd.solve(demand, soc0, soc1, progress=ctx.progress("standard DP", demand.n_steps))
 
 
 def cmd_tables(ctx: _Ctx) -> int:
@@ -161,9 +169,9 @@ def cmd_simulate(ctx: _Ctx) -> int:
     return 0
 
 
-def cmd_compare(ctx: _Ctx) -> int:
+def run_compare(ctx: _Ctx, drive):
+    """Both solvers on one drive, each plan forward-simulated: (summary dict, plans, simulations)."""
     a = ctx.args
-    drive = ctx.drive()
     demand = drive_demand(drive, ctx.params)
     soc0, soc1 = ctx.soc()
     t_tab = time.perf_counter()
@@ -174,8 +182,7 @@ def cmd_compare(ctx: _Ctx) -> int:
     # JIT warm-up so that solve times are the algorithms', not the compiler's
     lt.warm_up()
     sd.solve(demand.slice(0, min(3, demand.n_steps)), soc0, ctx.params.e_min / ctx.params.e_cap)
-    ctx.log("standard DP ...")
-    ps = sd.solve(demand, soc0, soc1, progress=ctx.log)
+    ps = sd.solve(demand, soc0, soc1, progress=ctx.progress("standard DP", demand.n_steps))
     runs = [lt.solve(demand, soc0, soc1) for _ in range(3)]
     pl = runs[-1]
     lt_s = statistics.median(r.solve_seconds for r in runs)
@@ -200,6 +207,16 @@ def cmd_compare(ctx: _Ctx) -> int:
         "timing": "after JIT warm-up, one core; lookup solve_s is the median of 3 solves",
     }
     out["error_pct"]["fuel_g"] = relative_error_pct(ml["fuel_g"], ms["fuel_g"])
+    return out, (ps, pl), (rs, rl), (ms, ml), tab
+
+
+def cmd_compare(ctx: _Ctx) -> int:
+    a = ctx.args
+    drive = ctx.drive()
+    soc0, soc1 = ctx.soc()
+    out, (ps, pl), _, (ms, ml), tab = run_compare(ctx, drive)
+    lt_s = out["lookup"]["solve_s"]
+    t_tab = out["tables"]["seconds"]
     if a.json:
         print(json.dumps(out))
         return 0
@@ -291,6 +308,7 @@ def cmd_loop(ctx: _Ctx) -> int:
     print(f"  simulator wait per step p50 {res['setpoint_wait_p50_s'] * 1e3:.1f} ms, max {res['setpoint_wait_max_s'] * 1e3:.1f} ms;"
           f" drive loop {res['wall_s']:.1f} s wall, processes {res['loop_wall_s']:.1f} s")
     print(f"  bag: {bag}")
+    print(f"  figures: ems-dp report --bag {bag} --compare --start {a.start:g} --duration {drive.duration:g}")
     return 0
 
 
@@ -359,6 +377,81 @@ def cmd_bag(ctx) -> int:
     return 0
 
 
+def _bag_series(rec, dt):
+    """The closed loop of a recorded bag as a report series + loop extras (one state per step)."""
+    from .report import Series
+    from .replay import summarize
+    by_step = {}
+    for m in rec.states:
+        by_step[int(m.step)] = m
+    steps = sorted(by_step)
+    st = [by_step[k] for k in steps]
+    t = np.array([k * dt for k in steps])
+    ser = Series("closed loop", t, np.array([m.soc for m in st]),
+                 t_ice=np.array([m.engine_torque for m in st[1:]]), t_em=np.array([m.motor_torque for m in st[1:]]),
+                 gear=np.array([m.gear for m in st[1:]]), mode=np.array([m.mode for m in st[1:]]),
+                 engine_speed=np.array([m.motor_speed for m in st[1:]]))
+    loop = {"plan_time": [p.start_step * dt for p in rec.plans], "plan_id": [p.plan_id for p in rec.plans],
+            "plan_trigger": [p.trigger for p in rec.plans], "solve_ms": [p.solve_time * 1e3 for p in rec.plans],
+            "state_time": t, "speed": np.array([m.speed for m in st]),
+            "fallback": [bool(m.fallback) for m in st]}
+    sm = summarize(rec)
+    loop["summary"] = {k: (f"{v:.4g}" if isinstance(v, float) else v) for k, v in sm.items()
+                       if k not in ("messages", "triggers")}
+    return ser, loop
+
+
+def cmd_report(ctx: _Ctx) -> int:
+    """HTML + PNG report of a comparison run and/or a recorded closed-loop bag."""
+    from .replay import load_recording, recorded_drive
+    from .report import ReportData, Series, write_report
+    from .route import distance_profile, make_drive
+    a = ctx.args
+    rec = None
+    if a.bag:
+        try:
+            rec = load_recording(a.bag)
+            speed, slope, dt = recorded_drive(rec)
+        except (OSError, ValueError) as exc:
+            raise EmsDpError(f"{a.bag}: cannot read bag ({exc})") from None
+    series, t3, t4 = [], None, None
+    if a.bag and not a.compare:
+        drive = make_drive(np.arange(speed.size) * dt, speed, grade=np.tan(np.arcsin(slope)),
+                           name=Path(a.bag).name)
+    else:
+        drive = ctx.drive()
+        out, (ps, pl), (rs, rl), (ms, ml), _ = run_compare(ctx, drive)
+        for label, plan, res in (("standard DP", ps, rs), ("LT-DP", pl, rl)):
+            series.append(Series(label, drive.time, res.soc, t_ice=plan.t_ice, t_em=plan.t_em, gear=plan.gear,
+                                 mode=plan.mode, engine_speed=res.engine_speed))
+        t3 = {"standard": out["standard"]["solve_s"], "lookup": out["lookup"]["solve_s"], "speedup": out["speedup"]}
+        rows = []
+        for label, k, fmt in (("SOC_final", "soc_final", "{:.4f}"),) + SUMMARY_ROWS:
+            if label == "SOC final":
+                continue
+            err = out["error_pct"].get(k)
+            rows.append([label, fmt.format(ms[k]), fmt.format(ml[k]), f"{err:+.3f}" if err is not None else "-"])
+        t4 = {"headers": ["", "standard DP", "lookup-table DP", "error / %"], "rows": rows}
+    loop = None
+    if rec is not None:
+        ser, loop = _bag_series(rec, drive.dt)
+        if ser.time.size and ser.time[-1] > drive.time[-1] + 1e-9:
+            raise EmsDpError(f"{a.bag}: the recorded drive ({ser.time[-1]:g} s) is longer than the drive "
+                             f"segment ({drive.time[-1]:g} s)")
+        series.append(ser)
+    data = ReportData(drive_name=drive.name, time=drive.time, speed=drive.speed, elevation=drive.elevation,
+                      distance=distance_profile(drive.speed, drive.dt),
+                      soc_target=a.soc_final, series=series, table3=t3,
+                      table4=t4, loop=loop)
+    outdir = Path(a.out) if a.out else PACKAGE_ROOT / "reports" / time.strftime("report_%Y%m%d_%H%M%S")
+    res = write_report(data, ctx.params, outdir)
+    if a.json:
+        print(json.dumps(res))
+    else:
+        print(f"report: {res['index']} ({len(res['figures'])} figures)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="ems-dp", description=__doc__.splitlines()[0])
     ap.add_argument("--version", action="version", version=f"ems-dp {__version__}")
@@ -409,6 +502,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--allow-differences", action="store_true", help="exit 0 even if set-points differ")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_replay)
+    p = sub.add_parser("report", help="HTML + PNG report of a comparison and/or a recorded closed loop")
+    _add_common(p)
+    p.add_argument("--bag", default=None, help="recorded closed-loop bag to include")
+    p.add_argument("--compare", action="store_true", help="with --bag: also run both solvers on the drive")
+    p.add_argument("--out", default=None, help="output directory (default reports/report_<time>)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_report)
     p = sub.add_parser("bag", help="inspect a bag, or repair one whose recorder was killed")
     p.add_argument("action", choices=("info", "repair"))
     p.add_argument("bag")

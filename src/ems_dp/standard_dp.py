@@ -11,7 +11,6 @@ the exact initial energy, re-evaluating every control against the stored cost-to
 from __future__ import annotations
 
 import math
-import sys
 import time
 
 import numpy as np
@@ -247,7 +246,7 @@ class StandardDP:
 
     def solve(self, demand: Demand, soc_initial: float, soc_final: float, start_step: int = 0,
               progress=None) -> Plan:
-        """Plan demand's steps from soc_initial to at least soc_final. progress(text) gets updates."""
+        """Plan demand's steps from soc_initial to at least soc_final. progress(done, total) gets updates."""
         t0 = time.perf_counter()
         p, de = self.params, self.energy_step
         check_soc(p, soc_initial, soc_final)
@@ -286,8 +285,7 @@ class StandardDP:
                            n_ctrl)
             k = k_lo
             if progress:
-                progress(f"standard DP: {100.0 * (K - k) / K:5.1f} % ({K - k}/{K} steps, "
-                         f"{time.perf_counter() - t0:.1f} s)")
+                progress(K - k, K)
         j0 = (e0 - e_lo) / de
         if not np.isfinite(_interp_grid(J[0], j0)):
             # reachable final range: the highest grid node with finite cost is not tracked here;
@@ -313,6 +311,3 @@ class StandardDP:
         plan.solve_seconds = time.perf_counter() - t0
         return plan
 
-
-def stderr_progress(text: str) -> None:
-    print(text, file=sys.stderr, flush=True)

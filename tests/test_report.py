@@ -1,0 +1,64 @@
+"""`ems-dp report`: the figures are drawn from the real data (files, sizes, the ranges on the axes)."""
+import json
+
+import numpy as np
+import pytest
+
+from ems_dp.cli import main
+from ems_dp.replay import load_recording
+
+from conftest import ROOT, VAIL
+
+SAMPLE = ROOT / "bags" / "vail_to_golden_1903s"
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory):
+    out = tmp_path_factory.mktemp("report")
+    assert main(["report", "--cycle", str(VAIL), "--duration", "1903", "--bag", str(SAMPLE), "--compare",
+                 "--out", str(out), "--json"]) == 0
+    return out, json.loads((out / "figures.json").read_text())
+
+
+def test_files_exist_and_are_not_empty(report):
+    out, figs = report
+    assert set(figs) == {"drive", "soc", "torques", "operating_points", "closed_loop"}
+    for f in figs.values():
+        p = out / f["path"].split("/")[-1]
+        assert p.stat().st_size > 10_000
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    page = (out / "index.html").read_text()
+    assert page.count("data:image/png;base64,") == 5          # self-contained
+    assert "Table III" in page and "Table IV" in page and "improvement factor" in page
+
+
+def test_axes_carry_the_data_ranges(report, vail):
+    _, figs = report
+    seg = vail.segment(0, 1903)
+    d = figs["drive"]
+    assert d["speed_time"]["xlim"][0] <= 0 and d["speed_time"]["xlim"][1] >= 1903
+    assert d["speed_time"]["ylim"][1] >= seg.speed.max() * 3.6
+    lo, hi = d["elevation_time"]["ylim"]
+    assert lo <= seg.elevation.min() and hi >= seg.elevation.max()
+    assert d["speed_distance"]["xlim"][1] >= seg.distance / 1e3
+    s = figs["soc"]
+    assert s["lines"] == 4                                      # standard, LT-DP, closed loop, target
+    assert s["ylim"][0] <= 0.3 and s["ylim"][1] >= 0.9
+    t = figs["torques"]
+    assert t["t_em"]["ylim"][0] < -50 and t["t_ice"]["ylim"][1] > 60
+    assert t["gear"]["ylim"][1] >= 7
+    e = figs["operating_points"]["engine"]
+    assert e["xlim"][0] <= 1000 and e["xlim"][1] >= 5000
+    c = figs["closed_loop"]
+    rec = load_recording(SAMPLE)
+    assert c["fallback_steps"] == 0
+    assert c["plans"]["ylim"][1] >= len(rec.plans)
+
+
+def test_bag_only_report_and_mismatch(tmp_path, capsys):
+    assert main(["report", "--bag", str(SAMPLE), "--out", str(tmp_path / "r"), "--quiet"]) == 0
+    figs = json.loads((tmp_path / "r" / "figures.json").read_text())
+    assert "closed_loop" in figs and "soc" in figs
+    code = main(["report", "--bag", str(SAMPLE), "--compare", "--duration", "100", "--out", str(tmp_path / "x"),
+                 "--quiet"])
+    assert code == 2 and "longer than the drive" in capsys.readouterr().err
