@@ -1,5 +1,4 @@
 """The shipped sample bag: readable, summarised, and replayed to identical set-points."""
-from pathlib import Path
 
 import pytest
 

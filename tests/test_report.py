@@ -1,7 +1,6 @@
 """`ems-dp report`: the figures are drawn from the real data (files, sizes, the ranges on the axes)."""
 import json
 
-import numpy as np
 import pytest
 
 from ems_dp.cli import main

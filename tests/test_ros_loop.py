@@ -1,6 +1,5 @@
 """ROS 2 tests: real node processes over Fast DDS on localhost, a unique ROS_DOMAIN_ID per session."""
 import json
-import os
 import subprocess
 import sys
 import time

@@ -133,3 +133,37 @@ def status(name: str, level: int, message: str, values: dict) -> DiagnosticStatu
     s.hardware_id = "ems_dp"
     s.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
     return s
+
+
+def make_node(factory, name: str):
+    """Construct a node; a configuration error ends the process with a one-line message (exit 2)."""
+    import sys
+
+    import rclpy
+    from ..errors import EmsDpError
+    try:
+        return factory()
+    except EmsDpError as exc:
+        print(f"{name}: error: {exc}", file=sys.stderr)
+        rclpy.try_shutdown()
+        raise SystemExit(2)
+
+
+def spin_until(node, done=lambda: False, linger: float = 0.0) -> int:
+    """Spin until `done()` or shutdown (SIGINT), spin `linger` s more to let messages out, clean up."""
+    import time
+
+    import rclpy
+    import rclpy.executors
+    try:
+        while rclpy.ok() and not done():
+            rclpy.spin_once(node, timeout_sec=0.1)
+        end = time.monotonic() + linger
+        while rclpy.ok() and time.monotonic() < end:
+            rclpy.spin_once(node, timeout_sec=0.05)
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

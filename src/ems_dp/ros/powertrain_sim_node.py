@@ -17,7 +17,6 @@ import threading
 import time
 
 import rclpy
-import rclpy.executors
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from ems_dp_msgs.msg import PowertrainState, SetPoint
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
@@ -34,7 +33,7 @@ from ..model import build_params
 from ..route import load_drive
 from ..simulator_core import SimulatorCore
 from .interfaces import (QOS_STREAM, TOPIC_BATTERY, TOPIC_CLOCK, TOPIC_DIAGNOSTICS, TOPIC_SETPOINT,
-                         TOPIC_STATE, setpoint_from_msg, status, to_time)
+                         TOPIC_STATE, make_node, setpoint_from_msg, spin_until, status, to_time)
 
 
 def _f(desc, lo, hi):
@@ -226,27 +225,9 @@ class PowertrainSimNode(Node):
 
 def main(args=None) -> int:
     rclpy.init(args=args if args is not None else sys.argv)
-    try:
-        node = PowertrainSimNode()
-    except EmsDpError as exc:
-        print(f"ems_powertrain_sim: error: {exc}", file=sys.stderr)
-        rclpy.try_shutdown()
-        return 2
-    worker = threading.Thread(target=node.run, daemon=True)
-    worker.start()
-    try:
-        while rclpy.ok() and not node.finished.is_set():
-            rclpy.spin_once(node, timeout_sec=0.1)
-        # let the last messages go out
-        end = time.monotonic() + 0.5
-        while time.monotonic() < end:
-            rclpy.spin_once(node, timeout_sec=0.05)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    node = make_node(PowertrainSimNode, "ems_powertrain_sim")
+    threading.Thread(target=node.run, daemon=True).start()
+    return spin_until(node, done=node.finished.is_set, linger=0.5)
 
 
 if __name__ == "__main__":

@@ -11,7 +11,6 @@ import sys
 
 import numpy as np
 import rclpy
-import rclpy.executors
 from ems_dp_msgs.msg import PowertrainState, RoutePrediction
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.node import Node
@@ -20,7 +19,7 @@ from ..cli import default_cycle
 from ..config import load_solver_config
 from ..errors import EmsDpError
 from ..route import load_drive
-from .interfaces import QOS_LATCHED, QOS_STREAM, TOPIC_ROUTE, TOPIC_STATE, f64, to_time
+from .interfaces import QOS_LATCHED, QOS_STREAM, TOPIC_ROUTE, TOPIC_STATE, f64, make_node, spin_until
 
 
 def _f(desc, lo, hi):
@@ -112,20 +111,8 @@ class RouteProviderNode(Node):
 
 def main(args=None) -> int:
     rclpy.init(args=args if args is not None else sys.argv)
-    try:
-        node = RouteProviderNode()
-    except EmsDpError as exc:
-        print(f"ems_route_provider: error: {exc}", file=sys.stderr)
-        rclpy.try_shutdown()
-        return 2
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    node = make_node(RouteProviderNode, "ems_route_provider")
+    return spin_until(node)
 
 
 if __name__ == "__main__":
