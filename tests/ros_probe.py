@@ -73,6 +73,16 @@ class Probe:
             rclpy.spin_once(self.node, timeout_sec=0.02)
         return False
 
+    def new_trip(self, route_id, speed, slope, t0, soc):
+        """Start a new trip at clock time t0 from `soc`; returns the plans made for it."""
+        self.route(route_id=route_id, speed=speed, slope=slope, start_time=t0, t=t0)
+        self.spin(0.5)
+        n_plans = len(self.plans)
+        self.battery(t0, soc)
+        self.wait_setpoint(0, 3.0)
+        self.spin(0.5)
+        return [m for m in self.plans[n_plans:] if m.route_id == route_id]
+
     def wait_diag(self, needle, timeout=4.0):
         end = time.monotonic() + timeout
         while time.monotonic() < end:
@@ -141,23 +151,11 @@ def main():
     p.battery(80.0, 0.89)
     out["resumes"] = p.wait_setpoint(80, 3.0)
     # unreachable target: a new 30 s trip starting at SOC 0.16 cannot recharge to the target
-    p.route(route_id=8, speed=p.drive.speed[:31], slope=p.drive.sin_slope[:31], start_time=100.0, t=100.0)
-    p.spin(0.5)
-    n_plans = len(p.plans)
-    p.battery(100.0, 0.16)
-    p.wait_setpoint(0, 3.0)
-    p.spin(0.5)
-    new = [m for m in p.plans[n_plans:] if m.route_id == 8]
+    new = p.new_trip(8, p.drive.speed[:31], p.drive.sin_slope[:31], 100.0, 0.16)
     out["target_adjusted"] = bool(new) and new[-1].status == Plan.STATUS_TARGET_ADJUSTED and "unreachable" in new[-1].message
     # a demand beyond the drivetrain: 0 -> 100 km/h in 3 s
     v = np.concatenate([np.zeros(3), np.linspace(0, 27.8, 4), np.full(20, 27.8)])
-    p.route(route_id=9, speed=v, slope=np.zeros(v.size), start_time=200.0, t=200.0)
-    p.spin(0.5)
-    n_plans = len(p.plans)
-    p.battery(200.0, 0.8)
-    p.wait_setpoint(0, 3.0)
-    p.spin(0.5)
-    new = [m for m in p.plans[n_plans:] if m.route_id == 9]
+    new = p.new_trip(9, v, np.zeros(v.size), 200.0, 0.8)
     out["best_effort"] = bool(new) and new[-1].status == Plan.STATUS_BEST_EFFORT and any(
         f & Plan.FLAG_BEYOND_DRIVETRAIN for f in bytes(new[-1].flags))
     print(json.dumps(out))

@@ -279,13 +279,3 @@ def repair(bag) -> dict:
         write_metadata(bag, [path.name], topics, t_min, t_max)
     return {"messages": len(messages), "truncated": truncated, "topics": {t[0]: t[3] for t in topics},
             "damaged_copy": str(damaged)}
-
-
-def schema_of(bag, type_name: str) -> Schema | None:
-    from mcap.reader import make_reader
-    with open(mcap_file(bag), "rb") as fh:
-        summary = make_reader(fh).get_summary()
-    for s in summary.schemas.values():
-        if s.name == type_name:
-            return s
-    return None

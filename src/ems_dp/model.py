@@ -324,17 +324,3 @@ def invert_p_ac(target, t_lo, t_hi, tk, pk):
 def ac_power_for_battery(p_batt, p):
     """AC power, W, at the motor terminals that makes the battery deliver p_batt internally."""
     return inverter_ac_power(battery_terminal_power(p_batt, p.r_batt, p.v0), p.eta_inv)
-
-
-# ---------------------------------------------------------------------------------------------
-# Python-side conveniences (vectorised over numpy arrays) for tests and tools
-# ---------------------------------------------------------------------------------------------
-
-def wheel_demand(v, a, sin_alpha, p: Params):
-    """Wheel force (N), torque (N m) and power (W) arrays, eq. 1, 2, 4."""
-    v = np.asarray(v, float)
-    a = np.broadcast_to(np.asarray(a, float), v.shape)
-    s = np.broadcast_to(np.asarray(sin_alpha, float), v.shape)
-    f = np.array([road_force(vi, ai, si, p) for vi, ai, si in zip(v.ravel(), a.ravel(), s.ravel())])
-    f = f.reshape(v.shape)
-    return f, f * p.r_wheel, f * v
