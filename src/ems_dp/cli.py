@@ -324,7 +324,7 @@ def cmd_replay(ctx: _Ctx) -> int:
     lt = LookupDP.from_config(ctx.tables(), ctx.params, ctx.solver)
     if not a.resimulate:
         try:
-            out = replay(rec, lt)
+            out = replay(rec, lt, progress=ctx.progress("replay", len(rec.plans)))
         except ValueError as exc:
             raise EmsDpError(f"{a.bag}: {exc}") from None
         if a.json:

@@ -129,14 +129,19 @@ def recorded_drive(rec: Recording):
     return speed, slope, float(rec.routes[0].time_step)
 
 
-def replay(rec: Recording, lookup: LookupDP) -> dict:
-    """Re-solve every recorded plan; compare plans and set-points with the recording."""
+def replay(rec: Recording, lookup: LookupDP, progress=None) -> dict:
+    """Re-solve every recorded plan; compare plans and set-points with the recording.
+
+    progress(done, total) is called after each plan.
+    """
     if not rec.routes or not rec.plans:
         raise ValueError("the bag holds no route prediction or no plan to replay")
     by_stamp = {_t(r.header.stamp): r for r in rec.routes}
     new_plans = {}
     plan_diff = {"gear_mismatch_steps": 0, "t_ice_max_abs": 0.0, "t_em_max_abs": 0.0, "soc_max_abs": 0.0}
-    for p in rec.plans:
+    for i_plan, p in enumerate(rec.plans):
+        if progress:
+            progress(i_plan, len(rec.plans))
         route = by_stamp.get(_t(p.route_stamp), rec.routes[-1])
         settings = PlannerSettings(soc_target=float(p.soc_target))
         core = _core_with_route(lookup, route, settings)
@@ -150,6 +155,8 @@ def replay(rec: Recording, lookup: LookupDP) -> dict:
             m = min(len(new), len(old))
             if m:
                 plan_diff[key] = max(plan_diff[key], float(np.max(np.abs(new[:m] - old[:m]))))
+    if progress:
+        progress(len(rec.plans), len(rec.plans))
     compared = differ = 0
     sp_max = {"gear": 0, "engine_torque": 0.0, "motor_torque": 0.0}
     for sp in rec.setpoints:
