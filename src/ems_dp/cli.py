@@ -281,10 +281,13 @@ def cmd_loop(ctx: _Ctx) -> int:
     bag = Path(a.bag) if a.bag else PACKAGE_ROOT / "bags" / time.strftime("run_%Y%m%d_%H%M%S")
     logs = Path(a.log_dir) if a.log_dir else bag.parent / (bag.name + "_logs")
     route = {"horizon": a.horizon, "noise_std": a.noise_std}
-    res = run_closed_loop(bag, logs, start=a.start, duration=a.duration or 0.0, soc_initial=soc0, soc_target=soc1,
-                          mode=a.mode, drive_file=str(Path(a.cycle).resolve()), timeout=a.timeout,
-                          sim_params={"max_rate": a.max_rate, "speed_factor": a.speed_factor},
-                          route_params=route, progress=ctx.log)
+    try:
+        res = run_closed_loop(bag, logs, start=a.start, duration=a.duration or 0.0, soc_initial=soc0,
+                              soc_target=soc1, mode=a.mode, drive_file=str(Path(a.cycle).resolve()),
+                              timeout=a.timeout, sim_params={"max_rate": a.max_rate, "speed_factor": a.speed_factor},
+                              route_params=route, progress=ctx.log)
+    except (FileNotFoundError, FileExistsError, TimeoutError, RuntimeError) as exc:
+        raise EmsDpError(str(exc).splitlines()[0]) from None
     rec = summarize(load_recording(bag))
     res.update({k: rec[k] for k in ("replans", "solve_p50_ms", "solve_p99_ms", "solve_max_ms", "triggers",
                                     "setpoint_latency_p50_ms", "setpoint_latency_max_ms",

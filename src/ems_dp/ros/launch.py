@@ -144,6 +144,9 @@ def run_closed_loop(bag: Path, log_dir: Path, start: float = 0.0, duration: floa
     cycle it can and the planner's replans would measure the test harness, not the planner.
     """
     log_dir = Path(log_dir)
+    bag = Path(bag)
+    if bag.exists() and any(bag.iterdir()):
+        raise FileExistsError(f"bag directory {bag} exists and is not empty: choose another --bag")
     summary_file = log_dir / "summary.json"
     if summary_file.exists():
         summary_file.unlink()
@@ -164,11 +167,13 @@ def run_closed_loop(bag: Path, log_dir: Path, start: float = 0.0, duration: floa
         time.sleep(0.5)   # let the recorder take the last messages
         s.stop("route_provider")
         s.stop("planner")
-        s.stop("recorder")
+        rc_rec = s.stop("recorder")
         if rc is None:
             raise TimeoutError(f"closed loop did not finish within {timeout} s; see {log_dir}")
         if rc != 0 or not summary_file.exists():
             raise RuntimeError(f"powertrain simulator exited with {rc}; see {s.procs['powertrain_sim'].log}")
+        if rc_rec != 0 or not (bag / "metadata.yaml").exists():
+            raise RuntimeError(f"recorder exited with {rc_rec} and no complete bag; see {s.procs['recorder'].log}")
     out = json.loads(summary_file.read_text())
     out["loop_wall_s"] = wall
     out["bag"] = str(bag)
