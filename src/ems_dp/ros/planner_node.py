@@ -187,10 +187,11 @@ class PlannerNode(LifecycleNode):
             self._solving = True
             self.core.mark_solving(step)
             route_stamp = self.core.route.stamp
+            route_id = self.core.route.route_id
             soc = self.core.soc
         # outside the lock: a solve that is already done runs its callback right here
         fut = self._pool.submit(self._solve, step, soc)
-        fut.add_done_callback(lambda f, tr=trigger, rs=route_stamp: self._on_solved(f, tr, rs))
+        fut.add_done_callback(lambda f, tr=trigger, rs=route_stamp, ri=route_id: self._on_solved(f, tr, rs, ri))
 
     def _solve(self, step: int, soc: float):
         c0 = time.thread_time()
@@ -209,7 +210,7 @@ class PlannerNode(LifecycleNode):
         self._pub_sp.publish(setpoint_to_msg(sp, r.start_time + (step - r.start_step) * r.time_step))
         self._waiting_step = None
 
-    def _on_solved(self, fut, trigger: str, route_stamp: float) -> None:
+    def _on_solved(self, fut, trigger: str, route_stamp: float, route_id: int) -> None:
         # runs in the worker thread
         try:
             plan = fut.result()
@@ -222,6 +223,8 @@ class PlannerNode(LifecycleNode):
         with self._lock:
             self._solving = False
             self._last_error = ""
+            if self.core.route is None or self.core.route.route_id != route_id:
+                return      # a new trip arrived while solving: this plan belongs to the old one
             plan_id = self.core.install(plan, trigger, route_stamp)
             self._solve_times.append(plan.solve_seconds)
             self._replans += 1
