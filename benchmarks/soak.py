@@ -11,6 +11,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from ems_dp.bag import read_messages
 from ems_dp.cli import default_cycle
 from ems_dp.replay import load_recording, summarize
 from ems_dp.ros.launch import Session
@@ -51,13 +52,20 @@ def main():
             s.stop(f"recorder{run}")
             res = json.loads(summary.read_text())
             rec = summarize(load_recording(bag))
-            lost = {t: n - rec["messages"].get(t, 0) for t, n in res["published"].items()}
+            # during the drive each step publishes once on each topic (stamps > 0); copies of the initial
+            # state sent before discovery matched the recorder are not counted
+            driving = {}
+            for topic, m, _t in read_messages(bag, topics=list(res["published"])):
+                st = m.clock if topic == "/clock" else m.header.stamp
+                if st.sec + st.nanosec * 1e-9 > 0:
+                    driving[topic] = driving.get(topic, 0) + 1
+            lost = {t: res["steps"] - driving.get(t, 0) for t in res["published"]}
             rows.append({"run": run, "rc": rc, "wall_s": round(wall, 1), "steps": res["steps"],
                          "fallback_steps": res["fallback_steps"], "fuel_l_per_100km": round(res["fuel_l_per_100km"], 4),
                          "soc_final": round(res["soc_final"], 4), "replans": rec["replans"],
                          "solve_p50_ms": round(rec["solve_p50_ms"], 1), "solve_p99_ms": round(rec["solve_p99_ms"], 1),
                          "setpoint_latency_max_ms": round(rec.get("setpoint_latency_max_ms", float("nan")), 1),
-                         "recorded_minus_published": lost, "planner_rss_mb": round(rss_mb(planner.proc.pid), 1)})
+                         "steps_minus_recorded_while_driving": lost, "planner_rss_mb": round(rss_mb(planner.proc.pid), 1)})
             print(json.dumps(rows[-1]), flush=True)
         rss1 = rss_mb(planner.proc.pid)
     print(f"planner RSS: start {rss0:.1f} MB, end {rss1:.1f} MB")

@@ -70,9 +70,15 @@ def test_bag_is_read_by_independent_readers(loop_run):
                      "/ems/setpoint": "ems_dp_msgs/msg/SetPoint", "/ems/plan": "ems_dp_msgs/msg/Plan",
                      "/ems/powertrain_state": "ems_dp_msgs/msg/PowertrainState", "/clock": "rosgraph_msgs/msg/Clock",
                      "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray"}
-    # nothing lost between the simulator's publishers and the bag
+    # nothing lost between the simulator's publishers and the bag once the drive runs (the first copies of
+    # the initial state may go out before DDS discovery has matched the recorder)
+    t = lambda st: st.sec + st.nanosec * 1e-9  # noqa: E731
+    driving = {"/clock": sum(1 for m in decoded["/clock"] if t(m.clock) > 0),
+               "/ems/battery_state": sum(1 for m in decoded["/ems/battery_state"] if t(m.header.stamp) > 0),
+               "/ems/powertrain_state": sum(1 for m in decoded["/ems/powertrain_state"] if t(m.header.stamp) > 0)}
+    assert driving == {k: int(DURATION) for k in driving}
     for topic, n in res["published"].items():
-        assert counts[topic] == n, topic
+        assert 0 <= n - counts[topic] <= n - int(DURATION), topic
     assert counts["/ems/route"] == 1 and counts["/ems/plan"] == 1
     steps = {m.step for m in decoded["/ems/setpoint"]}
     assert steps == set(range(int(DURATION)))
