@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 11593705197
+    nanoseconds: 11371933567
   starting_time:
-    nanoseconds_since_epoch: 1797095655905656750
-  message_count: 7663
+    nanoseconds_since_epoch: 1797100042597070409
+  message_count: 7673
   topics_with_message_count:
   - topic_metadata:
       name: /ems/route
@@ -83,7 +83,7 @@ rosbag2_bagfile_information:
         \    sec: 2147483647\n    nsec: 4294967295\n  avoid_ros_namespace_conventions:\
         \ false\n"
       type_description_hash: ''
-    message_count: 12
+    message_count: 22
   compression_format: ''
   compression_mode: ''
   relative_file_paths:
@@ -91,10 +91,10 @@ rosbag2_bagfile_information:
   files:
   - path: vail_to_golden_1903s_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797095655905656750
+      nanoseconds_since_epoch: 1797100042597070409
     duration:
-      nanoseconds: 11593705197
-    message_count: 7663
+      nanoseconds: 11371933567
+    message_count: 7673
   custom_data:
     mcap_compression: zstd
     writer: ems_dp

@@ -117,6 +117,16 @@ def request_torque(t_wheel, ratio, eta):
 
 
 @njit(cache=True, nogil=True)
+def request_torques(power, speed, gear, ratios, r_wheel, eta):
+    """eq. 6 for every step: request torque (N m) in each step's gear (1..G); 0 where gear is 0."""
+    out = np.zeros(power.shape[0])
+    for k in range(power.shape[0]):
+        if gear[k] > 0:
+            out[k] = request_torque(power[k] / speed[k] * r_wheel, ratios[gear[k] - 1], eta)
+    return out
+
+
+@njit(cache=True, nogil=True)
 def shaft_speed(v, ratio, r_wheel):
     """Motor / coupled engine speed, rad/s (eq. 7 corrected: omega = v / r_wheel * g_r)."""
     return v / r_wheel * ratio

@@ -17,7 +17,7 @@ import numpy as np
 from numba import njit
 
 from .errors import InfeasibleError
-from .model import MODE_ELECTRIC, MODE_HYBRID, MODE_STANDSTILL, Params, request_torque
+from .model import MODE_ELECTRIC, MODE_HYBRID, MODE_STANDSTILL, Params, request_torques
 from .power_demand import Demand
 from .setpoints import (FLAG_BEYOND_DRIVETRAIN, FLAG_BRAKE_BELOW_TABLE, FLAG_SPEED_BEYOND_TABLE,
                         STATUS_BEST_EFFORT, STATUS_OK, STATUS_TARGET_ADJUSTED, Plan)
@@ -296,7 +296,6 @@ class LookupDP:
             soc_used = reach[1]
             status, message = STATUS_TARGET_ADJUSTED, msg + f"; planned to {soc_used:.4f}"
         follow_path(cost32, J, pad, d_off, j0, path_im, path_j)
-        kk = np.arange(K)
         gear = t.gear[ip, iv, path_im].astype(np.int64)
         fuel = t.fuel[ip, iv, path_im].astype(np.float64)
         t_ice = t.t_ice[ip, iv, path_im].astype(np.float64)
@@ -305,11 +304,9 @@ class LookupDP:
         # eq. 39, in its exact form: the rounding of P and v shifts the request torque; the motor
         # takes the difference so that T_ice + T_em equals the actual request.
         moving = gear > 0
-        for k in kk[moving]:
-            g = gear[k]
-            ratio = p.ratios[g - 1]
-            t_act = request_torque(demand.power[k] / demand.speed[k] * p.r_wheel, ratio, p.eta_trans)
-            t_em[k] += t_act - t.t_req_ref[ip[k], iv[k], g - 1]
+        t_act = request_torques(demand.power, demand.speed, gear, p.ratios, p.r_wheel, p.eta_trans)
+        t_ref = t.t_req_ref[ip, iv, np.maximum(gear - 1, 0)]
+        t_em[moving] += (t_act - t_ref)[moving]
         soc = (path_j + n_base + o) * de / p.e_cap
         if np.any(flags & (FLAG_BEYOND_DRIVETRAIN | FLAG_SPEED_BEYOND_TABLE)):
             status = STATUS_BEST_EFFORT if status == STATUS_OK else status

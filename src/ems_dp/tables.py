@@ -446,11 +446,10 @@ def load_tables_file(path: Path, expected_key: str | None = None) -> Tables:
                          f"(key {str(meta.get('key'))[:12]}, expected {expected_key[:12]})")
     if _checksum(arrays) != meta.get("checksum"):
         raise CacheError(f"{path}: table cache checksum mismatch (file damaged)")
-    tab = Tables(power=arrays["power"], speed=arrays["speed"], m_min=int(meta["m_min"]),
-                 energy_step=float(meta["energy_step"]), dt=float(meta["dt"]),
-                 **{a: arrays[a] for a in _ARRAYS}, key=meta["key"],
-                 build_seconds=float(meta.get("build_seconds", 0.0)))
-    return tab
+    return Tables(power=arrays["power"], speed=arrays["speed"], m_min=int(meta["m_min"]),
+                  energy_step=float(meta["energy_step"]), dt=float(meta["dt"]),
+                  **{a: arrays[a] for a in _ARRAYS}, key=meta["key"],
+                  build_seconds=float(meta.get("build_seconds", 0.0)))
 
 
 def table_key(vehicle: VehicleConfig, solver: SolverConfig) -> str:
