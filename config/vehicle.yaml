@@ -13,10 +13,22 @@ body:
   # kg m^2, all four wheels incl. brake discs: 1.0 kg m^2 per wheel is typical for 15" wheels
   # of a B-segment car (assumption; the paper names J_wheel but gives no value).
   wheel_inertia: 4.0
-  # kg/m^3, ISA sea level rounded. Kept constant as in the paper for comparability, although the
-  # shipped mountain drive runs at 2500-3400 m where air is ~25 % thinner.
-  air_density: 1.2
   gravity: 9.81               # m/s^2
+
+ambient:
+  # Air density of the aerodynamic drag, wherever road load is computed (the planner's wheel-power demand
+  # and the forward model; the lookup tables are indexed by wheel power and do not depend on it).
+  # isa: International Standard Atmosphere at the road elevation (troposphere, lapse rate 0.0065 K/m)
+  #      from the sea-level temperature and pressure below; the shipped mountain drive at 1700-3400 m
+  #      then sees 0.86-1.03 kg/m^3 instead of 1.2.
+  # constant: `air_density` everywhere (the paper's assumption; the `paper` preset).
+  air_density_model: isa
+  sea_level_temperature: 288.15   # K, ISA standard day (set the day's value for a warm or cold day)
+  sea_level_pressure: 101325.0    # Pa, ISA standard day (QNH)
+  air_density: 1.2                # kg/m^3, used by the constant model
+  # m above sea level, where a drive or route gives no absolute elevation (files with a grade column,
+  # route predictions with slope only): the drive is taken to start at this elevation.
+  default_elevation: 0.0
 
 transmission:
   # 7-speed dry dual-clutch gearbox, VW 0AM "DQ200" published ratios (as fitted with the 1.4 TSI in
@@ -61,10 +73,22 @@ motor:
   # Their losses are replaced by linear extrapolation of the losses of the two nearest measured
   # rows / columns (clipped at >= 0): copper loss at standstill, no-load loss at zero torque.
   efficiency_placeholder: 0.3
+  # Losses at the placeholders (zero-speed row, zero-torque column, the top-speed row with no data):
+  # fit: a physical loss model fitted to the measured points by non-negative least squares,
+  #      P_loss = c0 + c1 w + c2 w^2 + c3 w^3 + c4 T^2 + c5 T^2 w  (W; copper ~ T^2, iron / friction /
+  #      windage ~ w, w^2, w^3), evaluated at the placeholders; measured points are kept as they are.
+  # extrapolate: linear extrapolation of the two nearest measured rows / columns (clipped at >= 0), which
+  #      makes the no-load loss 0.6-5.7 kW at 1000-5600 rpm (the `paper` preset).
+  placeholder_losses: fit
   # Losses are taken as symmetric in torque for generating (ADVISOR's own assumption).
 
 inverter:
   efficiency: 0.92            # -, paper section 2.2.2
+  # The motor map's efficiencies are of motor + controller (ADVISOR MC_PM58, see maps/PROVENANCE.md): the
+  # inverter is already in the map. true: the map's losses stand alone and `efficiency` is not applied
+  # (physically consistent). false: `efficiency` is applied on top of the map (the paper's chain, which
+  # counts the controller twice; the `paper` preset).
+  included_in_motor_map: true
 
 battery:
   capacity_kwh: 4.0           # kWh, Table I

@@ -36,6 +36,12 @@ def test_shipped_configs_load(vehicle, solver_cfg):
     (lambda d: d["engine"].__setitem__("map", "maps/nope.csv"), "'engine.map' file not found"),
     (lambda d: d.pop("battery"), "missing field 'battery'"),
     (lambda d: d["inverter"].__setitem__("efficiency", float("nan")), "'inverter.efficiency' must be finite"),
+    (lambda d: d["inverter"].__setitem__("included_in_motor_map", "yes"),
+     "'inverter.included_in_motor_map' must be true or false"),
+    (lambda d: d["ambient"].__setitem__("air_density_model", "ISA"),
+     "'ambient.air_density_model' must be one of isa, constant"),
+    (lambda d: d["ambient"].__setitem__("sea_level_temperature", 15.0), "'ambient.sea_level_temperature' = 15"),
+    (lambda d: d["motor"].__setitem__("placeholder_losses", "guess"), "'motor.placeholder_losses' must be one of"),
 ])
 def test_bad_vehicle_config(tmp_path, mutate, needle):
     with pytest.raises(ConfigError, match=None) as ei:
@@ -62,9 +68,9 @@ def test_bad_solver_config(tmp_path):
     with pytest.raises(ConfigError, match="multiple of 'tables.power_step'"):
         load_solver_config(p)
     data["tables"]["power_min"] = -120000.0
-    data["lookup_dp"]["correct_power_rounding"] = "yes"
+    data["standard_dp"]["motor_torque_step"] = "fine"
     p.write_text(yaml.safe_dump(data))
-    with pytest.raises(ConfigError, match="'lookup_dp.correct_power_rounding' must be true or false"):
+    with pytest.raises(ConfigError, match="'standard_dp.motor_torque_step' must be a number"):
         load_solver_config(p)
 
 

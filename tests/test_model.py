@@ -9,20 +9,66 @@ from ems_dp import model as M
 
 def test_road_force_terms(params):
     p = params
+    rho = 1.1
     # flat, steady: rolling + aero only
     v = 20.0
-    f = M.road_force(v, 0.0, 0.0, p)
-    assert f == pytest.approx(p.roll * p.mass * p.gravity + p.aero * v * v)
+    f = M.road_force(v, 0.0, 0.0, rho, p)
+    assert f == pytest.approx(p.roll * p.mass * p.gravity + rho * p.drag_area * v * v)
     # grade term is m g sin(alpha); rolling uses cos(alpha)
     s = 0.05
-    f2 = M.road_force(v, 0.0, s, p)
-    assert f2 - p.aero * v * v == pytest.approx(p.mass * p.gravity * (p.roll * math.sqrt(1 - s * s) + s))
+    f2 = M.road_force(v, 0.0, s, rho, p)
+    assert f2 - rho * p.drag_area * v * v == pytest.approx(p.mass * p.gravity * (p.roll * math.sqrt(1 - s * s) + s))
     # acceleration acts on the mass plus the wheels' rotational inertia (eq. 1 corrected)
-    f3 = M.road_force(v, 1.0, 0.0, p)
+    f3 = M.road_force(v, 1.0, 0.0, rho, p)
     assert f3 - f == pytest.approx(p.mass_eff)
     assert p.mass_eff > p.mass
     # standing still: no rolling resistance
-    assert M.road_force(0.0, 0.0, 0.0, p) == 0.0
+    assert M.road_force(0.0, 0.0, 0.0, rho, p) == 0.0
+    # drag scales with the air density
+    assert M.road_force(v, 0.0, 0.0, 2 * rho, p) - f == pytest.approx(rho * p.drag_area * v * v)
+
+
+def test_isa_air_density(params):
+    # standard atmosphere: 1.225 kg/m^3 at sea level, 0.909 at 3000 m, 0.736 at 6000 m (ICAO tables)
+    assert params.air_model == M.AIR_ISA
+    assert M.air_density(0.0, params) == pytest.approx(1.2250, abs=5e-4)
+    assert M.air_density(3000.0, params) == pytest.approx(0.9091, abs=5e-4)
+    assert M.air_density(6000.0, params) == pytest.approx(0.6601, abs=5e-4)
+
+
+def test_air_density_configurable(tmp_path):
+    from ems_dp.config import load_vehicle_config
+    from conftest import CONFIG
+    import shutil
+    import yaml
+    shutil.copytree(CONFIG / "maps", tmp_path / "maps")
+    data = yaml.safe_load((CONFIG / "vehicle.yaml").read_text())
+    data["ambient"]["sea_level_temperature"] = 303.15   # a hot day: thinner air
+    (tmp_path / "v.yaml").write_text(yaml.safe_dump(data))
+    hot = M.build_params(load_vehicle_config(tmp_path / "v.yaml"))
+    assert M.air_density(0.0, hot) == pytest.approx(101325.0 / (287.05287 * 303.15), rel=1e-9)
+    data["ambient"].update(air_density_model="constant", air_density=1.2)
+    (tmp_path / "v.yaml").write_text(yaml.safe_dump(data))
+    const = M.build_params(load_vehicle_config(tmp_path / "v.yaml"))
+    assert M.air_density(0.0, const) == M.air_density(3500.0, const) == 1.2
+
+
+def test_paper_preset_keeps_the_papers_assumptions():
+    from ems_dp.config import load_vehicle_config
+    pp = M.build_params(load_vehicle_config(preset="paper"))
+    ph = M.build_params(load_vehicle_config())
+    assert M.air_density(3000.0, pp) == 1.2
+    assert pp.eta_inv == 0.92 and ph.eta_inv == 1.0     # the motor map already holds the controller
+    # placeholders: extrapolated (paper) vs fitted loss model (physical); measured points are the same
+    assert not np.array_equal(pp.mot_loss[:, 0], ph.mot_loss[:, 0])
+    assert np.array_equal(pp.mot_loss[2:-1, 2:5], ph.mot_loss[2:-1, 2:5])
+
+
+def test_params_pickle(params):
+    import pickle
+    q = pickle.loads(pickle.dumps(params))
+    assert q.e_cap == params.e_cap and np.array_equal(q.mot_loss, params.mot_loss)
+    assert M.motor_loss(100.0, 300.0, q) == M.motor_loss(100.0, 300.0, params)
 
 
 def test_shaft_speed_eq7_corrected(params):
@@ -111,7 +157,7 @@ def test_energy_balance_of_a_hybrid_step(params):
     v, a, s = 15.0, 0.5, 0.02
     g = 4
     ratio = params.ratios[g - 1]
-    f = M.road_force(v, a, s, params)
+    f = M.road_force(v, a, s, 1.0, params)
     p_wheel = f * v
     t_req = M.request_torque(f * params.r_wheel, ratio, params.eta_trans)
     w = M.shaft_speed(v, ratio, params.r_wheel)
@@ -133,3 +179,65 @@ def test_energy_balance_of_a_hybrid_step(params):
     assert min(loss_gear, loss_motor, loss_inv, loss_batt) >= 0
     # and the engine burns more fuel energy than it delivers
     assert M.engine_fuel_rate(t_ice, w, params) * params.lhv > t_ice * w
+
+
+def test_fitted_motor_losses(vehicle):
+    """The placeholder row/column losses come from a physical loss model fitted to the measured points."""
+    from ems_dp.maps import load_motor_map
+    m = load_motor_map(vehicle)
+    fit = m.loss_fit
+    assert fit is not None and fit.n_points > 100
+    assert np.all(fit.coef >= 0)
+    assert fit.rel_rms < 0.08 and fit.eff_rms < 0.012      # RMS relative loss / efficiency error
+    w = m.speed[1:]
+    # zero-torque losses are the model's, rising with speed
+    assert np.allclose(m.loss[1:, 0], fit.loss(np.zeros_like(w), w))
+    assert np.all(np.diff(m.loss[:, 0]) > 0)
+
+
+def test_engine_kinks_are_slope_increases(params):
+    f, t = params.eng_f, params.eng_t
+    slope = np.diff(f, axis=1) / np.diff(t)
+    for c in params.eng_kinks:
+        assert np.any(slope[:, c] > slope[:, c - 1])
+    # the Willans-linear part at low speed has no kinks at its lowest columns
+    assert 1 not in params.eng_kinks
+
+
+def test_split_walk_equals_exact_inversion(params):
+    """The one-pass walk along a row of battery energies gives the exact split of hybrid_split."""
+    rng = np.random.default_rng(5)
+    n = 2 * params.mot_t.shape[0] - 1
+    tk, pk = np.empty(n), np.empty(n)
+    frow = np.empty(params.eng_t.shape[0])
+    checked = 0
+    for _ in range(60):
+        g = int(rng.integers(1, len(params.ratios) + 1))
+        v = rng.uniform(5, 40)
+        P = rng.uniform(-20e3, 60e3)
+        ratio = params.ratios[g - 1]
+        w = v / params.r_wheel * ratio
+        te_max = M.engine_torque_max(w, params)
+        tm_max = M.motor_nodes(w, params, tk, pk)
+        if te_max < 0 or tm_max < 0:
+            continue
+        t_req = M.request_torque(P / v * params.r_wheel, ratio, params.eta_trans)
+        lo, hi = max(t_req - te_max, -tm_max), min(t_req, tm_max)
+        if lo > hi:
+            continue
+        M.engine_fuel_row(w, params, frow)
+        jm, t_min, p_min = M.split_start(lo, hi, tk, pk)
+        je = frow.shape[0] - 2
+        for de in np.arange(-60e3, 60e3, 700.0):
+            pb = de
+            if not params.p_batt_min <= pb <= params.p_batt_max:
+                continue
+            fr, te, tm, jm, je = M.split_walk(M.ac_power_for_battery(pb, params), t_req, hi, t_min, p_min, tk,
+                                              pk, frow, params.eng_t, jm, je)
+            f2, te2, tm2 = M.hybrid_split(t_req, w, de, 1.0, te_max, tm_max, params, tk, pk)
+            assert (fr < math.inf) == (f2 < math.inf)
+            if fr < math.inf:
+                assert fr == pytest.approx(f2, rel=1e-9, abs=1e-12)
+                assert tm == pytest.approx(tm2, abs=1e-6) and te + tm == pytest.approx(t_req, abs=1e-9)
+                checked += 1
+    assert checked > 500

@@ -30,7 +30,8 @@ def run_inprocess(lookup: LookupDP, drive: Drive, soc_initial: float, settings: 
     params = lookup.params
     core = PlannerCore(lookup, settings)
     sim = SimulatorCore(params, drive, soc_initial, substeps=substeps)
-    why = core.accept_route(route_id, 0, 0.0, drive.dt, drive.speed, np.empty(0), drive.sin_slope, True, 0.0)
+    elevation = drive.elevation if drive.absolute_elevation else np.empty(0)
+    why = core.accept_route(route_id, 0, 0.0, drive.dt, drive.speed, elevation, drive.sin_slope, True, 0.0)
     if why:
         raise ValueError(f"route rejected: {why}")
     times = []

@@ -32,8 +32,8 @@ def default_config_dir() -> Path:
     return Path(__file__).resolve().parents[4] / "share" / "ems_dp" / "config"
 
 
-# Schema: field -> (kind, low, high). kind: "float", "pos" (float > low), "str", "floatlist",
-# "bool". Bounds are inclusive unless kind is "pos".
+# Schema: field -> (kind, low, high). kind: "float", "str", "floatlist", "bool", or "choice" (low is
+# the tuple of allowed strings). Bounds are inclusive.
 _F = "float"
 VEHICLE_SCHEMA: dict[str, dict[str, tuple]] = {
     "body": {
@@ -43,8 +43,14 @@ VEHICLE_SCHEMA: dict[str, dict[str, tuple]] = {
         "rolling_resistance": (_F, 0.0, 0.1),
         "wheel_radius": (_F, 0.1, 1.0),
         "wheel_inertia": (_F, 0.0, 100.0),
-        "air_density": (_F, 0.3, 1.5),
         "gravity": (_F, 9.0, 10.5),
+    },
+    "ambient": {
+        "air_density_model": ("choice", ("isa", "constant"), None),
+        "sea_level_temperature": (_F, 200.0, 340.0),
+        "sea_level_pressure": (_F, 80000.0, 110000.0),
+        "air_density": (_F, 0.3, 1.5),
+        "default_elevation": (_F, -500.0, 6000.0),
     },
     "transmission": {
         "gear_ratios": ("floatlist", 0.1, 10.0),
@@ -71,8 +77,9 @@ VEHICLE_SCHEMA: dict[str, dict[str, tuple]] = {
         "power_max": (_F, 1000.0, 1e6),
         "speed_max": (_F, 10.0, 5000.0),
         "efficiency_placeholder": (_F, 0.0, 1.0),
+        "placeholder_losses": ("choice", ("fit", "extrapolate"), None),
     },
-    "inverter": {"efficiency": (_F, 0.5, 1.0)},
+    "inverter": {"efficiency": (_F, 0.5, 1.0), "included_in_motor_map": ("bool", None, None)},
     "battery": {
         "capacity_kwh": (_F, 0.1, 200.0),
         "open_circuit_voltage": (_F, 10.0, 1500.0),
@@ -98,9 +105,7 @@ SOLVER_SCHEMA: dict[str, Any] = {
         "speed_max_kmh": (_F, 10.0, 400.0),
         "speed_step_kmh": (_F, 0.05, 10.0),
     },
-    "standard_dp": {"motor_torque_step": (_F, 0.01, 50.0)},
-    "lookup_dp": {"correct_power_rounding": ("bool", None, None),
-                  "correct_speed_rounding": ("bool", None, None)},
+    "standard_dp": {"energy_step": (_F, 10.0, 1e5), "motor_torque_step": (_F, 0.01, 50.0)},
 }
 
 
@@ -109,6 +114,10 @@ def _check_value(src: str, path: str, value: Any, spec: tuple) -> Any:
     if kind == "str":
         if not isinstance(value, str) or not value:
             raise ConfigError(f"{src}: field '{path}' must be a non-empty string, got {value!r}")
+        return value
+    if kind == "choice":
+        if value not in lo:
+            raise ConfigError(f"{src}: field '{path}' must be one of {', '.join(lo)}, got {value!r}")
         return value
     if kind == "bool":
         if not isinstance(value, bool):
@@ -161,11 +170,15 @@ def _read_yaml(path: Path) -> Any:
 
 @dataclass(frozen=True)
 class VehicleConfig:
-    """Validated vehicle.yaml; `data` is the nested dict of checked values, `base_dir` resolves maps."""
+    """Validated vehicle.yaml; `data` is the nested dict of checked values, `base_dir` resolves maps.
+
+    `preset` names the physics preset applied on top of the file ("physical": none).
+    """
 
     data: dict
     base_dir: Path
     source: str
+    preset: str = "physical"
 
     def __getitem__(self, section: str) -> dict:
         return self.data[section]
@@ -190,11 +203,46 @@ class SolverConfig:
         return self.data[section]
 
 
-def load_vehicle_config(path: str | os.PathLike | None = None) -> VehicleConfig:
-    """Load and validate vehicle.yaml (default: the shipped config)."""
+# Physics presets. "physical" is the shipped vehicle.yaml as it is (the physically consistent set);
+# every other preset is a file presets/<name>.yaml of overrides applied on top of the vehicle file.
+PRESETS = ("physical", "paper")
+
+
+def _merge(base: Any, over: Any, src: str, prefix: str = "") -> Any:
+    """`base` with the fields of `over` replaced (nested mappings merged field by field)."""
+    if not isinstance(over, dict) or not isinstance(base, dict):
+        return over
+    out = dict(base)
+    for key, val in over.items():
+        if key not in base:
+            raise ConfigError(f"{src}: unknown field '{prefix + str(key)}' (mistyped?)")
+        out[key] = _merge(base[key], val, src, f"{prefix}{key}.")
+    return out
+
+
+def preset_path(name: str) -> Path:
+    return default_config_dir() / "presets" / f"{name}.yaml"
+
+
+def load_vehicle_config(path: str | os.PathLike | None = None, preset: str | None = None) -> VehicleConfig:
+    """Load and validate vehicle.yaml (default: the shipped config), with a physics preset applied.
+
+    preset: one of PRESETS (None = "physical", the file as it is).
+    """
     path = Path(path) if path is not None else default_config_dir() / "vehicle.yaml"
     src = str(path)
-    data = _validate(src, _read_yaml(path), VEHICLE_SCHEMA)
+    preset = preset or "physical"
+    if preset not in PRESETS:
+        raise ConfigError(f"physics preset '{preset}' is unknown (choose one of {', '.join(PRESETS)})")
+    raw = _read_yaml(path)
+    if preset != "physical":
+        pp = preset_path(preset)
+        over = _read_yaml(pp)
+        if not isinstance(over, dict) or not isinstance(over.get("overrides"), dict):
+            raise ConfigError(f"{pp}: a preset needs a mapping 'overrides'")
+        raw = _merge(raw, over["overrides"], str(pp))
+        src = f"{src} + preset {preset}"
+    data = _validate(src, raw, VEHICLE_SCHEMA)
     tr = data["transmission"]
     if len(tr["gear_ratios"]) != len(tr["final_drive"]):
         raise ConfigError(f"{src}: 'transmission.final_drive' has {len(tr['final_drive'])} entries, "
@@ -208,7 +256,7 @@ def load_vehicle_config(path: str | os.PathLike | None = None) -> VehicleConfig:
     e = data["engine"]
     if not e["speed_min_coupled"] < e["speed_max"]:
         raise ConfigError(f"{src}: 'engine.speed_min_coupled' must be below 'engine.speed_max'")
-    cfg = VehicleConfig(data=data, base_dir=path.resolve().parent, source=src)
+    cfg = VehicleConfig(data=data, base_dir=path.resolve().parent, source=src, preset=preset)
     for which in ("engine", "motor"):
         if not cfg.map_path(which).is_file():
             raise ConfigError(f"{src}: '{which}.map' file not found: {cfg.map_path(which)}")

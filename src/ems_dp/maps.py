@@ -82,6 +82,21 @@ class EngineMap:
 
 
 @dataclass(frozen=True)
+class LossFit:
+    """Physical motor loss model fitted to a map's measured points (see `fit_motor_losses`)."""
+
+    coef: np.ndarray         # W per basis term, >= 0, in the order of LOSS_TERMS
+    rel_rms: float           # -, RMS of (model - measured) / measured loss over the fitted points
+    eff_rms: float           # -, RMS efficiency error over the fitted points
+    eff_max: float           # -, largest absolute efficiency error
+    n_points: int
+
+    def loss(self, t, w):
+        """Model loss, W, at torque t (N m) and speed w (rad/s) (arrays broadcast)."""
+        return sum(c * f(np.abs(t), w) for c, (_, f) in zip(self.coef, LOSS_TERMS))
+
+
+@dataclass(frozen=True)
 class MotorMap:
     """Motor (+controller) electric loss map in SI; losses symmetric in torque sign."""
 
@@ -92,6 +107,7 @@ class MotorMap:
     torque_max: float
     power_max: float
     speed_max: float
+    loss_fit: LossFit | None = None   # the fitted model, if placeholders were filled by it
 
 
 def load_engine_map(cfg) -> EngineMap:
@@ -131,6 +147,49 @@ def _extrapolate(loss: np.ndarray, axis_vals: np.ndarray, idx: int, good: list[i
     return np.maximum(la + (lb - la) * x, 0.0)
 
 
+# Loss model terms, W: constant (controller), w (hysteresis, bearing friction), w^2 (eddy currents),
+# w^3 (windage), T^2 (copper, current ~ torque), T^2 w (copper in field weakening / AC resistance).
+LOSS_TERMS = (("1", lambda t, w: np.ones_like(t * w, dtype=float)), ("w", lambda t, w: w + 0.0 * t),
+              ("w^2", lambda t, w: w * w + 0.0 * t), ("w^3", lambda t, w: w ** 3 + 0.0 * t),
+              ("T^2", lambda t, w: t * t + 0.0 * w), ("T^2 w", lambda t, w: t * t * w))
+
+
+def _nnls_small(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Non-negative least squares by enumerating the active sets (exact; a handful of unknowns)."""
+    n = a.shape[1]
+    best, best_x = np.inf, np.zeros(n)
+    for mask in range(1, 1 << n):
+        cols = [i for i in range(n) if mask >> i & 1]
+        x, *_ = np.linalg.lstsq(a[:, cols], b, rcond=None)
+        if np.all(x >= 0):
+            r = float(np.sum((a[:, cols] @ x - b) ** 2))
+            if r < best:
+                best = r
+                best_x = np.zeros(n)
+                best_x[cols] = x
+    return best_x
+
+
+def fit_motor_losses(speed, torque, loss, measured) -> LossFit:
+    """Fit P_loss(T, w) = sum c_i term_i(T, w), c_i >= 0, to the measured points of a loss map.
+
+    Least squares on the relative error (low-load points, which decide coasting losses, weigh as much
+    as full-load ones). speed (rad/s) and torque (N m) are the map axes; `measured` masks [speed, torque].
+    """
+    w, t = np.meshgrid(speed, torque, indexing="ij")
+    w, t, y = w[measured], t[measured], loss[measured]
+    a = np.column_stack([f(t, w) for _, f in LOSS_TERMS])
+    scale = np.abs(a).max(axis=0)
+    x = _nnls_small(a / scale / y[:, None], np.ones_like(y)) / scale
+    fit = LossFit(coef=x, rel_rms=0.0, eff_rms=0.0, eff_max=0.0, n_points=int(y.size))
+    pred = fit.loss(t, w)
+    p_mech = t * w
+    de = p_mech / (p_mech + pred) - p_mech / (p_mech + y)
+    return LossFit(coef=x, rel_rms=float(np.sqrt(np.mean(((pred - y) / y) ** 2))),
+                   eff_rms=float(np.sqrt(np.mean(de ** 2))), eff_max=float(np.abs(de).max()),
+                   n_points=int(y.size))
+
+
 def load_motor_map(cfg) -> MotorMap:
     m = cfg["motor"]
     raw = read_map_csv(cfg.map_path("motor"), "efficiency")
@@ -149,15 +208,29 @@ def load_motor_map(cfg) -> MotorMap:
     good_cols = [j for j in range(len(torque)) if j not in bad_cols]
     if len(good_rows) < 2 or len(good_cols) < 2:
         raise ConfigError(f"{src}: fewer than two measured rows/columns besides placeholders")
-    # Loss = P_mech (1/eta - 1) at measured points; placeholders are filled by extrapolation.
+    # Loss = P_mech (1/eta - 1) at measured points; placeholders are filled by the fitted loss model or
+    # by extrapolation. With the fit, the filler beyond the torque limit (the source repeats the last
+    # efficiency there) is unmeasured too and also takes the model's values.
     p_mech = np.abs(speed[:, None] * torque[None, :])
     loss = p_mech * (1.0 / eff - 1.0)
-    for j in bad_cols:
-        loss[:, j] = _extrapolate(loss, torque, j, good_cols, axis=1)
-    for i in bad_rows:
-        loss[i] = _extrapolate(loss, speed, i, good_rows, axis=0)
+    fit = None
+    if m["placeholder_losses"] == "fit":
+        placeholder = np.zeros(loss.shape, bool)
+        placeholder[bad_rows, :] = True
+        placeholder[:, bad_cols] = True
+        beyond = torque[None, :] > raw.max_torque[:, None] * m["torque_scale"] + 1e-9
+        measured = ~placeholder & ~beyond
+        fit = fit_motor_losses(speed, torque, loss, measured)
+        w, t = np.meshgrid(speed, torque, indexing="ij")
+        loss = np.where(measured, loss, fit.loss(t, w))
+    else:
+        for j in bad_cols:
+            loss[:, j] = _extrapolate(loss, torque, j, good_cols, axis=1)
+        for i in bad_rows:
+            loss[i] = _extrapolate(loss, speed, i, good_rows, axis=0)
     if m["speed_max"] > speed[-1] + 1e-6:
         raise ConfigError(f"{cfg.source}: 'motor.speed_max' {m['speed_max']} rad/s exceeds the scaled map's "
                           f"{speed[-1]:.2f}")
     return MotorMap(speed=speed, torque=torque, loss=loss, max_torque=raw.max_torque * m["torque_scale"],
-                    torque_max=m["torque_max"], power_max=m["power_max"], speed_max=m["speed_max"])
+                    torque_max=m["torque_max"], power_max=m["power_max"], speed_max=m["speed_max"],
+                    loss_fit=fit)

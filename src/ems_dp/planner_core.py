@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import EmsDpError
-from .power_demand import Demand, step_demand
+from .power_demand import Demand, drive_demand
 from .route import make_drive
 from .setpoints import Plan
 from .shortest_path import LookupDP
@@ -98,11 +98,11 @@ class PlannerCore:
         t = np.arange(speed.size) * time_step
         try:
             drive = make_drive(t, speed, elevation=elevation if elevation.size else None,
-                               grade=None if elevation.size else slope / np.sqrt(1.0 - slope ** 2),
+                               grade=slope / np.sqrt(1.0 - slope ** 2) if slope.size else None,
                                name=f"route {route_id}")
         except EmsDpError as exc:
             return str(exc)
-        demand = step_demand(drive.speed, drive.sin_slope, time_step, self.params)
+        demand = drive_demand(drive, self.params)
         if self.route is not None and route_id != self.route.route_id:
             # a new trip: the old plan, SOC and time base mean nothing
             self.plan = None

@@ -111,22 +111,27 @@ def _core_with_route(lookup: LookupDP, route, settings: PlannerSettings) -> Plan
 
 
 def recorded_drive(rec: Recording):
-    """The whole drive (speed, sin slope per sample, time step) stitched from the recorded predictions."""
+    """The whole drive stitched from the recorded predictions: a Drive with the recorded slope, and the
+    recorded elevation where every prediction gave one."""
+    from .route import make_drive
     if not rec.routes:
         raise ValueError("the bag holds no route prediction")
     n = max(int(r.start_step) + len(_arr(r.speed)) for r in rec.routes)
     speed = np.full(n, np.nan)
     slope = np.full(n, np.nan)
+    elevation = np.full(n, np.nan)
     for r in rec.routes:        # later predictions overwrite earlier ones where they overlap
         s0 = int(r.start_step)
         v = _arr(r.speed)
         speed[s0:s0 + v.size] = v
-        sl = _arr(r.slope)
-        if sl.size:
-            slope[s0:s0 + sl.size] = sl
+        for src, dst in ((_arr(r.slope), slope), (_arr(r.elevation), elevation)):
+            if src.size:
+                dst[s0:s0 + src.size] = src
     if np.isnan(speed).any() or np.isnan(slope).any():
         raise ValueError("the recorded predictions do not cover the drive (or give elevation only)")
-    return speed, slope, float(rec.routes[0].time_step)
+    dt = float(rec.routes[0].time_step)
+    return make_drive(np.arange(n) * dt, speed, grade=np.tan(np.arcsin(slope)),
+                      elevation=None if np.isnan(elevation).any() else elevation, name="recorded route")
 
 
 def replay(rec: Recording, lookup: LookupDP, progress=None) -> dict:

@@ -29,8 +29,9 @@ class Drive:
     time: np.ndarray        # s
     speed: np.ndarray       # m/s
     sin_slope: np.ndarray   # -, sin(alpha) of the road at each sample (uphill positive)
-    elevation: np.ndarray   # m (reconstructed from the slope if the file gave grade)
+    elevation: np.ndarray   # m (reconstructed from the slope, starting at 0, if the file gave grade only)
     meta: dict = field(default_factory=dict)
+    absolute_elevation: bool = True   # elevation is above sea level (False: relative to the start)
 
     @property
     def dt(self) -> float:
@@ -128,12 +129,14 @@ def slope_from_elevation(dist: np.ndarray, elevation: np.ndarray, window: float 
 
 def make_drive(time, speed, *, elevation=None, grade=None, name="drive", dt_expected=None,
                grade_window=GRADE_WINDOW, meta=None) -> Drive:
-    """Build a validated Drive from arrays; give either elevation (m) or grade (rise/run)."""
+    """Build a validated Drive from arrays: elevation (m above sea level) and/or grade (rise/run).
+
+    Elevation alone: the slope is derived from it. Grade alone: the elevation is reconstructed from it,
+    relative to the start. Both: the grade gives the slope, the elevation the altitude (air density).
+    """
     time, speed = validate_arrays(time, speed, name=name, dt_expected=dt_expected)
     dt = float(time[1] - time[0])
     dist = distance_profile(speed, dt)
-    if elevation is not None and grade is not None:
-        raise DriveError(f"{name}: give elevation_m or grade, not both")
     if elevation is not None:
         elevation = np.asarray(elevation, float)
         if elevation.shape != time.shape:
@@ -141,6 +144,7 @@ def make_drive(time, speed, *, elevation=None, grade=None, name="drive", dt_expe
         bad = np.flatnonzero(~np.isfinite(elevation))
         if bad.size:
             raise DriveError(f"{name}: row {bad[0] + 1}: elevation_m is not finite")
+    if elevation is not None and grade is None:
         sin_a = slope_from_elevation(dist, elevation, window=grade_window)
     else:
         g = np.zeros_like(time) if grade is None else np.asarray(grade, float)
@@ -151,7 +155,10 @@ def make_drive(time, speed, *, elevation=None, grade=None, name="drive", dt_expe
             raise DriveError(f"{name}: row {bad[0] + 1}: grade must be finite and within +-0.5 "
                              f"(rise over run), got {g[bad[0]]}")
         sin_a = g / np.sqrt(1.0 + g * g)
-        elevation = np.concatenate([[0.0], np.cumsum(0.5 * (sin_a[1:] + sin_a[:-1]) * np.diff(dist))])
+        if elevation is None:
+            elevation = np.concatenate([[0.0], np.cumsum(0.5 * (sin_a[1:] + sin_a[:-1]) * np.diff(dist))])
+            return Drive(name=name, time=time, speed=speed, sin_slope=sin_a, elevation=elevation,
+                         meta=meta or {}, absolute_elevation=False)
     return Drive(name=name, time=time, speed=speed, sin_slope=sin_a, elevation=elevation, meta=meta or {})
 
 
@@ -208,4 +215,5 @@ def cut_segment(drive: Drive, start: float = 0.0, duration: float | None = None)
     sl = slice(i0, i1 + 1)
     return Drive(name=drive.name, time=drive.time[sl] - drive.time[i0], speed=drive.speed[sl],
                  sin_slope=drive.sin_slope[sl], elevation=drive.elevation[sl],
-                 meta={**drive.meta, "start": start, "duration": (i1 - i0) * dt})
+                 meta={**drive.meta, "start": start, "duration": (i1 - i0) * dt},
+                 absolute_elevation=drive.absolute_elevation)

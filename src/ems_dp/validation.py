@@ -47,19 +47,21 @@ def check_route(speed, elevation, slope, time_step: float, expected_time_step: f
         return f"speed[{i}] = {v[i]:g} m/s is above the planner's {max_speed:g} m/s ({max_speed * 3.6:g} km/h)"
     e = np.asarray(elevation, dtype=float)
     s = np.asarray(slope, dtype=float)
-    if (e.size == 0) == (s.size == 0):
-        return "exactly one of elevation and slope must be given"
-    name, arr = ("elevation", e) if e.size else ("slope", s)
-    if arr.size != n:
-        return f"{name} has {arr.size} samples, speed has {n}"
-    if not np.all(np.isfinite(arr)):
-        return f"{name}[{_bad_index(arr, ~np.isfinite(arr))}] is not finite"
-    if name == "slope" and np.any(np.abs(arr) > 0.5):
-        i = _bad_index(arr, np.abs(arr) > 0.5)
-        return f"slope[{i}] = {arr[i]:g} is outside [-0.5, 0.5]"
-    if name == "elevation" and np.any(np.abs(arr) > 10000):
-        i = _bad_index(arr, np.abs(arr) > 10000)
-        return f"elevation[{i}] = {arr[i]:g} m is implausible"
+    if e.size == 0 and s.size == 0:
+        return "slope or elevation (or both) must be given"
+    for name, arr in (("elevation", e), ("slope", s)):
+        if arr.size == 0:
+            continue
+        if arr.size != n:
+            return f"{name} has {arr.size} samples, speed has {n}"
+        if not np.all(np.isfinite(arr)):
+            return f"{name}[{_bad_index(arr, ~np.isfinite(arr))}] is not finite"
+        if name == "slope" and np.any(np.abs(arr) > 0.5):
+            i = _bad_index(arr, np.abs(arr) > 0.5)
+            return f"slope[{i}] = {arr[i]:g} is outside [-0.5, 0.5]"
+        if name == "elevation" and np.any(np.abs(arr) > 10000):
+            i = _bad_index(arr, np.abs(arr) > 10000)
+            return f"elevation[{i}] = {arr[i]:g} m is implausible"
     return None
 
 

@@ -26,7 +26,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from sensor_msgs.msg import BatteryState
 
-from ..config import load_solver_config, load_vehicle_config
+from ..config import PRESETS, load_solver_config, load_vehicle_config
 from ..errors import EmsDpError
 from ..model import build_params
 from ..planner_core import PlannerCore, PlannerSettings
@@ -50,6 +50,8 @@ class PlannerNode(LifecycleNode):
     def __init__(self, **kwargs):
         super().__init__("ems_planner", **kwargs)
         self.declare_parameter("vehicle_config", "", ParameterDescriptor(description="vehicle YAML ('' = shipped)"))
+        self.declare_parameter("physics_preset", "physical", ParameterDescriptor(
+            description=f"physics preset on top of the vehicle YAML: {' | '.join(PRESETS)}"))
         self.declare_parameter("solver_config", "", ParameterDescriptor(description="solver YAML ('' = shipped)"))
         self.declare_parameter("cache_dir", "", ParameterDescriptor(description="table cache dir ('' = default)"))
         self.declare_parameter("soc_target", 0.3, _float("final SOC at the end of the trip", 0.0, 1.0))
@@ -87,7 +89,7 @@ class PlannerNode(LifecycleNode):
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         gp = lambda n: self.get_parameter(n).value  # noqa: E731
         try:
-            vehicle = load_vehicle_config(gp("vehicle_config") or None)
+            vehicle = load_vehicle_config(gp("vehicle_config") or None, gp("physics_preset"))
             solver = load_solver_config(gp("solver_config") or None)
             params = build_params(vehicle)
             t0 = time.perf_counter()

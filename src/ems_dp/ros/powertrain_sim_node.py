@@ -26,7 +26,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import BatteryState
 
 from ..cli import default_cycle
-from ..config import load_solver_config, load_vehicle_config
+from ..config import PRESETS, load_solver_config, load_vehicle_config
 from ..errors import EmsDpError
 from ..metrics import consumption
 from ..model import build_params
@@ -58,12 +58,14 @@ class PowertrainSimNode(Node):
         dp("route_id", 1, ParameterDescriptor(description="route id expected in set-points",
                                                integer_range=[IntegerRange(from_value=0, to_value=2**31 - 1)]))
         dp("vehicle_config", "", ParameterDescriptor(description="vehicle YAML ('' = shipped)"))
+        dp("physics_preset", "physical", ParameterDescriptor(
+            description=f"physics preset on top of the vehicle YAML: {' | '.join(PRESETS)}"))
         dp("summary_file", "", ParameterDescriptor(description="write a JSON summary here at the end"))
         gp = lambda n: self.get_parameter(n).value  # noqa: E731
         self.mode = gp("mode")
         if self.mode not in ("lockstep", "realtime"):
             raise EmsDpError(f"parameter 'mode' must be lockstep or realtime, got {self.mode!r}")
-        vehicle = load_vehicle_config(gp("vehicle_config") or None)
+        vehicle = load_vehicle_config(gp("vehicle_config") or None, gp("physics_preset"))
         solver = load_solver_config()
         self.params = build_params(vehicle)
         drive = load_drive(gp("drive_file") or default_cycle(), dt_expected=solver["time_step"])

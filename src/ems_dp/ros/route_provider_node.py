@@ -1,4 +1,4 @@
-"""Route provider node: publishes the predicted route (speed, slope) from a drive file or a bag.
+"""Route provider node: publishes the predicted route (speed, slope, elevation) from a drive file or a bag.
 
 Latched (transient-local), so a planner that starts or restarts later still gets it. Optional: a limited
 `horizon` (s) that slides with the vehicle (re-published every `update_period` steps, following the
@@ -27,11 +27,12 @@ def _f(desc, lo, hi):
 
 
 def route_from_bag(path: str):
-    """(speed, slope, time_step) of the first full route prediction recorded in a bag."""
+    """(speed, slope, elevation or empty, time_step, route id) of the first full route prediction in a bag."""
     from ..bag import read_messages
     for _topic, m, _t in read_messages(path, topics=[TOPIC_ROUTE]):
         if len(m.slope):
-            return np.asarray(m.speed, float), np.asarray(m.slope, float), float(m.time_step), int(m.route_id)
+            return (np.asarray(m.speed, float), np.asarray(m.slope, float), np.asarray(m.elevation, float),
+                    float(m.time_step), int(m.route_id))
     raise EmsDpError(f"{path}: no route prediction with slope in the bag")
 
 
@@ -53,11 +54,13 @@ class RouteProviderNode(Node):
         gp = lambda n: self.get_parameter(n).value  # noqa: E731
         dt = load_solver_config()["time_step"]
         if gp("bag"):
-            self.speed, self.slope, self.dt, rid = route_from_bag(gp("bag"))
+            self.speed, self.slope, self.elevation, self.dt, rid = route_from_bag(gp("bag"))
         else:
             d = load_drive(gp("drive_file") or default_cycle(), dt_expected=dt)
             d = d.segment(gp("start"), gp("duration") or None)
             self.speed, self.slope, self.dt = d.speed, d.sin_slope, d.dt
+            # the altitude too where the drive knows it (the planner's air density)
+            self.elevation = d.elevation if d.absolute_elevation else np.empty(0)
         # distance from each sample to the trip end (what the planner needs with a short horizon)
         ds = 0.5 * (self.speed[1:] + self.speed[:-1]) * self.dt
         self.to_go = np.concatenate([np.cumsum(ds[::-1])[::-1], [0.0]])
@@ -96,6 +99,8 @@ class RouteProviderNode(Node):
         m.time_step = self.dt
         m.speed = f64(self._noisy(self.speed[step:end]))
         m.slope = f64(self.slope[step:end])
+        if self.elevation.size:
+            m.elevation = f64(self.elevation[step:end])
         m.ends_trip = end == n
         m.trip_remaining_distance = float(self.to_go[step])
         self.pub.publish(m)
