@@ -2,10 +2,12 @@
 
 The driver compares the vehicle speed with the cycle speed and corrects the torque request with a PI
 law. The planned gear and engine torque are applied as they are; the planned motor torque is the
-feed-forward and the driver's correction goes to the motor, as in the paper. Regeneration is limited by
-the motor and the battery, friction brakes take the rest. The vehicle is integrated with a finer internal
-step than the plan (`substeps` per plan step), the road slope is looked up at the vehicle's own
-position, and every saturation is counted rather than hidden.
+feed-forward and the driver's correction goes to the motor, as in the paper. Friction braking that the
+plan leaves to the brakes (the cycle's braking request beyond the planned regeneration) is applied as
+feed-forward too; regeneration is limited by the motor and the battery, friction brakes take the rest.
+The vehicle is integrated with a finer internal step than the plan (`substeps` per plan step), road
+slope and air density are looked up at the vehicle's own position, and every saturation is counted
+rather than hidden.
 
 `ForwardModel.step()` advances one plan step and is what the simulated powertrain node calls;
 `simulate()` runs a whole plan.
@@ -18,8 +20,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from .model import (INF, MODE_HYBRID, Params, battery_internal_power, engine_fuel_rate,
-                    engine_torque_max, inverter_dc_power, motor_loss, motor_torque_max)
+from .model import (INF, MODE_HYBRID, Params, air_density, battery_internal_power, engine_fuel_rate,
+                    engine_torque_max, inverter_dc_power, motor_loss, motor_torque_max, request_torque)
+from .power_demand import drive_demand, drive_elevation
 from .route import Drive, distance_profile
 from .setpoints import Plan
 
@@ -69,9 +72,27 @@ def _limit_motor(t, w, p):
 
 
 @njit(cache=True, nogil=True)
-def advance(state, v_cyc0, v_cyc1, gear, mode, t_ice_plan, t_em_plan, dist_axis, slope_axis, dt, n_sub,
-            kp, ki, i_lim, p, out):
-    """Advance the vehicle by one plan step of dt seconds in n_sub internal steps."""
+def _on_axis(s, axis, values):
+    """values at distance s (linear between the axis points, held beyond its ends)."""
+    if s <= axis[0]:
+        return values[0]
+    if s >= axis[-1]:
+        return values[-1]
+    j = np.searchsorted(axis, s) - 1
+    f = (s - axis[j]) / (axis[j + 1] - axis[j])
+    return values[j] + f * (values[j + 1] - values[j])
+
+
+@njit(cache=True, nogil=True)
+def advance(state, v_cyc0, v_cyc1, gear, mode, t_ice_plan, t_em_plan, t_brake_plan, dist_axis, slope_axis,
+            rho_axis, dt, n_sub, kp, ki, i_lim, p, out):
+    """Advance the vehicle by one plan step of dt seconds in n_sub internal steps.
+
+    t_brake_plan (N m, <= 0, at the gearbox input): the friction braking the plan leaves to the brakes,
+    applied as feed-forward. Each internal step holds the torques constant; the drag is taken at the
+    step's predicted mean speed and the shaft power at its mean speed, so that the battery and fuel
+    account for exactly the work done on the vehicle (an Euler step at the start speed would not).
+    """
     h = dt / n_sub
     for i in range(N_OUT):
         out[i] = 0.0
@@ -92,19 +113,15 @@ def advance(state, v_cyc0, v_cyc1, gear, mode, t_ice_plan, t_em_plan, dist_axis,
             g = 1  # creeping on a standstill plan step: motor in first gear
         ratio = p.ratios[g - 1]
         w = v / p.r_wheel * ratio
-        # slope at the vehicle's own position
-        s = state[S_DIST]
-        if s <= dist_axis[0]:
-            sin_a = slope_axis[0]
-        elif s >= dist_axis[-1]:
-            sin_a = slope_axis[-1]
-        else:
-            j = np.searchsorted(dist_axis, s) - 1
-            f = (s - dist_axis[j]) / (dist_axis[j + 1] - dist_axis[j])
-            sin_a = slope_axis[j] + f * (slope_axis[j + 1] - slope_axis[j])
+        # road at the vehicle's own position (mid-step)
+        s_mid = state[S_DIST] + 0.5 * v * h
+        sin_a = _on_axis(s_mid, dist_axis, slope_axis)
+        rho = _on_axis(s_mid, dist_axis, rho_axis)
         cos_a = math.sqrt(max(0.0, 1.0 - sin_a * sin_a))
-        # PI driver on the speed error, as a wheel-force correction, mapped to the gearbox input
-        err = v_cyc - v
+        # PI driver on the speed error now (not against the speed due at the end of the internal step,
+        # which would run the car ahead of the cycle by a * h), as a wheel-force correction at the
+        # gearbox input
+        err = v_cyc0 + (v_cyc1 - v_cyc0) * (i / n_sub) - v
         integ = state[S_INTEG] + err * h
         integ = min(max(integ, -i_lim), i_lim)
         f_corr = p.mass_eff * (kp * err + ki * integ)
@@ -116,40 +133,47 @@ def advance(state, v_cyc0, v_cyc1, gear, mode, t_ice_plan, t_em_plan, dist_axis,
             t_ice = t_ice_plan
             if w_e < p.eng_wmin:
                 w_e = p.eng_wmin
-                events |= 1
+                events |= EV_CLUTCH_SLIP
             if w_e > p.eng_wmax:
                 t_ice = 0.0
-                events |= 2
+                events |= EV_ENGINE_CLAMPED
             else:
                 tmax_e = engine_torque_max(w_e, p)
                 if t_ice > tmax_e:
                     t_ice = tmax_e
-                    events |= 2
-        t_total = t_ice + t_em_plan + t_corr      # requested at the gearbox input
-        t_em, sat = _limit_motor(t_total - t_ice, w, p)
+                    events |= EV_ENGINE_CLAMPED
+        # the motor takes the planned torque plus the driver's correction, within its limits; the brakes
+        # take the planned friction and any braking the motor cannot
+        t_em, sat = _limit_motor(t_em_plan + t_corr, w, p)
         if sat:
-            events |= 4
+            events |= EV_MOTOR_SATURATED
+        rest = t_brake_plan + t_em_plan + t_corr - t_em
         t_gb = t_ice + t_em
         t_fric = 0.0
-        if t_total < t_gb and t_total < 0.0:
-            # braking beyond regeneration: friction brakes (at the wheel) take the rest
-            t_fric = (t_total - t_gb) * ratio / p.eta_trans
-        elif t_total > t_gb + 1e-6 and sat:
-            events |= 8
+        if rest < 0.0:
+            t_fric = rest * ratio / p.eta_trans          # at the wheel
+        elif rest > 1e-6 and sat:
+            events |= EV_UNMET_TRACTION
         t_wheel = t_gb * ratio * p.eta_trans if t_gb > 0.0 else t_gb * ratio / p.eta_trans
-        t_wheel += t_fric
-        f_roll = p.roll * p.mass * p.gravity * cos_a if v > 0.0 else 0.0
-        f_res = f_roll + p.aero * v * v + p.mass * p.gravity * sin_a
-        acc = (t_wheel / p.r_wheel - f_res) / p.mass_eff
+        f_wheel = (t_wheel + t_fric) / p.r_wheel
+        f_const = (p.roll * p.mass * p.gravity * cos_a if v > 0.0 else 0.0) + p.mass * p.gravity * sin_a
+        # drag at the predicted mean speed of the internal step (second order in h)
+        v_pred = max(v + (f_wheel - f_const - rho * p.drag_area * v * v) / p.mass_eff * h, 0.0)
+        v_m = 0.5 * (v + v_pred)
+        acc = (f_wheel - f_const - rho * p.drag_area * v_m * v_m) / p.mass_eff
         v_new = v + acc * h
         if v_new < 0.0:
             v_new = 0.0
-        pb = _motor_pbatt(t_em, w, p)
+        w_mean = 0.5 * (v + v_new) / p.r_wheel * ratio
+        pb = _motor_pbatt(t_em, w_mean, p)
         if not pb < INF:
             pb = 0.0
-        fr = engine_fuel_rate(t_ice, w_e, p) if mode == MODE_HYBRID else 0.0
-        if not fr < INF:
-            fr = 0.0
+        fr = 0.0
+        if mode == MODE_HYBRID:
+            w_f = min(max(w_mean, p.eng_wmin), p.eng_wmax)   # a slipping clutch holds the engine speed
+            fr = engine_fuel_rate(min(t_ice, engine_torque_max(w_f, p)), w_f, p)
+            if not fr < INF:
+                fr = 0.0
         state[S_SPEED] = v_new
         state[S_DIST] += 0.5 * (v + v_new) * h
         state[S_ENERGY] -= pb * h
@@ -161,7 +185,7 @@ def advance(state, v_cyc0, v_cyc1, gear, mode, t_ice_plan, t_em_plan, dist_axis,
         out[O_TICE] += t_ice / n_sub
         out[O_TEM] += t_em / n_sub
         out[O_TFRIC] += t_fric / n_sub
-        out[O_W] += w / n_sub
+        out[O_W] += w_mean / n_sub
         out[O_PBATT] += pb / n_sub
         out[O_FUELRATE] += fr / n_sub
     out[O_EVENTS] = events
@@ -186,10 +210,13 @@ class ForwardModel:
         self.substeps = int(substeps)
         self.gains = gains or DriverGains()
         self.dist_axis = distance_profile(drive.speed, drive.dt)
-        # a strictly increasing distance axis for the slope lookup (standstill repeats a distance)
+        # a strictly increasing distance axis for the road lookups (standstill repeats a distance)
         keep = np.concatenate([[True], np.diff(self.dist_axis) > 1e-9])
         self.slope_axis = np.ascontiguousarray(drive.sin_slope[keep])
+        elev = drive_elevation(drive, params)[keep]
+        self.rho_axis = np.array([air_density(h, params) for h in elev])
         self.dist_axis = np.ascontiguousarray(self.dist_axis[keep])
+        self.demand = drive_demand(drive, params)
         self.state = np.zeros(5)
         self.state[S_SPEED] = drive.speed[0]
         self.state[S_ENERGY] = soc_initial * params.e_cap
@@ -213,6 +240,15 @@ class ForwardModel:
     def done(self) -> bool:
         return self.k >= self.drive.n_steps
 
+    def planned_friction(self, k: int, gear: int, t_ice: float, t_em: float) -> float:
+        """Friction braking (N m at the gearbox input, <= 0) that a set-point leaves to the brakes in step
+        k: the cycle's braking request beyond the set-point's engine + motor torque."""
+        d, p = self.demand, self.params
+        if d.stopped[k] or d.power[k] >= 0.0 or not 1 <= gear <= len(p.ratios):
+            return 0.0
+        t_req = request_torque(d.power[k] / d.speed[k] * p.r_wheel, p.ratios[gear - 1], p.eta_trans)
+        return min(0.0, t_req - t_ice - t_em)
+
     def step(self, gear: int, mode: int, t_ice: float, t_em: float) -> np.ndarray:
         """Advance one drive step with the given set-point; returns the step's output vector."""
         if self.done:
@@ -220,7 +256,8 @@ class ForwardModel:
         k = self.k
         g = self.gains
         advance(self.state, float(self.drive.speed[k]), float(self.drive.speed[k + 1]), int(gear), int(mode),
-                float(t_ice), float(t_em), self.dist_axis, self.slope_axis, self.drive.dt, self.substeps,
+                float(t_ice), float(t_em), self.planned_friction(k, int(gear), float(t_ice), float(t_em)),
+                self.dist_axis, self.slope_axis, self.rho_axis, self.drive.dt, self.substeps,
                 g.kp, g.ki, g.integral_limit, self.params, self._out)
         self.k += 1
         return self._out.copy()
