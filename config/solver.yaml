@@ -18,9 +18,8 @@ tables:
   # battery current limits allow; the axis is derived from vehicle.yaml, not set here.
 
 standard_dp:
-  motor_torque_step: 1.0      # N m, control grid of the reference DP (fine enough not to limit accuracy)
-
-lookup_dp:
-  # Eq. 38: correct the per-step energy offset for the rounding of wheel power (and speed) to the grid.
-  correct_power_rounding: true
-  correct_speed_rounding: true
+  # J, battery-energy grid of the reference DP. Its cost-to-go is interpolated between grid nodes, and
+  # it converges slowly: UDDS 0.6 -> 0.5 fuel is +0.11 % at 1000 J, +0.021 % at 250 J, +0.004 % at 125 J
+  # against 62.5 J, so the reference runs at 125 J (LT-DP's lattice needs no interpolation: 1000 J).
+  energy_step: 125.0
+  motor_torque_step: 1.0      # N m, control grid of the reference DP (0.25 N m changes fuel by < 0.002 %)

@@ -18,11 +18,14 @@ def _sweep(cost, d_off, win_lo, win_hi, j0, target_lo, N):
     J = np.empty((K + 1, N + 2 * pad), np.float32)
     lo, hi = np.empty(K + 1, np.int64), np.empty(K + 1, np.int64)
     c32 = cost.astype(np.float32)
-    best, kbad = lattice_sweep(c32, d_off, win_lo, win_hi, j0, target_lo, np.inf, J, pad, lo, hi)
-    path_im, path_j = np.empty(K, np.int64), np.empty(K + 1, np.int64)
+    xn, xim, xcost = np.zeros(K, np.int64), np.zeros((K, 1)), np.zeros((K, 1))
+    best, kbad = lattice_sweep(c32, xn, xim, xcost, d_off, win_lo, win_hi, j0, float(target_lo), np.inf, J, pad,
+                               lo, hi)
+    path_im, path_x, path_y = np.empty(K, np.int64), np.empty(K, np.int64), np.empty(K + 1)
     if np.isfinite(best):
-        follow_path(c32, J, pad, d_off, j0, path_im, path_j)
-    return best, kbad, path_im, path_j
+        follow_path(c32, xn, xim, xcost, J, pad, d_off, j0, float(target_lo), np.inf, win_lo[K], win_hi[K],
+                    path_im, path_x, path_y)
+    return best, kbad, path_im, np.rint(path_y).astype(np.int64)
 
 
 @pytest.mark.parametrize("seed", range(12))
@@ -63,7 +66,7 @@ def test_standard_dp_against_brute_force(params):
     # three steps of a hilly start, coarse torque grid so that enumeration stays small
     v = np.array([10.0, 12.0, 13.0, 13.5])
     dem = step_demand(v, np.array([0.03, 0.03, 0.02, 0.02]), 1.0, params)
-    sd = StandardDP(params, energy_step=1000.0, motor_torque_step=20.0)
+    sd = StandardDP(params, energy_step=100.0, motor_torque_step=20.0)
     n_ctrl = max_controls(params, 20.0)
     n = 2 * params.mot_t.shape[0] - 1
     tk, pk = np.empty(n), np.empty(n)

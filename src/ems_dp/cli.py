@@ -6,6 +6,7 @@ ends with a one-line `ems-dp: error: ...` on stderr and exit status 2, before an
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import statistics
 import sys
@@ -15,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
-from .config import PACKAGE_ROOT, default_config_dir, load_solver_config, load_vehicle_config
+from .config import PACKAGE_ROOT, PRESETS, default_config_dir, load_solver_config, load_vehicle_config
 from .errors import EmsDpError
 from .forward_model import simulate
 from .metrics import consumption, relative_error_pct
@@ -46,7 +47,7 @@ class _Ctx:
         self.args = args
         # --json keeps stderr for errors only
         self.quiet = getattr(args, "quiet", False) or getattr(args, "json", False)
-        self.vehicle = load_vehicle_config(args.config)
+        self.vehicle = load_vehicle_config(args.config, getattr(args, "preset", None))
         self.solver = load_solver_config(args.solver_config)
         self.params = build_params(self.vehicle)
         self.cache_dir = Path(args.cache_dir) if args.cache_dir else None
@@ -78,6 +79,9 @@ class _Ctx:
 
 def _add_common(p: argparse.ArgumentParser, drive=True, soc=True):
     p.add_argument("--config", default=None, help="vehicle YAML (default: shipped config/vehicle.yaml)")
+    p.add_argument("--preset", choices=PRESETS, default="physical",
+                   help="physics preset applied on top of the vehicle YAML (default physical; paper: the "
+                        "paper's assumptions, config/presets/paper.yaml)")
     p.add_argument("--solver-config", default=None, help="solver YAML (default: config/solver.yaml)")
     p.add_argument("--cache-dir", default=None, help="table cache directory "
                    "(default: $EMS_DP_CACHE_DIR or ~/.cache/ems_dp/tables)")
@@ -90,6 +94,25 @@ def _add_common(p: argparse.ArgumentParser, drive=True, soc=True):
     if soc:
         p.add_argument("--soc-initial", type=float, default=0.9, help="initial SOC (default 0.9)")
         p.add_argument("--soc-final", type=float, default=0.3, help="final SOC target (default 0.3)")
+
+
+def physics_summary(vehicle) -> dict:
+    """The physics assumptions a run used (preset and the fields that differ between presets)."""
+    amb = vehicle["ambient"]
+    return {"preset": vehicle.preset, "air_density_model": amb["air_density_model"],
+            "air_density": amb["air_density"] if amb["air_density_model"] == "constant" else None,
+            "sea_level_temperature_k": amb["sea_level_temperature"],
+            "inverter_in_motor_map": vehicle["inverter"]["included_in_motor_map"],
+            "motor_placeholder_losses": vehicle["motor"]["placeholder_losses"]}
+
+
+def describe_physics(ph: dict) -> str:
+    air = (f"air {ph['air_density']:g} kg/m^3 everywhere" if ph["air_density_model"] == "constant"
+           else f"ISA air density at the road elevation ({ph['sea_level_temperature_k']:g} K at sea level)")
+    inv = "inverter inside the motor map" if ph["inverter_in_motor_map"] else "inverter 0.92 on top of the motor map"
+    loss = ("fitted motor loss model at the map's placeholders" if ph["motor_placeholder_losses"] == "fit"
+            else "extrapolated motor losses at the map's placeholders")
+    return f"preset {ph['preset']} ({air}; {inv}; {loss})"
 
 
 def _solve(ctx: _Ctx, solver: str, demand):
@@ -109,16 +132,16 @@ def cmd_tables(ctx: _Ctx) -> int:
             path.unlink()
     tab = ctx.tables(rebuild=not a.check)
     info = {"path": str(cache_path(tab.key, ctx.cache_dir)), "key": tab.key, "size_mb": tab.nbytes / 1e6,
-            "shape": list(tab.fuel.shape), "power_w": [float(tab.power[0]), float(tab.power[-1])],
+            "shape": list(tab.gear.shape), "power_w": [float(tab.power[0]), float(tab.power[-1])],
             "speed_kmh": [0.0, float(tab.speed[-1] * 3.6)],
             "d_energy_j": [tab.m_min * tab.energy_step, (tab.m_min + tab.n_m - 1) * tab.energy_step],
-            "feasible_fraction": float(np.isfinite(tab.fuel).mean()), "build_seconds": tab.build_seconds}
+            "feasible_fraction": float((tab.gear > 0).mean()), "build_seconds": tab.build_seconds}
     if a.json:
         print(json.dumps(info))
     else:
         print(tab.describe())
         print(f"cache: {info['path']}")
-        print(f"feasible edges: {100 * info['feasible_fraction']:.1f} %, build time {tab.build_seconds:.1f} s")
+        print(f"engine-on edges: {100 * info['feasible_fraction']:.1f} %, build time {tab.build_seconds:.1f} s")
     return 0
 
 
@@ -192,6 +215,8 @@ def run_compare(ctx: _Ctx, drive):
     out = {
         "cycle": {"name": drive.name, "duration_s": drive.duration, "distance_km": drive.distance / 1e3,
                   "start_s": a.start, "soc_initial": soc0, "soc_final_target": soc1},
+        "physics": physics_summary(ctx.vehicle),
+        "standard_dp_grid": {"energy_step_j": sd.energy_step, "motor_torque_step_nm": sd.t_step},
         "standard": {"solve_s": ps.solve_seconds, **{k: ms[k] for k in METRIC_KEYS},
                      "fuel_g_predicted": ps.fuel_total * 1e3,
                      "speed_rms_error_mps": ms["speed_rms_error_mps"]},
@@ -201,7 +226,7 @@ def run_compare(ctx: _Ctx, drive):
         "error_pct": {k: relative_error_pct(ml[k], ms[k]) for k in ERROR_KEYS},
         "speedup": ps.solve_seconds / lt_s,
         "tables": {"seconds": t_tab, "build_seconds": tab.build_seconds, "size_mb": tab.nbytes / 1e6,
-                   "shape": list(tab.fuel.shape)},
+                   "shape": list(tab.gear.shape)},
         "agreement": {"mode": float(np.mean(pl.mode == ps.mode)), "gear": float(np.mean(pl.gear == ps.gear)),
                       "t_ice_rms_nm": float(np.sqrt(np.mean((pl.t_ice - ps.t_ice) ** 2)))},
         "timing": "after JIT warm-up, one core; lookup solve_s is the median of 3 solves",
@@ -223,6 +248,7 @@ def cmd_compare(ctx: _Ctx) -> int:
     c = out["cycle"]
     print(f"Drive {c['name']}: {c['start_s']:g} s + {c['duration_s']:g} s, {c['distance_km']:.2f} km, "
           f"SOC {soc0:g} -> {soc1:g}")
+    print(f"Physics: {describe_physics(out['physics'])}")
     print()
     print("Table III: calculation time (tables not included)")
     print(f"  standard DP          {ps.solve_seconds:10.3f} s")
@@ -281,10 +307,12 @@ def cmd_loop(ctx: _Ctx) -> int:
     bag = Path(a.bag) if a.bag else PACKAGE_ROOT / "bags" / time.strftime("run_%Y%m%d_%H%M%S")
     logs = Path(a.log_dir) if a.log_dir else bag.parent / (bag.name + "_logs")
     route = {"horizon": a.horizon, "noise_std": a.noise_std}
+    physics = {"physics_preset": a.preset, "vehicle_config": str(Path(a.config).resolve()) if a.config else ""}
     try:
         res = run_closed_loop(bag, logs, start=a.start, duration=a.duration or 0.0, soc_initial=soc0,
                               soc_target=soc1, mode=a.mode, drive_file=str(Path(a.cycle).resolve()),
-                              timeout=a.timeout, sim_params={"max_rate": a.max_rate, "speed_factor": a.speed_factor},
+                              timeout=a.timeout, planner_params=physics,
+                              sim_params={"max_rate": a.max_rate, "speed_factor": a.speed_factor, **physics},
                               route_params=route, progress=ctx.log)
     except (FileNotFoundError, FileExistsError, TimeoutError, RuntimeError) as exc:
         raise EmsDpError(str(exc).splitlines()[0]) from None
@@ -343,12 +371,10 @@ def cmd_replay(ctx: _Ctx) -> int:
     if not rec.routes or not rec.states:
         raise EmsDpError(f"{a.bag}: the bag holds no route or powertrain state to re-simulate")
     from .replay import recorded_drive
-    from .route import make_drive
     try:
-        speed, slope, dt = recorded_drive(rec)
+        drive = recorded_drive(rec)
     except ValueError as exc:
         raise EmsDpError(f"{a.bag}: {exc}") from None
-    drive = make_drive(np.arange(speed.size) * dt, speed, grade=np.tan(np.arcsin(slope)), name="recorded route")
     soc0 = float(rec.battery[0][1]) if rec.battery else ctx.args.soc_initial
     settings = PlannerSettings(soc_target=a.soc_final if a.soc_final is not None else float(rec.plans[0].soc_target),
                                soc_drift=a.soc_drift, replan_period=a.replan_period)
@@ -408,19 +434,18 @@ def cmd_report(ctx: _Ctx) -> int:
     """HTML + PNG report of a comparison run and/or a recorded closed-loop bag."""
     from .replay import load_recording, recorded_drive
     from .report import ReportData, Series, write_report
-    from .route import distance_profile, make_drive
+    from .route import distance_profile
     a = ctx.args
     rec = None
     if a.bag:
         try:
             rec = load_recording(a.bag)
-            speed, slope, dt = recorded_drive(rec)
+            recorded = recorded_drive(rec)
         except (OSError, ValueError) as exc:
             raise EmsDpError(f"{a.bag}: cannot read bag ({exc})") from None
     series, t3, t4 = [], None, None
     if a.bag and not a.compare:
-        drive = make_drive(np.arange(speed.size) * dt, speed, grade=np.tan(np.arcsin(slope)),
-                           name=Path(a.bag).name)
+        drive = dataclasses.replace(recorded, name=Path(a.bag).name)
     else:
         drive = ctx.drive()
         out, (ps, pl), (rs, rl), (ms, ml), _ = run_compare(ctx, drive)

@@ -17,7 +17,8 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.experimental import structref
 
 from .config import VehicleConfig
 from .maps import load_engine_map, load_motor_map
@@ -29,14 +30,26 @@ MODE_HYBRID = 2       # clutch closed, engine on, T_ice + T_em = T_request
 
 INF = math.inf
 
+# Air density models (config ambient.air_density_model)
+AIR_CONSTANT = 0
+AIR_ISA = 1
+ISA_LAPSE = 0.0065          # K/m, troposphere temperature lapse rate
+ISA_R = 287.05287           # J/(kg K), specific gas constant of dry air
+ISA_G0 = 9.80665            # m/s^2, standard gravity of the barometric formula
 
-class Params(NamedTuple):
-    """Model parameters in SI units, as numba-friendly flat fields."""
+
+class _ParamFields(NamedTuple):
+    """Model parameters in SI units (the fields of `Params`)."""
 
     mass: float            # kg
     gravity: float         # m/s^2
     roll: float            # -, rolling-resistance coefficient
-    aero: float            # kg/m, 1/2 rho c_w A_f
+    drag_area: float       # m^2, 1/2 c_w A_f (the drag force is rho * drag_area * v^2)
+    air_model: int         # AIR_CONSTANT or AIR_ISA
+    air_rho: float         # kg/m^3, density of the constant model
+    air_t0: float          # K, ISA sea-level temperature
+    air_p0: float          # Pa, ISA sea-level pressure
+    elevation_default: float  # m, elevation assumed where a drive gives none
     mass_eff: float        # kg, m + J_wheel / r^2
     r_wheel: float         # m
     ratios: np.ndarray     # -, overall ratio per gear (gearbox x final drive), index gear-1
@@ -45,6 +58,7 @@ class Params(NamedTuple):
     eng_t: np.ndarray      # N m, starts at 0
     eng_f: np.ndarray      # kg/s [w, t]
     eng_curve: np.ndarray  # N m full-load curve on eng_w
+    eng_kinks: np.ndarray  # int, indices into eng_t of the columns where the fuel rate's slope increases
     eng_tmax: float        # N m
     eng_pmax: float        # W
     eng_wmin: float        # rad/s, lowest coupled speed
@@ -70,23 +84,82 @@ class Params(NamedTuple):
     co2_fuel: float        # kg CO2 per kg fuel
 
 
+@structref.register
+class ParamsType(types.StructRef):
+    def preprocess_fields(self, fields):
+        return tuple((name, types.unliteral(typ)) for name, typ in fields)
+
+
+class Params(structref.StructRefProxy):
+    """Model parameters in SI units (fields: see `_ParamFields`), for the numba kernels.
+
+    A numba structure passed by reference: a kernel taking `p` costs one reference count per call,
+    where a tuple holding these arrays would cost one per array (~0.1 us a call on the hot paths).
+    Python code reads the fields as attributes; the object pickles.
+    """
+
+    def __new__(cls, **fields):
+        values = _ParamFields(**fields)._replace(
+            ratios=np.ascontiguousarray(fields["ratios"], np.float64),
+            eng_f=np.ascontiguousarray(fields["eng_f"], np.float64),
+            mot_loss=np.ascontiguousarray(fields["mot_loss"], np.float64),
+            eng_kinks=np.ascontiguousarray(fields["eng_kinks"], np.int64),
+            air_model=int(fields["air_model"]))
+        self = structref.StructRefProxy.__new__(cls, *values)
+        self._values = values
+        return self
+
+    def __getattr__(self, name):
+        try:
+            return getattr(self.__dict__["_values"], name)
+        except (KeyError, AttributeError):
+            raise AttributeError(name) from None
+
+    def __reduce__(self):
+        return (_params_from_fields, (self._values._asdict(),))
+
+
+def _params_from_fields(fields: dict) -> Params:
+    return Params(**fields)
+
+
+structref.define_proxy(Params, ParamsType, list(_ParamFields._fields))
+
+
+def engine_kinks(torque: np.ndarray, fuel_rate: np.ndarray, rel: float = 1e-3) -> np.ndarray:
+    """Indices of the torque columns of a fuel map where the fuel rate's slope in torque increases at
+    some speed.
+
+    The map is linear in torque between columns, so at a fixed battery-energy price the best engine
+    torque of a step is one of these columns or the full-load torque; solvers add them as extra edges.
+    """
+    slope = np.diff(fuel_rate, axis=1) / np.diff(torque)[None, :]
+    kink = np.any(slope[:, 1:] > slope[:, :-1] * (1.0 + rel) + 1e-15, axis=0)
+    return np.ascontiguousarray(np.flatnonzero(kink) + 1, dtype=np.int64)
+
+
 def build_params(cfg: VehicleConfig) -> Params:
     """Assemble `Params` from a validated vehicle config (loads and scales the maps)."""
-    b, body, tr = cfg["battery"], cfg["body"], cfg["transmission"]
+    b, body, tr, amb = cfg["battery"], cfg["body"], cfg["transmission"], cfg["ambient"]
     em, mm = load_engine_map(cfg), load_motor_map(cfg)
     r = body["wheel_radius"]
     cap = cfg.battery_capacity
     return Params(
         mass=body["mass"], gravity=body["gravity"], roll=body["rolling_resistance"],
-        aero=0.5 * body["air_density"] * body["drag_coefficient"] * body["frontal_area"],
+        drag_area=0.5 * body["drag_coefficient"] * body["frontal_area"],
+        air_model=AIR_ISA if amb["air_density_model"] == "isa" else AIR_CONSTANT, air_rho=amb["air_density"],
+        air_t0=amb["sea_level_temperature"], air_p0=amb["sea_level_pressure"],
+        elevation_default=amb["default_elevation"],
         mass_eff=body["mass"] + body["wheel_inertia"] / r ** 2, r_wheel=r,
         ratios=np.array([g * f for g, f in zip(tr["gear_ratios"], tr["final_drive"])]),
         eta_trans=tr["efficiency"],
         eng_w=em.speed, eng_t=em.torque, eng_f=np.ascontiguousarray(em.fuel_rate), eng_curve=em.max_torque,
+        eng_kinks=engine_kinks(em.torque, em.fuel_rate),
         eng_tmax=em.torque_max, eng_pmax=em.power_max, eng_wmin=em.speed_min, eng_wmax=em.speed_max,
         mot_w=mm.speed, mot_t=mm.torque, mot_loss=np.ascontiguousarray(mm.loss), mot_curve=mm.max_torque,
         mot_tmax=mm.torque_max, mot_pmax=mm.power_max, mot_wmax=mm.speed_max,
-        eta_inv=cfg["inverter"]["efficiency"], v0=b["open_circuit_voltage"], r_batt=b["internal_resistance"],
+        # the motor map's losses are of motor + controller: the inverter is applied on top only if not in it
+        eta_inv=1.0 if cfg["inverter"]["included_in_motor_map"] else cfg["inverter"]["efficiency"], v0=b["open_circuit_voltage"], r_batt=b["internal_resistance"],
         p_batt_max=b["open_circuit_voltage"] * b["current_max_discharge"],
         p_batt_min=-b["open_circuit_voltage"] * b["current_max_charge"],
         e_cap=cap, e_min=b["soc_min"] * cap, e_max=b["soc_max"] * cap,
@@ -101,11 +174,25 @@ def build_params(cfg: VehicleConfig) -> Params:
 # ---------------------------------------------------------------------------------------------
 
 @njit(cache=True, nogil=True)
-def road_force(v, a, sin_alpha, p):
-    """Wheel force, N, for speed v (m/s), acceleration a (m/s^2), road sin(alpha). Eq. 1 corrected."""
+def air_density(elevation, p):
+    """Air density, kg/m^3, at `elevation` m above sea level.
+
+    ISA troposphere: T = T0 - L h, p = p0 (T / T0)^(g0 / (R L)), rho = p / (R T); or the constant.
+    """
+    if p.air_model == AIR_CONSTANT:
+        return p.air_rho
+    h = min(max(elevation, -1000.0), 11000.0)
+    t = p.air_t0 - ISA_LAPSE * h
+    return p.air_p0 * (t / p.air_t0) ** (ISA_G0 / (ISA_R * ISA_LAPSE)) / (ISA_R * t)
+
+
+@njit(cache=True, nogil=True)
+def road_force(v, a, sin_alpha, rho, p):
+    """Wheel force, N, for speed v (m/s), acceleration a (m/s^2), road sin(alpha), air density rho
+    (kg/m^3). Eq. 1 corrected."""
     cos_alpha = math.sqrt(max(0.0, 1.0 - sin_alpha * sin_alpha))
     f_roll = p.roll * p.mass * p.gravity * cos_alpha if v > 0.0 else 0.0
-    return f_roll + p.mass_eff * a + p.aero * v * v + p.mass * p.gravity * sin_alpha
+    return f_roll + p.mass_eff * a + rho * p.drag_area * v * v + p.mass * p.gravity * sin_alpha
 
 
 @njit(cache=True, nogil=True)
@@ -114,16 +201,6 @@ def request_torque(t_wheel, ratio, eta):
     if t_wheel > 0.0:
         return t_wheel / (eta * ratio)
     return t_wheel * eta / ratio
-
-
-@njit(cache=True, nogil=True)
-def request_torques(power, speed, gear, ratios, r_wheel, eta):
-    """eq. 6 for every step: request torque (N m) in each step's gear (1..G); 0 where gear is 0."""
-    out = np.zeros(power.shape[0])
-    for k in range(power.shape[0]):
-        if gear[k] > 0:
-            out[k] = request_torque(power[k] / speed[k] * r_wheel, ratios[gear[k] - 1], eta)
-    return out
 
 
 @njit(cache=True, nogil=True)
@@ -334,3 +411,168 @@ def invert_p_ac(target, t_lo, t_hi, tk, pk):
 def ac_power_for_battery(p_batt, p):
     """AC power, W, at the motor terminals that makes the battery deliver p_batt internally."""
     return inverter_ac_power(battery_terminal_power(p_batt, p.r_batt, p.v0), p.eta_inv)
+
+
+# ---------------------------------------------------------------------------------------------
+# One step's operating points: what every solver, the tables and the plan check evaluate
+# ---------------------------------------------------------------------------------------------
+
+@njit(cache=True, nogil=True)
+def regen_max_power(t_req, tmax, p, tk, pk):
+    """Lowest AC power, W (most regeneration), for a braking request t_req < 0 at the speed of the
+    motor nodes tk/pk, within the motor torque limit tmax and the battery charge limit."""
+    t_lo = max(t_req, -tmax)
+    # the curve may fall then rise on [t_lo, 0] when losses exceed the shaft power (low speed)
+    pmin = nodes_eval(t_lo, tk, pk)
+    for k in range(tk.shape[0]):
+        if t_lo < tk[k] < 0.0 and pk[k] < pmin:
+            pmin = pk[k]
+    p0 = nodes_eval(0.0, tk, pk)
+    if p0 < pmin:
+        pmin = p0
+    return max(pmin, ac_power_for_battery(p.p_batt_min, p))
+
+
+@njit(cache=True, nogil=True)
+def electric_range(P, v, ratio, dt, p, tk, pk):
+    """Fuel-free edges of one gear at wheel power P (W) and speed v > 0 (m/s), clutch open.
+
+    Returns (de_lo, de_hi, t_req): the battery-energy changes (J) reachable without fuel and the request
+    torque (N m). Traction: the motor alone, de_lo == de_hi. Braking: from the most regeneration (motor
+    and battery limits; friction brakes take the rest) to coasting (motor at 0 N m); every value between
+    is reachable by blending friction brakes. NaN if the motor cannot do it in this gear. Fills tk/pk
+    with the motor nodes at this gear's speed.
+    """
+    w = v / p.r_wheel * ratio
+    t_req = request_torque(P / v * p.r_wheel, ratio, p.eta_trans)
+    tmax = motor_nodes(w, p, tk, pk)
+    if tmax < 0.0:
+        return np.nan, np.nan, t_req
+    if t_req >= 0.0:
+        if t_req > tmax:
+            return np.nan, np.nan, t_req
+        pb = battery_internal_power(inverter_dc_power(nodes_eval(t_req, tk, pk), p.eta_inv), p)
+        if pb == INF:
+            return np.nan, np.nan, t_req
+        return pb * dt, pb * dt, t_req
+    lo = battery_internal_power(inverter_dc_power(regen_max_power(t_req, tmax, p, tk, pk), p.eta_inv), p)
+    hi = battery_internal_power(inverter_dc_power(nodes_eval(0.0, tk, pk), p.eta_inv), p)
+    if lo == INF or hi == INF:
+        return np.nan, np.nan, t_req
+    return lo * dt, hi * dt, t_req
+
+
+@njit(cache=True, nogil=True)
+def electric_torque(de, t_req, tmax, dt, p, tk, pk):
+    """Motor torque (N m) of a fuel-free edge with battery-energy change de (J) for request t_req, motor
+    limit tmax and nodes tk/pk at the gear's speed: t_req in traction; in braking the largest torque in
+    [max(t_req, -tmax), 0] (the least friction) drawing exactly de. NaN if none."""
+    if t_req >= 0.0:
+        return t_req
+    return invert_p_ac(ac_power_for_battery(de / dt, p), max(t_req, -tmax), 0.0, tk, pk)
+
+
+@njit(cache=True, nogil=True)
+def hybrid_split(t_req, w, de, dt, t_ice_max, t_em_max, p, tk, pk):
+    """Engine-on split at shaft speed w (rad/s) that changes the battery energy by exactly de (J).
+
+    The motor (limit t_em_max, nodes tk/pk at w) draws de / dt from the battery with the largest such
+    torque, the engine (0..t_ice_max) takes the rest of the request t_req. Returns (fuel kg, t_ice, t_em);
+    fuel is +inf if infeasible.
+    """
+    pb = de / dt
+    if pb > p.p_batt_max or pb < p.p_batt_min:
+        return INF, np.nan, np.nan
+    lo = max(t_req - t_ice_max, -t_em_max)
+    hi = min(t_req, t_em_max)
+    if lo > hi:
+        return INF, np.nan, np.nan
+    tm = invert_p_ac(ac_power_for_battery(pb, p), lo, hi, tk, pk)
+    if tm != tm:
+        return INF, np.nan, np.nan
+    te = max(t_req - tm, 0.0)
+    return engine_fuel_rate(te, w, p) * dt, te, tm
+
+
+@njit(cache=True, nogil=True)
+def hybrid_point(P, v, ratio, de, dt, p, tk, pk):
+    """Engine-on operating point in one gear at wheel power P (W), speed v (m/s), realising battery-energy
+    change de (J), with the limits at exactly this speed. Returns (fuel kg, t_ice, t_em, t_req)."""
+    w = v / p.r_wheel * ratio
+    t_req = request_torque(P / v * p.r_wheel, ratio, p.eta_trans)
+    tmax_e = engine_torque_max(w, p)
+    tmax_m = motor_nodes(w, p, tk, pk)
+    if tmax_e < 0.0 or tmax_m < 0.0:
+        return INF, np.nan, np.nan, t_req
+    f, te, tm = hybrid_split(t_req, w, de, dt, tmax_e, tmax_m, p, tk, pk)
+    return f, te, tm, t_req
+
+
+@njit(cache=True, nogil=True)
+def hybrid_at_engine_torque(t_req, w, te, dt, t_ice_max, t_em_max, p, tk, pk):
+    """Engine-on point with the engine at torque te (0..t_ice_max) and the motor (limit t_em_max, nodes
+    tk/pk at w) taking the rest of t_req. Returns (fuel kg, dE J, t_em); fuel +inf if infeasible."""
+    if te > t_ice_max + 1e-9 or te < 0.0:
+        return INF, np.nan, np.nan
+    tm = t_req - te
+    if abs(tm) > t_em_max + 1e-9:
+        return INF, np.nan, np.nan
+    pb = battery_internal_power(inverter_dc_power(nodes_eval(tm, tk, pk), p.eta_inv), p)
+    if pb == INF:
+        return INF, np.nan, np.nan
+    return engine_fuel_rate(te, w, p) * dt, pb * dt, tm
+
+
+@njit(cache=True, nogil=True)
+def split_start(lo, hi, tk, pk):
+    """Start of a walk along the rising branch of P_ac(T) on [lo, hi] (motor nodes tk/pk at one speed):
+    returns (segment index, T at the minimum of P_ac, that minimum)."""
+    n = tk.shape[0]
+    t_min = lo
+    p_min = nodes_eval(lo, tk, pk)
+    for j in range(n):
+        if lo < tk[j] < hi and pk[j] < p_min:
+            t_min = tk[j]
+            p_min = pk[j]
+    p_hi = nodes_eval(hi, tk, pk)
+    if p_hi < p_min:
+        t_min = hi
+        p_min = p_hi
+    j = 0
+    while j < n - 2 and tk[j + 1] <= t_min:
+        j += 1
+    return j, t_min, p_min
+
+
+@njit(cache=True, nogil=True)
+def split_walk(p_ac, t_req, hi, t_min, p_min, tk, pk, frow, eng_t, jm, je):
+    """Engine-on split drawing AC power p_ac (W) at one speed: the motor torque on the rising branch of
+    P_ac(T) between t_min (its minimum p_min, from split_start) and hi, the engine the rest of t_req.
+
+    For targets visited in increasing order the motor segment jm and the engine column je only move one
+    way, so a row of targets costs one pass over the nodes. The result equals `hybrid_split` where P_ac
+    rises to the right of its minimum (true for a loss convex in torque). Returns (fuel rate kg/s or +inf,
+    t_ice, t_em, jm, je).
+    """
+    tol = 1e-6 * (1.0 + abs(p_ac))
+    if p_ac < p_min - tol or not hi >= t_min:
+        return INF, np.nan, np.nan, jm, je
+    n = tk.shape[0]
+    while jm + 1 < n - 1 and tk[jm + 1] < hi and pk[jm + 1] < p_ac - tol:
+        jm += 1
+    b = min(tk[jm + 1], hi)
+    a = max(tk[jm], t_min)
+    slope = (pk[jm + 1] - pk[jm]) / (tk[jm + 1] - tk[jm])
+    p_a = pk[jm] + slope * (a - tk[jm])
+    p_b = pk[jm] + slope * (b - tk[jm])
+    if p_ac > p_b + tol:
+        return INF, np.nan, np.nan, jm, je
+    tm = b if slope <= 0.0 else min(max(a + (p_ac - p_a) / slope, a), b)
+    te = max(t_req - tm, 0.0)
+    ne = eng_t.shape[0]
+    while je > 0 and eng_t[je] > te:
+        je -= 1
+    while je < ne - 2 and eng_t[je + 1] < te:
+        je += 1
+    fr = frow[je] + (te - eng_t[je]) / (eng_t[je + 1] - eng_t[je]) * (frow[je + 1] - frow[je])
+    return fr, te, tm, jm, je

@@ -1,27 +1,56 @@
 """LT-DP online: shortest path over the battery-energy lattice with table edges, paper section 3.2.
 
-For each step the wheel power and speed (eq. 30-33) are rounded to the table grid (eq. 34), the edge
-costs are one row of the fuel table (eq. 35-36) and the lattice offset E_shift is corrected for the
-rounding error (eq. 37-38). Because every edge of a step changes the battery energy by
-m * energy_step + E_shift(k), the nodes of step k+1 are the nodes of step k moved by E_shift(k): the
-lattice moves with the cumulative shift, every edge lands exactly on a node and no cost-to-go
-interpolation is needed. The sweep is a min-plus convolution per step, restricted to the nodes
-reachable from the start (the forward cone) and to the usable SOC window.
+For each step, at the step's own wheel power and speed (eq. 30-33):
+- the fuel-free (electric) edges are evaluated exactly, one motor evaluation per gear, and the best of
+  them sets the step's lattice offset E_shift (eq. 25), so that it lies exactly on the lattice;
+- the engine-on edge costs come from the tables (eq. 35-36): linear in wheel power between the two
+  neighbouring power rows, at the nearest speed row, and linear in dE between table columns. This
+  replaces the paper's rounding of P and v and its offset correction (eq. 34, 37-38): there is no rounding
+  error left in the battery energy, only an interpolation error in the fuel of engine-on edges.
+Because every edge of step k changes the battery energy by m * energy_step + E_shift(k), the nodes of
+step k+1 are the nodes of step k moved by E_shift(k): the lattice moves with the cumulative shift, every
+edge lands exactly on a node and no cost-to-go interpolation is needed. The sweep is a min-plus
+convolution per step, restricted to the nodes reachable from the start (the forward cone) and to the usable
+SOC window. The chosen path is then realised exactly (eq. 26, 39 in exact form): for each step the gear
+and torques that give exactly the planned dE at the step's actual power and speed, from the table's
+candidate gears, with the exact fuel. An edge that cannot be realised is removed and the sweep re-run.
+
+Ties: a fuel-free braking edge that leaves more than the most regeneration to the friction brakes costs
+FRICTION_TIE_BREAK per joule not recovered, so that at equal fuel the plan regenerates (the SOC window's
+upper bound still makes it brake by friction when the battery is full).
 """
 from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
 
 from .errors import InfeasibleError
-from .model import MODE_ELECTRIC, MODE_HYBRID, MODE_STANDSTILL, Params, request_torques
+from .model import (INF, MODE_ELECTRIC, MODE_HYBRID, MODE_STANDSTILL, Params, ac_power_for_battery,
+                    battery_internal_power, electric_range, electric_torque, engine_fuel_rate, engine_fuel_row,
+                    engine_torque_max, hybrid_point, inverter_dc_power, motor_nodes, motor_torque_max,
+                    nodes_eval, regen_max_power, request_torque, split_start, split_walk)
 from .power_demand import Demand
 from .setpoints import (FLAG_BEYOND_DRIVETRAIN, FLAG_BRAKE_BELOW_TABLE, FLAG_SPEED_BEYOND_TABLE,
                         STATUS_BEST_EFFORT, STATUS_OK, STATUS_TARGET_ADJUSTED, Plan)
 from .tables import Tables
+
+# kg of fuel per J of braking energy left to the friction brakes beyond the most regeneration: far below
+# any real fuel difference (1 kJ of battery energy is worth ~0.1 g of fuel), above float32 resolution
+FRICTION_TIE_BREAK = 1e-10
+MAX_REALISE_RETRIES = 50
+SHORTFALL_PENALTY = 100.0   # kg per node short of an unreachable target (above any trip's fuel)
+# kg: engine-on edges more than this above the lower convex hull of a step's (dE, fuel) points are
+# dropped. They are almost never chosen, and keeping all of them both doubles the sweep and, through
+# the interpolated cost-to-go after extra edges, lets the forward pass drift from the optimum (UDDS:
+# 10 mg 194.87 g, keeping all 195.02 g, on the hull only 194.97 g).
+HULL_TOLERANCE = 1e-5
+# kg: a realised edge dearer than its interpolated cost by more (or by 0.1 %) is corrected and re-solved
+COST_TOLERANCE = 1e-6
+MAX_COST_CORRECTIONS = 8
 
 
 def check_soc(params: Params, soc_initial: float, soc_final: float) -> None:
@@ -39,15 +68,19 @@ PAD_EXTRA = 4
 
 # No fastmath: +inf marks infeasible edges and nodes, and fastmath would assume it never occurs.
 @njit(cache=True, nogil=True)
-def lattice_sweep(cost, d_off, win_lo, win_hi, j0, target_lo, penalty, J, pad, cone_lo, cone_hi):
+def lattice_sweep(cost, xn, xim, xcost, d_off, win_lo, win_hi, j0, y_target, penalty, J, pad, cone_lo,
+                  cone_hi):
     """Backward min-plus sweep on the moving lattice.
 
     cost[k, im]: edge fuel (kg, +inf infeasible); the successor of node j at step k via edge im is
-    j + d_off[k] - im. win_lo/win_hi[k]: node range inside the SOC window; target_lo: first terminal
-    node meeting the final-SOC target; terminal nodes below it cost `penalty` per node of shortfall
-    (+inf: a hard constraint). J[k, pad + j] receives the cost-to-go; every entry outside the forward
-    cone (cone_lo/hi, filled here) is +inf, which is what lets the inner loop run without bounds
-    checks, four edges at a time. Returns (cost-to-go at j0, first step whose cone is empty or -1).
+    j + d_off[k] - im. Step k also has xn[k] extra edges at fractional columns xim[k, x] with costs
+    xcost[k, x]; they land between two nodes, whose cost-to-go is interpolated linearly (+inf if either
+    is). win_lo/win_hi[k]: node range inside the SOC window; y_target: the final-SOC target as a
+    (fractional) node position at step K; a final state below it costs `penalty` per node of shortfall
+    (+inf: a hard constraint). The last step is evaluated against this terminal cost exactly, not
+    interpolated, so that a final state between two nodes meets the target if it is above it. J[k, pad + j] receives the cost-to-go; every entry outside the forward cone
+    (cone_lo/hi, filled here) is +inf, which is what lets the inner loop run without bounds checks,
+    four edges at a time. Returns (cost-to-go at j0, first step whose cone is empty or -1).
     """
     K, n_m = cost.shape
     W = J.shape[1]
@@ -61,6 +94,12 @@ def lattice_sweep(cost, d_off, win_lo, win_hi, j0, target_lo, penalty, J, pad, c
                 if im_lo < 0:
                     im_lo = im
                 im_hi = im
+        for x in range(xn[k]):
+            a = int(math.floor(xim[k, x]))
+            if im_lo < 0 or a < im_lo:
+                im_lo = a
+            if a + 1 > im_hi:
+                im_hi = a + 1
         if im_lo < 0:
             return np.inf, k
         lo = max(cone_lo[k] + d_off[k] - im_hi, win_lo[k + 1])
@@ -73,7 +112,7 @@ def lattice_sweep(cost, d_off, win_lo, win_hi, j0, target_lo, penalty, J, pad, c
     for x in range(W):
         rowK[x] = np.inf
     for j in range(cone_lo[K], cone_hi[K] + 1):
-        rowK[pad + j] = 0.0 if j >= target_lo else penalty * (target_lo - j)
+        rowK[pad + j] = _terminal(j, y_target, penalty)
     for k in range(K - 1, -1, -1):
         lo_k = cone_lo[k]
         hi_k = cone_hi[k]
@@ -83,13 +122,16 @@ def lattice_sweep(cost, d_off, win_lo, win_hi, j0, target_lo, penalty, J, pad, c
             row[x] = np.inf
         nxt = J[k + 1]
         d = d_off[k]
+        dst = row[pad + lo_k: pad + hi_k + 1]
         im_lo = 0
-        while not cost[k, im_lo] < np.inf:
+        while im_lo < n_m and not cost[k, im_lo] < np.inf:
             im_lo += 1
         im_hi = n_m - 1
-        while not cost[k, im_hi] < np.inf:
+        while im_hi >= 0 and not cost[k, im_hi] < np.inf:
             im_hi -= 1
-        dst = row[pad + lo_k: pad + hi_k + 1]
+        if k == K - 1:
+            _last_step(cost, xn, xim, xcost, d, lo_k, n, y_target, penalty, win_lo[K], win_hi[K], dst)
+            continue
         im = im_lo
         # four edges per pass over the nodes: one load/store of the destination per four edges
         while im + 3 <= im_hi:
@@ -111,29 +153,565 @@ def lattice_sweep(cost, d_off, win_lo, win_hi, j0, target_lo, penalty, J, pad, c
             for t in range(n):
                 dst[t] = min(dst[t], c + s[t])
             im += 1
+        for x in range(xn[k]):
+            # successor position j + d - xim = (j + d - a) - phi, 0 < phi < 1
+            a = int(math.floor(xim[k, x]))
+            phi = np.float32(xim[k, x] - a)
+            c = np.float32(xcost[k, x])
+            base = pad + lo_k + d - a
+            s1 = nxt[base: base + n]
+            s0 = nxt[base - 1: base - 1 + n]
+            for t in range(n):
+                dst[t] = min(dst[t], c + (np.float32(1.0) - phi) * s1[t] + phi * s0[t])
     return J[0, pad + j0], -1
 
 
 @njit(cache=True, nogil=True)
-def follow_path(cost, J, pad, d_off, j0, path_im, path_j):
-    """Recover the optimal edges by re-evaluating each step against the stored cost-to-go."""
-    K, n_m = cost.shape
-    j = j0
-    path_j[0] = j0
-    for k in range(K):
-        nxt = J[k + 1]
-        best = np.inf
-        bi = -1
+def _terminal(y, y_target, penalty):
+    """Terminal cost (kg) of a final state at fractional node position y."""
+    if y >= y_target - 1e-9:
+        return 0.0
+    return penalty * (y_target - y)
+
+
+@njit(cache=True, nogil=True)
+def _last_step(cost, xn, xim, xcost, d, lo_k, n, y_target, penalty, lo_K, hi_K, dst):
+    """Cost-to-go of the last step's nodes against the exact terminal cost (see lattice_sweep)."""
+    k = cost.shape[0] - 1
+    n_m = cost.shape[1]
+    for t in range(n):
+        j = lo_k + t
+        best = dst[t]
         for im in range(n_m):
             c = cost[k, im]
             if c < np.inf:
-                v = c + nxt[pad + j + d_off[k] - im]
+                y = j + d - im
+                if lo_K <= y <= hi_K:
+                    v = c + _terminal(y, y_target, penalty)
+                    if v < best:
+                        best = v
+        for x in range(xn[k]):
+            y = j + d - xim[k, x]
+            if lo_K - 1e-9 <= y <= hi_K + 1e-9:
+                v = np.float32(xcost[k, x]) + _terminal(y, y_target, penalty)
+                if v < best:
+                    best = v
+        dst[t] = best
+
+
+@njit(cache=True, nogil=True)
+def _interp_row(row, pos):
+    """Row value at fractional index pos (linear; +inf if a neighbour used is +inf)."""
+    i = int(math.floor(pos + 1e-9))
+    f = pos - i
+    if f < 1e-9:
+        return row[i]
+    a = row[i]
+    b = row[i + 1]
+    if not (a < np.inf and b < np.inf):
+        return np.inf
+    return (1.0 - f) * a + f * b
+
+
+@njit(cache=True, nogil=True)
+def follow_path(cost, xn, xim, xcost, J, pad, d_off, j0, y_target, penalty, win_lo_K, win_hi_K, path_im, path_x,
+                path_y):
+    """The optimal edges, forward from node j0 against the stored cost-to-go.
+
+    The state leaves the nodes after an extra edge; from there every edge lands between nodes and the
+    cost-to-go is interpolated, as in standard DP; the last step meets the exact terminal cost (see
+    lattice_sweep). path_im[k]: the lattice edge taken (or -1), path_x[k]: the extra edge taken (or -1),
+    path_y[k]: fractional node position at each step boundary.
+    """
+    K, n_m = cost.shape
+    y = float(j0)
+    path_y[0] = y
+    for k in range(K):
+        nxt = J[k + 1]
+        d = d_off[k]
+        last = k == K - 1
+        best = np.inf
+        bi = -1
+        bx = -1
+        by = y
+        for im in range(n_m):
+            c = cost[k, im]
+            if c < np.inf:
+                pos = y + d - im
+                if last:
+                    ok = win_lo_K - 1e-9 <= pos <= win_hi_K + 1e-9
+                    v = c + _terminal(pos, y_target, penalty) if ok else np.inf
+                else:
+                    v = c + _interp_row(nxt, pad + pos)
                 if v < best:
                     best = v
                     bi = im
+                    by = pos
+        for x in range(xn[k]):
+            pos = y + d - xim[k, x]
+            if last:
+                ok = win_lo_K - 1e-9 <= pos <= win_hi_K + 1e-9
+                v = np.float32(xcost[k, x]) + _terminal(pos, y_target, penalty) if ok else np.inf
+            else:
+                v = np.float32(xcost[k, x]) + _interp_row(nxt, pad + pos)
+            if v < best:
+                best = v
+                bi = -1
+                bx = x
+                by = pos
         path_im[k] = bi
-        j = j + d_off[k] - bi
-        path_j[k + 1] = j
+        path_x[k] = bx
+        y = by
+        path_y[k + 1] = y
+        if not best < np.inf:
+            return k
+    return -1
+
+
+@njit(cache=True, nogil=True)
+def _gear_mask(gear, ip, fp, iv, fv, x):
+    """Bit mask (bit g-1 for gear g) of the table's gears around power rows ip (ip + 1 if fp > 0), speed
+    rows iv (iv + 1 if fv > 0) and the columns next to fractional column x."""
+    n_m = gear.shape[2]
+    ix = int(math.floor(x))
+    mask = 0
+    for r in range(2 if fp > 0.0 else 1):
+        for q in range(2 if fv > 0.0 else 1):
+            for c in range(2):
+                j = ix + c
+                if 0 <= j < n_m:
+                    g = gear[ip + r, iv + q, j]
+                    if g > 0:
+                        mask |= 1 << (g - 1)
+    return mask
+
+
+@njit(cache=True, nogil=True)
+def _hull_prune(k, row, im_end, xn, xim, xcost, xgear, xte, xtm, keep, tol):
+    """Keep only the engine-on edges (lattice nodes before im_end, and extra edges) on the lower convex
+    hull of the step's (dE, fuel) points, with the node im_end (the best fuel-free edge) as its end.
+
+    Against a cost-to-go that is linear between two hull points, no point above the hull can be
+    strictly better than both; the cost-to-go is close to linear over a step's range of dE, so the
+    points above the hull are (almost) never chosen, and dropping them makes the sweep several times
+    cheaper. keep: scratch of length >= n_m + MX.
+    """
+    n_m = row.shape[0]
+    # extras sorted by position (insertion sort: a handful)
+    nx = xn[k]
+    for i in range(1, nx):
+        j = i
+        while j > 0 and xim[k, j - 1] > xim[k, j]:
+            for arr in (xim, xcost, xte, xtm):
+                tmp = arr[k, j - 1]
+                arr[k, j - 1] = arr[k, j]
+                arr[k, j] = tmp
+            tg = xgear[k, j - 1]
+            xgear[k, j - 1] = xgear[k, j]
+            xgear[k, j] = tg
+            j -= 1
+    # monotone chain over the merged, sorted points; stack entries: >= 0 lattice node, < 0 extra -1-x
+    st = keep.astype(np.int64)   # reuse as the stack (length n_m + MX)
+    m = 0
+    ix = 0
+    last = min(im_end, n_m - 1)
+    for im in range(last + 1):
+        while ix < nx and xim[k, ix] < im:
+            m = _hull_push(st, m, -1 - ix, row, xim, xcost, k)
+            ix += 1
+        if row[im] < INF:
+            m = _hull_push(st, m, im, row, xim, xcost, k)
+    while ix < nx:
+        m = _hull_push(st, m, -1 - ix, row, xim, xcost, k)
+        ix += 1
+    # keep the points within `tol` of the hull (tol = 0: on it)
+    for i in range(n_m + nx):
+        keep[i] = False
+    for q in range(m):
+        i = st[q]
+        if i >= 0:
+            keep[i] = True
+        else:
+            keep[n_m - 1 - i] = True
+    if tol > 0.0 and m >= 2:
+        h = 0
+        for im in range(min(im_end, n_m)):
+            if keep[im] or not row[im] < INF:
+                continue
+            while h < m - 2 and _hull_x(st[h + 1], xim, k) < im:
+                h += 1
+            xa = _hull_x(st[h], xim, k)
+            xb = _hull_x(st[h + 1], xim, k)
+            ca = _hull_c(st[h], row, xcost, k)
+            cb = _hull_c(st[h + 1], row, xcost, k)
+            if xb > xa and xa <= im <= xb and row[im] <= ca + (cb - ca) * (im - xa) / (xb - xa) + tol:
+                keep[im] = True
+        h = 0
+        for x in range(nx):
+            if keep[n_m + x]:
+                continue
+            while h < m - 2 and _hull_x(st[h + 1], xim, k) < xim[k, x]:
+                h += 1
+            xa = _hull_x(st[h], xim, k)
+            xb = _hull_x(st[h + 1], xim, k)
+            ca = _hull_c(st[h], row, xcost, k)
+            cb = _hull_c(st[h + 1], row, xcost, k)
+            if xb > xa and xa <= xim[k, x] <= xb and xcost[k, x] <= ca + (cb - ca) * (xim[k, x] - xa) / (xb - xa) + tol:
+                keep[n_m + x] = True
+    for im in range(min(im_end, n_m)):
+        if not keep[im]:
+            row[im] = INF
+    n = 0
+    for x in range(nx):
+        if keep[n_m + x]:
+            xim[k, n] = xim[k, x]
+            xcost[k, n] = xcost[k, x]
+            xgear[k, n] = xgear[k, x]
+            xte[k, n] = xte[k, x]
+            xtm[k, n] = xtm[k, x]
+            n += 1
+    xn[k] = n
+
+
+@njit(cache=True, nogil=True)
+def _hull_x(i, xim, k):
+    return float(i) if i >= 0 else xim[k, -1 - i]
+
+
+@njit(cache=True, nogil=True)
+def _hull_c(i, row, xcost, k):
+    return row[i] if i >= 0 else xcost[k, -1 - i]
+
+
+@njit(cache=True, nogil=True)
+def _hull_push(st, m, i, row, xim, xcost, k):
+    """Push point i (lattice node >= 0 or extra -1-x) onto a lower-hull stack of length m."""
+    xi = float(i) if i >= 0 else xim[k, -1 - i]
+    ci = row[i] if i >= 0 else xcost[k, -1 - i]
+    while m >= 2:
+        a = st[m - 2]
+        b = st[m - 1]
+        xa = float(a) if a >= 0 else xim[k, -1 - a]
+        ca = row[a] if a >= 0 else xcost[k, -1 - a]
+        xb = float(b) if b >= 0 else xim[k, -1 - b]
+        cb = row[b] if b >= 0 else xcost[k, -1 - b]
+        if (xb - xa) * (ci - ca) - (cb - ca) * (xi - xa) <= 0.0:
+            m -= 1
+        else:
+            break
+    st[m] = i
+    return m + 1
+
+
+@njit(cache=True, nogil=True)
+def step_edges(power, speed, stopped, ip, fp, iv, fv, gear, m_min, de_step, dt, p, eps, tol, cost, shift,
+               xn, xim, xcost, xgear, xte, xtm):
+    """Edge costs (kg, +inf = none), lattice offsets E_shift (J) and extra edges of every step (see the
+    module doc). Node im of step k stands for dE = (m_min + im) * de_step + shift[k]."""
+    K, n_m = cost.shape
+    MX = xim.shape[1]
+    n_g = p.ratios.shape[0]
+    n_t = p.mot_t.shape[0]
+    n_e = p.eng_t.shape[0]
+    n_kink = p.eng_kinks.shape[0]
+    tk = np.empty((n_g, 2 * n_t - 1))
+    pk = np.empty((n_g, 2 * n_t - 1))
+    tmax_g = np.empty(n_g)
+    treq_g = np.empty(n_g)
+    lo_g = np.empty(n_g)
+    hi_g = np.empty(n_g)
+    frow = np.empty((n_g, n_e))
+    hyb_g = np.zeros(n_g, np.bool_)
+    temax_g = np.empty(n_g)
+    hi_t = np.empty(n_g)
+    tmin_g = np.empty(n_g)
+    pmin_g = np.empty(n_g)
+    jm_g = np.empty(n_g, np.int64)
+    je_g = np.empty(n_g, np.int64)
+    keep = np.empty(n_m + MX, np.bool_)
+    p_ac_lim = ac_power_for_battery(p.p_batt_min, p)
+    for k in range(K):
+        row = cost[k]
+        for im in range(n_m):
+            row[im] = np.inf
+        xn[k] = 0
+        if stopped[k]:
+            shift[k] = 0.0
+            row[-m_min] = 0.0
+            continue
+        P = power[k]
+        v = speed[k]
+        # fuel-free edges per gear (clutch open), exactly at this step's power and speed
+        ref = np.nan
+        for g in range(n_g):
+            ratio = p.ratios[g]
+            w = v / p.r_wheel * ratio
+            t_req = request_torque(P / v * p.r_wheel, ratio, p.eta_trans)
+            treq_g[g] = t_req
+            tmax = motor_nodes(w, p, tk[g], pk[g])
+            tmax_g[g] = tmax
+            lo = np.nan
+            hi = np.nan
+            if tmax >= 0.0:
+                if t_req >= 0.0:
+                    if t_req <= tmax:
+                        pb = battery_internal_power(inverter_dc_power(nodes_eval(t_req, tk[g], pk[g]), p.eta_inv), p)
+                        if pb < INF:
+                            lo = pb * dt
+                            hi = lo
+                else:
+                    pb = battery_internal_power(inverter_dc_power(regen_max_power(t_req, tmax, p, tk[g], pk[g]),
+                                                                  p.eta_inv), p)
+                    pb0 = battery_internal_power(inverter_dc_power(nodes_eval(0.0, tk[g], pk[g]), p.eta_inv), p)
+                    if pb < INF and pb0 < INF:
+                        lo = pb * dt
+                        hi = pb0 * dt
+            lo_g[g] = lo
+            hi_g[g] = hi
+            if lo == lo and (ref != ref or lo < ref):
+                ref = lo
+        s = 0.0
+        im_end = n_m
+        if ref == ref:
+            s = ref - np.round(ref / de_step) * de_step
+            im_end = int(np.round((ref - s) / de_step)) - m_min
+            for g in range(n_g):
+                if lo_g[g] != lo_g[g]:
+                    continue
+                n_lo = int(math.ceil((lo_g[g] - s) / de_step - 1e-9))
+                n_hi = int(math.floor((hi_g[g] - s) / de_step + 1e-9))
+                for n in range(max(n_lo, m_min), min(n_hi, m_min + n_m - 1) + 1):
+                    c = eps * (n * de_step + s - ref)
+                    if c < row[n - m_min]:
+                        row[n - m_min] = c
+        shift[k] = s
+        # engine-on gears at this speed: limits, motor branch and engine fuel row
+        for g in range(n_g):
+            hyb_g[g] = False
+            if tmax_g[g] < 0.0:
+                continue
+            w = v / p.r_wheel * p.ratios[g]
+            te_max = engine_torque_max(w, p)
+            if te_max < 0.0:
+                continue
+            lo = max(treq_g[g] - te_max, -tmax_g[g])
+            hi = min(treq_g[g], tmax_g[g])
+            if lo > hi:
+                continue
+            hyb_g[g] = True
+            temax_g[g] = te_max
+            hi_t[g] = hi
+            engine_fuel_row(w, p, frow[g])
+            jm_g[g], tmin_g[g], pmin_g[g] = split_start(lo, hi, tk[g], pk[g])
+            je_g[g] = n_e - 2
+        # engine-on edges below the best fuel-free one (more discharge and more fuel is dominated), in
+        # the table's gears around this step, evaluated exactly
+        for im in range(min(im_end, n_m)):
+            de = (m_min + im) * de_step + s
+            pb = de / dt
+            if pb > p.p_batt_max or pb < p.p_batt_min:
+                continue
+            mask = _gear_mask(gear, ip[k], fp[k], iv[k], fv[k], im + s / de_step)
+            if mask == 0:
+                continue
+            p_ac = ac_power_for_battery(pb, p)
+            best = np.inf
+            for g in range(n_g):
+                if not (mask >> g) & 1 or not hyb_g[g]:
+                    continue
+                fr, _, _, jm, je = split_walk(p_ac, treq_g[g], hi_t[g], tmin_g[g], pmin_g[g], tk[g], pk[g],
+                                              frow[g], p.eng_t, jm_g[g], je_g[g])
+                jm_g[g] = jm
+                je_g[g] = je
+                if fr * dt < best:
+                    best = fr * dt
+            if best < row[im]:
+                row[im] = best
+        # extra edges: the engine at each kink of its fuel map and at full load, evaluated exactly (the
+        # best split at a given battery-energy price lies at one of them, between lattice nodes)
+        for g in range(n_g):
+            if not hyb_g[g]:
+                continue
+            te_max = temax_g[g]
+            t_req = treq_g[g]
+            tkg = tk[g]
+            pkg = pk[g]
+            fr_g = frow[g]
+            jn = tkg.shape[0] - 2   # node segment of tm, walked down as te rises (tm = t_req - te falls)
+            for c in range(n_kink + 1):
+                if c < n_kink:
+                    col = p.eng_kinks[c]
+                    te = p.eng_t[col]
+                    if te >= te_max:
+                        continue
+                    f = fr_g[col] * dt
+                else:
+                    te = te_max
+                    j = 0
+                    while j < n_e - 2 and p.eng_t[j + 1] < te:
+                        j += 1
+                    f = (fr_g[j] + (te - p.eng_t[j]) / (p.eng_t[j + 1] - p.eng_t[j]) * (fr_g[j + 1] - fr_g[j])) * dt
+                tm = t_req - te
+                if tm > tmax_g[g]:
+                    continue
+                if tm < -tmax_g[g]:
+                    break
+                while jn > 0 and tkg[jn] > tm:
+                    jn -= 1
+                p_ac = pkg[jn] + (tm - tkg[jn]) / (tkg[jn + 1] - tkg[jn]) * (pkg[jn + 1] - pkg[jn])
+                if p_ac < p_ac_lim:
+                    break
+                pb = battery_internal_power(inverter_dc_power(p_ac, p.eta_inv), p)
+                if not pb < INF:
+                    continue
+                de = pb * dt
+                x = (de - s) / de_step - m_min
+                if x < 0.0 or x >= min(im_end, n_m - 1):
+                    continue   # beyond the table's range, or at/above the best fuel-free edge
+                a = int(math.floor(x))
+                phi = x - a
+                if phi < 1e-6 or phi > 1.0 - 1e-6:
+                    j = a if phi < 0.5 else a + 1
+                    if f < row[j]:
+                        row[j] = f   # on a node: an ordinary edge (realised exactly later)
+                    continue
+                if xn[k] >= MX:
+                    continue
+                i = xn[k]
+                xim[k, i] = x
+                xcost[k, i] = f
+                xgear[k, i] = g + 1
+                xte[k, i] = te
+                xtm[k, i] = tm
+                xn[k] = i + 1
+        _hull_prune(k, row, im_end, xn, xim, xcost, xgear, xte, xtm, keep, tol)
+
+
+@njit(cache=True, nogil=True)
+def realise_path(power, speed, stopped, ip, fp, iv, fv, gear_tab, m_min, de_step, dt, p, path_de,
+                 path_x, xgear, xte, xtm, xcost, out_gear, out_mode, out_tice, out_tem, out_fuel):
+    """Exact gear and torques of each planned step: an extra edge as it was evaluated; the fuel-free
+    edge if dE is one; else the best of the table's candidate gears (then of all gears) evaluated
+    exactly. Returns the first step that cannot be realised, or -1."""
+    K = power.shape[0]
+    n_g = p.ratios.shape[0]
+    n_t = p.mot_t.shape[0]
+    tk = np.empty(2 * n_t - 1)
+    pk = np.empty(2 * n_t - 1)
+    for k in range(K):
+        out_gear[k] = 0
+        out_mode[k] = MODE_STANDSTILL
+        out_tice[k] = 0.0
+        out_tem[k] = 0.0
+        out_fuel[k] = 0.0
+        if stopped[k]:
+            continue
+        x = path_x[k]
+        if x >= 0:
+            out_gear[k] = xgear[k, x]
+            out_mode[k] = MODE_HYBRID
+            out_tice[k] = xte[k, x]
+            out_tem[k] = xtm[k, x]
+            out_fuel[k] = xcost[k, x]
+            continue
+        P = power[k]
+        v = speed[k]
+        de = path_de[k]
+        tol = 1e-6 * (1.0 + abs(de))
+        best_lo = np.inf
+        for g in range(n_g):
+            lo, hi, t_req = electric_range(P, v, p.ratios[g], dt, p, tk, pk)
+            if lo == lo and lo - tol <= de <= hi + tol and lo < best_lo:
+                tm = electric_torque(de, t_req, motor_torque_max(v / p.r_wheel * p.ratios[g], p), dt, p,
+                                     tk, pk)
+                if tm == tm:
+                    best_lo = lo
+                    out_gear[k] = g + 1
+                    out_mode[k] = MODE_ELECTRIC
+                    out_tem[k] = tm
+        if out_gear[k] > 0:
+            continue
+        mask = _gear_mask(gear_tab, ip[k], fp[k], iv[k], fv[k], de / de_step - m_min)
+        best = np.inf
+        for attempt in range(2):
+            for g in range(1, n_g + 1):
+                if attempt == 0 and not (mask >> (g - 1)) & 1:
+                    continue
+                f, te, tm, _ = hybrid_point(P, v, p.ratios[g - 1], de, dt, p, tk, pk)
+                if f < best:
+                    best = f
+                    out_gear[k] = g
+                    out_mode[k] = MODE_HYBRID
+                    out_tice[k] = te
+                    out_tem[k] = tm
+                    out_fuel[k] = f
+            if best < np.inf:
+                break
+        if not best < np.inf:
+            return k
+    return -1
+
+
+@njit(cache=True, nogil=True)
+def spend_leftover(power, speed, gear, mode, t_ice, t_em, fuel, energy, leftover, dt, p):
+    """Spend the battery energy a path leaves above its final target (the lattice ends on a node, up to
+    one energy step above the target) in the engine-on step where it saves the most fuel, the gear kept
+    and the SOC window respected. Updates the step's torques and fuel and the energies after it in place;
+    returns the energy spent (J, 0 if no step gains)."""
+    K = power.shape[0]
+    n_t = p.mot_t.shape[0]
+    tk = np.empty(2 * n_t - 1)
+    pk = np.empty(2 * n_t - 1)
+    # lowest energy after each step, so that the window is kept: suffix minimum
+    low = np.empty(K + 1)
+    low[K] = energy[K]
+    for k in range(K - 1, -1, -1):
+        low[k] = min(energy[k], low[k + 1])
+    best = 0.0
+    bk = -1
+    b_te = 0.0
+    b_tm = 0.0
+    b_f = 0.0
+    for k in range(K):
+        if mode[k] != MODE_HYBRID or low[k + 1] - leftover < p.e_min:
+            continue
+        de = energy[k] - energy[k + 1] + leftover
+        f, te, tm, _ = hybrid_point(power[k], speed[k], p.ratios[gear[k] - 1], de, dt, p, tk, pk)
+        if f < INF and fuel[k] - f > best:
+            best = fuel[k] - f
+            bk = k
+            b_te = te
+            b_tm = tm
+            b_f = f
+    if bk < 0:
+        return 0.0
+    t_ice[bk] = b_te
+    t_em[bk] = b_tm
+    fuel[bk] = b_f
+    for j in range(bk + 1, K + 1):
+        energy[j] -= leftover
+    return leftover
+
+
+@dataclass
+class LatticeEdges:
+    """The edges of every step of a route (see `LookupDP.edges`)."""
+
+    cost: np.ndarray     # kg [K, n_m], float32: lattice edge im of step k has dE (m_min + im) de + shift[k]
+    shift: np.ndarray    # J [K]
+    xn: np.ndarray       # [K] number of extra (off-lattice) edges
+    xim: np.ndarray      # [K, MX] their fractional column index
+    xcost: np.ndarray    # kg [K, MX]
+    xgear: np.ndarray    # [K, MX]
+    xte: np.ndarray      # N m [K, MX]
+    xtm: np.ndarray      # N m [K, MX]
+    ip: np.ndarray       # table power row of each step (and ip + 1 with weight fp)
+    fp: np.ndarray
+    iv: np.ndarray       # table speed row (and iv + 1 with weight fv)
+    fv: np.ndarray
+    power: np.ndarray    # W planned for (the demand, or its best-effort limit)
+    speed: np.ndarray    # m/s planned for
+    flags: np.ndarray    # FLAG_* per step
 
 
 class LookupDP:
@@ -142,20 +720,16 @@ class LookupDP:
     solve() plans from any step of a route, starting at a measured SOC, down to a final-SOC target.
     """
 
-    def __init__(self, tables: Tables, params: Params, correct_power: bool = True,
-                 correct_speed: bool = True):
+    def __init__(self, tables: Tables, params: Params):
         self.tables = tables
         self.params = params
-        self.correct_power = correct_power
-        self.correct_speed = correct_speed
         self._J = None
         t = tables
         self._p0 = float(t.power[0])
         self._dp = float(t.power[1] - t.power[0])
         self._dv = float(t.speed[1] - t.speed[0])
-        # per speed: the highest power row with any feasible edge (for best-effort planning)
-        feasible = np.isfinite(t.fuel).any(axis=2)
-        self._top_row = np.array([np.flatnonzero(feasible[:, iv]).max() if feasible[:, iv].any() else -1
+        # per speed: the highest power row that some edge meets (for best-effort planning)
+        self._top_row = np.array([np.flatnonzero(t.feasible[:, iv]).max() if t.feasible[:, iv].any() else -1
                                   for iv in range(len(t.speed))])
 
     def _buffer(self, rows: int, cols: int) -> np.ndarray:
@@ -166,9 +740,8 @@ class LookupDP:
         return buf.reshape(-1)[: rows * cols].reshape(rows, cols)
 
     @classmethod
-    def from_config(cls, tables, params, solver_cfg):
-        ld = solver_cfg["lookup_dp"]
-        return cls(tables, params, ld["correct_power_rounding"], ld["correct_speed_rounding"])
+    def from_config(cls, tables, params, solver_cfg=None):
+        return cls(tables, params)
 
     def warm_up(self, preallocate_steps: int = 0) -> None:
         """Compile / load the numba kernels and pre-fault the cost-to-go buffer for that many steps.
@@ -189,39 +762,59 @@ class LookupDP:
             buf = self._buffer(preallocate_steps + 1, cols)
             buf.fill(np.inf)
 
-    # -- eq. 34-39: lookups --------------------------------------------------------------------
-    def edges(self, demand: Demand):
-        """Per-step table indices, edge costs, lattice shifts and flags for a demand sequence."""
+    # -- eq. 34-36: where each step looks the tables up -----------------------------------------
+    def lookup(self, demand: Demand):
+        """Per-step table coordinates and the demand the plan can meet.
+
+        Returns (ip, fp, iv, fv, power, speed, flags): the power rows ip, ip + 1 and the speed rows iv,
+        iv + 1 around the step's demand with the interpolation weights fp, fv towards the upper ones, and
+        the wheel power (W) and speed (m/s) planned for; these equal the demand except where it is beyond
+        the drivetrain or the tables (flagged, best effort).
+        """
         t = self.tables
         K = demand.n_steps
-        n_p, n_v = t.fuel.shape[:2]
-        ip = np.rint((demand.power - self._p0) / self._dp).astype(np.int64)
-        iv = np.rint(demand.speed / self._dv).astype(np.int64)
+        n_p, n_v = t.gear.shape[:2]
+        power = demand.power.astype(np.float64).copy()
+        speed = demand.speed.astype(np.float64).copy()
         flags = np.zeros(K, np.int64)
-        below = ip < 0
-        flags[below] |= FLAG_BRAKE_BELOW_TABLE
-        ip[below] = 0
-        fast = iv > n_v - 1
+        moving = ~demand.stopped
+        fast = moving & (speed > t.speed[-1])
         flags[fast] |= FLAG_SPEED_BEYOND_TABLE
-        iv[fast] = n_v - 1
-        iv[(iv == 0) & ~demand.stopped] = 1  # creeping below half a speed step: first moving row
-        iv[demand.stopped] = 0
-        ip[demand.stopped] = int(round(-self._p0 / self._dp))
-        top = self._top_row[iv]
-        over = ip > top
+        speed[fast] = t.speed[-1]
+        y = np.clip(speed / self._dv, 0.0, n_v - 1)
+        iv = np.minimum(np.floor(y).astype(np.int64), n_v - 2)
+        fv = y - iv
+        fv[fv < 1e-12] = 0.0
+        # best effort above what some edge meets at both speed rows (a creeping step between standstill
+        # and the first moving row counts against the first moving row)
+        top = np.minimum(self._top_row[np.maximum(iv, 1)], np.where(fv > 0, self._top_row[iv + 1], n_p))
+        over = moving & (power > t.power[np.maximum(top, 0)])
         flags[over] |= FLAG_BEYOND_DRIVETRAIN
-        ip[over] = np.maximum(top[over], 0)
-        p_grid = t.power[ip]
-        v_grid = t.speed[iv]
-        e_p = np.where(demand.stopped | over, 0.0, demand.power - p_grid)   # eq. 37
-        e_v = np.where(demand.stopped | (iv == 0) | fast, 0.0, demand.speed - v_grid)
-        shift = t.e_shift[ip, iv].astype(np.float64)
-        if self.correct_power:
-            shift = shift + e_p * t.dedp[ip, iv]                       # eq. 38
-        if self.correct_speed:
-            shift = shift + e_v * t.dedv[ip, iv]
-        cost = t.fuel[ip, iv]                                          # eq. 35-36, [K, n_m]
-        return ip, iv, cost, shift, flags
+        power[over] = t.power[np.maximum(top[over], 0)]
+        below = moving & (power < t.power[0])
+        flags[below] |= FLAG_BRAKE_BELOW_TABLE
+        x = np.clip((power - self._p0) / self._dp, 0.0, n_p - 1)
+        ip = np.minimum(np.floor(x).astype(np.int64), n_p - 2)
+        fp = x - ip
+        fp[fp < 1e-12] = 0.0
+        power[~moving] = 0.0
+        speed[~moving] = 0.0
+        return ip, fp, iv, fv, power, speed, flags
+
+    def edges(self, demand: Demand):
+        """Edge costs of every step: a LatticeEdges with lattice costs [K, n_m] (kg, float32), offsets
+        (J), extra edges, table coordinates and flags."""
+        t, p = self.tables, self.params
+        K = demand.n_steps
+        ip, fp, iv, fv, power, speed, flags = self.lookup(demand)
+        mx = len(p.ratios) * (len(p.eng_kinks) + 1)
+        e = LatticeEdges(cost=np.empty((K, t.n_m), np.float32), shift=np.empty(K), xn=np.empty(K, np.int64),
+                         xim=np.empty((K, mx)), xcost=np.empty((K, mx)), xgear=np.empty((K, mx), np.int64),
+                         xte=np.empty((K, mx)), xtm=np.empty((K, mx)), ip=ip, fp=fp, iv=iv, fv=fv, power=power,
+                         speed=speed, flags=flags)
+        step_edges(power, speed, demand.stopped, ip, fp, iv, fv, t.gear, t.m_min, t.energy_step, t.dt, p,
+                   FRICTION_TIE_BREAK, HULL_TOLERANCE, e.cost, e.shift, e.xn, e.xim, e.xcost, e.xgear, e.xte, e.xtm)
+        return e
 
     # -- the solve --------------------------------------------------------------------------
     def solve(self, demand: Demand, soc_initial: float, soc_final: float, start_step: int = 0,
@@ -237,17 +830,13 @@ class LookupDP:
         K = demand.n_steps
         if K < 1:
             raise InfeasibleError("nothing to plan: the route has no step left")
-        ip, iv, cost, shift, flags = self.edges(demand)
+        e = self.edges(demand)
+        t_edges = time.perf_counter() - t0
         de = t.energy_step
-        # moving lattice: E(k, n) = (n + o_k) de
+        # moving lattice: E(k, n) = (n + n_base + o_k) de; the cumulative form keeps rounding from
+        # accumulating
         e0 = soc_initial * p.e_cap
-        o = np.empty(K + 1)
-        c = np.empty(K, np.int64)
-        o[0] = e0 / de - math.floor(e0 / de)
-        q0 = o[0]
-        # cumulative form keeps rounding error from accumulating
-        cum = np.concatenate([[0.0], np.cumsum(shift / de)])
-        q = q0 - cum  # unwrapped offset
+        q = e0 / de - math.floor(e0 / de) - np.concatenate([[0.0], np.cumsum(e.shift / de)])
         base = np.floor(q)
         o = q - base
         c = (base[1:] - base[:-1]).astype(np.int64)
@@ -258,56 +847,101 @@ class LookupDP:
         j0 = math.floor(e0 / de) - n_base
         d_off = (c - t.m_min).astype(np.int64)
         e_target = soc_final * p.e_cap
-        target_lo = int(math.ceil(e_target / de - o[K] - 1e-9) - n_base)
-        # every read j + d_off - im (+3 for the unrolled loop) must stay inside the padded row
+        y_target = e_target / de - o[K] - n_base       # the target as a fractional node position at step K
+        # every read j + d_off - im (+3 for the unrolled loop, -1 for an extra edge) must stay inside
+        # the padded row
         pad = int(np.max(np.abs(d_off))) + t.n_m + PAD_EXTRA
         J = self._buffer(K + 1, N + 2 * pad)
         cone_lo = np.empty(K + 1, np.int64)
         cone_hi = np.empty(K + 1, np.int64)
-        cost32 = np.ascontiguousarray(cost, dtype=np.float32)
         status, message = STATUS_OK, ""
         soc_used = soc_final
-        args = (cost32, d_off, win_lo, win_hi, j0)
         bufs = (J, pad, cone_lo, cone_hi)
-        t_sweep = time.perf_counter()
-        j_opt, k_bad = lattice_sweep(*args, target_lo, np.inf, *bufs)
-        t_sweep = time.perf_counter() - t_sweep
+        path_im = np.empty(K, np.int64)
+        path_x = np.empty(K, np.int64)
+        path_y = np.empty(K + 1)
+        gear = np.empty(K, np.int64)
+        mode = np.empty(K, np.int64)
+        t_ice = np.empty(K)
+        t_em = np.empty(K)
+        fuel = np.empty(K)
+        t_sweep = 0.0
+        target = y_target
+        retries = 0
+        corrections = 0
+        edges = (e.cost, e.xn, e.xim, e.xcost)
+        args = (*edges, d_off, win_lo, win_hi, j0)
+        ts = time.perf_counter()
+        j_opt, k_bad = lattice_sweep(*args, target, np.inf, *bufs)
+        t_sweep += time.perf_counter() - ts
         if k_bad >= 0:
             raise InfeasibleError(f"no feasible edge at step {start_step + k_bad} "
                                   f"(power {demand.power[k_bad] / 1e3:.1f} kW at "
                                   f"{demand.speed[k_bad] * 3.6:.1f} km/h) within the SOC window")
-        path_im = np.empty(K, np.int64)
-        path_j = np.empty(K + 1, np.int64)
         if not np.isfinite(j_opt):
-            # Lexicographic re-solve: a shortfall penalty far above any fuel difference finds the
-            # highest reachable final node; then a hard re-solve to it gives the fuel-optimal path.
+            # Lexicographic re-solve: a shortfall penalty far above any fuel difference finds the highest
+            # reachable final state (cost = penalty x nodes short + fuel, fuel < 1 % of the penalty);
+            # then a hard re-solve to it gives the fuel-optimal path.
             lo_soc = (cone_lo[K] + n_base + o[K]) * de / p.e_cap
-            _, _ = lattice_sweep(*args, target_lo, np.float32(100.0), *bufs)
-            follow_path(cost32, J, pad, d_off, j0, path_im, path_j)
-            j_end = int(path_j[-1])
-            reach = (lo_soc, (j_end + n_base + o[K]) * de / p.e_cap)
+            j_pen, _ = lattice_sweep(*args, target, SHORTFALL_PENALTY, *bufs)
+            target = y_target - j_pen / SHORTFALL_PENALTY - 0.01
+            reach = (lo_soc, (target + n_base + o[K]) * de / p.e_cap)
             msg = (f"final SOC target {soc_final:.4f} is unreachable from SOC {soc_initial:.4f} over "
                    f"{K} steps: reachable final SOC is [{reach[0]:.4f}, {reach[1]:.4f}]")
-            if on_unreachable != "nearest":
+            if on_unreachable != "nearest" or not np.isfinite(j_pen):
                 raise InfeasibleError(msg, reachable=reach)
-            j_opt, _ = lattice_sweep(*args, j_end, np.inf, *bufs)
+            status = STATUS_TARGET_ADJUSTED
+            # Re-solve against the reachable target, still penalised rather than hard: a hard constraint
+            # would also reject states between a feasible and an infeasible node, which along a path of
+            # extra edges at the edge of feasibility (full load every step) loses up to a node per step.
+            # The penalty is then only paid for states below the reachable target, so the cost-to-go of
+            # the states that matter is fuel, at full float32 resolution.
+            penalty = SHORTFALL_PENALTY
+            ts = time.perf_counter()
+            j_opt, _ = lattice_sweep(*args, target, penalty, *bufs)
+            t_sweep += time.perf_counter() - ts
+        else:
+            penalty = np.inf
+        while True:
+            k_fail = follow_path(*edges, J, pad, d_off, j0, target, penalty, win_lo[K], win_hi[K], path_im,
+                                 path_x, path_y)
+            if k_fail >= 0:
+                raise InfeasibleError(f"no feasible edge from the planned state at step {start_step + k_fail}")
+            pos = path_y[:-1] + d_off - path_y[1:]            # column index of each step's edge
+            path_de = (t.m_min + pos) * de + e.shift
+            k_fail = realise_path(e.power, e.speed, demand.stopped, e.ip, e.fp, e.iv, e.fv, t.gear, t.m_min,
+                                  de, t.dt, p, path_de, path_x, e.xgear, e.xte, e.xtm, e.xcost, gear, mode,
+                                  t_ice, t_em, fuel)
+            if k_fail >= 0:
+                # the edge has no exact realisation: drop it and solve again
+                retries += 1
+                if retries > MAX_REALISE_RETRIES:
+                    raise InfeasibleError(f"could not realise the plan exactly at step {start_step + k_fail}")
+                e.cost[k_fail, path_im[k_fail]] = np.inf
+            else:
+                # a realised edge dearer than the cost the sweep used misled it: correct and solve again
+                lat = np.flatnonzero(path_im >= 0)
+                used = e.cost[lat, path_im[lat]]
+                bad = lat[fuel[lat] > used + np.maximum(COST_TOLERANCE, 1e-3 * used)]
+                if bad.size == 0 or corrections >= MAX_COST_CORRECTIONS:
+                    break
+                corrections += 1
+                e.cost[bad, path_im[bad]] = fuel[bad]
+            ts = time.perf_counter()
+            j_opt, _ = lattice_sweep(*args, target, penalty, *bufs)
+            t_sweep += time.perf_counter() - ts
             if not np.isfinite(j_opt):
-                raise InfeasibleError(msg, reachable=reach)
-            soc_used = reach[1]
-            status, message = STATUS_TARGET_ADJUSTED, msg + f"; planned to {soc_used:.4f}"
-        follow_path(cost32, J, pad, d_off, j0, path_im, path_j)
-        gear = t.gear[ip, iv, path_im].astype(np.int64)
-        fuel = t.fuel[ip, iv, path_im].astype(np.float64)
-        t_ice = t.t_ice[ip, iv, path_im].astype(np.float64)
-        t_em = t.t_em[ip, iv, path_im].astype(np.float64)
-        mode = np.where(gear == 0, MODE_STANDSTILL, np.where(fuel > 0, MODE_HYBRID, MODE_ELECTRIC))
-        # eq. 39, in its exact form: the rounding of P and v shifts the request torque; the motor
-        # takes the difference so that T_ice + T_em equals the actual request.
-        moving = gear > 0
-        t_act = request_torques(demand.power, demand.speed, gear, p.ratios, p.r_wheel, p.eta_trans)
-        t_ref = t.t_req_ref[ip, iv, np.maximum(gear - 1, 0)]
-        t_em[moving] += (t_act - t_ref)[moving]
-        soc = (path_j + n_base + o) * de / p.e_cap
+                raise InfeasibleError(f"no feasible plan from SOC {soc_initial:.4f} over {K} steps")
+        energy = (path_y + n_base + o) * de
+        leftover = energy[-1] - max(e_target if status == STATUS_OK else energy[-1], p.e_min)
+        spent = 0.0
+        if leftover > 1.0:
+            spent = spend_leftover(e.power, e.speed, gear, mode, t_ice, t_em, fuel, energy, leftover, t.dt, p)
+        soc = energy / p.e_cap
+        if status == STATUS_TARGET_ADJUSTED:
+            soc_used = float(soc[-1])
+            message = msg + f"; planned to {soc_used:.4f}"
+        flags = e.flags
         if np.any(flags & (FLAG_BEYOND_DRIVETRAIN | FLAG_SPEED_BEYOND_TABLE)):
             status = STATUS_BEST_EFFORT if status == STATUS_OK else status
             n_bad = int(np.count_nonzero(flags & (FLAG_BEYOND_DRIVETRAIN | FLAG_SPEED_BEYOND_TABLE)))
@@ -316,8 +950,10 @@ class LookupDP:
         plan = Plan(solver="lookup", start_step=start_step, dt=t.dt, gear=gear, mode=mode, t_ice=t_ice,
                     t_em=t_em, soc=soc, fuel=fuel, flags=flags, soc_target=soc_final,
                     soc_target_used=soc_used, status=status, message=message,
-                    stats={"sweep_s": t_sweep, "nodes": int(N), "edges_per_step": int(t.n_m),
-                           "cone_nodes": int(np.sum(cone_hi - cone_lo + 1)),
+                    stats={"sweep_s": t_sweep, "edges_s": t_edges, "nodes": int(N), "edges_per_step": int(t.n_m),
+                           "extra_edges_per_step": float(np.mean(e.xn)), "extra_edges_used": int(np.sum(path_x >= 0)),
+                           "cone_nodes": int(np.sum(cone_hi - cone_lo + 1)), "realise_retries": retries, "leftover_spent_j": spent, "cost_to_go_kg": float(j_opt),
+                           "cost_corrections": corrections,
                            "brake_below_table_steps": int(np.count_nonzero(flags & FLAG_BRAKE_BELOW_TABLE))})
         plan.solve_seconds = time.perf_counter() - t0
         return plan

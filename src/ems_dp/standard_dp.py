@@ -1,8 +1,8 @@
 """Standard DP, the global reference of paper section 3 (eq. 16-21).
 
 State: battery energy on a fixed grid of `energy_step` over the usable SOC window. Controls per step:
-gear x motor torque on a `motor_torque_step` grid with the engine taking the rest (hybrid), the motor
-alone (electric), and for braking every regeneration level on the torque grid plus the exact motor /
+gear x motor torque on a `motor_torque_step` grid with the engine taking the rest (hybrid), the engine at
+each kink of its fuel map and at full load with the motor taking the rest, the motor alone (electric), and for braking every regeneration level on the torque grid plus the exact motor /
 battery limit, friction brakes taking the rest. As generic DP tools do (ETH dpm, DynaProg), the model is
 evaluated at every step for every control at the step's exact speed and power, and the cost-to-go is
 interpolated linearly at each state's successor. The optimal control is recovered by a forward pass from
@@ -18,15 +18,15 @@ from numba import njit
 
 from .errors import InfeasibleError
 from .model import (INF, MODE_ELECTRIC, MODE_HYBRID, MODE_STANDSTILL, Params, ac_power_for_battery,
-                    battery_internal_power, engine_fuel_rate, engine_torque_max, inverter_dc_power,
-                    invert_p_ac, motor_nodes, nodes_eval, request_torque)
+                    battery_internal_power, engine_fuel_rate, engine_torque_max, hybrid_at_engine_torque,
+                    inverter_dc_power, invert_p_ac, motor_nodes, nodes_eval, request_torque)
 from .power_demand import Demand
 from .setpoints import STATUS_OK, Plan
 from .shortest_path import check_soc
 
 
 def max_controls(p: Params, t_step: float) -> int:
-    per_gear = 2 * (int(math.ceil(2 * p.mot_tmax / t_step)) + 4)
+    per_gear = 2 * (int(math.ceil(2 * p.mot_tmax / t_step)) + 4) + p.eng_kinks.shape[0] + 1
     return len(p.ratios) * per_gear + 1
 
 
@@ -83,6 +83,15 @@ def step_controls(P, v, stopped, dt, p, t_step, tk, pk, o_de, o_fuel, o_gear, o_
             continue
         lo = max(t_req - tmax_e, -tmax_m)
         hi = min(t_req, tmax_m)
+        # the engine at each kink of its fuel map and at full load: where the best split lies at a
+        # given battery-energy price, and which a torque grid would only approximate
+        for c in range(p.eng_kinks.shape[0] + 1):
+            te = tmax_e if c == p.eng_kinks.shape[0] else p.eng_t[p.eng_kinks[c]]
+            if c < p.eng_kinks.shape[0] and te >= tmax_e:
+                continue
+            f, de, tm = hybrid_at_engine_torque(t_req, w, te, dt, tmax_e, tmax_m, p, tk, pk)
+            if f < INF:
+                n = _add(n, de, f, g + 1, te, tm, o_de, o_fuel, o_gear, o_tice, o_tem)
         i = int(math.ceil(lo / t_step - 1e-9))
         while i * t_step <= hi + 1e-9:
             tm = i * t_step
@@ -242,7 +251,8 @@ class StandardDP:
 
     @classmethod
     def from_config(cls, params, solver_cfg):
-        return cls(params, solver_cfg["energy_step"], solver_cfg["standard_dp"]["motor_torque_step"])
+        sd = solver_cfg["standard_dp"]
+        return cls(params, sd["energy_step"], sd["motor_torque_step"])
 
     def solve(self, demand: Demand, soc_initial: float, soc_final: float, start_step: int = 0,
               progress=None) -> Plan:

@@ -1,14 +1,14 @@
 """Lookup tables of the LT-DP, paper section 3.1 (eq. 22-29), and their on-disk cache.
 
-For every wheel power P (W), vehicle speed v (m/s) and battery-energy change per step
-dE = m * energy_step + E_shift(P, v) (eq. 24), the tables hold the least fuel over all gears and
-torque splits that realise exactly that dE, with its gear, engine and motor torque. E_shift is chosen so
-that the best pure-electric edge lies exactly on the lattice (eq. 25); for braking it is the maximal
-regeneration, and every dE between that and coasting is reachable fuel-free by blending friction brakes.
-
-Beside the paper's tables we store the sensitivities dE/dP and dE/dv of the electric reference edge,
-used online to correct the rounding of P and v to the grid (eq. 38, with the chain efficiency taken
-from the model instead of a constant product of efficiencies).
+For every wheel power P (W), vehicle speed v (m/s) and battery-energy change per step dE = m *
+energy_step (eq. 24), the table holds the gear of the least-fuel split with the engine on (eq. 22) that
+realises exactly that dE. That gear is the discrete, expensive part of the decision (it needs the model
+in every gear); the continuous part, the torques and the fuel of a given gear at a given dE (eq. 23, 26),
+is one motor inversion and one engine lookup, which the online solve evaluates exactly at the step's own
+power and speed for the gears of the neighbouring table entries. The paper stores the fuel and torques
+too and corrects them for the rounding of P and v (eq. 37-39); interpolating stored fuel instead costs
+about 1 % of a step's fuel at low speed, far more than the 0.03 % the method is judged by. The fuel-free
+(electric) edges are not stored either: one motor evaluation per gear, computed exactly online (eq. 25).
 """
 from __future__ import annotations
 
@@ -26,37 +26,30 @@ from numba import njit
 
 from .config import SolverConfig, VehicleConfig, config_hash
 from .errors import CacheError
-from .model import (INF, Params, ac_power_for_battery, battery_internal_power, build_params,
-                    engine_fuel_row, engine_torque_max, inverter_dc_power, invert_p_ac, motor_nodes,
-                    nodes_eval, request_torque)
+from .model import (INF, Params, ac_power_for_battery, build_params, electric_range, engine_fuel_row,
+                    engine_torque_max, motor_torque_max, split_start, split_walk)
 
-TABLE_FORMAT = 1
-_ARRAYS = ("fuel", "gear", "t_ice", "t_em", "e_shift", "dedp", "dedv", "t_req_ref")
+TABLE_FORMAT = 3
+_ARRAYS = ("gear", "feasible")
 
 
 @dataclass
 class Tables:
-    """LT-DP lookup tables. 3-D arrays are indexed [power, speed, m]; 2-D ones [power, speed]."""
+    """LT-DP lookup tables. `gear` is indexed [power, speed, m], `feasible` [power, speed]."""
 
     power: np.ndarray      # W, wheel-power axis
     speed: np.ndarray      # m/s, speed axis (index 0 = standstill)
-    m_min: int             # dE index of m = 0 column: dE = (m_min + im) * energy_step + e_shift
+    m_min: int             # dE index of the m = 0 column: dE = (m_min + im) * energy_step
     energy_step: float     # J
     dt: float              # s
-    fuel: np.ndarray       # kg per step, float32, +inf = infeasible edge
-    gear: np.ndarray       # int8, 1..G, 0 = standstill
-    t_ice: np.ndarray      # N m, float32
-    t_em: np.ndarray       # N m, float32
-    e_shift: np.ndarray    # J, float64 (eq. 25)
-    dedp: np.ndarray       # J/W, d(dE_ref)/dP of the electric reference edge
-    dedv: np.ndarray       # J/(m/s), d(dE_ref)/dv
-    t_req_ref: np.ndarray  # N m, request torque [power, speed, gear-1] (for the eq. 39 torque correction)
+    gear: np.ndarray       # int8, gear 1..G of the least-fuel engine-on split (0 = none)
+    feasible: np.ndarray   # bool: some edge (engine-on or electric) meets the demand
     key: str = ""          # config hash
     build_seconds: float = 0.0
 
     @property
     def n_m(self) -> int:
-        return self.fuel.shape[2]
+        return self.gear.shape[2]
 
     @property
     def nbytes(self) -> int:
@@ -64,7 +57,7 @@ class Tables:
 
     def describe(self) -> str:
         mb = self.nbytes / 1e6
-        return (f"tables {self.fuel.shape[0]} power x {self.fuel.shape[1]} speed x {self.n_m} dE "
+        return (f"tables {self.gear.shape[0]} power x {self.gear.shape[1]} speed x {self.n_m} dE "
                 f"({self.power[0] / 1e3:g}..{self.power[-1] / 1e3:g} kW, 0..{self.speed[-1] * 3.6:g} km/h, "
                 f"dE {self.m_min * self.energy_step / 1e3:g}..{(self.m_min + self.n_m - 1) * self.energy_step / 1e3:g}"
                 f" kJ), {mb:.1f} MB, key {self.key[:12]}")
@@ -91,258 +84,57 @@ def energy_axis(params: Params, dt: float, de: float):
 # ---------------------------------------------------------------------------------------------
 
 @njit(cache=True, nogil=True)
-def emode_reference(P, v, dt, p, tk, pk):
-    """Battery-energy change (J) of the reference electric edge at wheel power P, speed v.
-
-    Traction: least dE over gears with the motor alone. Braking: the largest regeneration within motor
-    and battery limits. Returns (dE, gear) or (NaN, 0) if no gear can do it electrically.
-    """
-    best = np.nan
-    best_g = 0
-    t_wheel = P / v * p.r_wheel
+def build_cell(P, v, dt, de_step, m_min, p, tk, pk, frow, best, gear):
+    """Fill one (P, v) cell with the gear of the least-fuel engine-on edge per m; returns whether any
+    edge (engine-on or electric) meets the demand. best: scratch of length n_m."""
+    n_m = gear.shape[0]
+    for im in range(n_m):
+        best[im] = INF
+        gear[im] = 0
+    if v <= 0.0:
+        return P == 0.0
+    feasible = False
     for g in range(p.ratios.shape[0]):
         ratio = p.ratios[g]
+        lo_e, _, t_req = electric_range(P, v, ratio, dt, p, tk, pk)   # fills tk/pk at this gear's speed
+        if lo_e == lo_e:
+            feasible = True
         w = v / p.r_wheel * ratio
-        tmax = motor_nodes(w, p, tk, pk)
-        if tmax < 0.0:
+        te_max = engine_torque_max(w, p)
+        tm_max = motor_torque_max(w, p)
+        if te_max < 0.0 or tm_max < 0.0:
             continue
-        t_req = request_torque(t_wheel, ratio, p.eta_trans)
-        if t_req >= 0.0:
-            if t_req > tmax:
-                continue
-            pb = battery_internal_power(inverter_dc_power(nodes_eval(t_req, tk, pk), p.eta_inv), p)
-            if pb == INF:
-                continue
-            de = pb * dt
-            if best != best or de < best:
-                best = de
-                best_g = g + 1
-        else:
-            de = _regen_min_de(t_req, tmax, dt, p, tk, pk)
-            if best != best or de < best:
-                best = de
-                best_g = g + 1
-    return best, best_g
-
-
-@njit(cache=True, nogil=True)
-def _regen_min_de(t_req, tmax, dt, p, tk, pk):
-    """Most negative dE (J) reachable by regeneration for a braking request t_req < 0."""
-    t_lo = max(t_req, -tmax)
-    # lowest AC power on [t_lo, 0] (the curve may fall then rise when losses exceed shaft power)
-    pmin = nodes_eval(t_lo, tk, pk)
-    for k in range(tk.shape[0]):
-        if t_lo < tk[k] < 0.0 and pk[k] < pmin:
-            pmin = pk[k]
-    p0 = nodes_eval(0.0, tk, pk)
-    if p0 < pmin:
-        pmin = p0
-    p_ac_lim = ac_power_for_battery(p.p_batt_min, p)
-    if pmin < p_ac_lim:
-        pmin = p_ac_lim
-    pb = battery_internal_power(inverter_dc_power(pmin, p.eta_inv), p)
-    return pb * dt
-
-
-@njit(cache=True, nogil=True)
-def build_cell(P, v, dt, de_step, m_min, p, tk, pk, frow, fuel, gear, t_ice, t_em, t_req_out):
-    """Fill one (P, v) cell: fuel/gear/torques per m. Returns E_shift (J)."""
-    n_m = fuel.shape[0]
-    n_g = p.ratios.shape[0]
-    for im in range(n_m):
-        fuel[im] = INF
-        gear[im] = 0
-        t_ice[im] = np.nan
-        t_em[im] = np.nan
-    if v <= 0.0:
-        for g in range(n_g):
-            t_req_out[g] = 0.0
-        if P == 0.0:
-            im0 = -m_min
-            fuel[im0] = 0.0
-            gear[im0] = 0
-            t_ice[im0] = 0.0
-            t_em[im0] = 0.0
-        return 0.0
-    de_ref, g_ref = emode_reference(P, v, dt, p, tk, pk)
-    shift = 0.0
-    if de_ref == de_ref:
-        shift = de_ref - np.round(de_ref / de_step) * de_step
-    t_wheel = P / v * p.r_wheel
-    p_ac_lim_lo = ac_power_for_battery(p.p_batt_min, p)
-    for g in range(n_g):
-        ratio = p.ratios[g]
-        w = v / p.r_wheel * ratio
-        t_req = request_torque(t_wheel, ratio, p.eta_trans)
-        t_req_out[g] = t_req
-        tmax_m = motor_nodes(w, p, tk, pk)
-        if tmax_m < 0.0:
-            continue
-        # electric edges
-        if t_req >= 0.0:
-            if g + 1 == g_ref:
-                im = int(np.round((de_ref - shift) / de_step)) - m_min
-                if 0 <= im < n_m:
-                    fuel[im] = 0.0
-                    gear[im] = g + 1
-                    t_ice[im] = 0.0
-                    t_em[im] = t_req
-        else:
-            # braking: any dE between maximal regeneration and coasting, friction brakes take the rest
-            t_lo = max(t_req, -tmax_m)
-            de_lo = _regen_min_de(t_req, tmax_m, dt, p, tk, pk)
-            pb0 = battery_internal_power(inverter_dc_power(nodes_eval(0.0, tk, pk), p.eta_inv), p)
-            de_hi = pb0 * dt
-            for im in range(n_m):
-                de = (m_min + im) * de_step + shift
-                if de < de_lo - 1e-6 or de > de_hi + 1e-6 or fuel[im] == 0.0:
-                    continue
-                p_ac = ac_power_for_battery(de / dt, p)
-                if p_ac < p_ac_lim_lo:
-                    continue
-                tm = invert_p_ac(p_ac, t_lo, 0.0, tk, pk)
-                if tm != tm:
-                    continue
-                fuel[im] = 0.0
-                gear[im] = g + 1
-                t_ice[im] = 0.0
-                t_em[im] = tm
-        # hybrid edges: clutch closed, 0 <= T_ice <= T_max, T_em = T_req - T_ice
-        tmax_e = engine_torque_max(w, p)
-        if tmax_e < 0.0:
-            continue
-        engine_fuel_row(w, p, frow)
-        lo = max(t_req - tmax_e, -tmax_m)
-        hi = min(t_req, tmax_m)
+        lo = max(t_req - te_max, -tm_max)
+        hi = min(t_req, tm_max)
         if lo > hi:
             continue
+        engine_fuel_row(w, p, frow)
+        jm, t_min, p_min = split_start(lo, hi, tk, pk)
+        je = frow.shape[0] - 2
         for im in range(n_m):
-            de = (m_min + im) * de_step + shift
-            pb = de / dt
+            pb = (m_min + im) * de_step / dt
             if pb > p.p_batt_max or pb < p.p_batt_min:
                 continue
-            tm = invert_p_ac(ac_power_for_battery(pb, p), lo, hi, tk, pk)
-            if tm != tm:
-                continue
-            te = t_req - tm
-            if te < 0.0:
-                te = 0.0
-            # fuel rate on the map row at this speed, linear in torque between nodes
-            j = np.searchsorted(p.eng_t, te, side="right") - 1
-            if j > p.eng_t.shape[0] - 2:
-                j = p.eng_t.shape[0] - 2
-            fr = frow[j] + (te - p.eng_t[j]) / (p.eng_t[j + 1] - p.eng_t[j]) * (frow[j + 1] - frow[j])
-            f = fr * dt
-            if f < fuel[im]:
-                fuel[im] = f
+            fr, _, _, jm, je = split_walk(ac_power_for_battery(pb, p), t_req, hi, t_min, p_min, tk, pk, frow,
+                                          p.eng_t, jm, je)
+            if fr * dt < best[im]:
+                best[im] = fr * dt
                 gear[im] = g + 1
-                t_ice[im] = te
-                t_em[im] = tm
-    return shift
+                feasible = True
+    return feasible
 
 
 @njit(cache=True, nogil=True)
-def build_kernel(power, speed, dt, de_step, m_min, p, fuel, gear, t_ice, t_em, e_shift, t_req):
+def build_kernel(power, speed, dt, de_step, m_min, p, gear, feasible):
     n_t = p.mot_t.shape[0]
     tk = np.empty(2 * n_t - 1)
     pk = np.empty(2 * n_t - 1)
     frow = np.empty(p.eng_t.shape[0])
+    best = np.empty(gear.shape[2])
     for iv in range(speed.shape[0]):
         for ip in range(power.shape[0]):
-            e_shift[ip, iv] = build_cell(power[ip], speed[iv], dt, de_step, m_min, p, tk, pk, frow,
-                                         fuel[ip, iv], gear[ip, iv], t_ice[ip, iv], t_em[ip, iv],
-                                         t_req[ip, iv])
-
-
-@njit(cache=True, nogil=True)
-def edge_de(P, v, dt, gear, t_ice, electric, p, tk, pk):
-    """Battery-energy change (J) of an edge: gear and engine torque fixed, the motor takes the rest.
-
-    Electric braking edges regenerate as much of the request as motor and battery allow (friction
-    brakes take the rest). NaN if infeasible. Used for the rounding sensitivities (eq. 38).
-    """
-    ratio = p.ratios[gear - 1]
-    w = v / p.r_wheel * ratio
-    tmax = motor_nodes(w, p, tk, pk)
-    if tmax < 0.0:
-        return np.nan
-    t_req = request_torque(P / v * p.r_wheel, ratio, p.eta_trans)
-    if electric and t_req < 0.0:
-        return _regen_min_de(t_req, tmax, dt, p, tk, pk)
-    tm = t_req - t_ice
-    if abs(tm) > tmax:
-        return np.nan
-    pb = battery_internal_power(inverter_dc_power(nodes_eval(tm, tk, pk), p.eta_inv), p)
-    if pb == INF:
-        return np.nan
-    return pb * dt
-
-
-@njit(cache=True, nogil=True)
-def sensitivity_kernel(power, speed, dt, p, fuel, gear, t_ice, dedp, dedv):
-    """d(dE)/dP and d(dE)/dv of each cell's representative edge, by central differences.
-
-    The representative edge is the electric one where it exists (the edge eq. 25 puts on the lattice),
-    otherwise the median feasible hybrid edge (its gear and engine torque held, the motor taking the
-    change). NaN where neither exists.
-    """
-    n_t = p.mot_t.shape[0]
-    tk = np.empty(2 * n_t - 1)
-    pk = np.empty(2 * n_t - 1)
-    dp = 50.0
-    dv = 0.05
-    n_m = fuel.shape[2]
-    for iv in range(1, speed.shape[0]):
-        v = speed[iv]
-        for ip in range(power.shape[0]):
-            P = power[ip]
-            g = 0
-            te = 0.0
-            electric = False
-            n_ok = 0
-            for im in range(n_m):
-                if fuel[ip, iv, im] == 0.0 and gear[ip, iv, im] > 0:
-                    g = gear[ip, iv, im]
-                    electric = True
-                    break
-                if fuel[ip, iv, im] < INF:
-                    n_ok += 1
-            if not electric and n_ok > 0:
-                k = 0
-                for im in range(n_m):
-                    if fuel[ip, iv, im] < INF:
-                        if k == n_ok // 2:
-                            g = gear[ip, iv, im]
-                            te = t_ice[ip, iv, im]
-                            break
-                        k += 1
-            if g == 0:
-                continue
-            a = edge_de(P + dp, v, dt, g, te, electric, p, tk, pk)
-            b = edge_de(P - dp, v, dt, g, te, electric, p, tk, pk)
-            dedp[ip, iv] = (a - b) / (2 * dp)
-            lo = max(v - dv, 1e-3)
-            a = edge_de(P, v + dv, dt, g, te, electric, p, tk, pk)
-            b = edge_de(P, lo, dt, g, te, electric, p, tk, pk)
-            dedv[ip, iv] = (a - b) / (v + dv - lo)
-
-
-def _fill_nearest_along_power(a: np.ndarray) -> np.ndarray:
-    """Replace NaNs by the nearest finite value along the power axis (same speed); 0 if none."""
-    out = a.copy()
-    idx = np.arange(a.shape[0])
-    for iv in range(a.shape[1]):
-        col = a[:, iv]
-        ok = np.isfinite(col)
-        if not ok.any():
-            out[:, iv] = 0.0
-            continue
-        src = idx[ok]
-        nearest = src[np.clip(np.searchsorted(src, idx), 0, len(src) - 1)]
-        left = src[np.clip(np.searchsorted(src, idx) - 1, 0, len(src) - 1)]
-        pick = np.where(np.abs(left - idx) <= np.abs(nearest - idx), left, nearest)
-        out[:, iv] = np.where(ok, col, col[pick])
-    return out
+            feasible[ip, iv] = build_cell(power[ip], speed[iv], dt, de_step, m_min, p, tk, pk, frow, best,
+                                          gear[ip, iv])
 
 
 def build_tables(params: Params, solver: SolverConfig, key: str = "", progress=None) -> Tables:
@@ -351,27 +143,14 @@ def build_tables(params: Params, solver: SolverConfig, key: str = "", progress=N
     power, speed = table_axes(solver)
     dt, de = solver["time_step"], solver["energy_step"]
     m_min, n_m = energy_axis(params, dt, de)
-    n_p, n_v, n_g = len(power), len(speed), len(params.ratios)
-    fuel = np.empty((n_p, n_v, n_m), np.float32)
+    n_p, n_v = len(power), len(speed)
     gear = np.empty((n_p, n_v, n_m), np.int8)
-    t_ice = np.empty((n_p, n_v, n_m), np.float32)
-    t_em = np.empty((n_p, n_v, n_m), np.float32)
-    e_shift = np.empty((n_p, n_v))
-    t_req = np.empty((n_p, n_v, n_g), np.float32)
+    feasible = np.zeros((n_p, n_v), np.bool_)
     if progress:
         progress(f"building lookup tables {n_p} x {n_v} x {n_m} ...")
-    build_kernel(power, speed, dt, de, m_min, params, fuel, gear, t_ice, t_em, e_shift, t_req)
-    dedp = np.full((n_p, n_v), np.nan)
-    dedv = np.full((n_p, n_v), np.nan)
-    sensitivity_kernel(power, speed, dt, params, fuel, gear, t_ice, dedp, dedv)
-    dedp[:, 0] = 0.0
-    dedv[:, 0] = 0.0
-    # Cells with no feasible edge at all (beyond the drivetrain) never enter a plan; give them the
-    # nearest defined value so the array stays finite.
-    dedp = _fill_nearest_along_power(dedp).astype(np.float32)
-    dedv = _fill_nearest_along_power(dedv).astype(np.float32)
-    tab = Tables(power=power, speed=speed, m_min=m_min, energy_step=de, dt=dt, fuel=fuel, gear=gear,
-                 t_ice=t_ice, t_em=t_em, e_shift=e_shift, dedp=dedp, dedv=dedv, t_req_ref=t_req, key=key)
+    build_kernel(power, speed, dt, de, m_min, params, gear, feasible)
+    tab = Tables(power=power, speed=speed, m_min=m_min, energy_step=de, dt=dt, gear=gear, feasible=feasible,
+                 key=key)
     tab.build_seconds = time.perf_counter() - t0
     return tab
 
