@@ -42,7 +42,7 @@ def main():
     re_times = [lt.solve(dem.slice(half), 0.6, a.soc_final, start_step=half).solve_seconds
                 for _ in range(a.repeat)]
     print(f"drive {d.name}: {dem.n_steps} steps, {d.distance / 1e3:.2f} km")
-    print(f"table build (warm JIT)      {t_build:8.3f} s   ({tab.nbytes / 1e6:.1f} MB, shape {tab.fuel.shape})")
+    print(f"table build (warm JIT)      {t_build:8.3f} s   ({tab.nbytes / 1e6:.1f} MB, shape {tab.gear.shape})")
     print(f"LT-DP full trip   median    {statistics.median(lt_times):8.3f} s   min {min(lt_times):.3f} s")
     print(f"LT-DP half trip   median    {statistics.median(re_times):8.3f} s")
     print(f"standard DP       median    {statistics.median(std_times):8.3f} s")

@@ -33,9 +33,20 @@ def test_compare_json_contract(capsys):
     assert set(d["error_pct"]) >= {"fuel_l_per_100km", "battery_kwh_per_100km", "total_energy_mj",
                                    "co2_g_per_km"}
     assert d["cycle"]["duration_s"] == 240
-    assert abs(d["error_pct"]["fuel_l_per_100km"]) < 1.0
+    assert abs(d["error_pct"]["fuel_l_per_100km"]) < 0.05
     assert d["speedup"] > 1.0
+    assert d["physics"]["preset"] == "physical" and d["physics"]["air_density_model"] == "isa"
     assert err == ""                      # --json: quiet (no progress, no log lines)
+
+
+def test_compare_says_which_physics(capsys):
+    code, out, err = _run(capsys, "compare", "--cycle", str(VAIL), "--duration", "60", "--soc-initial", "0.9",
+                          "--soc-final", "0.88", "--preset", "paper", "--quiet")
+    assert code == 0, err
+    assert "Physics: preset paper (air 1.2 kg/m^3 everywhere; inverter 0.92 on top of the motor map" in out
+    with pytest.raises(SystemExit):          # argparse: not one of the presets
+        main(["compare", "--duration", "60", "--preset", "nope"])
+    assert "invalid choice: 'nope'" in capsys.readouterr().err
 
 
 def test_plan_then_simulate(tmp_path, capsys):

@@ -96,19 +96,25 @@ def short(vail, params):
     return d, drive_demand(d, params)
 
 
-def test_lookup_vs_standard_on_a_short_drive(short, tables, params, solver_cfg):
-    d, dem = short
-    lt = LookupDP.from_config(tables, params, solver_cfg)
-    sd = StandardDP.from_config(params, solver_cfg)
-    pl = lt.solve(dem, 0.9, 0.8)
-    ps = sd.solve(dem, 0.9, 0.8)
-    assert pl.soc_final >= 0.8 - 1e-9 and ps.soc_final >= 0.8 - 1e-9
-    assert pl.fuel_total == pytest.approx(ps.fuel_total, rel=0.01)
-    rl, rs = simulate(params, d, pl), simulate(params, d, ps)
-    assert rl.fuel_total == pytest.approx(rs.fuel_total, rel=0.005)
-    assert rl.soc_final == pytest.approx(rs.soc_final, abs=0.01)
-    assert rl.speed_rms_error < 0.1 and rs.speed_rms_error < 0.1
-    # set-points are consistent: hybrid steps have the engine on and coupled
+@pytest.mark.parametrize("cycle, start, duration, soc0, soc1", [("vail_to_golden_i70", 0, 400, 0.9, 0.8),
+                                                                 ("udds", 0, 600, 0.6, 0.55)])
+def test_lookup_vs_standard_on_short_drives(tables, params, solver_cfg, cycle, start, duration, soc0, soc1):
+    """LT-DP within 0.03 % of the reference DP (relative to max(reference, 100 g)), both as planned and
+    forward-simulated, and both ending at the target."""
+    from ems_dp.route import load_drive
+    from conftest import CYCLES
+    d = load_drive(CYCLES / f"{cycle}.csv").segment(start, duration)
+    dem = drive_demand(d, params)
+    pl = LookupDP.from_config(tables, params, solver_cfg).solve(dem, soc0, soc1)
+    ps = StandardDP.from_config(params, solver_cfg).solve(dem, soc0, soc1)
+    assert pl.soc_final >= soc1 - 1e-9 and ps.soc_final >= soc1 - 1e-9
+    ref = max(ps.fuel_total, 0.1)
+    assert abs(pl.fuel_total - ps.fuel_total) / ref < 3e-4
+    rl, rs = simulate(params, d, pl, soc_initial=soc0), simulate(params, d, ps, soc_initial=soc0)
+    assert abs(rl.fuel_total - rs.fuel_total) / max(rs.fuel_total, 0.1) < 3e-4
+    assert rl.soc_final == pytest.approx(soc1, abs=1e-3) and rs.soc_final == pytest.approx(soc1, abs=1e-3)
+    assert rl.speed_rms_error < 0.02 and rs.speed_rms_error < 0.02
+    # set-points are consistent: the engine torque is zero unless the engine is on
     assert np.all(pl.t_ice[pl.mode != 2] == 0)
 
 

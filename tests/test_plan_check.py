@@ -1,0 +1,106 @@
+"""Plans re-evaluated step by step with the exact backward model, the friction tie-break, and the
+forward model's agreement with the plans it executes."""
+import numpy as np
+import pytest
+
+from ems_dp.forward_model import simulate
+from ems_dp.model import MODE_HYBRID, electric_range
+from ems_dp.plan_check import V_ENGINE_SPEED, V_BALANCE, check_plan
+from ems_dp.power_demand import drive_demand
+from ems_dp.route import load_drive, make_drive
+from ems_dp.shortest_path import LookupDP
+from ems_dp.standard_dp import StandardDP
+
+from conftest import CYCLES
+
+DRIVES = [("vail_to_golden_i70", 0.0, 1903.0, 0.9, 0.3), ("vail_to_golden_i70", 3800.0, 900.0, 0.5, 0.35),
+          ("udds", 0.0, None, 0.6, 0.5), ("hwfet", 0.0, None, 0.9, 0.5), ("wltc_class3b", 0.0, None, 0.9, 0.6)]
+
+
+@pytest.fixture(scope="module")
+def lookup(tables, params):
+    return LookupDP(tables, params)
+
+
+@pytest.mark.parametrize("name, start, duration, soc0, soc1", DRIVES)
+def test_every_ltdp_step_is_exact_and_feasible(lookup, params, name, start, duration, soc0, soc1):
+    d = load_drive(CYCLES / f"{name}.csv").segment(start, duration)
+    dem = drive_demand(d, params)
+    plan = lookup.solve(dem, soc0, soc1)
+    c = check_plan(params, dem, plan)
+    # every set-point within the limits at the step's own speed, torques balance the actual request
+    assert c.n_violations == 0, c.describe_violations()
+    hybrid_or_traction = (plan.mode == MODE_HYBRID) | ((plan.mode > 0) & (dem.power > 0))
+    assert np.abs(c.residual[hybrid_or_traction]).max() < 1e-3
+    # the plan's battery energy and fuel are the model's, step by step and over the trip
+    assert np.abs(c.energy_error).max() < 1.0                    # J
+    assert abs(c.energy_error_total) < 2e3                       # J, the issue's bound; here ~0
+    np.testing.assert_allclose(c.fuel, plan.fuel, rtol=1e-9, atol=1e-12)
+    assert plan.soc[-1] >= soc1 - 1e-9
+
+
+def test_standard_dp_steps_are_exact_too(params, solver_cfg):
+    d = load_drive(CYCLES / "vail_to_golden_i70.csv").segment(0, 300)
+    dem = drive_demand(d, params)
+    plan = StandardDP(params, 500.0, 1.0).solve(dem, 0.9, 0.8)
+    c = check_plan(params, dem, plan)
+    assert c.n_violations == 0, c.describe_violations()
+    assert abs(c.energy_error_total) < 1.0
+
+
+def test_check_plan_finds_infeasible_setpoints(lookup, params):
+    d = load_drive(CYCLES / "vail_to_golden_i70.csv").segment(0, 300)
+    dem = drive_demand(d, params)
+    plan = lookup.solve(dem, 0.9, 0.8)
+    k = int(np.flatnonzero(plan.mode == MODE_HYBRID)[0])
+    bad = plan.__class__(**{**plan.__dict__, "gear": plan.gear.copy(), "t_em": plan.t_em.copy()})
+    bad.gear[k] = len(params.ratios)          # top gear: engine below its coupled speed at this speed
+    bad.t_em[k] += 5.0                        # and the torques no longer add up
+    c = check_plan(params, dem, bad)
+    assert c.violations[k] & V_BALANCE
+    w = dem.speed[k] / params.r_wheel * params.ratios[-1]
+    if w < params.eng_wmin:
+        assert c.violations[k] & V_ENGINE_SPEED
+
+
+def _descent(params):
+    """A 600 s drive at 60 km/h with 440 s of -6 % grade: far more regeneration than the trip needs."""
+    n = 600
+    t = np.arange(n + 1.0)
+    v = np.full(n + 1, 60 / 3.6)
+    v[:20] = np.linspace(0, 60 / 3.6, 20)
+    v[-20:] = np.linspace(60 / 3.6, 0, 20)
+    grade = np.where((t > 60) & (t < 500), -0.06, 0.0)
+    return make_drive(t, v, grade=grade)
+
+
+def test_slack_target_regenerates_instead_of_friction_braking(lookup, params):
+    """With the final-SOC target slack (no fuel needed), the plan still captures every joule the motor
+    and battery can take: it ends as high as regenerating at every braking step would."""
+    d = _descent(params)
+    dem = drive_demand(d, params)
+    plan = lookup.solve(dem, 0.5, 0.3)
+    assert plan.fuel_total == 0.0
+    # the most the battery can end at: electric driving, the most regeneration at every braking step
+    n = 2 * params.mot_t.shape[0] - 1
+    tk, pk = np.empty(n), np.empty(n)
+    e = 0.5 * params.e_cap
+    for k in range(dem.n_steps):
+        if dem.stopped[k]:
+            continue
+        des = [electric_range(dem.power[k], dem.speed[k], r, dem.dt, params, tk, pk)[0] for r in params.ratios]
+        e = min(e - min(x for x in des if x == x), params.e_max)
+    assert plan.soc[-1] * params.e_cap >= e - 1e3          # within one lattice step (1 kJ)
+    # the standard DP's tie-break is not held to this (its interpolated cost-to-go decides ties)
+
+
+def test_forward_model_follows_the_plans(lookup, params):
+    """The forward model driving the plan's set-points ends at the planned SOC and fuel."""
+    for name, start, duration, soc0, soc1 in DRIVES[:3]:
+        d = load_drive(CYCLES / f"{name}.csv").segment(start, duration)
+        dem = drive_demand(d, params)
+        plan = lookup.solve(dem, soc0, soc1)
+        res = simulate(params, d, plan, soc_initial=soc0)
+        assert res.soc_final == pytest.approx(soc1, abs=1e-3)
+        assert res.fuel_total == pytest.approx(plan.fuel_total, rel=2e-3, abs=1e-4)
+        assert res.speed_rms_error < 0.02
