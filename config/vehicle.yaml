@@ -56,6 +56,10 @@ engine:
   # over the map's lower columns (Willans line; the data's first differences are constant), so the column
   # at 0 N m is the linear extrapolation of the first two columns. A coupled engine at 0 N m burns that;
   # a decoupled engine is stopped (start-stop) and burns nothing. Negative engine torque is not used.
+  # kg of fuel charged per engine start: cranking, the enrichment of a restart, wear, as a fuel-equivalent.
+  # 0 (starts are free) is the paper's problem. Above 0 the solvers carry the engine state (on/off) as a
+  # second dimension, and the forward model burns it at every start.
+  start_fuel: 0.0
   lower_heating_value: 4.26e+7 # J/kg, ADVISOR gasoline
   fuel_density: 749.0         # kg/m^3, ADVISOR gasoline
 

@@ -119,13 +119,14 @@ def test_bad_inputs_one_line_error(tmp_path, capsys, args, needle):
 
 
 def test_corrupt_cache_is_rebuilt_not_used(tmp_path, capsys):
-    env_cache = Path(os.environ["EMS_DP_CACHE_DIR"])
-    files = list(env_cache.glob("ltdp_*.npz"))
-    assert files
+    from ems_dp.config import load_solver_config, load_vehicle_config
+    from ems_dp.tables import cache_path, table_key
+    _run(capsys, "tables", "--quiet")                       # the default configuration's cache exists
+    valid = cache_path(table_key(load_vehicle_config(), load_solver_config()), Path(os.environ["EMS_DP_CACHE_DIR"]))
     cache = tmp_path / "c"
     cache.mkdir()
-    target = cache / files[0].name
-    target.write_bytes(files[0].read_bytes()[:5000])       # truncated copy of a valid cache
+    target = cache / valid.name
+    target.write_bytes(valid.read_bytes()[:5000])          # truncated copy of a valid cache
     code, out, err = _run(capsys, "tables", "--cache-dir", str(cache), "--check")
     assert code == 2 and "corrupt or truncated" in err
     code, out, err = _run(capsys, "tables", "--cache-dir", str(cache))

@@ -42,6 +42,7 @@ def test_shipped_configs_load(vehicle, solver_cfg):
      "'ambient.air_density_model' must be one of isa, constant"),
     (lambda d: d["ambient"].__setitem__("sea_level_temperature", 15.0), "'ambient.sea_level_temperature' = 15"),
     (lambda d: d["motor"].__setitem__("placeholder_losses", "guess"), "'motor.placeholder_losses' must be one of"),
+    (lambda d: d["engine"].__setitem__("start_fuel", 0.5), "'engine.start_fuel' = 0.5 is out of range"),
 ])
 def test_bad_vehicle_config(tmp_path, mutate, needle):
     with pytest.raises(ConfigError, match=None) as ei:

@@ -104,3 +104,65 @@ def test_forward_model_follows_the_plans(lookup, params):
         assert res.soc_final == pytest.approx(soc1, abs=1e-3)
         assert res.fuel_total == pytest.approx(plan.fuel_total, rel=2e-3, abs=1e-4)
         assert res.speed_rms_error < 0.02
+
+
+@pytest.fixture(scope="module")
+def with_start_cost(tmp_path_factory, solver_cfg):
+    """Params and LT-DP with a fuel cost of 0.5 g per engine start."""
+    import shutil
+    import yaml
+    from ems_dp.config import load_vehicle_config
+    from ems_dp.model import build_params
+    from ems_dp.tables import load_or_build
+    from conftest import CONFIG
+    d = tmp_path_factory.mktemp("start_cost")
+    shutil.copytree(CONFIG / "maps", d / "maps")
+    data = yaml.safe_load((CONFIG / "vehicle.yaml").read_text())
+    data["engine"]["start_fuel"] = 0.0005
+    (d / "vehicle.yaml").write_text(yaml.safe_dump(data))
+    vc = load_vehicle_config(d / "vehicle.yaml")
+    p = build_params(vc)
+    return p, LookupDP(load_or_build(vc, solver_cfg, p, log=lambda m: None), p)
+
+
+def test_engine_start_cost(with_start_cost, lookup, params, solver_cfg):
+    """With a cost per start both solvers carry the engine state: the plans start the engine less, match
+    each other, and their fuel holds every start, as the forward model burns it."""
+    from ems_dp.shortest_path import engine_starts
+    p, lt = with_start_cost
+    d = load_drive(CYCLES / "udds.csv").segment(0, 600)
+    dem = drive_demand(d, p)
+    pl = lt.solve(dem, 0.6, 0.55)
+    ps = StandardDP.from_config(p, solver_cfg).solve(dem, 0.6, 0.55)
+    free = lookup.solve(drive_demand(d, params), 0.6, 0.55)          # starts free: many more of them
+    n_l, n_free = engine_starts(pl.mode).sum(), engine_starts(free.mode).sum()
+    assert 0 < n_l < n_free / 2
+    assert abs(pl.fuel_total - ps.fuel_total) / max(ps.fuel_total, 0.1) < 5e-4
+    c = check_plan(p, dem, pl)
+    assert c.n_violations == 0 and abs(c.energy_error_total) < 1.0
+    assert c.fuel.sum() == pytest.approx(pl.fuel_total, rel=1e-9)            # the starts are in the plan
+    res = simulate(p, d, pl, soc_initial=0.6)
+    assert res.fuel_total == pytest.approx(pl.fuel_total, rel=2e-3)
+    # the start-oblivious plan, driven with starts that cost, burns more
+    assert simulate(p, d, free, soc_initial=0.6).fuel_total > res.fuel_total + (n_free - n_l) * 0.0003
+
+
+def test_tiny_start_cost_changes_nothing(tmp_path, solver_cfg, lookup, params):
+    """The two-state solve with a negligible start cost gives the one-state solve's fuel."""
+    import shutil
+    import yaml
+    from ems_dp.config import load_vehicle_config
+    from ems_dp.model import build_params
+    from ems_dp.tables import load_or_build
+    from conftest import CONFIG
+    shutil.copytree(CONFIG / "maps", tmp_path / "maps")
+    data = yaml.safe_load((CONFIG / "vehicle.yaml").read_text())
+    data["engine"]["start_fuel"] = 1e-9
+    (tmp_path / "v.yaml").write_text(yaml.safe_dump(data))
+    vc = load_vehicle_config(tmp_path / "v.yaml")
+    p = build_params(vc)
+    lt = LookupDP(load_or_build(vc, solver_cfg, p, log=lambda m: None), p)
+    d = load_drive(CYCLES / "vail_to_golden_i70.csv").segment(0, 600)
+    a = lookup.solve(drive_demand(d, params), 0.9, 0.75)
+    b = lt.solve(drive_demand(d, p), 0.9, 0.75)
+    assert b.fuel_total == pytest.approx(a.fuel_total, rel=2e-4)

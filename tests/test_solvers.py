@@ -23,8 +23,8 @@ def _sweep(cost, d_off, win_lo, win_hi, j0, target_lo, N):
                                lo, hi)
     path_im, path_x, path_y = np.empty(K, np.int64), np.empty(K, np.int64), np.empty(K + 1)
     if np.isfinite(best):
-        follow_path(c32, xn, xim, xcost, J, pad, d_off, j0, float(target_lo), np.inf, win_lo[K], win_hi[K],
-                    path_im, path_x, path_y)
+        follow_path(c32, xn, xim, xcost, c32[:0], J, J, pad, d_off, j0, 0, 0.0, float(target_lo), np.inf,
+                    win_lo[K], win_hi[K], path_im, path_x, path_y, np.empty(K, np.int64))
     return best, kbad, path_im, np.rint(path_y).astype(np.int64)
 
 

@@ -2,9 +2,9 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 11509630700
+    nanoseconds: 11580079493
   starting_time:
-    nanoseconds_since_epoch: 1797215448124701778
+    nanoseconds_since_epoch: 1797216483279439729
   message_count: 7673
   topics_with_message_count:
   - topic_metadata:
@@ -91,9 +91,9 @@ rosbag2_bagfile_information:
   files:
   - path: vail_to_golden_1903s_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797215448124701778
+      nanoseconds_since_epoch: 1797216483279439729
     duration:
-      nanoseconds: 11509630700
+      nanoseconds: 11580079493
     message_count: 7673
   custom_data:
     mcap_compression: zstd

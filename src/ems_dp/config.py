@@ -66,6 +66,7 @@ VEHICLE_SCHEMA: dict[str, dict[str, tuple]] = {
         "power_max": (_F, 1000.0, 1e6),
         "speed_min_coupled": (_F, 0.0, 2000.0),
         "speed_max": (_F, 10.0, 2000.0),
+        "start_fuel": (_F, 0.0, 0.01),
         "lower_heating_value": (_F, 1e7, 1e8),
         "fuel_density": (_F, 500.0, 1000.0),
     },

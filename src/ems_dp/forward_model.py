@@ -221,6 +221,8 @@ class ForwardModel:
         self.state[S_SPEED] = drive.speed[0]
         self.state[S_ENERGY] = soc_initial * params.e_cap
         self.k = 0
+        self.engine_on = False     # whether the engine ran in the last step (a start costs eng_start)
+        self.starts = 0
         self._out = np.zeros(N_OUT)
 
     @property
@@ -259,6 +261,11 @@ class ForwardModel:
                 float(t_ice), float(t_em), self.planned_friction(k, int(gear), float(t_ice), float(t_em)),
                 self.dist_axis, self.slope_axis, self.rho_axis, self.drive.dt, self.substeps,
                 g.kp, g.ki, g.integral_limit, self.params, self._out)
+        on = int(mode) == MODE_HYBRID
+        if on and not self.engine_on:
+            self.state[S_FUEL] += self.params.eng_start
+            self.starts += 1
+        self.engine_on = on
         self.k += 1
         return self._out.copy()
 

@@ -63,6 +63,7 @@ class _ParamFields(NamedTuple):
     eng_pmax: float        # W
     eng_wmin: float        # rad/s, lowest coupled speed
     eng_wmax: float        # rad/s
+    eng_start: float       # kg of fuel charged per engine start (0: starts are free)
     mot_w: np.ndarray      # rad/s, starts at 0
     mot_t: np.ndarray      # N m, starts at 0
     mot_loss: np.ndarray   # W [w, t], symmetric in torque sign
@@ -156,6 +157,7 @@ def build_params(cfg: VehicleConfig) -> Params:
         eng_w=em.speed, eng_t=em.torque, eng_f=np.ascontiguousarray(em.fuel_rate), eng_curve=em.max_torque,
         eng_kinks=engine_kinks(em.torque, em.fuel_rate),
         eng_tmax=em.torque_max, eng_pmax=em.power_max, eng_wmin=em.speed_min, eng_wmax=em.speed_max,
+        eng_start=cfg["engine"]["start_fuel"],
         mot_w=mm.speed, mot_t=mm.torque, mot_loss=np.ascontiguousarray(mm.loss), mot_curve=mm.max_torque,
         mot_tmax=mm.torque_max, mot_pmax=mm.power_max, mot_wmax=mm.speed_max,
         # the motor map's losses are of motor + controller: the inverter is applied on top only if not in it

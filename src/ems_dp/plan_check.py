@@ -16,6 +16,7 @@ from .model import (INF, MODE_ELECTRIC, MODE_HYBRID, MODE_STANDSTILL, Params, en
                     engine_torque_max, motor_battery_power, motor_torque_max, request_torque)
 from .power_demand import Demand
 from .setpoints import FLAG_BEYOND_DRIVETRAIN, FLAG_SPEED_BEYOND_TABLE, Plan
+from .shortest_path import engine_starts
 
 # violation bits per step
 V_GEAR = 1            # gear outside 1..G for a moving step, or not 0 at standstill
@@ -117,8 +118,10 @@ class PlanCheck:
         return "; ".join(parts) + more
 
 
-def check_plan(params: Params, demand: Demand, plan: Plan, torque_tol: float = 1e-3) -> PlanCheck:
-    """Re-evaluate every step of `plan` (solved for `demand`, starting at its step 0) with the exact model.
+def check_plan(params: Params, demand: Demand, plan: Plan, torque_tol: float = 1e-3,
+               engine_on: bool = False) -> PlanCheck:
+    """Re-evaluate every step of `plan` (solved for `demand`, starting at its step 0) with the exact model
+    (engine_on: the engine's state before the first step, for the fuel of engine starts).
 
     Steps the plan flags as beyond the drivetrain or the tables are checked at the demand they were
     planned for only for feasibility, not balance (they are best effort by definition).
@@ -134,6 +137,7 @@ def check_plan(params: Params, demand: Demand, plan: Plan, torque_tol: float = 1
                   np.ascontiguousarray(demand.stopped), np.ascontiguousarray(plan.gear, np.int64),
                   np.ascontiguousarray(plan.mode, np.int64), np.ascontiguousarray(plan.t_ice, float),
                   np.ascontiguousarray(plan.t_em, float), demand.dt, params, torque_tol, de, fuel, res, viol)
+    fuel += params.eng_start * engine_starts(plan.mode, engine_on)   # each start's fuel, in its step
     best_effort = (plan.flags & (FLAG_BEYOND_DRIVETRAIN | FLAG_SPEED_BEYOND_TABLE)) != 0
     viol[best_effort] &= ~V_BALANCE
     return PlanCheck(d_energy=de, fuel=fuel, residual=res, violations=viol,

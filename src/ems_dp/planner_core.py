@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import EmsDpError
+from .model import MODE_HYBRID
 from .power_demand import Demand, drive_demand
 from .route import make_drive
 from .setpoints import Plan
@@ -201,7 +202,14 @@ class PlannerCore:
         demand = r.demand.slice(step - r.start_step)
         soc = min(max(soc, self.params.e_min / self.params.e_cap), self.params.e_max / self.params.e_cap)
         tgt = self.horizon_target(step, soc) if target is None else target
-        return self.lookup.solve(demand, soc, tgt, start_step=step, on_unreachable="nearest")
+        return self.lookup.solve(demand, soc, tgt, start_step=step, on_unreachable="nearest",
+                                 engine_on=self.engine_running(step))
+
+    def engine_running(self, step: int) -> bool:
+        """Whether the current plan ran the engine in the step before `step` (its start costs fuel)."""
+        p = self.plan
+        i = step - 1 - (p.start_step if p is not None else 0)
+        return p is not None and 0 <= i < p.n_steps and bool(p.mode[i] == MODE_HYBRID)
 
     def mark_solving(self, step: int) -> None:
         """Record that a replan for `step` was started (clears the pending-route trigger)."""

@@ -69,33 +69,19 @@ PAD_EXTRA = 4
 
 # No fastmath: +inf marks infeasible edges and nodes, and fastmath would assume it never occurs.
 @njit(cache=True, nogil=True)
-def lattice_sweep(cost, xn, xim, xcost, d_off, win_lo, win_hi, j0, y_target, penalty, J, pad, cone_lo,
-                  cone_hi):
-    """Backward min-plus sweep on the moving lattice.
-
-    cost[k, im]: edge fuel (kg, +inf infeasible); the successor of node j at step k via edge im is
-    j + d_off[k] - im. Step k also has xn[k] extra edges at fractional columns xim[k, x] with costs
-    xcost[k, x]; they land between two nodes, whose cost-to-go is interpolated linearly (+inf if either
-    is). win_lo/win_hi[k]: node range inside the SOC window; y_target: the final-SOC target as a
-    (fractional) node position at step K; a final state below it costs `penalty` per node of shortfall
-    (+inf: a hard constraint). The last step is evaluated against this terminal cost exactly, not
-    interpolated, so that a final state between two nodes meets the target if it is above it. J[k, pad + j] receives the cost-to-go; every entry outside the forward cone
-    (cone_lo/hi, filled here) is +inf, which is what lets the inner loop run without bounds checks,
-    four edges at a time. Returns (cost-to-go at j0, first step whose cone is empty or -1).
-    """
+def _cone(cost, cost_e, xn, xim, d_off, win_lo, win_hi, j0, cone_lo, cone_hi):
+    """Forward cone of the nodes reachable from j0 (cone_lo/hi, per step boundary) through the edges of
+    cost (and cost_e, if it has rows) and the extra edges. Returns the first step with no edge or an
+    empty cone, or -1."""
     K, n_m = cost.shape
-    W = J.shape[1]
-    fin = np.empty(n_m, np.int64)
-    xph = np.empty(4, np.float32)
-    xc = np.empty(4, np.float32)
-    xb = np.empty(4, np.int64)
+    two = cost_e.shape[0] > 0
     cone_lo[0] = j0
     cone_hi[0] = j0
     for k in range(K):
         im_lo = -1
         im_hi = -1
         for im in range(n_m):
-            if cost[k, im] < np.inf:
+            if cost[k, im] < np.inf or (two and cost_e[k, im] < np.inf):
                 if im_lo < 0:
                     im_lo = im
                 im_hi = im
@@ -106,13 +92,104 @@ def lattice_sweep(cost, xn, xim, xcost, d_off, win_lo, win_hi, j0, y_target, pen
             if a + 1 > im_hi:
                 im_hi = a + 1
         if im_lo < 0:
-            return np.inf, k
+            return k
         lo = max(cone_lo[k] + d_off[k] - im_hi, win_lo[k + 1])
         hi = min(cone_hi[k] + d_off[k] - im_lo, win_hi[k + 1])
         if lo > hi:
-            return np.inf, k
+            return k
         cone_lo[k + 1] = lo
         cone_hi[k + 1] = hi
+    return -1
+
+
+@njit(cache=True, nogil=True)
+def _accumulate(dst, cost, k, nx, xim, xcost, nxt, base0, n, fin, xph, xc, xb):
+    """dst[t] = min(dst[t], min over the step's edges of cost + cost-to-go of the successor) for the n
+    nodes from the one whose successor via column im sits at nxt[base0 - im]. Lattice edges four per
+    pass over the nodes (one load/store of dst per four edges), then nx extra edges four per pass."""
+    n_m = cost.shape[1]
+    m = 0
+    for im in range(n_m):
+        if cost[k, im] < np.inf:
+            fin[m] = im
+            m += 1
+    q = 0
+    while q + 3 < m:
+        i0 = fin[q]
+        i1 = fin[q + 1]
+        i2 = fin[q + 2]
+        i3 = fin[q + 3]
+        c0 = cost[k, i0]
+        c1 = cost[k, i1]
+        c2 = cost[k, i2]
+        c3 = cost[k, i3]
+        s0 = nxt[base0 - i0: base0 - i0 + n]
+        s1 = nxt[base0 - i1: base0 - i1 + n]
+        s2 = nxt[base0 - i2: base0 - i2 + n]
+        s3 = nxt[base0 - i3: base0 - i3 + n]
+        for t in range(n):
+            a = min(c0 + s0[t], c1 + s1[t])
+            b = min(c2 + s2[t], c3 + s3[t])
+            dst[t] = min(dst[t], min(a, b))
+        q += 4
+    while q < m:
+        c = cost[k, fin[q]]
+        s = nxt[base0 - fin[q]: base0 - fin[q] + n]
+        for t in range(n):
+            dst[t] = min(dst[t], c + s[t])
+        q += 1
+    # extra edges: successor position j + d - xim = (j + d - a) - phi, 0 < phi < 1, interpolated
+    one = np.float32(1.0)
+    x = 0
+    while x < nx:
+        g = min(4, nx - x)
+        for u in range(4):
+            xu = x + min(u, g - 1)      # a short group repeats its last edge (harmless for a min)
+            a = int(math.floor(xim[k, xu]))
+            xph[u] = np.float32(xim[k, xu] - a)
+            xc[u] = np.float32(xcost[k, xu])
+            xb[u] = base0 - a
+        p0, p1, p2, p3 = xph[0], xph[1], xph[2], xph[3]
+        q0, q1, q2, q3 = one - p0, one - p1, one - p2, one - p3
+        e0, e1, e2, e3 = xc[0], xc[1], xc[2], xc[3]
+        u0 = nxt[xb[0] - 1: xb[0] + n]
+        u1 = nxt[xb[1] - 1: xb[1] + n]
+        u2 = nxt[xb[2] - 1: xb[2] + n]
+        u3 = nxt[xb[3] - 1: xb[3] + n]
+        for t in range(n):
+            v0 = e0 + q0 * u0[t + 1] + p0 * u0[t]
+            v1 = e1 + q1 * u1[t + 1] + p1 * u1[t]
+            v2 = e2 + q2 * u2[t + 1] + p2 * u2[t]
+            v3 = e3 + q3 * u3[t + 1] + p3 * u3[t]
+            dst[t] = min(dst[t], min(min(v0, v1), min(v2, v3)))
+        x += 4
+
+
+@njit(cache=True, nogil=True)
+def lattice_sweep(cost, xn, xim, xcost, d_off, win_lo, win_hi, j0, y_target, penalty, J, pad, cone_lo,
+                  cone_hi):
+    """Backward min-plus sweep on the moving lattice.
+
+    cost[k, im]: edge fuel (kg, +inf infeasible); the successor of node j at step k via edge im is
+    j + d_off[k] - im. Step k also has xn[k] extra edges at fractional columns xim[k, x] with costs
+    xcost[k, x]; they land between two nodes, whose cost-to-go is interpolated linearly (+inf if either
+    is). win_lo/win_hi[k]: node range inside the SOC window; y_target: the final-SOC target as a
+    (fractional) node position at step K; a final state below it costs `penalty` per node of shortfall
+    (+inf: a hard constraint). The last step is evaluated against this terminal cost exactly, not
+    interpolated, so that a final state between two nodes meets the target if it is above it.
+    J[k, pad + j] receives the cost-to-go; every entry outside the forward cone (cone_lo/hi, filled
+    here) is +inf, which is what lets the inner loops run without bounds checks. Returns (cost-to-go at
+    j0, first step whose cone is empty or -1).
+    """
+    K, n_m = cost.shape
+    W = J.shape[1]
+    fin = np.empty(n_m, np.int64)
+    xph = np.empty(4, np.float32)
+    xc = np.empty(4, np.float32)
+    xb = np.empty(4, np.int64)
+    k_bad = _cone(cost, cost[:0], xn, xim, d_off, win_lo, win_hi, j0, cone_lo, cone_hi)
+    if k_bad >= 0:
+        return np.inf, k_bad
     rowK = J[K]
     for x in range(W):
         rowK[x] = np.inf
@@ -120,84 +197,68 @@ def lattice_sweep(cost, xn, xim, xcost, d_off, win_lo, win_hi, j0, y_target, pen
         rowK[pad + j] = _terminal(j, y_target, penalty)
     for k in range(K - 1, -1, -1):
         lo_k = cone_lo[k]
-        hi_k = cone_hi[k]
-        n = hi_k - lo_k + 1
+        n = cone_hi[k] - lo_k + 1
         row = J[k]
         for x in range(W):
             row[x] = np.inf
-        nxt = J[k + 1]
-        d = d_off[k]
-        dst = row[pad + lo_k: pad + hi_k + 1]
-        im_lo = 0
-        while im_lo < n_m and not cost[k, im_lo] < np.inf:
-            im_lo += 1
-        im_hi = n_m - 1
-        while im_hi >= 0 and not cost[k, im_hi] < np.inf:
-            im_hi -= 1
+        dst = row[pad + lo_k: pad + lo_k + n]
         if k == K - 1:
-            _last_step(cost, xn, xim, xcost, d, lo_k, n, y_target, penalty, win_lo[K], win_hi[K], dst)
-            continue
-        # the finite edges only (hull pruning leaves most of the row's range empty)
-        m = 0
-        for im in range(im_lo, im_hi + 1):
-            if cost[k, im] < np.inf:
-                fin[m] = im
-                m += 1
-        # four edges per pass over the nodes: one load/store of the destination per four edges
-        q = 0
-        while q + 3 < m:
-            i0 = fin[q]
-            i1 = fin[q + 1]
-            i2 = fin[q + 2]
-            i3 = fin[q + 3]
-            c0 = cost[k, i0]
-            c1 = cost[k, i1]
-            c2 = cost[k, i2]
-            c3 = cost[k, i3]
-            b0 = pad + lo_k + d
-            s0 = nxt[b0 - i0: b0 - i0 + n]
-            s1 = nxt[b0 - i1: b0 - i1 + n]
-            s2 = nxt[b0 - i2: b0 - i2 + n]
-            s3 = nxt[b0 - i3: b0 - i3 + n]
-            for t in range(n):
-                a = min(c0 + s0[t], c1 + s1[t])
-                b = min(c2 + s2[t], c3 + s3[t])
-                dst[t] = min(dst[t], min(a, b))
-            q += 4
-        while q < m:
-            c = cost[k, fin[q]]
-            base = pad + lo_k + d - fin[q]
-            s = nxt[base: base + n]
-            for t in range(n):
-                dst[t] = min(dst[t], c + s[t])
-            q += 1
-        # extra edges, four per pass: successor position j + d - xim = (j + d - a) - phi, 0 < phi < 1
-        one = np.float32(1.0)
-        x = 0
-        nxk = xn[k]
-        while x < nxk:
-            g = min(4, nxk - x)
-            for u in range(4):
-                xu = x + min(u, g - 1)      # a short group repeats its last edge (harmless for a min)
-                a = int(math.floor(xim[k, xu]))
-                xph[u] = np.float32(xim[k, xu] - a)
-                xc[u] = np.float32(xcost[k, xu])
-                xb[u] = pad + lo_k + d - a
-            p0, p1, p2, p3 = xph[0], xph[1], xph[2], xph[3]
-            q0, q1, q2, q3 = one - p0, one - p1, one - p2, one - p3
-            e0, e1, e2, e3 = xc[0], xc[1], xc[2], xc[3]
-            u0 = nxt[xb[0] - 1: xb[0] + n]
-            u1 = nxt[xb[1] - 1: xb[1] + n]
-            u2 = nxt[xb[2] - 1: xb[2] + n]
-            u3 = nxt[xb[3] - 1: xb[3] + n]
-            for t in range(n):
-                v0 = e0 + q0 * u0[t + 1] + p0 * u0[t]
-                v1 = e1 + q1 * u1[t + 1] + p1 * u1[t]
-                v2 = e2 + q2 * u2[t + 1] + p2 * u2[t]
-                v3 = e3 + q3 * u3[t + 1] + p3 * u3[t]
-                dst[t] = min(dst[t], min(min(v0, v1), min(v2, v3)))
-            x += 4
+            _last_step(cost, xn, xim, xcost, d_off[k], lo_k, n, y_target, penalty, win_lo[K], win_hi[K], dst)
+        else:
+            _accumulate(dst, cost, k, xn[k], xim, xcost, J[k + 1], pad + lo_k + d_off[k], n, fin, xph, xc, xb)
     return J[0, pad + j0], -1
+
+
+@njit(cache=True, nogil=True)
+def lattice_sweep2(cost_h, xn, xim, xcost, cost_e, d_off, win_lo, win_hi, j0, y_target, penalty, start, J_on,
+                   J_off, pad, cone_lo, cone_hi, tmp):
+    """`lattice_sweep` with the engine state as a second dimension, for a cost per engine start.
+
+    cost_h and the extra edges are engine-on edges, cost_e the fuel-free ones. J_on[k] is the cost-to-go
+    with the engine running at the start of step k, J_off[k] with it off: an engine-on edge from the off
+    state costs `start` (kg) more. tmp: scratch of at least one row. Returns (cost-to-go at j0 with the
+    engine off, first step whose cone is empty or -1).
+    """
+    K, n_m = cost_h.shape
+    W = J_on.shape[1]
+    fin = np.empty(n_m, np.int64)
+    xph = np.empty(4, np.float32)
+    xc = np.empty(4, np.float32)
+    xb = np.empty(4, np.int64)
+    k_bad = _cone(cost_h, cost_e, xn, xim, d_off, win_lo, win_hi, j0, cone_lo, cone_hi)
+    if k_bad >= 0:
+        return np.inf, k_bad
+    for J in (J_on, J_off):
+        rowK = J[K]
+        for x in range(W):
+            rowK[x] = np.inf
+        for j in range(cone_lo[K], cone_hi[K] + 1):
+            rowK[pad + j] = _terminal(j, y_target, penalty)
+    st = np.float32(start)
+    for k in range(K - 1, -1, -1):
+        lo_k = cone_lo[k]
+        n = cone_hi[k] - lo_k + 1
+        ron = J_on[k]
+        roff = J_off[k]
+        for x in range(W):
+            ron[x] = np.inf
+            roff[x] = np.inf
+        a = ron[pad + lo_k: pad + lo_k + n]         # engine-on edges: into the on state
+        b = tmp[:n]                                 # fuel-free edges: into the off state
+        for t in range(n):
+            b[t] = np.inf
+        if k == K - 1:
+            _last_step(cost_h, xn, xim, xcost, d_off[k], lo_k, n, y_target, penalty, win_lo[K], win_hi[K], a)
+            _last_step(cost_e, xn[:0], xim, xcost, d_off[k], lo_k, n, y_target, penalty, win_lo[K], win_hi[K], b)
+        else:
+            base0 = pad + lo_k + d_off[k]
+            _accumulate(a, cost_h, k, xn[k], xim, xcost, J_on[k + 1], base0, n, fin, xph, xc, xb)
+            _accumulate(b, cost_e, k, 0, xim, xcost, J_off[k + 1], base0, n, fin, xph, xc, xb)
+        c = roff[pad + lo_k: pad + lo_k + n]
+        for t in range(n):
+            c[t] = min(a[t] + st, b[t])
+            a[t] = min(a[t], b[t])
+    return J_off[0, pad + j0], -1
 
 
 @njit(cache=True, nogil=True)
@@ -213,6 +274,7 @@ def _last_step(cost, xn, xim, xcost, d, lo_k, n, y_target, penalty, lo_K, hi_K, 
     """Cost-to-go of the last step's nodes against the exact terminal cost (see lattice_sweep)."""
     k = cost.shape[0] - 1
     n_m = cost.shape[1]
+    nx = xn[k] if xn.shape[0] > k else 0
     for t in range(n):
         j = lo_k + t
         best = dst[t]
@@ -224,7 +286,7 @@ def _last_step(cost, xn, xim, xcost, d, lo_k, n, y_target, penalty, lo_K, hi_K, 
                     v = c + _terminal(y, y_target, penalty)
                     if v < best:
                         best = v
-        for x in range(xn[k]):
+        for x in range(nx):
             y = j + d - xim[k, x]
             if lo_K - 1e-9 <= y <= hi_K + 1e-9:
                 v = np.float32(xcost[k, x]) + _terminal(y, y_target, penalty)
@@ -248,53 +310,68 @@ def _interp_row(row, pos):
 
 
 @njit(cache=True, nogil=True)
-def follow_path(cost, xn, xim, xcost, J, pad, d_off, j0, y_target, penalty, win_lo_K, win_hi_K, path_im, path_x,
-                path_y):
+def _value(c, pos, last, row, pad, y_target, penalty, lo_K, hi_K):
+    """Edge cost plus the cost-to-go of its fractional successor position (exact terminal at the end)."""
+    if last:
+        if lo_K - 1e-9 <= pos <= hi_K + 1e-9:
+            return c + _terminal(pos, y_target, penalty)
+        return np.inf
+    return c + _interp_row(row, pad + pos)
+
+
+@njit(cache=True, nogil=True)
+def follow_path(cost, xn, xim, xcost, cost_e, J, J_off, pad, d_off, j0, z0, start, y_target, penalty, win_lo_K,
+                win_hi_K, path_im, path_x, path_y, path_on):
     """The optimal edges, forward from node j0 against the stored cost-to-go.
 
     The state leaves the nodes after an extra edge; from there every edge lands between nodes and the
     cost-to-go is interpolated, as in standard DP; the last step meets the exact terminal cost (see
-    lattice_sweep). path_im[k]: the lattice edge taken (or -1), path_x[k]: the extra edge taken (or -1),
-    path_y[k]: fractional node position at each step boundary.
+    lattice_sweep). With engine states (cost_e has rows; see lattice_sweep2) cost and the extra edges
+    are engine-on edges valued against J, cost_e the fuel-free ones against J_off, and an engine-on edge
+    after an engine-off step costs `start` more; the engine starts off if z0 == 0.
+    path_im[k]: the lattice edge taken (or -1), path_x[k]: the extra edge taken (or -1), path_y[k]:
+    fractional node position at each step boundary, path_on[k]: 1 engine-on edge, 0 fuel-free, -1 not
+    known (one layer). Returns the first step with no finite edge, or -1.
     """
     K, n_m = cost.shape
+    two = cost_e.shape[0] > 0
     y = float(j0)
+    z = z0
     path_y[0] = y
     for k in range(K):
-        nxt = J[k + 1]
         d = d_off[k]
         last = k == K - 1
+        extra_on = start if (two and z == 0) else 0.0
         best = np.inf
         bi = -1
         bx = -1
+        bon = -1
         by = y
         for im in range(n_m):
             c = cost[k, im]
             if c < np.inf:
                 pos = y + d - im
-                if last:
-                    ok = win_lo_K - 1e-9 <= pos <= win_hi_K + 1e-9
-                    v = c + _terminal(pos, y_target, penalty) if ok else np.inf
-                else:
-                    v = c + _interp_row(nxt, pad + pos)
+                v = _value(c + extra_on, pos, last, J[k + 1], pad, y_target, penalty, win_lo_K, win_hi_K)
                 if v < best:
-                    best = v
-                    bi = im
-                    by = pos
+                    best, bi, bx, bon, by = v, im, -1, 1 if two else -1, pos
+            if two:
+                c = cost_e[k, im]
+                if c < np.inf:
+                    pos = y + d - im
+                    v = _value(c, pos, last, J_off[k + 1], pad, y_target, penalty, win_lo_K, win_hi_K)
+                    if v < best:
+                        best, bi, bx, bon, by = v, im, -1, 0, pos
         for x in range(xn[k]):
             pos = y + d - xim[k, x]
-            if last:
-                ok = win_lo_K - 1e-9 <= pos <= win_hi_K + 1e-9
-                v = np.float32(xcost[k, x]) + _terminal(pos, y_target, penalty) if ok else np.inf
-            else:
-                v = np.float32(xcost[k, x]) + _interp_row(nxt, pad + pos)
+            v = _value(np.float32(xcost[k, x]) + extra_on, pos, last, J[k + 1], pad, y_target, penalty, win_lo_K,
+                       win_hi_K)
             if v < best:
-                best = v
-                bi = -1
-                bx = x
-                by = pos
+                best, bi, bx, bon, by = v, -1, x, 1 if two else -1, pos
         path_im[k] = bi
         path_x[k] = bx
+        path_on[k] = bon
+        if two:
+            z = bon
         y = by
         path_y[k + 1] = y
         if not best < np.inf:
@@ -403,11 +480,16 @@ def _hull_prune(k, row, im_end, xn, xim, xcost, xgear, xte, xtm, hx, hc, hid, st
 
 
 @njit(cache=True, nogil=True)
-def step_edges(power, speed, stopped, ip, fp, iv, fv, gear, m_min, de_step, dt, p, eps, cost, shift,
+def step_edges(power, speed, stopped, ip, fp, iv, fv, gear, m_min, de_step, dt, p, eps, cost, cost_e, shift,
                xn, xim, xcost, xgear, xte, xtm):
     """Edge costs (kg, +inf = none), lattice offsets E_shift (J) and extra edges of every step (see the
-    module doc). Node im of step k stands for dE = (m_min + im) * de_step + shift[k]."""
+    module doc). Node im of step k stands for dE = (m_min + im) * de_step + shift[k].
+
+    If cost_e has rows (engine states, see lattice_sweep2), the fuel-free edges go to cost_e and cost
+    holds the engine-on edges only, over the whole dE range: with a cost per start, running the engine
+    at a dE a fuel-free edge also reaches can pay (it saves the next start)."""
     K, n_m = cost.shape
+    two = cost_e.shape[0] > 0
     MX = xim.shape[1]
     n_g = p.ratios.shape[0]
     n_t = p.mot_t.shape[0]
@@ -434,12 +516,14 @@ def step_edges(power, speed, stopped, ip, fp, iv, fv, gear, m_min, de_step, dt, 
     p_ac_lim = ac_power_for_battery(p.p_batt_min, p)
     for k in range(K):
         row = cost[k]
+        free = cost_e[k] if two else row
         for im in range(n_m):
             row[im] = np.inf
+            free[im] = np.inf
         xn[k] = 0
         if stopped[k]:
             shift[k] = 0.0
-            row[-m_min] = 0.0
+            free[-m_min] = 0.0
             continue
         P = power[k]
         v = speed[k]
@@ -484,9 +568,10 @@ def step_edges(power, speed, stopped, ip, fp, iv, fv, gear, m_min, de_step, dt, 
                 n_hi = int(math.floor((hi_g[g] - s) / de_step + 1e-9))
                 for n in range(max(n_lo, m_min), min(n_hi, m_min + n_m - 1) + 1):
                     c = eps * (n * de_step + s - ref)
-                    if c < row[n - m_min]:
-                        row[n - m_min] = c
+                    if c < free[n - m_min]:
+                        free[n - m_min] = c
         shift[k] = s
+        h_end = n_m if two else min(im_end, n_m)      # engine-on edges on nodes before h_end
         # engine-on gears at this speed: limits, motor branch and engine fuel row
         for g in range(n_g):
             hyb_g[g] = False
@@ -508,7 +593,7 @@ def step_edges(power, speed, stopped, ip, fp, iv, fv, gear, m_min, de_step, dt, 
             je_g[g] = n_e - 2
         # engine-on edges below the best fuel-free one (more discharge and more fuel is dominated), in
         # the table's gears around this step, evaluated exactly
-        for im in range(min(im_end, n_m)):
+        for im in range(h_end):
             de = (m_min + im) * de_step + s
             pb = de / dt
             if pb > p.p_batt_max or pb < p.p_batt_min:
@@ -568,7 +653,7 @@ def step_edges(power, speed, stopped, ip, fp, iv, fv, gear, m_min, de_step, dt, 
                     continue
                 de = pb * dt
                 x = (de - s) / de_step - m_min
-                if x < 0.0 or x >= min(im_end, n_m - 1):
+                if x < 0.0 or x >= min(h_end, n_m - 1):
                     continue   # beyond the table's range, or at/above the best fuel-free edge
                 a = int(math.floor(x))
                 phi = x - a
@@ -586,15 +671,16 @@ def step_edges(power, speed, stopped, ip, fp, iv, fv, gear, m_min, de_step, dt, 
                 xte[k, i] = te
                 xtm[k, i] = tm
                 xn[k] = i + 1
-        _hull_prune(k, row, im_end, xn, xim, xcost, xgear, xte, xtm, hx, hc, hid, st)
+        _hull_prune(k, row, h_end, xn, xim, xcost, xgear, xte, xtm, hx, hc, hid, st)
 
 
 @njit(cache=True, nogil=True)
 def realise_path(power, speed, stopped, ip, fp, iv, fv, gear_tab, m_min, de_step, dt, p, path_de,
-                 path_x, xgear, xte, xtm, xcost, out_gear, out_mode, out_tice, out_tem, out_fuel):
+                 path_x, path_on, xgear, xte, xtm, xcost, out_gear, out_mode, out_tice, out_tem, out_fuel):
     """Exact gear and torques of each planned step: an extra edge as it was evaluated; the fuel-free
-    edge if dE is one; else the best of the table's candidate gears (then of all gears) evaluated
-    exactly. Returns the first step that cannot be realised, or -1."""
+    edge if dE is one (and the path did not take an engine-on edge, path_on[k] == 1); else the best of
+    the table's candidate gears (then of all gears) evaluated exactly. Returns the first step that
+    cannot be realised, or -1."""
     K = power.shape[0]
     n_g = p.ratios.shape[0]
     n_t = p.mot_t.shape[0]
@@ -621,7 +707,7 @@ def realise_path(power, speed, stopped, ip, fp, iv, fv, gear_tab, m_min, de_step
         de = path_de[k]
         tol = 1e-6 * (1.0 + abs(de))
         best_lo = np.inf
-        for g in range(n_g):
+        for g in range(n_g if path_on[k] != 1 else 0):
             lo, hi, t_req = electric_range(P, v, p.ratios[g], dt, p, tk, pk)
             if lo == lo and lo - tol <= de <= hi + tol and lo < best_lo:
                 tm = electric_torque(de, t_req, motor_torque_max(v / p.r_wheel * p.ratios[g], p), dt, p,
@@ -633,6 +719,8 @@ def realise_path(power, speed, stopped, ip, fp, iv, fv, gear_tab, m_min, de_step
                     out_tem[k] = tm
         if out_gear[k] > 0:
             continue
+        if path_on[k] == 0:
+            return k
         mask = _gear_mask(gear_tab, ip[k], fp[k], iv[k], fv[k], de / de_step - m_min)
         best = np.inf
         for attempt in range(2):
@@ -667,6 +755,30 @@ def path_losses(J, pad, path_y, fuel, loss):
 
 
 @njit(cache=True, nogil=True)
+def path_losses2(J_on, J_off, pad, path_y, path_on, z0, start, fuel, loss):
+    """`path_losses` with engine states (fuel without the start costs, which are added here)."""
+    K = fuel.shape[0]
+    prev = _interp_row(J_on[0] if z0 else J_off[0], pad + path_y[0])
+    for k in range(K):
+        row = J_on[k + 1] if path_on[k] == 1 else J_off[k + 1]
+        nxt = _interp_row(row, pad + path_y[k + 1]) if k + 1 < K else 0.0
+        zprev = z0 if k == 0 else path_on[k - 1]
+        c = fuel[k]
+        if path_on[k] == 1 and zprev == 0:
+            c += start
+        loss[k] = c + nxt - prev if prev < np.inf and nxt < np.inf else 0.0
+        prev = nxt
+
+
+def engine_starts(mode: np.ndarray, engine_on: bool = False) -> np.ndarray:
+    """1 where the engine starts (a hybrid step after a non-hybrid one, or the first step if the engine was
+    off), else 0."""
+    on = np.asarray(mode) == MODE_HYBRID
+    before = np.concatenate([[engine_on], on[:-1]])
+    return (on & ~before).astype(float)
+
+
+@njit(cache=True, nogil=True)
 def spend_leftover(power, speed, gear, mode, t_ice, t_em, fuel, energy, leftover, dt, p):
     """Spend the battery energy a path leaves above its final target (the lattice ends on a node, up to
     one energy step above the target) in the engine-on step where it saves the most fuel, the gear kept
@@ -685,23 +797,22 @@ def spend_leftover(power, speed, gear, mode, t_ice, t_em, fuel, energy, leftover
     bk = -1
     b_te = 0.0
     b_tm = 0.0
-    b_f = 0.0
     for k in range(K):
         if mode[k] != MODE_HYBRID or low[k + 1] - leftover < p.e_min:
             continue
-        de = energy[k] - energy[k + 1] + leftover
-        f, te, tm, _ = hybrid_point(power[k], speed[k], p.ratios[gear[k] - 1], de, dt, p, tk, pk)
-        if f < INF and fuel[k] - f > best:
-            best = fuel[k] - f
+        de = energy[k] - energy[k + 1]
+        f0, _, _, _ = hybrid_point(power[k], speed[k], p.ratios[gear[k] - 1], de, dt, p, tk, pk)
+        f, te, tm, _ = hybrid_point(power[k], speed[k], p.ratios[gear[k] - 1], de + leftover, dt, p, tk, pk)
+        if f < INF and f0 < INF and f0 - f > best:
+            best = f0 - f
             bk = k
             b_te = te
             b_tm = tm
-            b_f = f
     if bk < 0:
         return 0.0
     t_ice[bk] = b_te
     t_em[bk] = b_tm
-    fuel[bk] = b_f
+    fuel[bk] -= best           # the step's fuel may hold an engine start's too: change the engine's part
     for j in range(bk + 1, K + 1):
         energy[j] -= leftover
     return leftover
@@ -712,6 +823,7 @@ class LatticeEdges:
     """The edges of every step of a route (see `LookupDP.edges`)."""
 
     cost: np.ndarray     # kg [K, n_m], float32: lattice edge im of step k has dE (m_min + im) de + shift[k]
+    cost_e: np.ndarray   # kg [K or 0, n_m]: with engine states, the fuel-free edges (cost: engine-on ones)
     shift: np.ndarray    # J [K]
     xn: np.ndarray       # [K] number of extra (off-lattice) edges
     xim: np.ndarray      # [K, MX] their fractional column index
@@ -742,6 +854,7 @@ class LookupDP:
         self.tables = tables
         self.params = params
         self._J = None
+        self._J_off = None
         t = tables
         self._p0 = float(t.power[0])
         self._dp = float(t.power[1] - t.power[0])
@@ -750,11 +863,16 @@ class LookupDP:
         self._top_row = np.array([np.flatnonzero(t.feasible[:, iv]).max() if t.feasible[:, iv].any() else -1
                                   for iv in range(len(t.speed))])
 
-    def _buffer(self, rows: int, cols: int) -> np.ndarray:
-        """Cost-to-go storage reused across solves (a fresh 90 MB array costs ~20 ms of page faults)."""
-        buf = self._J
+    def _buffer(self, rows: int, cols: int, which: int = 0) -> np.ndarray:
+        """Cost-to-go storage reused across solves (a fresh 90 MB array costs ~20 ms of page faults);
+        which = 1: the second one, for the engine-off state."""
+        buf = self._J if which == 0 else self._J_off
         if buf is None or buf.size < rows * cols:
-            buf = self._J = np.empty((max(rows, 1), cols), np.float32)
+            buf = np.empty((max(rows, 1), cols), np.float32)
+            if which == 0:
+                self._J = buf
+            else:
+                self._J_off = buf
         return buf.reshape(-1)[: rows * cols].reshape(rows, cols)
 
     @classmethod
@@ -826,21 +944,25 @@ class LookupDP:
         K = demand.n_steps
         ip, fp, iv, fv, power, speed, flags = self.lookup(demand)
         mx = len(p.ratios) * (len(p.eng_kinks) + 1)
-        e = LatticeEdges(cost=np.empty((K, t.n_m), np.float32), shift=np.empty(K), xn=np.empty(K, np.int64),
+        two = p.eng_start > 0.0       # a cost per engine start: the engine state becomes a dimension
+        e = LatticeEdges(cost=np.empty((K, t.n_m), np.float32),
+                         cost_e=np.empty((K if two else 0, t.n_m), np.float32), shift=np.empty(K),
+                         xn=np.empty(K, np.int64),
                          xim=np.empty((K, mx)), xcost=np.empty((K, mx)), xgear=np.empty((K, mx), np.int64),
                          xte=np.empty((K, mx)), xtm=np.empty((K, mx)), ip=ip, fp=fp, iv=iv, fv=fv, power=power,
                          speed=speed, flags=flags)
         step_edges(power, speed, demand.stopped, ip, fp, iv, fv, t.gear, t.m_min, t.energy_step, t.dt, p,
-                   FRICTION_TIE_BREAK, e.cost, e.shift, e.xn, e.xim, e.xcost, e.xgear, e.xte, e.xtm)
+                   FRICTION_TIE_BREAK, e.cost, e.cost_e, e.shift, e.xn, e.xim, e.xcost, e.xgear, e.xte, e.xtm)
         return e
 
     # -- the solve --------------------------------------------------------------------------
     def solve(self, demand: Demand, soc_initial: float, soc_final: float, start_step: int = 0,
-              on_unreachable: str = "raise") -> Plan:
+              on_unreachable: str = "raise", engine_on: bool = False) -> Plan:
         """Plan demand's steps from soc_initial to at least soc_final.
 
         on_unreachable: "raise" (InfeasibleError with the reachable range) or "nearest" (plan to the
-        nearest reachable final SOC and report status target_adjusted).
+        nearest reachable final SOC and report status target_adjusted). engine_on: whether the engine
+        runs before the first step (with `engine.start_fuel` > 0, starting it costs that fuel).
         """
         t0 = time.perf_counter()
         p, t = self.params, self.tables
@@ -852,7 +974,7 @@ class LookupDP:
         t_edges = time.perf_counter() - t0
         stopped = np.ascontiguousarray(demand.stopped)
         r = self._lattice_solve(e, stopped, soc_initial * p.e_cap, soc_final * p.e_cap, on_unreachable,
-                                start_step, demand)
+                                start_step, demand, engine_on)
         # After an extra edge the state lies between nodes and the cost-to-go is interpolated. Where the
         # cost-to-go jumps between two nodes (one more engine start needed below a threshold, typically
         # near the end of the trip), the interpolation misjudges it and the path pays for it. Re-solve
@@ -865,10 +987,12 @@ class LookupDP:
             k_r = max(0, int(jumps[-1]) - TAIL_LOOKBACK)
             tails += 1
             te = e.slice(k_r)
-            te = dataclasses.replace(te, xn=np.zeros_like(te.xn), cost=te.cost.copy())   # on the nodes only
+            te = dataclasses.replace(te, xn=np.zeros_like(te.xn), cost=te.cost.copy(),
+                                     cost_e=te.cost_e.copy())   # on the nodes only
             try:
+                on = bool(r.mode[k_r - 1] == MODE_HYBRID) if k_r > 0 else engine_on
                 tail = self._lattice_solve(te, stopped[k_r:], float(r.energy[k_r]), r.e_target, "nearest",
-                                           start_step + k_r, None)
+                                           start_step + k_r, None, on)
             except InfeasibleError:
                 break
             trial = r.copy()
@@ -913,8 +1037,9 @@ class LookupDP:
         return float(np.sum(c.fuel))
 
     def _lattice_solve(self, e: "LatticeEdges", stopped, e0: float, e_target: float, on_unreachable: str,
-                       start_step: int, demand) -> "_LatticeResult":
-        """One sweep-and-follow on the lattice anchored at battery energy e0 (J), to e_target (J)."""
+                       start_step: int, demand, engine_on: bool = False) -> "_LatticeResult":
+        """One sweep-and-follow on the lattice anchored at battery energy e0 (J), to e_target (J);
+        engine_on: the engine's state before the first step (matters with a cost per start)."""
         p, t = self.params, self.tables
         K = e.cost.shape[0]
         de = t.energy_step
@@ -934,24 +1059,40 @@ class LookupDP:
         # every read j + d_off - im (-1 for an extra edge) must stay inside the padded row
         pad = int(np.max(np.abs(d_off))) + t.n_m + PAD_EXTRA
         J = self._buffer(K + 1, N + 2 * pad)
+        two = e.cost_e.shape[0] > 0
+        J_off = self._buffer(K + 1, N + 2 * pad, 1) if two else J
+        tmp = np.empty(N + 2 * pad, np.float32)
         cone_lo = np.empty(K + 1, np.int64)
         cone_hi = np.empty(K + 1, np.int64)
         r = _LatticeResult(K, e_target, N)
-        bufs = (J, pad, cone_lo, cone_hi)
         path_im = np.empty(K, np.int64)
         path_x = np.empty(K, np.int64)
         path_y = np.empty(K + 1)
+        path_on = np.empty(K, np.int64)
         target = y_target
-        edges = (e.cost, e.xn, e.xim, e.xcost)
-        args = (*edges, d_off, win_lo, win_hi, j0)
+        z0 = 1 if engine_on else 0
+        start = p.eng_start
         soc0 = e0 / p.e_cap
+
+        def sweep(target, penalty):
+            if not two:
+                return lattice_sweep(e.cost, e.xn, e.xim, e.xcost, d_off, win_lo, win_hi, j0, target, penalty, J,
+                                     pad, cone_lo, cone_hi)
+            j, kb = lattice_sweep2(e.cost, e.xn, e.xim, e.xcost, e.cost_e, d_off, win_lo, win_hi, j0, target,
+                                   penalty, start, J, J_off, pad, cone_lo, cone_hi, tmp)
+            return (float(J[0, pad + j0]) if z0 else j), kb
+
+        def follow(target, penalty):
+            return follow_path(e.cost, e.xn, e.xim, e.xcost, e.cost_e, J, J_off, pad, d_off, j0, z0, start, target,
+                               penalty, win_lo[K], win_hi[K], path_im, path_x, path_y, path_on)
+
         # The final-SOC target is a penalty (SHORTFALL_PENALTY per node short, far above any fuel
         # difference), not a hard constraint: with a hard one, a state between a node that meets the
         # target and one that does not would count as failing it, and near the end of a trip, where the
         # cost-to-go is steep, the path would keep a node or more of battery unused.
         penalty = SHORTFALL_PENALTY
         ts = time.perf_counter()
-        j_opt, k_bad = lattice_sweep(*args, target, penalty, *bufs)
+        j_opt, k_bad = sweep(target, penalty)
         r.sweep_s += time.perf_counter() - ts
         if k_bad >= 0:
             where = (f" (power {demand.power[k_bad] / 1e3:.1f} kW at {demand.speed[k_bad] * 3.6:.1f} km/h)"
@@ -959,8 +1100,7 @@ class LookupDP:
             raise InfeasibleError(f"no feasible edge at step {start_step + k_bad}{where} within the SOC window")
         if not np.isfinite(j_opt):
             raise InfeasibleError(f"no feasible plan from SOC {soc0:.4f} over {K} steps")
-        k_fail = follow_path(*edges, J, pad, d_off, j0, target, penalty, win_lo[K], win_hi[K], path_im,
-                             path_x, path_y)
+        k_fail = follow(target, penalty)
         if k_fail < 0 and path_y[-1] < y_target - 1e-3:
             # the target is out of reach: the path ends as high as it can (the penalty rules). Re-solve to
             # that end so that the cost-to-go of the states that matter is fuel, at full float32 resolution.
@@ -975,27 +1115,26 @@ class LookupDP:
             r.e_target = (target + n_base + o[K]) * de
             r.message = msg + f"; planned to {reach[1]:.4f}"
             ts = time.perf_counter()
-            j_opt, _ = lattice_sweep(*args, target, penalty, *bufs)
+            j_opt, _ = sweep(target, penalty)
             r.sweep_s += time.perf_counter() - ts
         while True:
-            k_fail = follow_path(*edges, J, pad, d_off, j0, target, penalty, win_lo[K], win_hi[K], path_im,
-                                 path_x, path_y)
+            k_fail = follow(target, penalty)
             if k_fail >= 0:
                 raise InfeasibleError(f"no feasible edge from the planned state at step {start_step + k_fail}")
             pos = path_y[:-1] + d_off - path_y[1:]            # column index of each step's edge
             path_de = (t.m_min + pos) * de + e.shift
             k_fail = realise_path(e.power, e.speed, stopped, e.ip, e.fp, e.iv, e.fv, t.gear, t.m_min,
-                                  de, t.dt, p, path_de, path_x, e.xgear, e.xte, e.xtm, e.xcost, r.gear, r.mode,
+                                  de, t.dt, p, path_de, path_x, path_on, e.xgear, e.xte, e.xtm, e.xcost, r.gear, r.mode,
                                   r.t_ice, r.t_em, r.fuel)
             if k_fail >= 0:
                 # the edge has no exact realisation: drop it and solve again
                 r.retries += 1
                 if r.retries > MAX_REALISE_RETRIES:
                     raise InfeasibleError(f"could not realise the plan exactly at step {start_step + k_fail}")
-                e.cost[k_fail, path_im[k_fail]] = np.inf
+                (e.cost_e if path_on[k_fail] == 0 else e.cost)[k_fail, path_im[k_fail]] = np.inf
             else:
                 # a realised edge dearer than the cost the sweep used misled it: correct and solve again
-                lat = np.flatnonzero(path_im >= 0)
+                lat = np.flatnonzero((path_im >= 0) & (path_on != 0))   # engine-on lattice edges (cost)
                 used = e.cost[lat, path_im[lat]]
                 bad = lat[r.fuel[lat] > used + np.maximum(COST_TOLERANCE, 1e-3 * used)]
                 if bad.size == 0 or r.corrections >= MAX_COST_CORRECTIONS:
@@ -1003,12 +1142,16 @@ class LookupDP:
                 r.corrections += 1
                 e.cost[bad, path_im[bad]] = r.fuel[bad]
             ts = time.perf_counter()
-            j_opt, _ = lattice_sweep(*args, target, penalty, *bufs)
+            j_opt, _ = sweep(target, penalty)
             r.sweep_s += time.perf_counter() - ts
             if not np.isfinite(j_opt):
                 raise InfeasibleError(f"no feasible plan from SOC {soc0:.4f} over {K} steps")
         r.energy[:] = (path_y + n_base + o) * de
-        path_losses(J, pad, path_y, r.fuel, r.loss)
+        if two:
+            path_losses2(J, J_off, pad, path_y, path_on, z0, start, r.fuel, r.loss)
+            r.fuel += start * engine_starts(r.mode, engine_on)   # each start's fuel, in its step
+        else:
+            path_losses(J, pad, path_y, r.fuel, r.loss)
         r.j_opt = float(j_opt)
         r.extras_used = int(np.sum(path_x >= 0))
         r.cone_nodes = int(np.sum(cone_hi - cone_lo + 1))

@@ -22,7 +22,7 @@ from .model import (INF, MODE_ELECTRIC, MODE_HYBRID, MODE_STANDSTILL, Params, ac
                     inverter_dc_power, invert_p_ac, motor_nodes, nodes_eval, request_torque)
 from .power_demand import Demand
 from .setpoints import STATUS_OK, Plan
-from .shortest_path import check_soc
+from .shortest_path import check_soc, engine_starts
 
 
 def max_controls(p: Params, t_step: float) -> int:
@@ -156,8 +156,14 @@ def control_bounds(power, speed, stopped, dt, p, t_step, de_min, de_max, n_ctrl)
 
 
 @njit(cache=True, nogil=True)
-def backward_chunk(k_hi, k_lo, power, speed, stopped, dt, p, t_step, de_step, J, cone_lo, cone_hi, n_ctrl):
-    """Cost-to-go J[k] for k = k_hi-1 down to k_lo, given J[k_hi] (rows outside the cone are +inf)."""
+def backward_chunk(k_hi, k_lo, power, speed, stopped, dt, p, t_step, de_step, J, J_off, start, cone_lo, cone_hi,
+                   n_ctrl, tmp):
+    """Cost-to-go J[k] for k = k_hi-1 down to k_lo, given J[k_hi] (rows outside the cone are +inf).
+
+    With engine states (J_off has rows) J is the cost-to-go with the engine running at the start of a
+    step and J_off with it off; an engine-on control from the off state costs `start` (kg) more.
+    tmp: scratch of one row.
+    """
     n_t = p.mot_t.shape[0]
     tk = np.empty(2 * n_t - 1)
     pk = np.empty(2 * n_t - 1)
@@ -167,17 +173,21 @@ def backward_chunk(k_hi, k_lo, power, speed, stopped, dt, p, t_step, de_step, J,
     o_tice = np.empty(n_ctrl)
     o_tem = np.empty(n_ctrl)
     N = J.shape[1]
+    two = J_off.shape[0] > 0
     for k in range(k_hi - 1, k_lo - 1, -1):
         row = J[k]
-        nxt = J[k + 1]
         for i in range(N):
             row[i] = INF
+            tmp[i] = INF
         n = step_controls(power[k], speed[k], stopped[k], dt, p, t_step, tk, pk, o_de, o_fuel, o_gear,
                           o_tice, o_tem)
         lo_k = cone_lo[k]
         hi_k = cone_hi[k]
         for u in range(n):
             f = o_fuel[u]
+            on = f > 0.0                    # the engine burns fuel exactly when it runs
+            nxt = J[k + 1] if (on or not two) else J_off[k + 1]
+            acc = row if (on or not two) else tmp
             s = -o_de[u] / de_step          # successor index = i + s
             jf = int(math.floor(s + 1e-9))
             w = s - jf
@@ -188,7 +198,7 @@ def backward_chunk(k_hi, k_lo, power, speed, stopped, dt, p, t_step, de_step, J,
             i_hi = min(hi_k, N - 1 - jf - (1 if w > 0.0 else 0))
             if i_hi < i_lo:
                 continue
-            dst = row[i_lo: i_hi + 1]
+            dst = acc[i_lo: i_hi + 1]
             a = nxt[i_lo + jf: i_hi + jf + 1]
             if w == 0.0:
                 for t in range(i_hi - i_lo + 1):
@@ -203,12 +213,18 @@ def backward_chunk(k_hi, k_lo, power, speed, stopped, dt, p, t_step, de_step, J,
                     c = f + w0 * a[t] + w * b[t]
                     if c < dst[t]:
                         dst[t] = c
+        if two:
+            roff = J_off[k]
+            for i in range(N):
+                roff[i] = min(row[i] + start, tmp[i])
+                row[i] = min(row[i], tmp[i])
 
 
 @njit(cache=True, nogil=True)
-def forward_pass(power, speed, stopped, dt, p, t_step, de_step, e_lo, J, e0, n_ctrl,
+def forward_pass(power, speed, stopped, dt, p, t_step, de_step, e_lo, J, J_off, start, z0, e0, n_ctrl,
                  out_gear, out_tice, out_tem, out_fuel, out_e):
-    """Optimal controls from the exact initial energy e0 against the stored cost-to-go."""
+    """Optimal controls from the exact initial energy e0 against the stored cost-to-go (engine state
+    z0 before the first step, with engine states; see backward_chunk)."""
     n_t = p.mot_t.shape[0]
     tk = np.empty(2 * n_t - 1)
     pk = np.empty(2 * n_t - 1)
@@ -217,6 +233,8 @@ def forward_pass(power, speed, stopped, dt, p, t_step, de_step, e_lo, J, e0, n_c
     o_gear = np.empty(n_ctrl, np.int64)
     o_tice = np.empty(n_ctrl)
     o_tem = np.empty(n_ctrl)
+    two = J_off.shape[0] > 0
+    z = z0
     e = e0
     out_e[0] = e
     for k in range(power.shape[0]):
@@ -225,8 +243,10 @@ def forward_pass(power, speed, stopped, dt, p, t_step, de_step, e_lo, J, e0, n_c
         best = INF
         bu = -1
         for u in range(n):
+            on = o_fuel[u] > 0.0
             x = (e - o_de[u] - e_lo) / de_step
-            c = o_fuel[u] + _interp_grid(J[k + 1], x)
+            row = J[k + 1] if (on or not two) else J_off[k + 1]
+            c = o_fuel[u] + (start if (two and on and z == 0) else 0.0) + _interp_grid(row, x)
             if c < best:
                 best = c
                 bu = u
@@ -236,6 +256,7 @@ def forward_pass(power, speed, stopped, dt, p, t_step, de_step, e_lo, J, e0, n_c
         out_tice[k] = o_tice[bu]
         out_tem[k] = o_tem[bu]
         out_fuel[k] = o_fuel[bu]
+        z = 1 if o_fuel[bu] > 0.0 else 0
         e = e - o_de[bu]
         out_e[k + 1] = e
     return -1
@@ -255,8 +276,13 @@ class StandardDP:
         return cls(params, sd["energy_step"], sd["motor_torque_step"])
 
     def solve(self, demand: Demand, soc_initial: float, soc_final: float, start_step: int = 0,
-              progress=None) -> Plan:
-        """Plan demand's steps from soc_initial to at least soc_final. progress(done, total) gets updates."""
+              progress=None, engine_on: bool = False) -> Plan:
+        """Plan demand's steps from soc_initial to at least soc_final. progress(done, total) gets updates.
+
+        With `engine.start_fuel` > 0 the engine state is a second dimension (engine_on: its state before
+        the first step) and each start's fuel is in the step where it happens. The cost-to-go is stored
+        in float32 ((K + 1) x N x 4 B per engine state: 1.4 GB for 5905 steps on the 125 J grid).
+        """
         t0 = time.perf_counter()
         p, de = self.params, self.energy_step
         check_soc(p, soc_initial, soc_final)
@@ -284,20 +310,25 @@ class StandardDP:
         cum_hi = e0 - np.concatenate([[0.0], np.cumsum(de_min)])
         cone_lo = np.clip(np.floor((cum_lo - e_lo) / de) - 1, 0, N - 1).astype(np.int64)
         cone_hi = np.clip(np.ceil((cum_hi - e_lo) / de) + 1, 0, N - 1).astype(np.int64)
-        J = np.empty((K + 1, N))
+        two = p.eng_start > 0.0
+        J = np.empty((K + 1, N), np.float32)
+        J_off = np.empty((K + 1 if two else 0, N), np.float32)
+        tmp = np.empty(N, np.float32)
         grid = e_lo + de * np.arange(N)
         J[K] = np.where(grid >= soc_final * p.e_cap - 1e-6, 0.0, INF)
+        if two:
+            J_off[K] = J[K]
         chunk = max(1, K // 20)
         k = K
         while k > 0:
             k_lo = max(0, k - chunk)
-            backward_chunk(k, k_lo, power, speed, stopped, dt, p, self.t_step, de, J, cone_lo, cone_hi,
-                           n_ctrl)
+            backward_chunk(k, k_lo, power, speed, stopped, dt, p, self.t_step, de, J, J_off, p.eng_start, cone_lo,
+                           cone_hi, n_ctrl, tmp)
             k = k_lo
             if progress:
                 progress(K - k, K)
         j0 = (e0 - e_lo) / de
-        if not np.isfinite(_interp_grid(J[0], j0)):
+        if not np.isfinite(_interp_grid(J_off[0] if two and not engine_on else J[0], j0)):
             # reachable final range: the highest grid node with finite cost is not tracked here;
             # report the cone bound, which LT-DP refines.
             hi_soc = min(p.e_max, cum_hi[-1]) / p.e_cap
@@ -309,11 +340,12 @@ class StandardDP:
         t_em = np.zeros(K)
         fuel = np.zeros(K)
         e = np.zeros(K + 1)
-        k_fail = forward_pass(power, speed, stopped, dt, p, self.t_step, de, e_lo, J, e0, n_ctrl, gear,
-                              t_ice, t_em, fuel, e)
+        k_fail = forward_pass(power, speed, stopped, dt, p, self.t_step, de, e_lo, J, J_off, p.eng_start,
+                              1 if engine_on else 0, e0, n_ctrl, gear, t_ice, t_em, fuel, e)
         if k_fail >= 0:
             raise InfeasibleError(f"standard DP forward pass found no control at step {start_step + k_fail}")
         mode = np.where(gear == 0, MODE_STANDSTILL, np.where(fuel > 0, MODE_HYBRID, MODE_ELECTRIC))
+        fuel += p.eng_start * engine_starts(mode, engine_on)
         plan = Plan(solver="standard", start_step=start_step, dt=dt, gear=gear, mode=mode, t_ice=t_ice,
                     t_em=t_em, soc=e / p.e_cap, fuel=fuel, flags=np.zeros(K, np.int64),
                     soc_target=soc_final, soc_target_used=soc_final, status=STATUS_OK,
