@@ -47,7 +47,7 @@ SHORTFALL_PENALTY = 100.0
 # a step where the path loses more than this (kg) against the cost-to-go triggers a re-solve of the rest
 # of the trip from a little before it (at most MAX_TAIL_RESOLVES times per solve)
 TAIL_LOSS = 5e-6
-TAIL_LOOKBACK = 100
+TAIL_LOOKBACK = 50
 MAX_TAIL_RESOLVES = 3   # kg per node short of an unreachable target (above any trip's fuel)
 # kg: a realised edge dearer than its interpolated cost by more (or by 0.1 %) is corrected and re-solved
 COST_TOLERANCE = 1e-6
@@ -503,6 +503,8 @@ def step_edges(power, speed, stopped, ip, fp, iv, fv, gear, m_min, de_step, dt, 
     hi_g = np.empty(n_g)
     frow = np.empty((n_g, n_e))
     hyb_g = np.zeros(n_g, np.bool_)
+    mrow = np.zeros(n_m, np.int64)
+    pac = np.empty(n_m)
     temax_g = np.empty(n_g)
     hi_t = np.empty(n_g)
     tmin_g = np.empty(n_g)
@@ -572,10 +574,28 @@ def step_edges(power, speed, stopped, ip, fp, iv, fv, gear, m_min, de_step, dt, 
                         free[n - m_min] = c
         shift[k] = s
         h_end = n_m if two else min(im_end, n_m)      # engine-on edges on nodes before h_end
+        # engine-on edges below the best fuel-free one (more discharge and more fuel is dominated), in
+        # the table's gears around this step, evaluated exactly: first which gears at which node, then
+        # one walk along the nodes per gear
+        used = 0
+        for im in range(h_end):
+            mrow[im] = 0
+            pb = ((m_min + im) * de_step + s) / dt
+            if pb > p.p_batt_max or pb < p.p_batt_min:
+                continue
+            mask = _gear_mask(gear, ip[k], fp[k], iv[k], fv[k], im + s / de_step)
+            if mask != 0:
+                mrow[im] = mask
+                used |= mask
+                pac[im] = ac_power_for_battery(pb, p)
         # engine-on gears at this speed: limits, motor branch and engine fuel row
+        # (only in the gears the table names for this step and their neighbours: another gear's
+        # kinks do not reach the hull)
+        named = used
+        used |= (used << 1) | (used >> 1)
         for g in range(n_g):
             hyb_g[g] = False
-            if tmax_g[g] < 0.0:
+            if tmax_g[g] < 0.0 or not (used >> g) & 1:
                 continue
             w = v / p.r_wheel * p.ratios[g]
             te_max = engine_torque_max(w, p)
@@ -591,29 +611,24 @@ def step_edges(power, speed, stopped, ip, fp, iv, fv, gear, m_min, de_step, dt, 
             engine_fuel_row(w, p, frow[g])
             jm_g[g], tmin_g[g], pmin_g[g] = split_start(lo, hi, tk[g], pk[g])
             je_g[g] = n_e - 2
-        # engine-on edges below the best fuel-free one (more discharge and more fuel is dominated), in
-        # the table's gears around this step, evaluated exactly
-        for im in range(h_end):
-            de = (m_min + im) * de_step + s
-            pb = de / dt
-            if pb > p.p_batt_max or pb < p.p_batt_min:
+        for g in range(n_g):
+            if not (named >> g) & 1 or not hyb_g[g]:
                 continue
-            mask = _gear_mask(gear, ip[k], fp[k], iv[k], fv[k], im + s / de_step)
-            if mask == 0:
-                continue
-            p_ac = ac_power_for_battery(pb, p)
-            best = np.inf
-            for g in range(n_g):
-                if not (mask >> g) & 1 or not hyb_g[g]:
+            jm = jm_g[g]
+            je = je_g[g]
+            tkg = tk[g]
+            pkg = pk[g]
+            frg = frow[g]
+            t_req = treq_g[g]
+            hi = hi_t[g]
+            t_min = tmin_g[g]
+            p_min = pmin_g[g]
+            for im in range(h_end):
+                if not (mrow[im] >> g) & 1:
                     continue
-                fr, _, _, jm, je = split_walk(p_ac, treq_g[g], hi_t[g], tmin_g[g], pmin_g[g], tk[g], pk[g],
-                                              frow[g], p.eng_t, jm_g[g], je_g[g])
-                jm_g[g] = jm
-                je_g[g] = je
-                if fr * dt < best:
-                    best = fr * dt
-            if best < row[im]:
-                row[im] = best
+                fr, _, _, jm, je = split_walk(pac[im], t_req, hi, t_min, p_min, tkg, pkg, frg, p.eng_t, jm, je)
+                if fr * dt < row[im]:
+                    row[im] = fr * dt
         # extra edges: the engine at each kink of its fuel map and at full load, evaluated exactly (the
         # best split at a given battery-energy price lies at one of them, between lattice nodes)
         for g in range(n_g):
