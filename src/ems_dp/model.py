@@ -161,7 +161,8 @@ def build_params(cfg: VehicleConfig) -> Params:
         mot_w=mm.speed, mot_t=mm.torque, mot_loss=np.ascontiguousarray(mm.loss), mot_curve=mm.max_torque,
         mot_tmax=mm.torque_max, mot_pmax=mm.power_max, mot_wmax=mm.speed_max,
         # the motor map's losses are of motor + controller: the inverter is applied on top only if not in it
-        eta_inv=1.0 if cfg["inverter"]["included_in_motor_map"] else cfg["inverter"]["efficiency"], v0=b["open_circuit_voltage"], r_batt=b["internal_resistance"],
+        eta_inv=1.0 if cfg["inverter"]["included_in_motor_map"] else cfg["inverter"]["efficiency"],
+        v0=b["open_circuit_voltage"], r_batt=b["internal_resistance"],
         p_batt_max=b["open_circuit_voltage"] * b["current_max_discharge"],
         p_batt_min=-b["open_circuit_voltage"] * b["current_max_charge"],
         e_cap=cap, e_min=b["soc_min"] * cap, e_max=b["soc_max"] * cap,

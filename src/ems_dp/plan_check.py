@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from .model import (INF, MODE_ELECTRIC, MODE_HYBRID, MODE_STANDSTILL, Params, engine_fuel_rate,
+from .model import (INF, MODE_HYBRID, MODE_STANDSTILL, Params, engine_fuel_rate,
                     engine_torque_max, motor_battery_power, motor_torque_max, request_torque)
 from .power_demand import Demand
 from .setpoints import FLAG_BEYOND_DRIVETRAIN, FLAG_SPEED_BEYOND_TABLE, Plan

@@ -1,19 +1,23 @@
 """LT-DP online: shortest path over the battery-energy lattice with table edges, paper section 3.2.
 
-For each step, at the step's own wheel power and speed (eq. 30-33):
+For each step, at the step's own wheel power and speed (eq. 30-33), with no rounding of P or v:
 - the fuel-free (electric) edges are evaluated exactly, one motor evaluation per gear, and the best of
   them sets the step's lattice offset E_shift (eq. 25), so that it lies exactly on the lattice;
-- the engine-on edge costs come from the tables (eq. 35-36): linear in wheel power between the two
-  neighbouring power rows, at the nearest speed row, and linear in dE between table columns. This
-  replaces the paper's rounding of P and v and its offset correction (eq. 34, 37-38): there is no rounding
-  error left in the battery energy, only an interpolation error in the fuel of engine-on edges.
-Because every edge of step k changes the battery energy by m * energy_step + E_shift(k), the nodes of
-step k+1 are the nodes of step k moved by E_shift(k): the lattice moves with the cumulative shift, every
-edge lands exactly on a node and no cost-to-go interpolation is needed. The sweep is a min-plus
-convolution per step, restricted to the nodes reachable from the start (the forward cone) and to the usable
-SOC window. The chosen path is then realised exactly (eq. 26, 39 in exact form): for each step the gear
-and torques that give exactly the planned dE at the step's actual power and speed, from the table's
-candidate gears, with the exact fuel. An edge that cannot be realised is removed and the sweep re-run.
+- the engine-on edges on the lattice nodes are evaluated exactly too, in the gears that the tables name
+  around the step (eq. 35-36: the table's entries at the two neighbouring power and speed rows and dE
+  columns), one walk along the nodes per gear;
+- the engine at each kink of its fuel map and at full load, where the best split at a given battery
+  energy price lies, are extra edges between the nodes; a step keeps only the edges on the lower convex
+  hull of its (dE, fuel) points.
+Because every lattice edge of step k changes the battery energy by m * energy_step + E_shift(k), the nodes
+of step k+1 are the nodes of step k moved by E_shift(k): the lattice moves with the cumulative shift and
+lattice edges land exactly on a node; extra edges land between two, whose cost-to-go is interpolated.
+The sweep is a min-plus convolution per step over the nodes reachable from the start (the forward cone)
+inside the usable SOC window; the final-SOC target is a steep penalty evaluated exactly at the last
+step. The path is followed forward and realised exactly (eq. 26, 39 in exact form): gear, torques and
+fuel of each step at its actual power and speed. Energy the path ends above the target is spent in the
+best engine-on step; where the interpolated cost-to-go misled the path, the rest of the trip is solved
+again from the actual state. With a cost per engine start the engine state is a second dimension.
 
 Ties: a fuel-free braking edge that leaves more than the most regeneration to the friction brakes costs
 FRICTION_TIE_BREAK per joule not recovered, so that at equal fuel the plan regenerates (the SOC window's
@@ -31,7 +35,7 @@ from numba import njit
 
 from .errors import InfeasibleError
 from .model import (INF, MODE_ELECTRIC, MODE_HYBRID, MODE_STANDSTILL, Params, ac_power_for_battery,
-                    battery_internal_power, electric_range, electric_torque, engine_fuel_rate, engine_fuel_row,
+                    battery_internal_power, electric_range, electric_torque, engine_fuel_row,
                     engine_torque_max, hybrid_point, inverter_dc_power, motor_nodes, motor_torque_max,
                     nodes_eval, regen_max_power, request_torque, split_start, split_walk)
 from .power_demand import Demand

@@ -2,8 +2,9 @@
 
 State: battery energy on a fixed grid of `energy_step` over the usable SOC window. Controls per step:
 gear x motor torque on a `motor_torque_step` grid with the engine taking the rest (hybrid), the engine at
-each kink of its fuel map and at full load with the motor taking the rest, the motor alone (electric), and for braking every regeneration level on the torque grid plus the exact motor /
-battery limit, friction brakes taking the rest. As generic DP tools do (ETH dpm, DynaProg), the model is
+each kink of its fuel map and at full load with the motor taking the rest, the motor alone (electric),
+and for braking every regeneration level on the torque grid plus the exact motor / battery limit,
+friction brakes taking the rest. As generic DP tools do (ETH dpm, DynaProg), the model is
 evaluated at every step for every control at the step's exact speed and power, and the cost-to-go is
 interpolated linearly at each state's successor. The optimal control is recovered by a forward pass from
 the exact initial energy, re-evaluating every control against the stored cost-to-go.
