@@ -1208,6 +1208,5 @@ class _LatticeResult:
         self.retries += tail.retries
         self.corrections += tail.corrections
         self.sweep_s += tail.sweep_s
-        self.extras_used = int(self.extras_used)   # of the first solve; the tail's are in its own count
         if tail.status != STATUS_OK:
             self.status, self.message, self.e_target = tail.status, tail.message, tail.e_target
