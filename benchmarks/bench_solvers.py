@@ -6,14 +6,14 @@ import argparse
 import statistics
 import time
 
-from ems_dp.cli import default_cycle
 from ems_dp.config import load_solver_config, load_vehicle_config
 from ems_dp.model import build_params
 from ems_dp.power_demand import drive_demand
-from ems_dp.route import load_drive
+from ems_dp.route import load_drive, shipped_drive
 from ems_dp.shortest_path import LookupDP
 from ems_dp.standard_dp import StandardDP
-from ems_dp.tables import build_tables, load_or_build
+from ems_dp.table_cache import load_or_build
+from ems_dp.tables import build_tables
 
 
 def main():
@@ -29,7 +29,7 @@ def main():
     t = time.perf_counter()
     build_tables(p, sol)
     t_build = time.perf_counter() - t
-    d = load_drive(default_cycle()).segment(0, a.duration)
+    d = load_drive(shipped_drive()).segment(0, a.duration)
     dem = drive_demand(d, p)
     lt = LookupDP.from_config(tab, p, sol)
     lt.warm_up()

@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 
 from ems_dp.bag import read_messages
-from ems_dp.cli import default_cycle
+from ems_dp.route import shipped_drive
 from ems_dp.replay import load_recording, summarize
 from ems_dp.ros.launch import Session
 
@@ -31,7 +31,7 @@ def main():
     ap.add_argument("--max-rate", type=float, default=200.0)
     a = ap.parse_args()
     work = Path(tempfile.mkdtemp(prefix="ems_soak_"))
-    drive = {"drive_file": str(default_cycle()), "start": 0.0, "duration": a.duration}
+    drive = {"drive_file": str(shipped_drive()), "start": 0.0, "duration": a.duration}
     rows = []
     with Session(work / "logs") as s:
         planner = s.start("planner", {"soc_target": 0.3, "use_sim_time": True, "preallocate_steps": 6000})

@@ -44,7 +44,7 @@ def params(vehicle):
 
 @pytest.fixture(scope="session")
 def tables(vehicle, solver_cfg, params, _cache_dir):
-    from ems_dp.tables import load_or_build
+    from ems_dp.table_cache import load_or_build
     return load_or_build(vehicle, solver_cfg, params, cache_dir=_cache_dir, log=lambda m: None)
 
 

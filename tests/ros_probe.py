@@ -13,6 +13,8 @@ from ems_dp_msgs.msg import Plan, RoutePrediction, SetPoint
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import BatteryState
 
+from ems_dp.contract import (TOPIC_BATTERY, TOPIC_CLOCK, TOPIC_DIAGNOSTICS, TOPIC_PLAN, TOPIC_ROUTE,
+                             TOPIC_SETPOINT)
 from ems_dp.ros.interfaces import QOS_LATCHED, QOS_STREAM, f64
 from ems_dp.route import load_drive
 
@@ -25,13 +27,13 @@ class Probe:
     def __init__(self, drive_file):
         self.node = rclpy.create_node("ems_probe")
         n = self.node
-        self.pub_route = n.create_publisher(RoutePrediction, "/ems/route", QOS_LATCHED)
-        self.pub_batt = n.create_publisher(BatteryState, "/ems/battery_state", QOS_STREAM)
-        self.pub_clock = n.create_publisher(Clock, "/clock", 10)
+        self.pub_route = n.create_publisher(RoutePrediction, TOPIC_ROUTE, QOS_LATCHED)
+        self.pub_batt = n.create_publisher(BatteryState, TOPIC_BATTERY, QOS_STREAM)
+        self.pub_clock = n.create_publisher(Clock, TOPIC_CLOCK, 10)
         self.setpoints, self.plans, self.diag = [], [], []
-        n.create_subscription(SetPoint, "/ems/setpoint", lambda m: self.setpoints.append(m), QOS_STREAM)
-        n.create_subscription(Plan, "/ems/plan", lambda m: self.plans.append(m), QOS_LATCHED)
-        n.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
+        n.create_subscription(SetPoint, TOPIC_SETPOINT, lambda m: self.setpoints.append(m), QOS_STREAM)
+        n.create_subscription(Plan, TOPIC_PLAN, lambda m: self.plans.append(m), QOS_LATCHED)
+        n.create_subscription(DiagnosticArray, TOPIC_DIAGNOSTICS, self._on_diag, 10)
         self.drive = load_drive(drive_file).segment(200, 300)
 
     def _on_diag(self, m):

@@ -3,6 +3,8 @@ import numpy as np
 import pytest
 
 from ems_dp.closed_loop import run_inprocess
+from ems_dp.contract import SetPoint
+from ems_dp.errors import EmsDpError
 from ems_dp.model import MODE_ELECTRIC, MODE_HYBRID
 from ems_dp.planner_core import (FRESH, STALE_STOP, STALE_WARN, TRIGGER_INITIAL, TRIGGER_PERIODIC,
                                  TRIGGER_SOC_DRIFT, PlannerCore, PlannerSettings)
@@ -38,7 +40,7 @@ def test_triggers(lookup, seg):
     assert core.replan_trigger(10) == TRIGGER_SOC_DRIFT
     core.accept_soc(float(core.plan.soc[60]), 60.0)
     assert core.replan_trigger(60) == TRIGGER_PERIODIC
-    assert core.setpoint(5)["plan_id"] == 1 and core.setpoint(500) is None
+    assert core.setpoint(5).plan_id == 1 and core.setpoint(500) is None
 
 
 def test_input_rejections(lookup, seg):
@@ -90,7 +92,7 @@ def test_simulator_falls_back_on_bad_setpoints(params, seg, sp, reason):
     sim = SimulatorCore(params, seg, 0.9)
     for _ in range(30):               # get moving
         sim.run_step(None)
-    rep = sim.run_step(sp)
+    rep = sim.run_step(None if sp is None else SetPoint(step=sim.step, **sp))
     assert rep.fallback and reason in rep.reason
     assert sim.fallback_steps == 31
 
@@ -108,3 +110,29 @@ def test_inprocess_loop_tracks_the_target(lookup, seg):
     out = run_inprocess(lookup, seg, 0.9, PlannerSettings(soc_target=0.85))
     assert out["steps"] == seg.n_steps and out["fallback_steps"] == 0
     assert out["soc_final"] == pytest.approx(0.85, abs=0.005)
+
+
+def test_one_slope_limit_for_files_and_routes(tables, params, solver_cfg, seg):
+    """check_route and make_drive share one limit (a 50 % grade): a route slope just inside it is planned,
+    one just outside is refused by the validator with a message naming the slope sample."""
+    from ems_dp.route import MAX_GRADE, MAX_SIN_SLOPE, make_drive, sin_from_grade
+    assert MAX_SIN_SLOPE == pytest.approx(MAX_GRADE / np.sqrt(1 + MAX_GRADE ** 2))
+    core = PlannerCore(LookupDP.from_config(tables, params, solver_cfg))
+    slope = np.full(seg.speed.size, 0.0)
+    slope[5] = MAX_SIN_SLOPE - 1e-6
+    assert core.accept_route(1, 0, 0.0, 1.0, seg.speed, [], slope, True, 0.0) is None
+    slope[5] = MAX_SIN_SLOPE + 1e-6
+    why = core.accept_route(1, 0, 0.0, 1.0, seg.speed, [], slope, True, 1.0)
+    assert why is not None and why.startswith("slope[5] =")
+    t = np.arange(3.0)
+    d = make_drive(t, np.ones(3), grade=np.array([0.0, MAX_GRADE, -MAX_GRADE]))
+    assert np.allclose(d.sin_slope, sin_from_grade([0.0, MAX_GRADE, -MAX_GRADE]))
+    with pytest.raises(EmsDpError, match="row 2: grade must be finite and within"):
+        make_drive(t, np.ones(3), grade=np.array([0.0, MAX_GRADE + 1e-6, 0.0]))
+
+
+def test_unknown_option_strings_are_refused(tables, params, solver_cfg, seg):
+    from ems_dp.power_demand import drive_demand
+    lt = LookupDP.from_config(tables, params, solver_cfg)
+    with pytest.raises(EmsDpError, match="on_unreachable must be one of raise, nearest, got 'naerest'"):
+        lt.solve(drive_demand(seg, params), 0.9, 0.85, on_unreachable="naerest")

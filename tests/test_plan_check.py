@@ -113,7 +113,7 @@ def with_start_cost(tmp_path_factory, solver_cfg):
     import yaml
     from ems_dp.config import load_vehicle_config
     from ems_dp.model import build_params
-    from ems_dp.tables import load_or_build
+    from ems_dp.table_cache import load_or_build
     from conftest import CONFIG
     d = tmp_path_factory.mktemp("start_cost")
     shutil.copytree(CONFIG / "maps", d / "maps")
@@ -153,7 +153,7 @@ def test_tiny_start_cost_changes_nothing(tmp_path, solver_cfg, lookup, params):
     import yaml
     from ems_dp.config import load_vehicle_config
     from ems_dp.model import build_params
-    from ems_dp.tables import load_or_build
+    from ems_dp.table_cache import load_or_build
     from conftest import CONFIG
     shutil.copytree(CONFIG / "maps", tmp_path / "maps")
     data = yaml.safe_load((CONFIG / "vehicle.yaml").read_text())

@@ -3,14 +3,15 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from ems_dp.errors import InfeasibleError
 from ems_dp.model import MODE_HYBRID, request_torque
 from ems_dp.power_demand import step_demand
+from ems_dp.setpoints import STATUS_TARGET_ADJUSTED
 from ems_dp.shortest_path import LookupDP
-from ems_dp.validation import check_route, check_setpoint, check_soc
+from ems_dp.validation import check_percentage, check_route, check_setpoint
 
 floats = st.floats(allow_nan=True, allow_infinity=True, width=64)
 speeds = st.lists(st.floats(0.0, 40.0), min_size=2, max_size=50)
@@ -18,7 +19,7 @@ speeds = st.lists(st.floats(0.0, 40.0), min_size=2, max_size=50)
 
 @given(st.one_of(floats, st.text(max_size=3), st.none()))
 def test_soc_validator_names_the_field(x):
-    why = check_soc(x)
+    why = check_percentage(x)
     ok = isinstance(x, float) and math.isfinite(x) and 0.0 <= x <= 1.0   # strings are refused
     assert (why is None) == ok
     if why:
@@ -70,23 +71,42 @@ def routes(draw):
     return np.concatenate([[0.0], v]), slope
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(routes(), st.floats(0.3, 0.9), st.floats(0.15, 0.95))
-def test_plans_meet_their_constraints_or_say_why(params, tables, solver_cfg, route, soc0, soc1):
-    v, slope = route
-    dem = step_demand(v, np.full(v.size, slope), 1.0, params)
+def test_plans_meet_their_constraints_or_say_why(params, tables, solver_cfg):
+    """Every generated request gets a plan that meets the SOC window, its (possibly adjusted) target and
+    the torque balance; where the target is unreachable, "raise" says so and "nearest" plans to the
+    reachable end. The count at the end makes sure the checks ran on many plans, not on none."""
     lt = LookupDP.from_config(tables, params, solver_cfg)
-    try:
-        plan = lt.solve(dem, soc0, soc1, on_unreachable="raise")
-    except InfeasibleError as exc:
-        assert "unreachable" in str(exc) or "no feasible edge" in str(exc)
-        if exc.reachable is not None:
-            assert exc.reachable[1] < soc1
-        return
+    checked = []
+
+    @settings(max_examples=40, deadline=None, database=None)
+    @given(routes(), st.floats(0.3, 0.9), st.floats(0.15, 0.95))
+    def check(route, soc0, soc1):
+        v, slope = route
+        dem = step_demand(v, np.full(v.size, slope), 1.0, params)
+        try:
+            lt.solve(dem, soc0, soc1, on_unreachable="raise")
+            raised = None
+        except InfeasibleError as exc:
+            assert "unreachable" in str(exc), exc
+            raised = exc
+        plan = lt.solve(dem, soc0, soc1, on_unreachable="nearest")
+        if raised is None:
+            assert plan.status != STATUS_TARGET_ADJUSTED and plan.soc[-1] >= soc1 - 1e-9
+        else:
+            assert plan.status == STATUS_TARGET_ADJUSTED and plan.soc_target_used < soc1
+            assert raised.reachable is not None and raised.reachable[1] < soc1
+            assert plan.soc[-1] >= plan.soc_target_used - 1e-9
+        _check_plan_constraints(params, dem, plan, soc0)
+        checked.append(raised is None)
+
+    check()
+    assert len(checked) >= 30 and sum(checked) >= 10, checked
+
+
+def _check_plan_constraints(params, dem, plan, soc0):
     lo, hi = params.e_min / params.e_cap, params.e_max / params.e_cap
     assert np.all(plan.soc >= lo - 1e-9) and np.all(plan.soc <= hi + 1e-9)
     assert plan.soc[0] == pytest.approx(soc0, abs=1e-12)
-    assert plan.soc[-1] >= soc1 - 1e-9
     assert np.all(plan.fuel >= 0) and np.all(np.isfinite(plan.t_ice)) and np.all(np.isfinite(plan.t_em))
     hyb = plan.mode == MODE_HYBRID
     assert np.all(plan.t_ice[~hyb] == 0) and np.all(plan.fuel[~hyb] == 0)

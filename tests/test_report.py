@@ -2,11 +2,12 @@
 import json
 
 import pytest
+import yaml
 
 from ems_dp.cli import main
 from ems_dp.replay import load_recording
 
-from conftest import ROOT, VAIL
+from conftest import CONFIG, ROOT, VAIL
 
 SAMPLE = ROOT / "bags" / "vail_to_golden_1903s"
 
@@ -14,8 +15,14 @@ SAMPLE = ROOT / "bags" / "vail_to_golden_1903s"
 @pytest.fixture(scope="module")
 def report(tmp_path_factory):
     out = tmp_path_factory.mktemp("report")
+    # the reference DP on the paper's 1 kJ grid: these tests check the figures, not its accuracy (the
+    # tables do not depend on this section, so they come from the shared cache)
+    solver = yaml.safe_load((CONFIG / "solver.yaml").read_text())
+    solver["standard_dp"]["energy_step"] = 1000.0
+    (out / "solver.yaml").write_text(yaml.safe_dump(solver))
     assert main(["report", "--cycle", str(VAIL), "--duration", "1903", "--bag", str(SAMPLE), "--compare",
-                 "--out", str(out), "--json"]) == 0
+                 "--solver-config", str(out / "solver.yaml"), "--out", str(out / "report"), "--json"]) == 0
+    out = out / "report"
     return out, json.loads((out / "figures.json").read_text())
 
 

@@ -17,6 +17,8 @@ from ems_dp.shortest_path import LookupDP
 
 from conftest import VAIL
 
+pytestmark = pytest.mark.ros
+
 START, DURATION = 200.0, 300.0
 
 
@@ -217,6 +219,27 @@ def test_planner_refuses_bad_configuration(tmp_path, params, needle):
     assert needle in text
 
 
+@pytest.mark.parametrize("node, params, needle", [
+    ("powertrain_sim", {"soc_initial": 1.5}, "soc_initial"),
+    ("powertrain_sim", {"mode": "fast"}, "parameter 'mode' must be one of lockstep, realtime"),
+    ("powertrain_sim", {"physics_preset": "nope"}, "parameter 'physics_preset' must be one of physical, paper"),
+    ("route_provider", {"noise_std": -1.0}, "noise_std"),
+    ("route_provider", {"solver_config": "/nonexistent.yaml"}, "nonexistent.yaml"),
+    ("recorder", {"compression": "gzip"}, "parameter 'compression' must be one of zstd, lz4, none"),
+    ("recorder", {"topics": ["ems/nope"]}, "unknown topic(s) ems/nope"),
+])
+def test_nodes_refuse_bad_parameters_in_one_line(tmp_path, node, params, needle):
+    """Every node: a bad parameter (rclpy's range check or the node's own) ends it with exit status 2 and one
+    line naming the parameter, not a traceback."""
+    with Session(tmp_path / "logs") as s:
+        s.start(node, {"bag": str(tmp_path / "bag"), **params} if node == "recorder" else params)
+        rc = s.wait(node, 60)
+        text = s.log_text(node)
+    assert rc == 2, text
+    assert needle in text and "Traceback" not in text, text
+    assert f"ems_{node}: error:" in text, text
+
+
 def test_recorder_killed_bag_is_readable_and_repairable(tmp_path, capsys):
     from ems_dp.cli import main
     bag = tmp_path / "bag"
@@ -239,8 +262,26 @@ def test_recorder_killed_bag_is_readable_and_repairable(tmp_path, capsys):
     assert len(steps) > 50 and steps == sorted(steps)
     assert main(["bag", "repair", str(bag), "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
-    assert info["messages"] == len(got) and info["truncated"] in (True, False)
+    # killed: no footer; whether the file also ends inside a record depends on when the kill came
+    assert info["messages"] == len(got) and info["was_closed"] is False and isinstance(info["truncated"], bool)
     assert (bag / "metadata.yaml").exists() and Path(info["damaged_copy"]).exists()
     from rosbags.rosbag2 import Reader
     with Reader(bag) as r:
         assert r.message_count == len(got)
+
+
+def test_cleanup_while_a_solve_runs(tmp_path):
+    """Deactivate and clean up the planner during a replan: no exception, nothing published after the
+    cleanup, the finished solve dropped, every publisher destroyed, and the node plans again afterwards."""
+    env = ros_env()
+    r = subprocess.run([sys.executable, str(Path(__file__).parent / "ros_cleanup_race.py"), str(VAIL)], env=env,
+                       capture_output=True, text=True, timeout=180)
+    assert r.returncode == 0, r.stderr[-3000:]
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    assert out["errors"] == [], (out, r.stderr[-3000:])
+    assert out["configure"] and out["solve_started"] and out["deactivate"] and out["cleanup"], out
+    assert out["result_dropped"], out
+    assert out["plans_after_cleanup"] == 0 and out["setpoints_after_cleanup"] == 0, out
+    assert out["publishers_left"] == [], out
+    assert out["reconfigure"] and out["plans_again"] and out["plan_id_after"] == 1, out
+    assert "Traceback" not in r.stderr, r.stderr[-3000:]

@@ -6,6 +6,7 @@ import pytest
 
 from ems_dp.errors import InfeasibleError
 from ems_dp.forward_model import simulate
+from ems_dp.model import MODE_HYBRID
 from ems_dp.power_demand import drive_demand, step_demand
 from ems_dp.setpoints import FLAG_BEYOND_DRIVETRAIN, STATUS_BEST_EFFORT, STATUS_TARGET_ADJUSTED
 from ems_dp.shortest_path import LookupDP, follow_path, lattice_sweep
@@ -114,8 +115,9 @@ def test_lookup_vs_standard_on_short_drives(tables, params, solver_cfg, cycle, s
     assert abs(rl.fuel_total - rs.fuel_total) / max(rs.fuel_total, 0.1) < 3e-4
     assert rl.soc_final == pytest.approx(soc1, abs=1e-3) and rs.soc_final == pytest.approx(soc1, abs=1e-3)
     assert rl.speed_rms_error < 0.02 and rs.speed_rms_error < 0.02
-    # set-points are consistent: the engine torque is zero unless the engine is on
-    assert np.all(pl.t_ice[pl.mode != 2] == 0)
+    # set-points are consistent: engine torque only with the engine on, and a running engine burns fuel
+    for p in (pl, ps):
+        assert np.all(p.t_ice[p.mode != MODE_HYBRID] == 0) and np.all(p.fuel[p.mode == MODE_HYBRID] > 0)
 
 
 def test_replan_from_any_step(short, tables, params, solver_cfg):
@@ -128,7 +130,7 @@ def test_replan_from_any_step(short, tables, params, solver_cfg):
     assert re.start_step == k0 and re.n_steps == dem.n_steps - k0
     assert re.soc[0] == pytest.approx(soc_meas, abs=1e-12)      # lattice anchored at the measurement
     assert re.soc_final >= 0.8 - 1e-9
-    assert re.setpoint(k0 + 3)["step"] == k0 + 3
+    assert re.setpoint(k0 + 3).step == k0 + 3
 
 
 def test_unreachable_target(short, tables, params, solver_cfg):

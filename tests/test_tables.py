@@ -7,8 +7,8 @@ from numba import njit
 from ems_dp import model as M
 from ems_dp.config import load_solver_config
 from ems_dp.errors import CacheError
-from ems_dp.tables import (build_tables, cache_path, load_or_build, load_tables_file, save_tables,
-                           table_key)
+from ems_dp.table_cache import cache_path, load_or_build, load_tables_file, save_tables, table_key
+from ems_dp.tables import build_tables
 
 from conftest import CONFIG
 

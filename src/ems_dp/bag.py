@@ -16,6 +16,8 @@ import yaml
 from mcap.records import Schema
 from mcap.writer import CompressionType, Writer
 
+from .errors import EmsDpError
+
 PRIMITIVES = {"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16", "int32",
               "uint32", "int64", "uint64", "string", "wstring"}
 SEPARATOR = "=" * 80 + "\n"
@@ -96,17 +98,24 @@ class _Topic:
     count: int = 0
 
 
+COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+
+
 class BagWriter:
-    """Writes a rosbag2 directory with one chunked, zstd-compressed MCAP file."""
+    """Writes a rosbag2 directory with one chunked MCAP file (compression: one of COMPRESSION)."""
 
     def __init__(self, directory, chunk_size: int = 1 << 20, compression: str = "zstd"):
+        if compression not in COMPRESSION:
+            raise EmsDpError(f"compression must be one of {', '.join(COMPRESSION)}, got {compression!r}")
+        if not (isinstance(chunk_size, int) and chunk_size > 0):
+            raise EmsDpError(f"chunk_size must be a positive number of bytes, got {chunk_size!r}")
         self.dir = Path(directory)
         if self.dir.exists() and any(self.dir.iterdir()):
             raise FileExistsError(f"bag directory {self.dir} exists and is not empty")
         self.dir.mkdir(parents=True, exist_ok=True)
         self.file_name = f"{self.dir.name}_0.mcap"
         self._fh = open(self.dir / self.file_name, "wb")
-        comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}[compression]
+        comp = COMPRESSION[compression]
         self._w = Writer(self._fh, chunk_size=chunk_size, compression=comp)
         self._w.start(profile="ros2", library="ems_dp")
         self.compression = compression
@@ -217,27 +226,47 @@ def recover(path: Path):
     return schemas, channels, messages, truncated
 
 
+def topic_matches(name: str, wanted: str) -> bool:
+    """Whether the resolved topic `name` in a bag is `wanted`: an absolute name exactly, a relative one
+    (the contract's names) in any namespace."""
+    if wanted.startswith("/"):
+        return name == wanted
+    return name == "/" + wanted or name.endswith("/" + wanted)
+
+
 def read_messages(bag, topics=None):
     """Yield (topic, decoded message, log_time_ns) from a bag, decoding CDR from the stored schemas.
 
-    Needs no ROS installation (mcap-ros2-support's dynamic decoder). A file that was not closed (the
-    recorder was killed) is read up to its last complete chunk.
+    topics: names to read (see topic_matches), None = all. Needs no ROS installation (mcap-ros2-support's
+    dynamic decoder). A file that was not closed (the recorder was killed) is read up to its last
+    complete chunk.
     """
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
     path = mcap_file(bag)
+
+    def wanted(name: str) -> bool:
+        return topics is None or any(topic_matches(name, w) for w in topics)
+
     if _complete(path):
         with open(path, "rb") as fh:
             reader = make_reader(fh, decoder_factories=[DecoderFactory()])
-            for _schema, channel, message, decoded in reader.iter_decoded_messages(topics=topics):
-                yield channel.topic, decoded, message.log_time
+            summary = reader.get_summary()
+            names = None
+            if topics is not None and summary is not None:
+                names = [ch.topic for ch in summary.channels.values() if wanted(ch.topic)]
+                if not names:
+                    return
+            for _schema, channel, message, decoded in reader.iter_decoded_messages(topics=names):
+                if wanted(channel.topic):
+                    yield channel.topic, decoded, message.log_time
         return
     schemas, channels, messages, _ = recover(path)
     factory = DecoderFactory()
     decoders = {}
     for m in messages:
         ch = channels.get(m.channel_id)
-        if ch is None or (topics and ch.topic not in topics):
+        if ch is None or not wanted(ch.topic):
             continue
         if ch.id not in decoders:
             decoders[ch.id] = factory.decoder_for(ch.message_encoding, schemas[ch.schema_id])
@@ -247,10 +276,12 @@ def read_messages(bag, topics=None):
 def repair(bag) -> dict:
     """Rewrite a bag whose recorder died: every complete message into a new indexed MCAP, metadata.yaml.
 
-    The damaged file is kept beside it as `<name>.mcap.damaged`. Returns message counts.
+    The damaged file is kept beside it as `<name>.mcap.damaged`. Returns message counts, whether the file
+    had been closed (footer present) and whether it ended inside a record (truncated).
     """
     bag = Path(bag)
     path = mcap_file(bag)
+    was_closed = _complete(path)
     schemas, channels, messages, truncated = recover(path)
     if not channels:
         raise ValueError(f"{path}: no channel could be recovered")
@@ -277,5 +308,6 @@ def repair(bag) -> dict:
         "offered_qos_profiles", ""), counts.get(k, 0)) for k, c in channels.items()]
     if bag.is_dir():
         write_metadata(bag, [path.name], topics, t_min, t_max)
-    return {"messages": len(messages), "truncated": truncated, "topics": {t[0]: t[3] for t in topics},
+    return {"messages": len(messages), "was_closed": was_closed, "truncated": truncated,
+            "topics": {t[0]: t[3] for t in topics},
             "damaged_copy": str(damaged)}

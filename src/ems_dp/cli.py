@@ -1,80 +1,37 @@
-"""`ems-dp` command-line tool: tables, plan, simulate, compare.
+"""`ems-dp` command-line tool: tables, plan, simulate, compare, loop, replay, report, bag.
 
 Every command reads the same drive options (--cycle, --start, --duration) and SOC options; bad input
 ends with a one-line `ems-dp: error: ...` on stderr and exit status 2, before any output is written.
+This module only parses arguments, calls one job of the application layer (ems_dp.app) and prints.
 """
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
-import statistics
 import sys
-import time
-from pathlib import Path
-
-import numpy as np
 
 from . import __version__
-from .config import PACKAGE_ROOT, PRESETS, default_config_dir, load_solver_config, load_vehicle_config
+from .app import (Setup, bag_info, build_tables, compare, make_report, plan_drive, repair_bag, replay_bag,
+                  resimulate_bag, run_loop, simulate_plan)
+from .app.loop import LoopOptions
+from .config import PRESETS, describe_physics
 from .errors import EmsDpError
-from .forward_model import simulate
-from .metrics import consumption, relative_error_pct
-from .model import build_params
-from .power_demand import drive_demand
-from .route import load_drive
+from .metrics import METRICS, relative_error_pct
+from .route import shipped_drive
 from .setpoints import Plan
-from .shortest_path import LookupDP
-from .standard_dp import StandardDP
-from .tables import cache_path, load_or_build, table_key
 
-METRIC_KEYS = ("soc_final", "fuel_g", "fuel_l_per_100km", "battery_kwh_per_100km", "total_energy_mj",
-               "co2_g_per_km")
-ERROR_KEYS = ("fuel_l_per_100km", "battery_kwh_per_100km", "total_energy_mj", "co2_g_per_km")
+EXIT_DIFFERENT = 3     # replay: the re-solved set-points differ from the recording
 
 
-def default_cycle() -> Path:
-    here = PACKAGE_ROOT / "data" / "cycles" / "vail_to_golden_i70.csv"
-    if here.is_file():
-        return here
-    return default_config_dir().parent / "data" / "cycles" / "vail_to_golden_i70.csv"
+def _setup(args) -> Setup:
+    # --json keeps stderr for errors only
+    quiet = args.quiet or getattr(args, "json", False)
+    log = (lambda msg: None) if quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
+    return Setup.load(args.config, args.preset, args.solver_config, args.cache_dir, log=log, show_progress=not quiet)
 
 
-class _Ctx:
-    """Loaded configuration shared by the subcommands."""
-
-    def __init__(self, args):
-        self.args = args
-        # --json keeps stderr for errors only
-        self.quiet = getattr(args, "quiet", False) or getattr(args, "json", False)
-        self.vehicle = load_vehicle_config(args.config, getattr(args, "preset", None))
-        self.solver = load_solver_config(args.solver_config)
-        self.params = build_params(self.vehicle)
-        self.cache_dir = Path(args.cache_dir) if args.cache_dir else None
-
-    def log(self, msg: str) -> None:
-        if not self.quiet:
-            print(msg, file=sys.stderr, flush=True)
-
-    def progress(self, label: str, total: int):
-        """A progress callback for a long step, or None (quiet, --json)."""
-        if self.quiet or getattr(self.args, "json", False):
-            return None
-        from .progress import Progress
-        return Progress(label)
-
-    def drive(self):
-        a = self.args
-        d = load_drive(a.cycle, dt_expected=self.solver["time_step"])
-        d = d.segment(a.start, a.duration)
-        return d
-
-    def tables(self, rebuild=True):
-        return load_or_build(self.vehicle, self.solver, self.params, self.cache_dir, rebuild=rebuild,
-                             log=self.log)
-
-    def soc(self):
-        return self.args.soc_initial, self.args.soc_final
+def _drive(setup: Setup, args):
+    return setup.drive(args.cycle, args.start, args.duration)
 
 
 def _add_common(p: argparse.ArgumentParser, drive=True, soc=True):
@@ -87,7 +44,7 @@ def _add_common(p: argparse.ArgumentParser, drive=True, soc=True):
                    "(default: $EMS_DP_CACHE_DIR or ~/.cache/ems_dp/tables)")
     p.add_argument("--quiet", action="store_true", help="no progress messages on stderr")
     if drive:
-        p.add_argument("--cycle", default=str(default_cycle()), help="drive CSV (time_s, speed_mps, "
+        p.add_argument("--cycle", default=str(shipped_drive()), help="drive CSV (time_s, speed_mps, "
                        "elevation_m | grade); default: the shipped Vail-Golden drive")
         p.add_argument("--start", type=float, default=0.0, help="segment start, s (default 0)")
         p.add_argument("--duration", type=float, default=None, help="segment duration, s (default: to the end)")
@@ -96,95 +53,56 @@ def _add_common(p: argparse.ArgumentParser, drive=True, soc=True):
         p.add_argument("--soc-final", type=float, default=0.3, help="final SOC target (default 0.3)")
 
 
-def physics_summary(vehicle) -> dict:
-    """The physics assumptions a run used (preset and the fields that differ between presets)."""
-    amb = vehicle["ambient"]
-    return {"preset": vehicle.preset, "air_density_model": amb["air_density_model"],
-            "air_density": amb["air_density"] if amb["air_density_model"] == "constant" else None,
-            "sea_level_temperature_k": amb["sea_level_temperature"],
-            "inverter_in_motor_map": vehicle["inverter"]["included_in_motor_map"],
-            "motor_placeholder_losses": vehicle["motor"]["placeholder_losses"]}
+def _side_by_side(title_a: str, a: dict, title_b: str, b: dict) -> str:
+    """The METRICS rows of two runs and a's relative difference against b, percent."""
+    lines = [f"  {'':26s}{title_a:>16s}{title_b:>16s}{'diff %':>10s}"]
+    for m in METRICS:
+        va, vb = a.get(m.key), b.get(m.key)
+        if va is None or vb is None:
+            continue
+        d = f"{relative_error_pct(va, vb):+10.3f}" if m.compared else f"{'-':>10s}"
+        lines.append(f"  {m.label:26s}{m.format(va):>16s}{m.format(vb):>16s}{d}")
+    return "\n".join(lines)
 
 
-def describe_physics(ph: dict) -> str:
-    air = (f"air {ph['air_density']:g} kg/m^3 everywhere" if ph["air_density_model"] == "constant"
-           else f"ISA air density at the road elevation ({ph['sea_level_temperature_k']:g} K at sea level)")
-    inv = "inverter inside the motor map" if ph["inverter_in_motor_map"] else "inverter 0.92 on top of the motor map"
-    loss = ("fitted motor loss model at the map's placeholders" if ph["motor_placeholder_losses"] == "fit"
-            else "extrapolated motor losses at the map's placeholders")
-    return f"preset {ph['preset']} ({air}; {inv}; {loss})"
-
-
-def _solve(ctx: _Ctx, solver: str, demand):
-    soc0, soc1 = ctx.soc()
-    if solver == "lookup":
-        lt = LookupDP.from_config(ctx.tables(), ctx.params, ctx.solver)
-        return lt.solve(demand, soc0, soc1)
-    sd = StandardDP.from_config(ctx.params, ctx.solver)
-    return sd.solve(demand, soc0, soc1, progress=ctx.progress("standard DP", demand.n_steps))
-
-
-def cmd_tables(ctx: _Ctx) -> int:
-    a = ctx.args
-    if a.rebuild:
-        path = cache_path(table_key(ctx.vehicle, ctx.solver), ctx.cache_dir)
-        if path.exists():
-            path.unlink()
-    tab = ctx.tables(rebuild=not a.check)
-    info = {"path": str(cache_path(tab.key, ctx.cache_dir)), "key": tab.key, "size_mb": tab.nbytes / 1e6,
-            "shape": list(tab.gear.shape), "power_w": [float(tab.power[0]), float(tab.power[-1])],
-            "speed_kmh": [0.0, float(tab.speed[-1] * 3.6)],
-            "d_energy_j": [tab.m_min * tab.energy_step, (tab.m_min + tab.n_m - 1) * tab.energy_step],
-            "feasible_fraction": float((tab.gear > 0).mean()), "build_seconds": tab.build_seconds}
-    if a.json:
+def cmd_tables(args) -> int:
+    res = build_tables(_setup(args), rebuild=args.rebuild, check=args.check)
+    info = res.to_dict()
+    if args.json:
         print(json.dumps(info))
     else:
-        print(tab.describe())
+        print(res.tables.describe())
         print(f"cache: {info['path']}")
-        print(f"engine-on edges: {100 * info['feasible_fraction']:.1f} %, build time {tab.build_seconds:.1f} s")
+        print(f"engine-on edges: {100 * info['feasible_fraction']:.1f} %, build time {res.tables.build_seconds:.1f} s")
     return 0
 
 
-def cmd_plan(ctx: _Ctx) -> int:
-    a = ctx.args
-    drive = ctx.drive()
-    demand = drive_demand(drive, ctx.params)
-    plan = _solve(ctx, a.solver, demand)
-    plan.stats["cycle"] = drive.name
-    plan.stats["distance_m"] = drive.distance
-    if a.out:
-        plan.save(a.out)
-    summary = {"solver": plan.solver, "steps": plan.n_steps, "solve_s": plan.solve_seconds,
-               "fuel_g_predicted": plan.fuel_total * 1e3, "soc_final_predicted": plan.soc_final,
-               "status": plan.status, "message": plan.message, "out": a.out}
-    if a.json:
-        print(json.dumps(summary))
+def cmd_plan(args) -> int:
+    setup = _setup(args)
+    res = plan_drive(setup, _drive(setup, args), args.soc_initial, args.soc_final, solver=args.solver)
+    plan = res.plan
+    if args.out:
+        plan.save(args.out)
+    if args.json:
+        print(json.dumps({**res.summary(), "out": args.out}))
     else:
         print(f"{plan.solver} plan: {plan.n_steps} steps in {plan.solve_seconds:.3f} s, predicted fuel "
               f"{plan.fuel_total * 1e3:.1f} g, final SOC {plan.soc_final:.4f}, status {plan.status}"
-              + (f" ({plan.message})" if plan.message else "") + (f" -> {a.out}" if a.out else ""))
+              + (f" ({plan.message})" if plan.message else "") + (f" -> {args.out}" if args.out else ""))
     return 0
 
 
-def _sim_summary(ctx, drive, plan, soc0):
-    res = simulate(ctx.params, drive, plan, soc_initial=soc0)
-    m = consumption(ctx.params, drive.distance, soc0, res.soc_final, res.fuel_total)
-    m["speed_rms_error_mps"] = res.speed_rms_error
-    m["speed_max_error_mps"] = res.speed_max_error
-    return res, m
-
-
-def cmd_simulate(ctx: _Ctx) -> int:
-    a = ctx.args
+def cmd_simulate(args) -> int:
+    setup = _setup(args)
     try:
-        plan = Plan.load(a.plan)
+        plan = Plan.load(args.plan)
     except (OSError, ValueError, KeyError) as exc:
-        raise EmsDpError(f"{a.plan}: cannot read plan ({exc})") from None
-    drive = ctx.drive()
-    if plan.n_steps != drive.n_steps:
-        raise EmsDpError(f"{a.plan}: plan has {plan.n_steps} steps, the drive segment has {drive.n_steps}")
-    _, m = _sim_summary(ctx, drive, plan, float(plan.soc[0]))
-    if a.json:
+        raise EmsDpError(f"{args.plan}: cannot read plan ({exc})") from None
+    try:
+        m = simulate_plan(setup, _drive(setup, args), plan).metrics
+    except EmsDpError as exc:
+        raise EmsDpError(f"{args.plan}: {exc}") from None
+    if args.json:
         print(json.dumps(m))
     else:
         for k, v in m.items():
@@ -192,291 +110,108 @@ def cmd_simulate(ctx: _Ctx) -> int:
     return 0
 
 
-def run_compare(ctx: _Ctx, drive):
-    """Both solvers on one drive, each plan forward-simulated: (summary dict, plans, simulations)."""
-    a = ctx.args
-    demand = drive_demand(drive, ctx.params)
-    soc0, soc1 = ctx.soc()
-    t_tab = time.perf_counter()
-    tab = ctx.tables()
-    t_tab = time.perf_counter() - t_tab
-    lt = LookupDP.from_config(tab, ctx.params, ctx.solver)
-    sd = StandardDP.from_config(ctx.params, ctx.solver)
-    # JIT warm-up so that solve times are the algorithms', not the compiler's
-    lt.warm_up()
-    sd.solve(demand.slice(0, min(3, demand.n_steps)), soc0, ctx.params.e_min / ctx.params.e_cap)
-    ps = sd.solve(demand, soc0, soc1, progress=ctx.progress("standard DP", demand.n_steps))
-    runs = [lt.solve(demand, soc0, soc1) for _ in range(3)]
-    pl = runs[-1]
-    lt_s = statistics.median(r.solve_seconds for r in runs)
-    ctx.log("forward simulation ...")
-    rs, ms = _sim_summary(ctx, drive, ps, soc0)
-    rl, ml = _sim_summary(ctx, drive, pl, soc0)
-    out = {
-        "cycle": {"name": drive.name, "duration_s": drive.duration, "distance_km": drive.distance / 1e3,
-                  "start_s": a.start, "soc_initial": soc0, "soc_final_target": soc1},
-        "physics": physics_summary(ctx.vehicle),
-        "standard_dp_grid": {"energy_step_j": sd.energy_step, "motor_torque_step_nm": sd.t_step},
-        "standard": {"solve_s": ps.solve_seconds, **{k: ms[k] for k in METRIC_KEYS},
-                     "fuel_g_predicted": ps.fuel_total * 1e3,
-                     "speed_rms_error_mps": ms["speed_rms_error_mps"]},
-        "lookup": {"solve_s": lt_s, **{k: ml[k] for k in METRIC_KEYS},
-                   "fuel_g_predicted": pl.fuel_total * 1e3, "speed_rms_error_mps": ml["speed_rms_error_mps"],
-                   "status": pl.status},
-        "error_pct": {k: relative_error_pct(ml[k], ms[k]) for k in ERROR_KEYS},
-        "speedup": ps.solve_seconds / lt_s,
-        "tables": {"seconds": t_tab, "build_seconds": tab.build_seconds, "size_mb": tab.nbytes / 1e6,
-                   "shape": list(tab.gear.shape)},
-        "agreement": {"mode": float(np.mean(pl.mode == ps.mode)), "gear": float(np.mean(pl.gear == ps.gear)),
-                      "t_ice_rms_nm": float(np.sqrt(np.mean((pl.t_ice - ps.t_ice) ** 2)))},
-        "timing": "after JIT warm-up, one core; lookup solve_s is the median of 3 solves",
-    }
-    out["error_pct"]["fuel_g"] = relative_error_pct(ml["fuel_g"], ms["fuel_g"])
-    return out, (ps, pl), (rs, rl), (ms, ml), tab
-
-
-def cmd_compare(ctx: _Ctx) -> int:
-    a = ctx.args
-    drive = ctx.drive()
-    soc0, soc1 = ctx.soc()
-    out, (ps, pl), _, (ms, ml), tab = run_compare(ctx, drive)
-    lt_s = out["lookup"]["solve_s"]
-    t_tab = out["tables"]["seconds"]
-    if a.json:
+def cmd_compare(args) -> int:
+    setup = _setup(args)
+    res = compare(setup, _drive(setup, args), args.soc_initial, args.soc_final)
+    out = res.to_dict()
+    if args.json:
         print(json.dumps(out))
         return 0
     c = out["cycle"]
     print(f"Drive {c['name']}: {c['start_s']:g} s + {c['duration_s']:g} s, {c['distance_km']:.2f} km, "
-          f"SOC {soc0:g} -> {soc1:g}")
-    print(f"Physics: {describe_physics(out['physics'])}")
+          f"SOC {res.soc_initial:g} -> {res.soc_final:g}")
+    print(f"Physics: {describe_physics(res.physics)}")
     print()
     print("Table III: calculation time (tables not included)")
-    print(f"  standard DP          {ps.solve_seconds:10.3f} s")
-    print(f"  lookup-table DP      {lt_s:10.3f} s")
-    print(f"  improvement factor   {out['speedup']:10.1f}")
-    print(f"  (tables: {tab.describe()}; obtained in {t_tab:.2f} s)")
+    print(f"  standard DP          {res.standard.solve_seconds:10.3f} s")
+    print(f"  lookup-table DP      {res.lookup.solve_seconds:10.3f} s")
+    print(f"  improvement factor   {res.speedup:10.1f}")
+    print(f"  (tables: {res.tables.describe()}; obtained in {res.tables_seconds:.2f} s)")
     print()
     print("Table IV: consumption (forward simulation of each plan)")
     print(f"  {'':24s}{'standard DP':>14s}{'lookup DP':>14s}{'error %':>10s}")
-    rows = (("SOC_final", "soc_final", "{:.4f}"), ("fuel / l/100km", "fuel_l_per_100km", "{:.3f}"),
-            ("fuel / g", "fuel_g", "{:.1f}"), ("E_battery / kWh/100km", "battery_kwh_per_100km", "{:.3f}"),
-            ("E_total / MJ", "total_energy_mj", "{:.3f}"), ("m_CO2 / g/km", "co2_g_per_km", "{:.2f}"))
-    for label, k, fmt in rows:
-        err = out["error_pct"].get(k)
-        e = f"{err:+10.3f}" if err is not None else f"{'-':>10s}"
-        print(f"  {label:24s}{fmt.format(ms[k]):>14s}{fmt.format(ml[k]):>14s}{e}")
+    ms, ml, err = res.standard.metrics, res.lookup.metrics, res.error_pct
+    for m in METRICS:
+        e = f"{err[m.key]:+10.3f}" if m.key in err else f"{'-':>10s}"
+        print(f"  {m.label:24s}{m.format(ms[m.key]):>14s}{m.format(ml[m.key]):>14s}{e}")
     print(f"  speed tracking RMS error: standard {ms['speed_rms_error_mps']:.3f} m/s, "
           f"lookup {ml['speed_rms_error_mps']:.3f} m/s")
     return 0
 
 
-def _offline_lookup(ctx: _Ctx, drive, soc0, soc1):
-    """Offline LT-DP plan of the whole drive, forward-simulated: the closed loop's reference."""
-    lt = LookupDP.from_config(ctx.tables(), ctx.params, ctx.solver)
-    plan = lt.solve(drive_demand(drive, ctx.params), soc0, soc1)
-    return _sim_summary(ctx, drive, plan, soc0)[1]
-
-
-def _side_by_side(title_a, a, title_b, b, keys):
-    lines = [f"  {'':26s}{title_a:>16s}{title_b:>16s}{'diff %':>10s}"]
-    for label, k, fmt in keys:
-        va, vb = a.get(k), b.get(k)
-        if va is None or vb is None:
-            continue
-        d = relative_error_pct(va, vb) if k != "soc_final" else float("nan")
-        ds = f"{d:+10.3f}" if d == d else f"{'-':>10s}"
-        lines.append(f"  {label:26s}{fmt.format(va):>16s}{fmt.format(vb):>16s}{ds}")
-    return "\n".join(lines)
-
-
-SUMMARY_ROWS = (("fuel / l/100km", "fuel_l_per_100km", "{:.3f}"), ("fuel / g", "fuel_g", "{:.1f}"),
-                ("battery / kWh/100km", "battery_kwh_per_100km", "{:.3f}"), ("SOC final", "soc_final", "{:.4f}"),
-                ("E_total / MJ", "total_energy_mj", "{:.3f}"), ("CO2 / g/km", "co2_g_per_km", "{:.2f}"))
-
-
-def cmd_loop(ctx: _Ctx) -> int:
-    """The closed loop over DDS: route provider, planner, simulator and recorder processes."""
-    from .replay import load_recording, summarize
-    from .ros.launch import run_closed_loop
-    a = ctx.args
-    drive = ctx.drive()
-    soc0, soc1 = ctx.soc()
-    from .shortest_path import check_soc as _check
-    _check(ctx.params, soc0, soc1)
-    ctx.tables()  # build the cache once here, not in the planner process
-    bag = Path(a.bag) if a.bag else PACKAGE_ROOT / "bags" / time.strftime("run_%Y%m%d_%H%M%S")
-    logs = Path(a.log_dir) if a.log_dir else bag.parent / (bag.name + "_logs")
-    route = {"horizon": a.horizon, "noise_std": a.noise_std}
-    physics = {"physics_preset": a.preset, "vehicle_config": str(Path(a.config).resolve()) if a.config else ""}
-    try:
-        res = run_closed_loop(bag, logs, start=a.start, duration=a.duration or 0.0, soc_initial=soc0,
-                              soc_target=soc1, mode=a.mode, drive_file=str(Path(a.cycle).resolve()),
-                              timeout=a.timeout, planner_params=physics,
-                              sim_params={"max_rate": a.max_rate, "speed_factor": a.speed_factor, **physics},
-                              route_params=route, progress=ctx.log)
-    except (FileNotFoundError, FileExistsError, TimeoutError, RuntimeError) as exc:
-        raise EmsDpError(str(exc).splitlines()[0]) from None
-    rec = summarize(load_recording(bag))
-    res.update({k: rec[k] for k in ("replans", "solve_p50_ms", "solve_p99_ms", "solve_max_ms", "triggers",
-                                    "setpoint_latency_p50_ms", "setpoint_latency_max_ms",
-                                    "setpoint_latency_during_replans_max_ms", "steps_during_replans") if k in rec})
-    res["messages"] = rec["messages"]
-    offline = None if a.no_offline else _offline_lookup(ctx, drive, soc0, soc1)
-    if a.json:
-        print(json.dumps({"closed_loop": res, "offline_lookup": offline}))
+def cmd_loop(args) -> int:
+    setup = _setup(args)
+    opts = LoopOptions(mode=args.mode, max_rate=args.max_rate, speed_factor=args.speed_factor,
+                       horizon=args.horizon, noise_std=args.noise_std, timeout=args.timeout)
+    res = run_loop(setup, args.cycle, args.start, args.duration, args.soc_initial, args.soc_final, opts,
+                   bag=args.bag, log_dir=args.log_dir, offline=not args.no_offline)
+    if args.json:
+        print(json.dumps(res.to_dict()))
         return 0
-    print(f"Closed loop over DDS: {drive.name} {a.start:g} s + {drive.duration:g} s, {drive.distance / 1e3:.2f} km, "
-          f"{a.mode}, ROS_DOMAIN_ID={res['domain_id']}")
-    if offline:
-        print(_side_by_side("closed loop", res, "offline LT-DP", offline, SUMMARY_ROWS))
-    print(f"  fallback steps {res['fallback_steps']}, replans {res['replans']} {res['triggers']}, "
-          f"solve time p50 {res['solve_p50_ms']:.0f} ms, p99 {res['solve_p99_ms']:.0f} ms, "
-          f"max {res['solve_max_ms']:.0f} ms")
+    r = res.closed_loop
+    d = r["drive"]
+    nan = float("nan")
+    print(f"Closed loop over DDS: {d['name']} {d['start_s']:g} s + {d['duration_s']:g} s, {d['distance_km']:.2f} km, "
+          f"{args.mode}, ROS_DOMAIN_ID={res.domain_id}")
+    if res.offline:
+        print(_side_by_side("closed loop", r, "offline LT-DP", res.offline))
+    print(f"  fallback steps {r['fallback_steps']}, replans {r['replans']} {r['triggers']}, "
+          f"solve time p50 {r['solve_p50_ms']:.0f} ms, p99 {r['solve_p99_ms']:.0f} ms, "
+          f"max {r['solve_max_ms']:.0f} ms")
     print(f"  set-point latency (battery state -> set-point, in the bag) p50 "
-          f"{res.get('setpoint_latency_p50_ms', float('nan')):.1f} ms, max {res.get('setpoint_latency_max_ms', float('nan')):.1f} ms;"
-          f" while a replan was solving: max {res.get('setpoint_latency_during_replans_max_ms', float('nan')):.1f} ms "
-          f"over {res.get('steps_during_replans', 0)} steps")
-    print(f"  simulator wait per step p50 {res['setpoint_wait_p50_s'] * 1e3:.1f} ms, max {res['setpoint_wait_max_s'] * 1e3:.1f} ms;"
-          f" drive loop {res['wall_s']:.1f} s wall, processes {res['loop_wall_s']:.1f} s")
-    print(f"  bag: {bag}")
-    print(f"  figures: ems-dp report --bag {bag} --compare --start {a.start:g} --duration {drive.duration:g}")
+          f"{r.get('setpoint_latency_p50_ms', nan):.1f} ms, max {r.get('setpoint_latency_max_ms', nan):.1f} ms;"
+          f" while a replan was solving: max {r.get('setpoint_latency_during_replans_max_ms', nan):.1f} ms "
+          f"over {r.get('steps_during_replans', 0)} steps")
+    print(f"  simulator wait per step p50 {r['setpoint_wait_p50_s'] * 1e3:.1f} ms, "
+          f"max {r['setpoint_wait_max_s'] * 1e3:.1f} ms; drive loop {r['wall_s']:.1f} s wall, "
+          f"processes {r['loop_wall_s']:.1f} s")
+    print(f"  bag: {res.bag}")
+    print(f"  figures: ems-dp report --bag {res.bag} --compare --start {d['start_s']:g} --duration {d['duration_s']:g}")
     return 0
 
 
-def cmd_replay(ctx: _Ctx) -> int:
-    from .closed_loop import run_inprocess
-    from .planner_core import PlannerSettings
-    from .replay import load_recording, replay, summarize
-    a = ctx.args
-    try:
-        rec = load_recording(a.bag)
-    except (OSError, ValueError) as exc:
-        raise EmsDpError(f"{a.bag}: cannot read bag ({exc})") from None
-    lt = LookupDP.from_config(ctx.tables(), ctx.params, ctx.solver)
-    if not a.resimulate:
-        try:
-            out = replay(rec, lt, progress=ctx.progress("replay", len(rec.plans)))
-        except ValueError as exc:
-            raise EmsDpError(f"{a.bag}: {exc}") from None
-        if a.json:
-            print(json.dumps(out))
+def cmd_replay(args) -> int:
+    setup = _setup(args)
+    if not args.resimulate:
+        res = replay_bag(setup, args.bag)
+        if args.json:
+            print(json.dumps(res.to_dict()))
         else:
-            print(f"replayed {out['plans']} plans; {out['setpoints_compared']} of {out['setpoints_recorded']} "
-                  f"recorded set-points compared, {out['setpoints_differing']} differ "
-                  f"(gear mismatches {out['gear_mismatches']}, max |dT_ice| {out['engine_torque_max_abs_diff']:.3g} N m, "
-                  f"max |dT_em| {out['motor_torque_max_abs_diff']:.3g} N m)")
-            print("identical to the recording" if out["identical"] else "differs from the recording")
-        return 0 if out["identical"] or a.allow_differences else 3
-    recorded = summarize(rec)
-    if not rec.routes or not rec.states:
-        raise EmsDpError(f"{a.bag}: the bag holds no route or powertrain state to re-simulate")
-    from .replay import recorded_drive
-    try:
-        drive = recorded_drive(rec)
-    except ValueError as exc:
-        raise EmsDpError(f"{a.bag}: {exc}") from None
-    soc0 = float(rec.battery[0][1]) if rec.battery else ctx.args.soc_initial
-    settings = PlannerSettings(soc_target=a.soc_final if a.soc_final is not None else float(rec.plans[0].soc_target),
-                               soc_drift=a.soc_drift, replan_period=a.replan_period)
-    new = run_inprocess(lt, drive, soc0, settings)
-    recorded.update(consumption(ctx.params, drive.distance, soc0, recorded.get("soc_final", soc0),
-                                recorded.get("fuel_g", 0.0) / 1e3))
-    if a.json:
-        print(json.dumps({"recorded": recorded, "resimulated": new}))
+            print(f"replayed {res.plans} plans; {res.setpoints_compared} of {res.setpoints_recorded} "
+                  f"recorded set-points compared, {res.setpoints_differing} differ "
+                  f"(gear mismatches {res.gear_mismatches}, max |dT_ice| {res.engine_torque_max_abs_diff:.3g} N m, "
+                  f"max |dT_em| {res.motor_torque_max_abs_diff:.3g} N m)")
+            print("identical to the recording" if res.identical else "differs from the recording")
+        return 0 if res.identical or args.allow_differences else EXIT_DIFFERENT
+    res = resimulate_bag(setup, args.bag, soc_final=args.soc_final, soc_drift=args.soc_drift,
+                         replan_period=args.replan_period, soc_initial=args.soc_initial)
+    if args.json:
+        print(json.dumps(res.to_dict()))
         return 0
-    print(f"re-simulated the recorded drive ({drive.n_steps} steps, {drive.distance / 1e3:.2f} km) from SOC {soc0:.4f}")
-    print(_side_by_side("recorded", recorded, "re-simulated", new, SUMMARY_ROWS))
-    print(f"  replans: recorded {recorded['replans']}, re-simulated {new['replans']}; fallback steps: recorded "
-          f"{recorded.get('fallback_steps')}, re-simulated {new['fallback_steps']}")
+    rec, new = res.recorded, res.resimulated
+    print(f"re-simulated the recorded drive ({res.drive.n_steps} steps, {res.drive.distance / 1e3:.2f} km) "
+          f"from SOC {res.soc_initial:.4f}")
+    print(_side_by_side("recorded", rec, "re-simulated", new))
+    print(f"  replans: recorded {rec['replans']}, re-simulated {new['replans']}; fallback steps: recorded "
+          f"{rec.get('fallback_steps')}, re-simulated {new['fallback_steps']}")
     return 0
 
 
-def cmd_bag(ctx) -> int:
-    from .bag import repair
-    from .replay import load_recording, summarize
-    a = ctx.args
-    try:
-        if a.action == "repair":
-            out = repair(a.bag)
-        else:
-            out = summarize(load_recording(a.bag))
-    except (OSError, ValueError) as exc:
-        raise EmsDpError(f"{a.bag}: {exc}") from None
-    print(json.dumps(out) if a.json else "\n".join(f"{k}: {v}" for k, v in out.items()))
+def cmd_bag(args) -> int:
+    res = repair_bag(args.bag) if args.action == "repair" else bag_info(args.bag)
+    print(json.dumps(res.values) if args.json else "\n".join(f"{k}: {v}" for k, v in res.values.items()))
     return 0
 
 
-def _bag_series(rec, dt):
-    """The closed loop of a recorded bag as a report series + loop extras (one state per step)."""
-    from .report import Series
-    from .replay import summarize
-    by_step = {}
-    for m in rec.states:
-        by_step[int(m.step)] = m
-    steps = sorted(by_step)
-    st = [by_step[k] for k in steps]
-    t = np.array([k * dt for k in steps])
-    ser = Series("closed loop", t, np.array([m.soc for m in st]),
-                 t_ice=np.array([m.engine_torque for m in st[1:]]), t_em=np.array([m.motor_torque for m in st[1:]]),
-                 gear=np.array([m.gear for m in st[1:]]), mode=np.array([m.mode for m in st[1:]]),
-                 engine_speed=np.array([m.motor_speed for m in st[1:]]))
-    loop = {"plan_time": [p.start_step * dt for p in rec.plans], "plan_id": [p.plan_id for p in rec.plans],
-            "plan_trigger": [p.trigger for p in rec.plans], "solve_ms": [p.solve_time * 1e3 for p in rec.plans],
-            "state_time": t, "speed": np.array([m.speed for m in st]),
-            "fallback": [bool(m.fallback) for m in st]}
-    sm = summarize(rec)
-    loop["summary"] = {k: (f"{v:.4g}" if isinstance(v, float) else v) for k, v in sm.items()
-                       if k not in ("messages", "triggers")}
-    return ser, loop
-
-
-def cmd_report(ctx: _Ctx) -> int:
+def cmd_report(args) -> int:
     """HTML + PNG report of a comparison run and/or a recorded closed-loop bag."""
-    from .replay import load_recording, recorded_drive
-    from .report import ReportData, Series, write_report
-    from .route import distance_profile
-    a = ctx.args
-    rec = None
-    if a.bag:
-        try:
-            rec = load_recording(a.bag)
-            recorded = recorded_drive(rec)
-        except (OSError, ValueError) as exc:
-            raise EmsDpError(f"{a.bag}: cannot read bag ({exc})") from None
-    series, t3, t4 = [], None, None
-    if a.bag and not a.compare:
-        drive = dataclasses.replace(recorded, name=Path(a.bag).name)
+    setup = _setup(args)
+    drive = None if (args.bag and not args.compare) else _drive(setup, args)
+    res = make_report(setup, drive, args.soc_initial, args.soc_final, bag=args.bag, out_dir=args.out)
+    if args.json:
+        print(json.dumps(res.to_dict()))
     else:
-        drive = ctx.drive()
-        out, (ps, pl), (rs, rl), (ms, ml), _ = run_compare(ctx, drive)
-        for label, plan, res in (("standard DP", ps, rs), ("LT-DP", pl, rl)):
-            series.append(Series(label, drive.time, res.soc, t_ice=plan.t_ice, t_em=plan.t_em, gear=plan.gear,
-                                 mode=plan.mode, engine_speed=res.engine_speed))
-        t3 = {"standard": out["standard"]["solve_s"], "lookup": out["lookup"]["solve_s"], "speedup": out["speedup"]}
-        rows = []
-        for label, k, fmt in (("SOC_final", "soc_final", "{:.4f}"),) + SUMMARY_ROWS:
-            if label == "SOC final":
-                continue
-            err = out["error_pct"].get(k)
-            rows.append([label, fmt.format(ms[k]), fmt.format(ml[k]), f"{err:+.3f}" if err is not None else "-"])
-        t4 = {"headers": ["", "standard DP", "lookup-table DP", "error / %"], "rows": rows}
-    loop = None
-    if rec is not None:
-        ser, loop = _bag_series(rec, drive.dt)
-        if ser.time.size and ser.time[-1] > drive.time[-1] + 1e-9:
-            raise EmsDpError(f"{a.bag}: the recorded drive ({ser.time[-1]:g} s) is longer than the drive "
-                             f"segment ({drive.time[-1]:g} s)")
-        series.append(ser)
-    data = ReportData(drive_name=drive.name, time=drive.time, speed=drive.speed, elevation=drive.elevation,
-                      distance=distance_profile(drive.speed, drive.dt),
-                      soc_target=a.soc_final, series=series, table3=t3,
-                      table4=t4, loop=loop)
-    outdir = Path(a.out) if a.out else PACKAGE_ROOT / "reports" / time.strftime("report_%Y%m%d_%H%M%S")
-    res = write_report(data, ctx.params, outdir)
-    if a.json:
-        print(json.dumps(res))
-    else:
-        print(f"report: {res['index']} ({len(res['figures'])} figures)")
+        print(f"report: {res.index} ({len(res.figures)} figures)")
     return 0
 
 
@@ -541,15 +276,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("action", choices=("info", "repair"))
     p.add_argument("bag")
     p.add_argument("--json", action="store_true")
-    p.set_defaults(func=cmd_bag, needs_config=False)
+    p.set_defaults(func=cmd_bag)
     return ap
 
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        ctx = _Ctx(args) if getattr(args, "needs_config", True) else argparse.Namespace(args=args)
-        return args.func(ctx)
+        return args.func(args)
     except EmsDpError as exc:
         print(f"ems-dp: error: {exc}", file=sys.stderr)
         return 2

@@ -41,9 +41,9 @@ def run_inprocess(lookup: LookupDP, drive: Drive, soc_initial: float, settings: 
         core.accept_soc(sim.model.soc, k * drive.dt)
         trigger = core.replan_trigger(k)
         if trigger:
-            core.mark_solving(k)
-            plan = core.solve(k, core.soc)
-            core.install(plan, trigger, core.route.stamp)
+            req = core.begin_replan(k, trigger)
+            plan = core.solve_request(req)
+            core.install(plan, trigger, req.route.stamp)
             times.append(plan.solve_seconds)
             triggers.append(trigger)
         sim.run_step(core.setpoint(k))

@@ -209,6 +209,28 @@ class SolverConfig:
 PRESETS = ("physical", "paper")
 
 
+def physics_summary(vehicle: "VehicleConfig") -> dict:
+    """The physics assumptions of a configuration: its preset and the fields the presets differ in."""
+    amb = vehicle["ambient"]
+    return {"preset": vehicle.preset, "air_density_model": amb["air_density_model"],
+            "air_density": amb["air_density"] if amb["air_density_model"] == "constant" else None,
+            "sea_level_temperature_k": amb["sea_level_temperature"],
+            "inverter_in_motor_map": vehicle["inverter"]["included_in_motor_map"],
+            "inverter_efficiency": vehicle["inverter"]["efficiency"],
+            "motor_placeholder_losses": vehicle["motor"]["placeholder_losses"]}
+
+
+def describe_physics(ph: dict) -> str:
+    """One line for a physics_summary."""
+    air = (f"air {ph['air_density']:g} kg/m^3 everywhere" if ph["air_density_model"] == "constant"
+           else f"ISA air density at the road elevation ({ph['sea_level_temperature_k']:g} K at sea level)")
+    inv = ("inverter inside the motor map" if ph["inverter_in_motor_map"]
+           else f"inverter {ph['inverter_efficiency']:g} on top of the motor map")
+    loss = ("fitted motor loss model at the map's placeholders" if ph["motor_placeholder_losses"] == "fit"
+            else "extrapolated motor losses at the map's placeholders")
+    return f"preset {ph['preset']} ({air}; {inv}; {loss})"
+
+
 def _merge(base: Any, over: Any, src: str, prefix: str = "") -> Any:
     """`base` with the fields of `over` replaced (nested mappings merged field by field)."""
     if not isinstance(over, dict) or not isinstance(base, dict):

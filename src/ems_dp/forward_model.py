@@ -20,17 +20,19 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
+from .contract import Event
 from .model import (INF, MODE_HYBRID, Params, air_density, battery_internal_power, engine_fuel_rate,
-                    engine_torque_max, inverter_dc_power, motor_loss, motor_torque_max, request_torque)
+                    engine_torque_max, inverter_dc_power, motor_loss, motor_torque_max, request_torque, shaft_speed)
 from .power_demand import drive_demand, drive_elevation
 from .route import Drive, distance_profile
 from .setpoints import Plan
 
 # event bits per step
-EV_CLUTCH_SLIP = 1       # vehicle below the engine's coupled speed: clutch slips at the minimum speed
-EV_ENGINE_CLAMPED = 2    # planned engine torque above full load at the actual speed
-EV_MOTOR_SATURATED = 4   # motor torque or battery power limit reached
-EV_UNMET_TRACTION = 8    # demand above what engine + motor deliver: the vehicle falls behind
+# (plain ints for the kernel; defined in contract.Event)
+EV_CLUTCH_SLIP = int(Event.CLUTCH_SLIP)
+EV_ENGINE_CLAMPED = int(Event.ENGINE_CLAMPED)
+EV_MOTOR_SATURATED = int(Event.MOTOR_SATURATED)
+EV_UNMET_TRACTION = int(Event.UNMET_TRACTION)
 
 # state vector indices
 S_SPEED, S_ENERGY, S_FUEL, S_DIST, S_INTEG = range(5)
@@ -112,7 +114,7 @@ def advance(state, v_cyc0, v_cyc1, gear, mode, t_ice_plan, t_em_plan, t_brake_pl
         if g < 1 or g > n_g:
             g = 1  # creeping on a standstill plan step: motor in first gear
         ratio = p.ratios[g - 1]
-        w = v / p.r_wheel * ratio
+        w = shaft_speed(v, ratio, p.r_wheel)
         # road at the vehicle's own position (mid-step)
         s_mid = state[S_DIST] + 0.5 * v * h
         sin_a = _on_axis(s_mid, dist_axis, slope_axis)
@@ -164,7 +166,7 @@ def advance(state, v_cyc0, v_cyc1, gear, mode, t_ice_plan, t_em_plan, t_brake_pl
         v_new = v + acc * h
         if v_new < 0.0:
             v_new = 0.0
-        w_mean = 0.5 * (v + v_new) / p.r_wheel * ratio
+        w_mean = shaft_speed(0.5 * (v + v_new), ratio, p.r_wheel)
         pb = _motor_pbatt(t_em, w_mean, p)
         if not pb < INF:
             pb = 0.0

@@ -9,6 +9,8 @@ Electricity is counted at the battery (charging losses neglected, as in the pape
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 from .model import Params
 
 
@@ -32,3 +34,33 @@ def consumption(params: Params, distance: float, soc_initial: float, soc_final: 
 def relative_error_pct(a: float, ref: float) -> float:
     """Signed error of a against ref, percent."""
     return (a - ref) / abs(ref) * 100.0 if ref != 0 else float("nan")
+
+
+@dataclass(frozen=True)
+class Metric:
+    """One row of the consumption tables: the `consumption` key, its label (paper Table IV), its format."""
+
+    key: str
+    label: str
+    fmt: str
+    compared: bool = True      # a relative difference between two runs means something (not for the SOC)
+
+    def format(self, value: float) -> str:
+        return self.fmt.format(value)
+
+
+# Every table of consumption figures (compare, loop, replay, report) lists these rows, in this order.
+METRICS = (
+    Metric("soc_final", "SOC_final", "{:.4f}", compared=False),
+    Metric("fuel_l_per_100km", "fuel / l/100km", "{:.3f}"),
+    Metric("fuel_g", "fuel / g", "{:.1f}"),
+    Metric("battery_kwh_per_100km", "E_battery / kWh/100km", "{:.3f}"),
+    Metric("total_energy_mj", "E_total / MJ", "{:.3f}"),
+    Metric("co2_g_per_km", "m_CO2 / g/km", "{:.2f}"),
+)
+
+
+def differences_pct(a: dict, ref: dict) -> dict:
+    """Signed relative difference of a against ref, percent, for every compared metric both hold."""
+    return {m.key: relative_error_pct(a[m.key], ref[m.key]) for m in METRICS
+            if m.compared and m.key in a and m.key in ref}

@@ -21,12 +21,13 @@ from numba import njit, types
 from numba.experimental import structref
 
 from .config import VehicleConfig
+from .contract import Mode
 from .maps import load_engine_map, load_motor_map
 
-# Operating modes (also the message enum values).
-MODE_STANDSTILL = 0   # vehicle stopped, engine off, no traction
-MODE_ELECTRIC = 1     # clutch open, engine off (fuel 0), motor drives / regenerates, friction brakes rest
-MODE_HYBRID = 2       # clutch closed, engine on, T_ice + T_em = T_request
+# Operating modes as plain ints for the numba kernels (defined in contract.Mode)
+MODE_STANDSTILL = int(Mode.STANDSTILL)
+MODE_ELECTRIC = int(Mode.ELECTRIC)
+MODE_HYBRID = int(Mode.HYBRID)
 
 INF = math.inf
 
@@ -229,6 +230,12 @@ def _cell(x, xs):
 
 
 @njit(cache=True, nogil=True)
+def _bilinear(z, i, f, j, g):
+    """Bilinear interpolation of the map z in cell (i, j) at fractions (f, g) (from _cell)."""
+    return (1 - f) * ((1 - g) * z[i, j] + g * z[i, j + 1]) + f * ((1 - g) * z[i + 1, j] + g * z[i + 1, j + 1])
+
+
+@njit(cache=True, nogil=True)
 def interp1(x, xs, ys):
     """Linear interpolation inside [xs[0], xs[-1]]; NaN outside (never extrapolated)."""
     if x < xs[0] or x > xs[-1] or x != x:
@@ -268,11 +275,7 @@ def engine_fuel_rate(t, w, p):
     i, f = _cell(min(max(w, p.eng_w[0]), p.eng_w[-1]), p.eng_w)
     tc = min(max(t, 0.0), p.eng_t[-1])
     j, g = _cell(tc, p.eng_t)
-    f00 = p.eng_f[i, j]
-    f01 = p.eng_f[i, j + 1]
-    f10 = p.eng_f[i + 1, j]
-    f11 = p.eng_f[i + 1, j + 1]
-    return (1 - f) * ((1 - g) * f00 + g * f01) + f * ((1 - g) * f10 + g * f11)
+    return _bilinear(p.eng_f, i, f, j, g)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -296,11 +299,7 @@ def motor_loss(t, w, p):
     """Motor + controller loss, W, at torque t and speed w (bilinear; symmetric in torque sign)."""
     i, f = _cell(min(w, p.mot_w[-1]), p.mot_w)
     j, g = _cell(min(abs(t), p.mot_t[-1]), p.mot_t)
-    l00 = p.mot_loss[i, j]
-    l01 = p.mot_loss[i, j + 1]
-    l10 = p.mot_loss[i + 1, j]
-    l11 = p.mot_loss[i + 1, j + 1]
-    return (1 - f) * ((1 - g) * l00 + g * l01) + f * ((1 - g) * l10 + g * l11)
+    return _bilinear(p.mot_loss, i, f, j, g)
 
 
 @njit(cache=True, nogil=True)
@@ -446,7 +445,7 @@ def electric_range(P, v, ratio, dt, p, tk, pk):
     is reachable by blending friction brakes. NaN if the motor cannot do it in this gear. Fills tk/pk
     with the motor nodes at this gear's speed.
     """
-    w = v / p.r_wheel * ratio
+    w = shaft_speed(v, ratio, p.r_wheel)
     t_req = request_torque(P / v * p.r_wheel, ratio, p.eta_trans)
     tmax = motor_nodes(w, p, tk, pk)
     if tmax < 0.0:
@@ -501,7 +500,7 @@ def hybrid_split(t_req, w, de, dt, t_ice_max, t_em_max, p, tk, pk):
 def hybrid_point(P, v, ratio, de, dt, p, tk, pk):
     """Engine-on operating point in one gear at wheel power P (W), speed v (m/s), realising battery-energy
     change de (J), with the limits at exactly this speed. Returns (fuel kg, t_ice, t_em, t_req)."""
-    w = v / p.r_wheel * ratio
+    w = shaft_speed(v, ratio, p.r_wheel)
     t_req = request_torque(P / v * p.r_wheel, ratio, p.eta_trans)
     tmax_e = engine_torque_max(w, p)
     tmax_m = motor_nodes(w, p, tk, pk)

@@ -13,7 +13,7 @@ import numpy as np
 from numba import njit
 
 from .model import (INF, MODE_HYBRID, MODE_STANDSTILL, Params, engine_fuel_rate,
-                    engine_torque_max, motor_battery_power, motor_torque_max, request_torque)
+                    engine_torque_max, motor_battery_power, motor_torque_max, request_torque, shaft_speed)
 from .power_demand import Demand
 from .setpoints import FLAG_BEYOND_DRIVETRAIN, FLAG_SPEED_BEYOND_TABLE, Plan
 from .shortest_path import engine_starts
@@ -48,7 +48,7 @@ def _check_kernel(power, speed, stopped, gear, mode, t_ice, t_em, dt, p, tol, ou
             continue
         ratio = p.ratios[g - 1]
         v = speed[k]
-        w = v / p.r_wheel * ratio
+        w = shaft_speed(v, ratio, p.r_wheel)
         t_req = request_torque(power[k] / v * p.r_wheel, ratio, p.eta_trans)
         te = t_ice[k]
         tm = t_em[k]

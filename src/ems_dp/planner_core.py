@@ -5,23 +5,25 @@ and the drive step, never of wall-clock time, so a recorded drive replays to the
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from .contract import SetPoint, Trigger
 from .errors import EmsDpError
 from .model import MODE_HYBRID
 from .power_demand import Demand, drive_demand
 from .route import make_drive
 from .setpoints import Plan
 from .shortest_path import LookupDP
-from .validation import check_route, check_soc
+from .validation import check_percentage, check_route
 
-TRIGGER_INITIAL = "initial"
-TRIGGER_ROUTE = "route"
-TRIGGER_SOC_DRIFT = "soc_drift"
-TRIGGER_PERIODIC = "periodic"
+TRIGGER_INITIAL = Trigger.INITIAL
+TRIGGER_ROUTE = Trigger.ROUTE
+TRIGGER_SOC_DRIFT = Trigger.SOC_DRIFT
+TRIGGER_PERIODIC = Trigger.PERIODIC
 
 
 @dataclass
@@ -53,6 +55,18 @@ class PlannerSettings:
     battery_timeout: float = 3.0     # s, battery state older than this: warn in diagnostics
     stale_limit: float = 10.0        # s, battery state older than this: no set-points from the old plan
     route_max_age: float = 0.0       # s, route prediction older than this is stale (0 = never)
+
+
+@dataclass(frozen=True)
+class SolveRequest:
+    """One replan: from `step` (with the SOC measured there) to the end of `route`."""
+
+    step: int               # absolute drive step the plan starts at
+    soc: float              # -, measured SOC, clipped to the usable window
+    target: float           # -, final SOC at the end of the route's horizon
+    engine_on: bool         # engine running before `step` (no start cost)
+    route: Route            # the route prediction it plans over (immutable once accepted)
+    trigger: Trigger
 
 
 # watchdog levels
@@ -99,7 +113,7 @@ class PlannerCore:
         t = np.arange(speed.size) * time_step
         try:
             drive = make_drive(t, speed, elevation=elevation if elevation.size else None,
-                               grade=slope / np.sqrt(1.0 - slope ** 2) if slope.size else None,
+                               sin_slope=slope if slope.size else None,
                                name=f"route {route_id}")
         except EmsDpError as exc:
             return str(exc)
@@ -119,7 +133,7 @@ class PlannerCore:
 
     def accept_soc(self, soc, stamp: float) -> str | None:
         """Validate and take a battery SOC (0..1) measured at clock time `stamp` (s)."""
-        why = check_soc(soc)
+        why = check_percentage(soc)
         if why:
             return why
         if self.soc_stamp is not None and stamp < self.soc_stamp:
@@ -153,7 +167,7 @@ class PlannerCore:
         return FRESH, ""
 
     # -- decisions --------------------------------------------------------------------------------
-    def replan_trigger(self, step: int) -> str | None:
+    def replan_trigger(self, step: int) -> Trigger | None:
         """Why a replan is due at `step` (from the SOC measured at its start), or None."""
         r = self.route
         if r is None or self.soc is None or not r.start_step <= step < r.end_step:
@@ -193,17 +207,36 @@ class PlannerCore:
             return tgt
         return max(tgt, soc - (soc - tgt) * horizon / remaining) if soc > tgt else tgt
 
-    def solve(self, step: int, soc: float, target: float | None = None) -> Plan:
-        """Plan from `step` with measured `soc` to the end of the route (runs in a worker thread).
+    def request(self, step: int, soc: float, target: float | None = None, trigger: Trigger = Trigger.INITIAL
+                ) -> "SolveRequest":
+        """Everything a replan from `step` with measured `soc` needs, taken from the current state.
 
         target: final SOC at the route's end; default `horizon_target(step, soc)`.
         """
-        r = self.route
-        demand = r.demand.slice(step - r.start_step)
         soc = min(max(soc, self.params.e_min / self.params.e_cap), self.params.e_max / self.params.e_cap)
         tgt = self.horizon_target(step, soc) if target is None else target
-        return self.lookup.solve(demand, soc, tgt, start_step=step, on_unreachable="nearest",
-                                 engine_on=self.engine_running(step))
+        return SolveRequest(step=step, soc=soc, target=tgt, engine_on=self.engine_running(step), route=self.route,
+                            trigger=Trigger(trigger))
+
+    def begin_replan(self, step: int, trigger: Trigger) -> "SolveRequest":
+        """The request for the replan `trigger` asks for at `step`, marked as started."""
+        self.mark_solving(step)
+        return self.request(step, self.soc, trigger=trigger)
+
+    def solve_request(self, req: "SolveRequest") -> Plan:
+        """Solve `req`. Reads only `req` and the lookup DP, never this core's changing state, so a worker
+        thread may run it while the core takes new inputs (one solve at a time: the DP's buffers are shared)."""
+        demand = req.route.demand.slice(req.step - req.route.start_step)
+        return self.lookup.solve(demand, req.soc, req.target, start_step=req.step, on_unreachable="nearest",
+                                 engine_on=req.engine_on)
+
+    def solve(self, step: int, soc: float, target: float | None = None) -> Plan:
+        """Plan from `step` with measured `soc` to the end of the route, now (see `request`)."""
+        return self.solve_request(self.request(step, soc, target))
+
+    def is_current(self, req: "SolveRequest") -> bool:
+        """Whether a finished request still belongs to the current trip (no new route id since)."""
+        return self.route is not None and self.route.route_id == req.route.route_id
 
     def engine_running(self, step: int) -> bool:
         """Whether the current plan ran the engine in the step before `step` (its start costs fuel)."""
@@ -225,12 +258,10 @@ class PlannerCore:
         return self.plan_id
 
     # -- outputs ----------------------------------------------------------------------------------
-    def setpoint(self, step: int) -> dict | None:
+    def setpoint(self, step: int) -> SetPoint | None:
         """Set-point for `step` from the current plan, or None if the plan does not cover it."""
         p = self.plan
         if p is None or not p.start_step <= step < p.start_step + p.n_steps:
             return None
-        sp = p.setpoint(step)
-        sp["plan_id"] = self.plan_id
-        sp["route_id"] = self.route.route_id if self.route else 0
-        return sp
+        return dataclasses.replace(p.setpoint(step), plan_id=self.plan_id,
+                                   route_id=self.route.route_id if self.route else 0)

@@ -10,9 +10,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .bag import read_messages
+from .bag import read_messages, topic_matches
 from .closed_loop import solve_time_stats
+from .errors import EmsDpError
+from .contract import TOPIC_BATTERY, TOPIC_PLAN, TOPIC_ROUTE, TOPIC_SETPOINT, TOPIC_STATE
 from .planner_core import PlannerCore, PlannerSettings
+from .route import Drive, make_drive
 from .shortest_path import LookupDP
 
 
@@ -38,22 +41,30 @@ class Recording:
     log_times: dict = field(default_factory=dict)    # topic -> [log time ns] in bag order
 
 
-def load_recording(bag) -> Recording:
+def load_recording(bag, topics=None) -> Recording:
+    """The messages of a bag (or of its `topics` only, contract names), decoded, in bag order."""
     rec = Recording()
-    for topic, m, t_ns in read_messages(bag):
+    for topic, m, t_ns in read_messages(bag, topics):
         rec.counts[topic] = rec.counts.get(topic, 0) + 1
         rec.log_times.setdefault(topic, []).append(t_ns)
-        if topic == "/ems/route":
+        if topic_matches(topic, TOPIC_ROUTE):
             rec.routes.append(m)
-        elif topic == "/ems/plan":
+        elif topic_matches(topic, TOPIC_PLAN):
             rec.plans.append(m)
-        elif topic == "/ems/setpoint":
+        elif topic_matches(topic, TOPIC_SETPOINT):
             rec.setpoints.append(m)
-        elif topic == "/ems/powertrain_state":
+        elif topic_matches(topic, TOPIC_STATE):
             rec.states.append(m)
-        elif topic == "/ems/battery_state":
+        elif topic_matches(topic, TOPIC_BATTERY):
             rec.battery.append((_t(m.header.stamp), float(m.percentage)))
     return rec
+
+
+def _log_times(rec: Recording, relative: str) -> list:
+    for name, times in rec.log_times.items():
+        if topic_matches(name, relative):
+            return times
+    return []
 
 
 def summarize(rec: Recording) -> dict:
@@ -74,8 +85,8 @@ def summarize(rec: Recording) -> dict:
 def setpoint_latency(rec: Recording) -> dict:
     """Battery state -> set-point response time per step (recorder receive times), overall and while a
     replan was being solved (from the step that triggered it until its plan message arrived)."""
-    tb = rec.log_times.get("/ems/battery_state", [])
-    ts = rec.log_times.get("/ems/setpoint", [])
+    tb = _log_times(rec, TOPIC_BATTERY)
+    ts = _log_times(rec, TOPIC_SETPOINT)
     if not tb or not ts:
         return {}
     batt_t = {}
@@ -87,7 +98,7 @@ def setpoint_latency(rec: Recording) -> dict:
     # step 0 waits for the initial plan by design; it is not a replan
     lat = {k: (sp_t[k] - batt_t[k]) * 1e-9 for k in sp_t if k > 0 and k in batt_t and sp_t[k] >= batt_t[k]}
     during = []
-    for p, t_plan in zip(rec.plans, rec.log_times.get("/ems/plan", [])):
+    for p, t_plan in zip(rec.plans, _log_times(rec, TOPIC_PLAN)):
         t0 = batt_t.get(int(p.start_step))
         if t0 is None:
             continue
@@ -110,10 +121,9 @@ def _core_with_route(lookup: LookupDP, route, settings: PlannerSettings) -> Plan
     return core
 
 
-def recorded_drive(rec: Recording):
+def recorded_drive(rec: Recording) -> Drive:
     """The whole drive stitched from the recorded predictions: a Drive with the recorded slope, and the
     recorded elevation where every prediction gave one."""
-    from .route import make_drive
     if not rec.routes:
         raise ValueError("the bag holds no route prediction")
     n = max(int(r.start_step) + len(_arr(r.speed)) for r in rec.routes)
@@ -130,8 +140,17 @@ def recorded_drive(rec: Recording):
     if np.isnan(speed).any() or np.isnan(slope).any():
         raise ValueError("the recorded predictions do not cover the drive (or give elevation only)")
     dt = float(rec.routes[0].time_step)
-    return make_drive(np.arange(n) * dt, speed, grade=np.tan(np.arcsin(slope)),
+    return make_drive(np.arange(n) * dt, speed, sin_slope=slope,
                       elevation=None if np.isnan(elevation).any() else elevation, name="recorded route")
+
+
+def route_from_bag(path) -> tuple[Drive, int]:
+    """The recorded drive of a bag (see recorded_drive) and the route id of its first prediction."""
+    try:
+        rec = load_recording(path, topics=[TOPIC_ROUTE])
+        return recorded_drive(rec), int(rec.routes[0].route_id)
+    except (OSError, ValueError) as exc:
+        raise EmsDpError(f"{path}: {exc}") from None
 
 
 def replay(rec: Recording, lookup: LookupDP, progress=None) -> dict:

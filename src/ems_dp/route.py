@@ -19,6 +19,25 @@ from .errors import DriveError
 
 GRADE_BIN = 10.0      # m, distance bin for elevation averaging
 GRADE_WINDOW = 300.0  # m, default least-squares window for the slope
+MAX_GRADE = 0.5       # -, steepest road accepted anywhere (rise over run, 50 %)
+
+
+def sin_from_grade(grade):
+    """sin(alpha) of a road with grade tan(alpha) = rise / horizontal run."""
+    g = np.asarray(grade, float)
+    return g / np.sqrt(1.0 + g * g)
+
+
+MAX_SIN_SLOPE = float(sin_from_grade(MAX_GRADE))   # the same limit as sin(alpha), 0.447
+
+
+def shipped_drive() -> Path:
+    """The drive every tool uses by default: the recorded Vail -> Golden (I-70) drive."""
+    from .config import PACKAGE_ROOT, default_config_dir
+    here = PACKAGE_ROOT / "data" / "cycles" / "vail_to_golden_i70.csv"
+    if here.is_file():
+        return here
+    return default_config_dir().parent / "data" / "cycles" / "vail_to_golden_i70.csv"
 
 
 @dataclass(frozen=True)
@@ -124,16 +143,19 @@ def slope_from_elevation(dist: np.ndarray, elevation: np.ndarray, window: float 
     den = sxx - sx * sx / n
     grade_bins = np.where(den > 0, (sxh - sx * sh / n) / np.where(den > 0, den, 1.0), 0.0)
     s = np.interp(dist, centers, grade_bins)
-    return np.clip(s, -0.5, 0.5)
+    return np.clip(s, -MAX_SIN_SLOPE, MAX_SIN_SLOPE)
 
 
-def make_drive(time, speed, *, elevation=None, grade=None, name="drive", dt_expected=None,
+def make_drive(time, speed, *, elevation=None, grade=None, sin_slope=None, name="drive", dt_expected=None,
                grade_window=GRADE_WINDOW, meta=None) -> Drive:
-    """Build a validated Drive from arrays: elevation (m above sea level) and/or grade (rise/run).
+    """Build a validated Drive from arrays: elevation (m above sea level) and/or the road slope, given
+    either as grade (rise/run, |grade| <= MAX_GRADE) or as sin_slope (sin(alpha), the same limit).
 
-    Elevation alone: the slope is derived from it. Grade alone: the elevation is reconstructed from it,
-    relative to the start. Both: the grade gives the slope, the elevation the altitude (air density).
+    Elevation alone: the slope is derived from it. Slope alone: the elevation is reconstructed from it,
+    relative to the start. Both: the slope is used as given, the elevation for the altitude (air density).
     """
+    if grade is not None and sin_slope is not None:
+        raise DriveError(f"{name}: give grade or sin_slope, not both")
     time, speed = validate_arrays(time, speed, name=name, dt_expected=dt_expected)
     dt = float(time[1] - time[0])
     dist = distance_profile(speed, dt)
@@ -144,17 +166,19 @@ def make_drive(time, speed, *, elevation=None, grade=None, name="drive", dt_expe
         bad = np.flatnonzero(~np.isfinite(elevation))
         if bad.size:
             raise DriveError(f"{name}: row {bad[0] + 1}: elevation_m is not finite")
-    if elevation is not None and grade is None:
+    if elevation is not None and grade is None and sin_slope is None:
         sin_a = slope_from_elevation(dist, elevation, window=grade_window)
     else:
-        g = np.zeros_like(time) if grade is None else np.asarray(grade, float)
+        field_, lim = ("sin_slope", MAX_SIN_SLOPE) if sin_slope is not None else ("grade", MAX_GRADE)
+        g = np.asarray(sin_slope if sin_slope is not None else (np.zeros_like(time) if grade is None else grade),
+                       float)
         if g.shape != time.shape:
-            raise DriveError(f"{name}: grade has {g.size} samples, time has {time.size}")
-        bad = np.flatnonzero(~np.isfinite(g) | (np.abs(g) > 0.5))
+            raise DriveError(f"{name}: {field_} has {g.size} samples, time has {time.size}")
+        bad = np.flatnonzero(~np.isfinite(g) | (np.abs(g) > lim))
         if bad.size:
-            raise DriveError(f"{name}: row {bad[0] + 1}: grade must be finite and within +-0.5 "
-                             f"(rise over run), got {g[bad[0]]}")
-        sin_a = g / np.sqrt(1.0 + g * g)
+            raise DriveError(f"{name}: row {bad[0] + 1}: {field_} must be finite and within +-{lim:.3g} "
+                             f"(a 50 % grade), got {g[bad[0]]}")
+        sin_a = g if sin_slope is not None else sin_from_grade(g)
         if elevation is None:
             elevation = np.concatenate([[0.0], np.cumsum(0.5 * (sin_a[1:] + sin_a[:-1]) * np.diff(dist))])
             return Drive(name=name, time=time, speed=speed, sin_slope=sin_a, elevation=elevation,

@@ -11,16 +11,17 @@ from pathlib import Path
 
 import numpy as np
 
+from .contract import Flag, Mode, PlanStatus, SetPoint
 from .model import MODE_HYBRID
 
-# Per-step flags (bit mask)
-FLAG_BRAKE_BELOW_TABLE = 1   # braking deeper than the table's lowest power row: friction takes it
-FLAG_BEYOND_DRIVETRAIN = 2   # demand the drivetrain cannot meet: planned as best effort
-FLAG_SPEED_BEYOND_TABLE = 4  # speed above the table's top speed: planned at the top speed row
+# Per-step flags (bit mask) and statuses, as defined in contract.Flag / contract.PlanStatus
+FLAG_BRAKE_BELOW_TABLE = int(Flag.BRAKE_BELOW_TABLE)
+FLAG_BEYOND_DRIVETRAIN = int(Flag.BEYOND_DRIVETRAIN)
+FLAG_SPEED_BEYOND_TABLE = int(Flag.SPEED_BEYOND_TABLE)
 
-STATUS_OK = "ok"
-STATUS_BEST_EFFORT = "best_effort"        # some steps flagged FLAG_BEYOND_DRIVETRAIN / SPEED
-STATUS_TARGET_ADJUSTED = "target_adjusted"  # final-SOC target unreachable, nearest reachable used
+STATUS_OK = PlanStatus.OK
+STATUS_BEST_EFFORT = PlanStatus.BEST_EFFORT
+STATUS_TARGET_ADJUSTED = PlanStatus.TARGET_ADJUSTED
 
 
 @dataclass
@@ -40,7 +41,7 @@ class Plan:
     soc_target: float           # -, requested final SOC
     soc_target_used: float      # -, final SOC target actually planned for
     solve_seconds: float = 0.0  # s, wall time of the solve
-    status: str = STATUS_OK
+    status: PlanStatus = STATUS_OK
     message: str = ""
     stats: dict = field(default_factory=dict)
 
@@ -66,7 +67,7 @@ class Plan:
         return {
             "solver": self.solver, "start_step": self.start_step, "dt": self.dt,
             "soc_target": self.soc_target, "soc_target_used": self.soc_target_used,
-            "solve_seconds": self.solve_seconds, "status": self.status, "message": self.message,
+            "solve_seconds": self.solve_seconds, "status": str(self.status), "message": self.message,
             "stats": self.stats,
             "gear": self.gear.tolist(), "mode": self.mode.tolist(), "t_ice": self.t_ice.tolist(),
             "t_em": self.t_em.tolist(), "soc": self.soc.tolist(), "fuel": self.fuel.tolist(),
@@ -82,7 +83,7 @@ class Plan:
         arr = {k: np.asarray(d[k]) for k in ("gear", "mode", "t_ice", "t_em", "soc", "fuel", "flags")}
         return cls(solver=d["solver"], start_step=int(d["start_step"]), dt=float(d["dt"]),
                    soc_target=float(d["soc_target"]), soc_target_used=float(d["soc_target_used"]),
-                   solve_seconds=float(d.get("solve_seconds", 0.0)), status=d.get("status", STATUS_OK),
+                   solve_seconds=float(d.get("solve_seconds", 0.0)), status=PlanStatus(d.get("status", "ok")),
                    message=d.get("message", ""), stats=d.get("stats", {}),
                    gear=arr["gear"].astype(int), mode=arr["mode"].astype(int),
                    t_ice=arr["t_ice"].astype(float), t_em=arr["t_em"].astype(float),
@@ -93,11 +94,10 @@ class Plan:
     def load(cls, path) -> "Plan":
         return cls.from_dict(json.loads(Path(path).read_text()))
 
-    def setpoint(self, step: int) -> dict:
+    def setpoint(self, step: int) -> SetPoint:
         """Set-point for absolute drive step `step` (must lie inside the plan)."""
         i = step - self.start_step
         if not 0 <= i < self.n_steps:
             raise IndexError(f"step {step} outside plan [{self.start_step}, {self.start_step + self.n_steps})")
-        return {"step": step, "gear": int(self.gear[i]), "mode": int(self.mode[i]),
-                "engine_on": bool(self.mode[i] == MODE_HYBRID), "t_ice": float(self.t_ice[i]),
-                "t_em": float(self.t_em[i]), "soc_predicted": float(self.soc[i + 1])}
+        return SetPoint(step=step, gear=int(self.gear[i]), mode=Mode(int(self.mode[i])), t_ice=float(self.t_ice[i]),
+                        t_em=float(self.t_em[i]), soc_predicted=float(self.soc[i + 1]))

@@ -33,42 +33,41 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from .errors import InfeasibleError
+from .errors import EmsDpError, InfeasibleError
 from .model import (INF, MODE_ELECTRIC, MODE_HYBRID, MODE_STANDSTILL, Params, ac_power_for_battery,
                     battery_internal_power, electric_range, electric_torque, engine_fuel_row,
                     engine_torque_max, hybrid_point, inverter_dc_power, motor_nodes, motor_torque_max,
-                    nodes_eval, regen_max_power, request_torque, split_start, split_walk)
+                    nodes_eval, regen_max_power, request_torque, split_start, split_walk, shaft_speed)
 from .power_demand import Demand
 from .setpoints import (FLAG_BEYOND_DRIVETRAIN, FLAG_BRAKE_BELOW_TABLE, FLAG_SPEED_BEYOND_TABLE,
                         STATUS_BEST_EFFORT, STATUS_OK, STATUS_TARGET_ADJUSTED, Plan)
 from .tables import Tables
+from .validation import check_soc_window
 
 # kg of fuel per J of braking energy left to the friction brakes beyond the most regeneration: far below
 # any real fuel difference (1 kJ of battery energy is worth ~0.1 g of fuel), above float32 resolution
 FRICTION_TIE_BREAK = 1e-10
 MAX_REALISE_RETRIES = 50
-SHORTFALL_PENALTY = 100.0
+SHORTFALL_PENALTY = 100.0   # kg per node short of an unreachable target (above any trip's fuel)
 # a step where the path loses more than this (kg) against the cost-to-go triggers a re-solve of the rest
 # of the trip from a little before it (at most MAX_TAIL_RESOLVES times per solve)
 TAIL_LOSS = 5e-6
 TAIL_LOOKBACK = 50
-MAX_TAIL_RESOLVES = 3   # kg per node short of an unreachable target (above any trip's fuel)
+MAX_TAIL_RESOLVES = 3
 # kg: a realised edge dearer than its interpolated cost by more (or by 0.1 %) is corrected and re-solved
 COST_TOLERANCE = 1e-6
 MAX_COST_CORRECTIONS = 8
 
 
-def check_soc(params: Params, soc_initial: float, soc_final: float) -> None:
-    """Raise InfeasibleError unless both SOCs are finite and inside the usable window."""
-    lo, hi = params.e_min / params.e_cap, params.e_max / params.e_cap
-    for name, s in (("initial SOC", soc_initial), ("final SOC target", soc_final)):
-        if not (isinstance(s, (int, float)) and math.isfinite(s)):
-            raise InfeasibleError(f"{name} must be a finite number, got {s!r}")
-        if not lo - 1e-12 <= s <= hi + 1e-12:
-            raise InfeasibleError(f"{name} {s:g} is outside the usable window [{lo:g}, {hi:g}]")
+def require_soc_window(params: Params, soc_initial: float, soc_final: float) -> None:
+    """Raise InfeasibleError unless both SOCs lie in the usable window (validation.check_soc_window)."""
+    why = check_soc_window(params, soc_initial, soc_final)
+    if why:
+        raise InfeasibleError(why)
 
 
 PAD_EXTRA = 4
+ON_UNREACHABLE = ("raise", "nearest")   # what solve does when the final-SOC target cannot be reached
 
 
 # No fastmath: +inf marks infeasible edges and nodes, and fastmath would assume it never occurs.
@@ -104,6 +103,12 @@ def _cone(cost, cost_e, xn, xim, d_off, win_lo, win_hi, j0, cone_lo, cone_hi):
         cone_lo[k + 1] = lo
         cone_hi[k + 1] = hi
     return -1
+
+
+@njit(cache=True, nogil=True)
+def _accumulate_scratch(n_m):
+    """Work arrays of _accumulate: the finite edges of a step (n_m at most) and one block of 4 extra edges."""
+    return np.empty(n_m, np.int64), np.empty(4, np.float32), np.empty(4, np.float32), np.empty(4, np.int64)
 
 
 @njit(cache=True, nogil=True)
@@ -187,10 +192,7 @@ def lattice_sweep(cost, xn, xim, xcost, d_off, win_lo, win_hi, j0, y_target, pen
     """
     K, n_m = cost.shape
     W = J.shape[1]
-    fin = np.empty(n_m, np.int64)
-    xph = np.empty(4, np.float32)
-    xc = np.empty(4, np.float32)
-    xb = np.empty(4, np.int64)
+    fin, xph, xc, xb = _accumulate_scratch(n_m)
     k_bad = _cone(cost, cost[:0], xn, xim, d_off, win_lo, win_hi, j0, cone_lo, cone_hi)
     if k_bad >= 0:
         return np.inf, k_bad
@@ -225,10 +227,7 @@ def lattice_sweep2(cost_h, xn, xim, xcost, cost_e, d_off, win_lo, win_hi, j0, y_
     """
     K, n_m = cost_h.shape
     W = J_on.shape[1]
-    fin = np.empty(n_m, np.int64)
-    xph = np.empty(4, np.float32)
-    xc = np.empty(4, np.float32)
-    xb = np.empty(4, np.int64)
+    fin, xph, xc, xb = _accumulate_scratch(n_m)
     k_bad = _cone(cost_h, cost_e, xn, xim, d_off, win_lo, win_hi, j0, cone_lo, cone_hi)
     if k_bad >= 0:
         return np.inf, k_bad
@@ -537,7 +536,7 @@ def step_edges(power, speed, stopped, ip, fp, iv, fv, gear, m_min, de_step, dt, 
         ref = np.nan
         for g in range(n_g):
             ratio = p.ratios[g]
-            w = v / p.r_wheel * ratio
+            w = shaft_speed(v, ratio, p.r_wheel)
             t_req = request_torque(P / v * p.r_wheel, ratio, p.eta_trans)
             treq_g[g] = t_req
             tmax = motor_nodes(w, p, tk[g], pk[g])
@@ -601,7 +600,7 @@ def step_edges(power, speed, stopped, ip, fp, iv, fv, gear, m_min, de_step, dt, 
             hyb_g[g] = False
             if tmax_g[g] < 0.0 or not (used >> g) & 1:
                 continue
-            w = v / p.r_wheel * p.ratios[g]
+            w = shaft_speed(v, p.ratios[g], p.r_wheel)
             te_max = engine_torque_max(w, p)
             if te_max < 0.0:
                 continue
@@ -729,7 +728,7 @@ def realise_path(power, speed, stopped, ip, fp, iv, fv, gear_tab, m_min, de_step
         for g in range(n_g if path_on[k] != 1 else 0):
             lo, hi, t_req = electric_range(P, v, p.ratios[g], dt, p, tk, pk)
             if lo == lo and lo - tol <= de <= hi + tol and lo < best_lo:
-                tm = electric_torque(de, t_req, motor_torque_max(v / p.r_wheel * p.ratios[g], p), dt, p,
+                tm = electric_torque(de, t_req, motor_torque_max(shaft_speed(v, p.ratios[g], p.r_wheel), p), dt, p,
                                      tk, pk)
                 if tm == tm:
                     best_lo = lo
@@ -985,7 +984,9 @@ class LookupDP:
         """
         t0 = time.perf_counter()
         p, t = self.params, self.tables
-        check_soc(p, soc_initial, soc_final)
+        if on_unreachable not in ON_UNREACHABLE:
+            raise EmsDpError(f"on_unreachable must be one of {', '.join(ON_UNREACHABLE)}, got {on_unreachable!r}")
+        require_soc_window(p, soc_initial, soc_final)
         K = demand.n_steps
         if K < 1:
             raise InfeasibleError("nothing to plan: the route has no step left")

@@ -9,9 +9,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from .contract import SetPoint
 from .forward_model import (O_EVENTS, O_PBATT, O_TEM, O_TFRIC, O_TICE, O_W, DriverGains, ForwardModel)
 from .model import (MODE_ELECTRIC, MODE_HYBRID, MODE_STANDSTILL, Params, engine_torque_max,
-                    motor_torque_max, request_torque)
+                    motor_torque_max, request_torque, shaft_speed)
 from .power_demand import drive_demand
 from .route import Drive
 from .validation import check_setpoint
@@ -29,12 +30,12 @@ def fallback_setpoint(params: Params, v_mean: float, power: float, stopped: bool
     n_g = len(params.ratios)
     gear = 1
     for g in range(n_g, 0, -1):
-        w = v_mean / params.r_wheel * params.ratios[g - 1]
+        w = shaft_speed(v_mean, params.ratios[g - 1], params.r_wheel)
         if w >= FALLBACK_ENGINE_SPEED and motor_torque_max(w, params) >= 0:
             gear = g
             break
     ratio = params.ratios[gear - 1]
-    w = v_mean / params.r_wheel * ratio
+    w = shaft_speed(v_mean, ratio, params.r_wheel)
     t_req = request_torque(power / max(v_mean, 0.1) * params.r_wheel, ratio, params.eta_trans)
     soc_low = soc < params.e_min / params.e_cap + FALLBACK_SOC_MARGIN
     tmax_e = engine_torque_max(w, params)
@@ -79,16 +80,16 @@ class SimulatorCore:
     def done(self) -> bool:
         return self.model.done
 
-    def run_step(self, setpoint: dict | None) -> StepReport:
-        """Run the next step with `setpoint` ({gear, mode, t_ice, t_em}) or the fallback if None/invalid."""
+    def run_step(self, setpoint: SetPoint | None) -> StepReport:
+        """Run the next step with `setpoint` or the fallback rule if it is None or invalid."""
         k = self.model.k
         reason = ""
         if setpoint is None:
             reason = "missing"
             self.missing_setpoints += 1
         else:
-            why = check_setpoint(int(setpoint["gear"]), int(setpoint["mode"]), float(setpoint["t_ice"]),
-                                 float(setpoint["t_em"]), self.params)
+            why = check_setpoint(int(setpoint.gear), int(setpoint.mode), float(setpoint.t_ice),
+                                 float(setpoint.t_em), self.params)
             if why:
                 reason = f"invalid: {why}"
                 self.invalid_setpoints += 1
@@ -98,8 +99,8 @@ class SimulatorCore:
                                                         bool(d.stopped[k]), self.model.soc)
             self.fallback_steps += 1
         else:
-            gear, mode = int(setpoint["gear"]), int(setpoint["mode"])
-            t_ice, t_em = float(setpoint["t_ice"]), float(setpoint["t_em"])
+            gear, mode = int(setpoint.gear), int(setpoint.mode)
+            t_ice, t_em = float(setpoint.t_ice), float(setpoint.t_em)
         out = self.model.step(gear, mode, t_ice, t_em)
         self.last = StepReport(step=k, fallback=bool(reason), reason=reason, gear=gear, mode=mode,
                                out=out.tolist())

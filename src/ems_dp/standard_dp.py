@@ -20,15 +20,23 @@ from numba import njit
 from .errors import InfeasibleError
 from .model import (INF, MODE_ELECTRIC, MODE_HYBRID, MODE_STANDSTILL, Params, ac_power_for_battery,
                     battery_internal_power, engine_fuel_rate, engine_torque_max, hybrid_at_engine_torque,
-                    inverter_dc_power, invert_p_ac, motor_nodes, nodes_eval, request_torque)
+                    inverter_dc_power, invert_p_ac, motor_nodes, nodes_eval, request_torque, shaft_speed)
 from .power_demand import Demand
 from .setpoints import STATUS_OK, Plan
-from .shortest_path import check_soc, engine_starts
+from .shortest_path import engine_starts, require_soc_window
 
 
 def max_controls(p: Params, t_step: float) -> int:
     per_gear = 2 * (int(math.ceil(2 * p.mot_tmax / t_step)) + 4) + p.eng_kinks.shape[0] + 1
     return len(p.ratios) * per_gear + 1
+
+
+@njit(cache=True, nogil=True)
+def control_scratch(p, n_ctrl):
+    """Work arrays of step_controls: the motor's nodes (tk, pk) and room for n_ctrl controls."""
+    n_t = p.mot_t.shape[0]
+    return (np.empty(2 * n_t - 1), np.empty(2 * n_t - 1), np.empty(n_ctrl), np.empty(n_ctrl),
+            np.empty(n_ctrl, np.int64), np.empty(n_ctrl), np.empty(n_ctrl))
 
 
 @njit(cache=True, nogil=True)
@@ -51,7 +59,7 @@ def step_controls(P, v, stopped, dt, p, t_step, tk, pk, o_de, o_fuel, o_gear, o_
     p_ac_lim = ac_power_for_battery(p.p_batt_min, p)
     for g in range(p.ratios.shape[0]):
         ratio = p.ratios[g]
-        w = v / p.r_wheel * ratio
+        w = shaft_speed(v, ratio, p.r_wheel)
         tmax_m = motor_nodes(w, p, tk, pk)
         if tmax_m < 0.0:
             continue
@@ -136,15 +144,7 @@ def _interp_grid(J, x):
 @njit(cache=True, nogil=True)
 def control_bounds(power, speed, stopped, dt, p, t_step, de_min, de_max, n_ctrl):
     """Per-step least and largest dE over the feasible controls (for the reachable cone)."""
-    n_t = p.mot_t.shape[0]
-    tk = np.empty(2 * n_t - 1)
-    pk = np.empty(2 * n_t - 1)
-    cap = n_ctrl
-    o_de = np.empty(cap)
-    o_fuel = np.empty(cap)
-    o_gear = np.empty(cap, np.int64)
-    o_tice = np.empty(cap)
-    o_tem = np.empty(cap)
+    tk, pk, o_de, o_fuel, o_gear, o_tice, o_tem = control_scratch(p, n_ctrl)
     for k in range(power.shape[0]):
         n = step_controls(power[k], speed[k], stopped[k], dt, p, t_step, tk, pk, o_de, o_fuel, o_gear,
                           o_tice, o_tem)
@@ -165,14 +165,7 @@ def backward_chunk(k_hi, k_lo, power, speed, stopped, dt, p, t_step, de_step, J,
     step and J_off with it off; an engine-on control from the off state costs `start` (kg) more.
     tmp: scratch of one row.
     """
-    n_t = p.mot_t.shape[0]
-    tk = np.empty(2 * n_t - 1)
-    pk = np.empty(2 * n_t - 1)
-    o_de = np.empty(n_ctrl)
-    o_fuel = np.empty(n_ctrl)
-    o_gear = np.empty(n_ctrl, np.int64)
-    o_tice = np.empty(n_ctrl)
-    o_tem = np.empty(n_ctrl)
+    tk, pk, o_de, o_fuel, o_gear, o_tice, o_tem = control_scratch(p, n_ctrl)
     N = J.shape[1]
     two = J_off.shape[0] > 0
     for k in range(k_hi - 1, k_lo - 1, -1):
@@ -226,14 +219,7 @@ def forward_pass(power, speed, stopped, dt, p, t_step, de_step, e_lo, J, J_off, 
                  out_gear, out_tice, out_tem, out_fuel, out_e):
     """Optimal controls from the exact initial energy e0 against the stored cost-to-go (engine state
     z0 before the first step, with engine states; see backward_chunk)."""
-    n_t = p.mot_t.shape[0]
-    tk = np.empty(2 * n_t - 1)
-    pk = np.empty(2 * n_t - 1)
-    o_de = np.empty(n_ctrl)
-    o_fuel = np.empty(n_ctrl)
-    o_gear = np.empty(n_ctrl, np.int64)
-    o_tice = np.empty(n_ctrl)
-    o_tem = np.empty(n_ctrl)
+    tk, pk, o_de, o_fuel, o_gear, o_tice, o_tem = control_scratch(p, n_ctrl)
     two = J_off.shape[0] > 0
     z = z0
     e = e0
@@ -286,7 +272,7 @@ class StandardDP:
         """
         t0 = time.perf_counter()
         p, de = self.params, self.energy_step
-        check_soc(p, soc_initial, soc_final)
+        require_soc_window(p, soc_initial, soc_final)
         K = demand.n_steps
         if K < 1:
             raise InfeasibleError("nothing to plan: the route has no step left")

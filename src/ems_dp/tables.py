@@ -9,28 +9,22 @@ power and speed for the gears of the neighbouring table entries. The paper store
 too and corrects them for the rounding of P and v (eq. 37-39); interpolating stored fuel instead costs
 about 1 % of a step's fuel at low speed, far more than the 0.03 % the method is judged by. The fuel-free
 (electric) edges are not stored either: one motor evaluation per gear, computed exactly online (eq. 25).
+Storing and reusing built tables is table_cache.py's job.
 """
 from __future__ import annotations
 
-import hashlib
-import json
-import os
-import sys
-import tempfile
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 from numba import njit
 
-from .config import SolverConfig, VehicleConfig, config_hash
-from .errors import CacheError
-from .model import (INF, Params, ac_power_for_battery, build_params, electric_range, engine_fuel_row,
-                    engine_torque_max, motor_torque_max, split_start, split_walk)
+from .config import SolverConfig
+from .model import (INF, Params, ac_power_for_battery, electric_range, engine_fuel_row,
+                    engine_torque_max, motor_torque_max, split_start, split_walk, shaft_speed)
 
 TABLE_FORMAT = 3
-_ARRAYS = ("gear", "feasible")
+TABLE_ARRAYS = ("gear", "feasible")   # the arrays a Tables holds per cell (saved by table_cache)
 
 
 @dataclass
@@ -53,7 +47,7 @@ class Tables:
 
     @property
     def nbytes(self) -> int:
-        return sum(getattr(self, a).nbytes for a in _ARRAYS)
+        return sum(getattr(self, a).nbytes for a in TABLE_ARRAYS)
 
     def describe(self) -> str:
         mb = self.nbytes / 1e6
@@ -99,7 +93,7 @@ def build_cell(P, v, dt, de_step, m_min, p, tk, pk, frow, best, gear):
         lo_e, _, t_req = electric_range(P, v, ratio, dt, p, tk, pk)   # fills tk/pk at this gear's speed
         if lo_e == lo_e:
             feasible = True
-        w = v / p.r_wheel * ratio
+        w = shaft_speed(v, ratio, p.r_wheel)
         te_max = engine_torque_max(w, p)
         tm_max = motor_torque_max(w, p)
         if te_max < 0.0 or tm_max < 0.0:
@@ -152,117 +146,4 @@ def build_tables(params: Params, solver: SolverConfig, key: str = "", progress=N
     tab = Tables(power=power, speed=speed, m_min=m_min, energy_step=de, dt=dt, gear=gear, feasible=feasible,
                  key=key)
     tab.build_seconds = time.perf_counter() - t0
-    return tab
-
-
-# ---------------------------------------------------------------------------------------------
-# Cache: atomic write, keyed and checked by the config hash, verified by a checksum on load
-# ---------------------------------------------------------------------------------------------
-
-def _code_hash() -> str:
-    """Hash of the sources that define table contents: new code never reuses old tables."""
-    h = hashlib.sha256()
-    here = Path(__file__).resolve().parent
-    for name in ("model.py", "maps.py", "tables.py"):
-        h.update((here / name).read_bytes())
-    return h.hexdigest()
-
-
-def default_cache_dir() -> Path:
-    env = os.environ.get("EMS_DP_CACHE_DIR")
-    if env:
-        return Path(env)
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "ems_dp" / "tables"
-
-
-def _checksum(arrays: dict) -> str:
-    h = hashlib.sha256()
-    for name in sorted(arrays):
-        a = np.ascontiguousarray(arrays[name])
-        h.update(name.encode())
-        h.update(str(a.dtype).encode())
-        h.update(str(a.shape).encode())
-        h.update(a.tobytes())
-    return h.hexdigest()
-
-
-def save_tables(tab: Tables, path: Path) -> None:
-    """Write atomically (temp file + rename) with metadata and a checksum."""
-    arrays = {a: getattr(tab, a) for a in _ARRAYS}
-    arrays["power"] = tab.power
-    arrays["speed"] = tab.speed
-    meta = {"format": TABLE_FORMAT, "key": tab.key, "m_min": tab.m_min, "energy_step": tab.energy_step,
-            "dt": tab.dt, "build_seconds": tab.build_seconds, "checksum": _checksum(arrays)}
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, meta=np.frombuffer(json.dumps(meta).encode(), np.uint8), **arrays)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def load_tables_file(path: Path, expected_key: str | None = None) -> Tables:
-    """Load and verify a cache file; raises CacheError if corrupt, truncated or for another config."""
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            meta = json.loads(bytes(z["meta"]).decode())
-            arrays = {name: z[name] for name in (*_ARRAYS, "power", "speed")}
-    except FileNotFoundError:
-        raise
-    except Exception as exc:  # zip/npy errors of a damaged file
-        raise CacheError(f"{path}: table cache is corrupt or truncated ({type(exc).__name__})") from None
-    if meta.get("format") != TABLE_FORMAT:
-        raise CacheError(f"{path}: table cache format {meta.get('format')} != {TABLE_FORMAT}")
-    if expected_key is not None and meta.get("key") != expected_key:
-        raise CacheError(f"{path}: table cache was built for another configuration "
-                         f"(key {str(meta.get('key'))[:12]}, expected {expected_key[:12]})")
-    if _checksum(arrays) != meta.get("checksum"):
-        raise CacheError(f"{path}: table cache checksum mismatch (file damaged)")
-    return Tables(power=arrays["power"], speed=arrays["speed"], m_min=int(meta["m_min"]),
-                  energy_step=float(meta["energy_step"]), dt=float(meta["dt"]),
-                  **{a: arrays[a] for a in _ARRAYS}, key=meta["key"],
-                  build_seconds=float(meta.get("build_seconds", 0.0)))
-
-
-def table_key(vehicle: VehicleConfig, solver: SolverConfig) -> str:
-    """Cache key: vehicle config, map files, table grids, table format and table code."""
-    return config_hash(vehicle, solver, {"format": TABLE_FORMAT, "code": _code_hash()})
-
-
-def cache_path(key: str, cache_dir: Path | None = None) -> Path:
-    return (cache_dir or default_cache_dir()) / f"ltdp_{key[:24]}.npz"
-
-
-def load_or_build(vehicle: VehicleConfig, solver: SolverConfig, params: Params | None = None,
-                  cache_dir: Path | None = None, rebuild: bool = True, log=None) -> Tables:
-    """Tables for this config: from the cache if valid, else built (and cached) or refused.
-
-    rebuild=False refuses (CacheError) instead of rebuilding a missing or invalid cache.
-    """
-    log = log or (lambda msg: print(msg, file=sys.stderr))
-    key = table_key(vehicle, solver)
-    path = cache_path(key, cache_dir)
-    if path.exists():
-        try:
-            t0 = time.perf_counter()
-            tab = load_tables_file(path, key)
-            log(f"loaded {tab.describe()} from {path} in {time.perf_counter() - t0:.2f} s")
-            return tab
-        except CacheError as exc:
-            if not rebuild:
-                raise
-            log(f"{exc}; rebuilding")
-    elif not rebuild:
-        raise CacheError(f"{path}: no table cache for this configuration (key {key[:12]})")
-    params = params or build_params(vehicle)
-    tab = build_tables(params, solver, key=key, progress=log)
-    save_tables(tab, path)
-    log(f"built {tab.describe()} in {tab.build_seconds:.1f} s -> {path}")
     return tab

@@ -10,6 +10,7 @@ import math
 import numpy as np
 
 from .model import MODE_ELECTRIC, MODE_HYBRID, MODE_STANDSTILL, Params
+from .route import MAX_SIN_SLOPE
 
 MAX_ROUTE_SAMPLES = 200_000
 MAX_SPEED = 100.0  # m/s, plausibility bound of a predicted speed (360 km/h)
@@ -56,17 +57,28 @@ def check_route(speed, elevation, slope, time_step: float, expected_time_step: f
             return f"{name} has {arr.size} samples, speed has {n}"
         if not np.all(np.isfinite(arr)):
             return f"{name}[{_bad_index(arr, ~np.isfinite(arr))}] is not finite"
-        if name == "slope" and np.any(np.abs(arr) > 0.5):
-            i = _bad_index(arr, np.abs(arr) > 0.5)
-            return f"slope[{i}] = {arr[i]:g} is outside [-0.5, 0.5]"
+        if name == "slope" and np.any(np.abs(arr) > MAX_SIN_SLOPE):
+            i = _bad_index(arr, np.abs(arr) > MAX_SIN_SLOPE)
+            return f"slope[{i}] = {arr[i]:g} is outside +-{MAX_SIN_SLOPE:.4f} (sin of a 50 % grade)"
         if name == "elevation" and np.any(np.abs(arr) > 10000):
             i = _bad_index(arr, np.abs(arr) > 10000)
             return f"elevation[{i}] = {arr[i]:g} m is implausible"
     return None
 
 
-def check_soc(soc) -> str | None:
-    """Battery SOC (sensor_msgs/BatteryState.percentage, 0..1)."""
+def check_soc_window(params: Params, soc_initial, soc_final) -> str | None:
+    """A planning request's initial SOC and final-SOC target: finite and inside the usable window."""
+    lo, hi = params.e_min / params.e_cap, params.e_max / params.e_cap
+    for name, s in (("initial SOC", soc_initial), ("final SOC target", soc_final)):
+        if isinstance(s, bool) or not (isinstance(s, (int, float)) and math.isfinite(s)):
+            return f"{name} must be a finite number, got {s!r}"
+        if not lo - 1e-12 <= s <= hi + 1e-12:
+            return f"{name} {s:g} is outside the usable window [{lo:g}, {hi:g}]"
+    return None
+
+
+def check_percentage(soc) -> str | None:
+    """A measured SOC (sensor_msgs/BatteryState.percentage, 0..1): a finite number in [0, 1]."""
     if isinstance(soc, bool) or not isinstance(soc, (int, float, np.floating, np.integer)):
         return f"percentage is not a number ({soc!r})"
     soc = float(soc)

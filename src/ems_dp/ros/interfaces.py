@@ -1,4 +1,4 @@
-"""Topic names, QoS profiles and message <-> core conversions shared by the ems_dp nodes."""
+"""QoS profiles and message <-> core conversions shared by the ems_dp nodes (topic names: contract.py)."""
 from __future__ import annotations
 
 import array
@@ -12,16 +12,9 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import BatteryState
 
-from ..model import MODE_HYBRID
-from ..setpoints import STATUS_BEST_EFFORT, STATUS_OK, STATUS_TARGET_ADJUSTED, Plan
-
-TOPIC_ROUTE = "/ems/route"
-TOPIC_BATTERY = "/ems/battery_state"
-TOPIC_SETPOINT = "/ems/setpoint"
-TOPIC_PLAN = "/ems/plan"
-TOPIC_STATE = "/ems/powertrain_state"
-TOPIC_CLOCK = "/clock"
-TOPIC_DIAGNOSTICS = "/diagnostics"
+from ..contract import (TOPIC_BATTERY, TOPIC_CLOCK, TOPIC_DIAGNOSTICS, TOPIC_PLAN, TOPIC_ROUTE, TOPIC_SETPOINT,
+                        TOPIC_STATE, Mode, PlanStatus, SetPoint as SetPointData)
+from ..setpoints import Plan
 
 # topic -> (ROS type name, message class); what the recorder logs by default
 TOPIC_TYPES = {
@@ -40,9 +33,6 @@ QOS_LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 QOS_STREAM = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
 TOPIC_QOS = {TOPIC_ROUTE: QOS_LATCHED, TOPIC_PLAN: QOS_LATCHED}
-
-STATUS_CODES = {STATUS_OK: PlanMsg.STATUS_OK, STATUS_BEST_EFFORT: PlanMsg.STATUS_BEST_EFFORT,
-                STATUS_TARGET_ADJUSTED: PlanMsg.STATUS_TARGET_ADJUSTED}
 
 
 def qos_for(topic: str) -> QoSProfile:
@@ -85,9 +75,9 @@ def plan_to_msg(plan: Plan, plan_id: int, route_id: int, trigger: str, stamp: fl
     m.plan_id = int(plan_id)
     m.start_step = int(plan.start_step)
     m.time_step = float(plan.dt)
-    m.status = STATUS_CODES.get(plan.status, PlanMsg.STATUS_FAILED)
+    m.status = PlanStatus(plan.status).code
     m.message = plan.message
-    m.trigger = trigger
+    m.trigger = str(trigger)
     m.route_stamp = to_time(route_stamp)
     m.solve_time = float(plan.solve_seconds)
     m.soc_initial = float(plan.soc[0])
@@ -104,25 +94,29 @@ def plan_to_msg(plan: Plan, plan_id: int, route_id: int, trigger: str, stamp: fl
     return m
 
 
-def setpoint_to_msg(sp: dict, stamp: float) -> SetPoint:
+def setpoint_to_msg(sp: SetPointData, stamp: float) -> SetPoint:
     m = SetPoint()
     m.header.stamp = to_time(stamp)
-    m.route_id = int(sp["route_id"])
-    m.plan_id = int(sp["plan_id"])
-    m.step = int(sp["step"])
-    m.gear = int(sp["gear"])
-    m.mode = int(sp["mode"])
-    m.clutch_closed = bool(sp["mode"] == MODE_HYBRID)
-    m.engine_on = bool(sp["mode"] == MODE_HYBRID)
-    m.engine_torque = float(sp["t_ice"])
-    m.motor_torque = float(sp["t_em"])
-    m.soc_predicted = float(sp["soc_predicted"])
+    m.route_id = int(sp.route_id)
+    m.plan_id = int(sp.plan_id)
+    m.step = int(sp.step)
+    m.gear = int(sp.gear)
+    m.mode = int(sp.mode)
+    m.clutch_closed = sp.engine_on
+    m.engine_on = sp.engine_on
+    m.engine_torque = float(sp.t_ice)
+    m.motor_torque = float(sp.t_em)
+    m.soc_predicted = float(sp.soc_predicted)
     return m
 
 
-def setpoint_from_msg(m: SetPoint) -> dict:
-    return {"step": int(m.step), "gear": int(m.gear), "mode": int(m.mode), "t_ice": float(m.engine_torque),
-            "t_em": float(m.motor_torque), "plan_id": int(m.plan_id), "route_id": int(m.route_id)}
+def setpoint_from_msg(m: SetPoint) -> SetPointData:
+    """A received set-point; an unknown mode stays an int, for the simulator's check to refuse."""
+    mode = int(m.mode)
+    known = mode in Mode._value2member_map_
+    return SetPointData(step=int(m.step), gear=int(m.gear), mode=Mode(mode) if known else mode,
+                        t_ice=float(m.engine_torque), t_em=float(m.motor_torque), soc_predicted=float(m.soc_predicted),
+                        plan_id=int(m.plan_id), route_id=int(m.route_id))
 
 
 def status(name: str, level: int, message: str, values: dict) -> DiagnosticStatus:
@@ -133,37 +127,3 @@ def status(name: str, level: int, message: str, values: dict) -> DiagnosticStatu
     s.hardware_id = "ems_dp"
     s.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
     return s
-
-
-def make_node(factory, name: str):
-    """Construct a node; a configuration error ends the process with a one-line message (exit 2)."""
-    import sys
-
-    import rclpy
-    from ..errors import EmsDpError
-    try:
-        return factory()
-    except EmsDpError as exc:
-        print(f"{name}: error: {exc}", file=sys.stderr)
-        rclpy.try_shutdown()
-        raise SystemExit(2)
-
-
-def spin_until(node, done=lambda: False, linger: float = 0.0) -> int:
-    """Spin until `done()` or shutdown (SIGINT), spin `linger` s more to let messages out, clean up."""
-    import time
-
-    import rclpy
-    import rclpy.executors
-    try:
-        while rclpy.ok() and not done():
-            rclpy.spin_once(node, timeout_sec=0.1)
-        end = time.monotonic() + linger
-        while rclpy.ok() and time.monotonic() < end:
-            rclpy.spin_once(node, timeout_sec=0.05)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0

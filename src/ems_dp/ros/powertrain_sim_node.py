@@ -16,65 +16,54 @@ import sys
 import threading
 import time
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from ems_dp_msgs.msg import PowertrainState, SetPoint
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.clock import Clock as RosClock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import BatteryState
 
-from ..cli import default_cycle
-from ..config import PRESETS, load_solver_config, load_vehicle_config
-from ..errors import EmsDpError
+from ..contract import SetPoint as SetPointData
 from ..metrics import consumption
 from ..model import build_params
-from ..route import load_drive
+from ..route import load_drive, shipped_drive
 from ..simulator_core import SimulatorCore
 from .interfaces import (QOS_STREAM, TOPIC_BATTERY, TOPIC_CLOCK, TOPIC_DIAGNOSTICS, TOPIC_SETPOINT,
-                         TOPIC_STATE, make_node, setpoint_from_msg, spin_until, status, to_time)
+                         TOPIC_STATE, setpoint_from_msg, status, to_time)
+from .params import choice, declare_config_params, float_range, int_range, load_node_config, text
+from .runner import run_node
 
-
-def _f(desc, lo, hi):
-    return ParameterDescriptor(description=desc, floating_point_range=[FloatingPointRange(from_value=lo, to_value=hi)])
+MODES = ("lockstep", "realtime")
 
 
 class PowertrainSimNode(Node):
     def __init__(self, **kwargs):
         super().__init__("ems_powertrain_sim", **kwargs)
         dp = self.declare_parameter
-        dp("drive_file", "", ParameterDescriptor(description="drive CSV ('' = shipped Vail-Golden drive)"))
-        dp("start", 0.0, _f("segment start, s", 0.0, 1e6))
-        dp("duration", 0.0, _f("segment duration, s (0 = to the end)", 0.0, 1e6))
-        dp("soc_initial", 0.9, _f("initial SOC", 0.0, 1.0))
-        dp("mode", "lockstep", ParameterDescriptor(description="lockstep | realtime"))
-        dp("speed_factor", 1.0, _f("realtime: drive seconds per wall second", 0.01, 1000.0))
-        dp("max_rate", 0.0, _f("lockstep: at most this many steps per wall second (0 = unlimited)", 0.0, 1e6))
-        dp("setpoint_timeout", 0.5, _f("lockstep: wall s to wait for a step's set-point", 0.001, 60.0))
-        dp("startup_timeout", 120.0, _f("wall s to wait for the first set-point", 0.0, 3600.0))
-        dp("substeps", 10, ParameterDescriptor(description="internal steps per drive step",
-                                                integer_range=[IntegerRange(from_value=1, to_value=1000)]))
-        dp("route_id", 1, ParameterDescriptor(description="route id expected in set-points",
-                                               integer_range=[IntegerRange(from_value=0, to_value=2**31 - 1)]))
-        dp("vehicle_config", "", ParameterDescriptor(description="vehicle YAML ('' = shipped)"))
-        dp("physics_preset", "physical", ParameterDescriptor(
-            description=f"physics preset on top of the vehicle YAML: {' | '.join(PRESETS)}"))
-        dp("summary_file", "", ParameterDescriptor(description="write a JSON summary here at the end"))
+        declare_config_params(self)
+        dp("drive_file", "", text("drive CSV ('' = the shipped Vail-Golden drive)", read_only=True))
+        dp("start", 0.0, float_range("segment start, s", 0.0, 1e6, read_only=True))
+        dp("duration", 0.0, float_range("segment duration, s (0 = to the end)", 0.0, 1e6, read_only=True))
+        dp("soc_initial", 0.9, float_range("initial SOC", 0.0, 1.0, read_only=True))
+        dp("mode", "lockstep", text("stepping", MODES, read_only=True))
+        dp("speed_factor", 1.0, float_range("realtime: drive seconds per wall second", 0.01, 1000.0))
+        dp("max_rate", 0.0, float_range("lockstep: at most this many steps per wall second (0 = unlimited)", 0.0, 1e6))
+        dp("setpoint_timeout", 0.5, float_range("lockstep: wall s to wait for a step's set-point", 0.001, 60.0))
+        dp("startup_timeout", 120.0, float_range("wall s to wait for the first set-point", 0.0, 3600.0))
+        dp("substeps", 10, int_range("internal steps per drive step", 1, 1000, read_only=True))
+        dp("route_id", 1, int_range("route id expected in set-points", 0, 2**31 - 1, read_only=True))
+        dp("summary_file", "", text("write a JSON summary here at the end", read_only=True))
         gp = lambda n: self.get_parameter(n).value  # noqa: E731
-        self.mode = gp("mode")
-        if self.mode not in ("lockstep", "realtime"):
-            raise EmsDpError(f"parameter 'mode' must be lockstep or realtime, got {self.mode!r}")
-        vehicle = load_vehicle_config(gp("vehicle_config") or None, gp("physics_preset"))
-        solver = load_solver_config()
+        self.mode = choice(self, "mode", MODES)
+        vehicle, solver = load_node_config(self)
         self.params = build_params(vehicle)
-        drive = load_drive(gp("drive_file") or default_cycle(), dt_expected=solver["time_step"])
+        drive = load_drive(gp("drive_file") or shipped_drive(), dt_expected=solver["time_step"])
         self.drive = drive.segment(gp("start"), gp("duration") or None)
         self.soc0 = gp("soc_initial")
         self.sim = SimulatorCore(self.params, self.drive, self.soc0, substeps=gp("substeps"))
         self.route_id = gp("route_id")
         self._cv = threading.Condition()
-        self._setpoints: dict[int, dict] = {}
+        self._setpoints: dict[int, SetPointData] = {}
         self._late = 0
         self._wrong_route = 0
         self._wait_s: list[float] = []
@@ -86,19 +75,21 @@ class PowertrainSimNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, TOPIC_DIAGNOSTICS, 10)
         self.create_subscription(SetPoint, TOPIC_SETPOINT, self._on_setpoint, QOS_STREAM)
         self.finished = threading.Event()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
         self._last_reason = ""
         self.create_timer(1.0, self._diagnostics, clock=RosClock(clock_type=ClockType.STEADY_TIME))
 
     def _on_setpoint(self, m: SetPoint) -> None:
         sp = setpoint_from_msg(m)
         with self._cv:
-            if sp["route_id"] != self.route_id:
+            if sp.route_id != self.route_id:
                 self._wrong_route += 1
                 return
-            if sp["step"] < self.sim.step:
+            if sp.step < self.sim.step:
                 self._late += 1
                 return
-            self._setpoints[sp["step"]] = sp
+            self._setpoints[sp.step] = sp
             self.received += 1
             self._cv.notify_all()
 
@@ -130,11 +121,11 @@ class PowertrainSimNode(Node):
         self.pub_batt.publish(b)
         self.published += 1
 
-    def _wait_for(self, step: int, deadline: float) -> dict | None:
+    def _wait_for(self, step: int, deadline: float) -> SetPointData | None:
         with self._cv:
             while step not in self._setpoints:
                 left = deadline - time.monotonic()
-                if left <= 0 or not rclpy.ok():
+                if left <= 0 or self._stop.is_set():
                     return None
                 self._cv.wait(left)
             sp = self._setpoints.pop(step)
@@ -151,7 +142,7 @@ class PowertrainSimNode(Node):
         # wait for the planner: re-publish the initial state until the first set-point comes
         first_deadline = time.monotonic() + gp("startup_timeout")
         sp0 = None
-        while rclpy.ok() and time.monotonic() < first_deadline:
+        while not self._stop.is_set() and time.monotonic() < first_deadline:
             self._publish(0.0)
             sp0 = self._wait_for(0, min(first_deadline, time.monotonic() + 0.5))
             if sp0 is not None:
@@ -160,7 +151,7 @@ class PowertrainSimNode(Node):
             log.warn("no set-point for step 0 before startup_timeout: starting on the fallback rule")
         log.info(f"driving {self.drive.n_steps} steps ({self.mode})")
         t_start = time.monotonic()
-        while rclpy.ok() and not self.sim.done:
+        while not self._stop.is_set() and not self.sim.done:
             k = self.sim.step
             if k == 0:
                 sp = sp0
@@ -183,7 +174,9 @@ class PowertrainSimNode(Node):
                 rate = gp("max_rate")
                 pause = t_start + (k + 1) / rate - time.monotonic() if rate > 0 else 0.0
             if pause > 0:
-                time.sleep(pause)
+                self._stop.wait(pause)
+        if self._stop.is_set():
+            return
         self._publish(self.sim.step * dt)
         wall = time.monotonic() - t_wall0
         self._write_summary(wall)
@@ -211,8 +204,8 @@ class PowertrainSimNode(Node):
                    "wall_s": wall, "distance_km": self.drive.distance / 1e3,
                    "setpoint_wait_p50_s": waits[len(waits) // 2] if waits else 0.0,
                    "setpoint_wait_max_s": waits[-1] if waits else 0.0, "mode": self.mode,
-                   "published": {TOPIC_CLOCK: self.published, TOPIC_STATE: self.published,
-                                 TOPIC_BATTERY: self.published},
+                   "published": {self.resolve_topic_name(t): self.published
+                                 for t in (TOPIC_CLOCK, TOPIC_STATE, TOPIC_BATTERY)},
                    "setpoints_received": self.received + self._late + self._wrong_route}
         self.get_logger().info("finished: " + json.dumps(summary))
         arr = DiagnosticArray()
@@ -225,11 +218,23 @@ class PowertrainSimNode(Node):
                 json.dump(summary, fh)
 
 
+    def start(self) -> None:
+        """Start the drive loop in its own thread (the executor keeps serving set-points)."""
+        self._thread = threading.Thread(target=self.run, name="drive", daemon=True)
+        self._thread.start()
+
+    def close(self) -> None:
+        """Stop the drive loop (a signal before the drive ended) and wait for it."""
+        self._stop.set()
+        with self._cv:
+            self._cv.notify_all()
+        if self._thread is not None:
+            self._thread.join(5.0)
+
+
 def main(args=None) -> int:
-    rclpy.init(args=args if args is not None else sys.argv)
-    node = make_node(PowertrainSimNode, "ems_powertrain_sim")
-    threading.Thread(target=node.run, daemon=True).start()
-    return spin_until(node, done=node.finished.is_set, linger=0.5)
+    return run_node(PowertrainSimNode, "ems_powertrain_sim", args, start=PowertrainSimNode.start,
+                    done=lambda node: node.finished.is_set(), linger=0.5)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,23 @@
+"""The application layer: one function per job, each returning a typed, documented result.
+
+    setup = Setup.load(preset="paper")
+    res = compare(setup, setup.drive(start=200, duration=600), soc_initial=0.9, soc_final=0.3)
+    res.lookup.metrics["fuel_g"], res.speedup, res.to_dict()
+
+Jobs: `build_tables`, `plan_drive`, `simulate_plan`, `compare`, `run_loop`, `replay_bag`, `resimulate_bag`,
+`make_report`, `bag_info`, `repair_bag`. They use the core (model, tables, solvers, forward simulation,
+metrics, recordings) and print nothing; `ems-dp` (cli.py) parses arguments, calls one job and prints its
+result. Bad input raises EmsDpError with a message naming what was wrong.
+"""
+from .compare import CompareResult, SolverRun, compare
+from .loop import LoopResult, run_loop
+from .plan import PlanResult, SimulationResult, plan_drive, simulate_plan
+from .recorded import BagResult, ReplayResult, ResimulationResult, bag_info, repair_bag, replay_bag, resimulate_bag
+from .report import ReportResult, make_report
+from .setup import Setup
+from .tables import TablesResult, build_tables
+
+__all__ = ["Setup", "TablesResult", "build_tables", "PlanResult", "plan_drive", "SimulationResult", "simulate_plan",
+           "SolverRun", "CompareResult", "compare", "LoopResult", "run_loop", "ReplayResult", "replay_bag",
+           "ResimulationResult", "resimulate_bag", "ReportResult", "make_report", "BagResult", "bag_info",
+           "repair_bag"]

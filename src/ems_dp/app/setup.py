@@ -1,0 +1,87 @@
+"""The configuration a job runs with: vehicle, solver, model parameters, the table cache, logging."""
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+from ..config import SolverConfig, VehicleConfig, load_solver_config, load_vehicle_config
+from ..model import Params, build_params
+from ..route import Drive, load_drive, shipped_drive
+from ..errors import EmsDpError
+from ..shortest_path import LookupDP
+from ..standard_dp import StandardDP
+from ..table_cache import load_or_build
+from ..tables import Tables
+from ..validation import check_soc_window
+
+
+def _silent(msg: str) -> None:
+    pass
+
+
+@dataclass
+class Setup:
+    """Loaded configuration shared by the jobs.
+
+    log(msg): where progress messages go (default: nowhere); show_progress: progress bars for long steps
+    (standard DP, replay) on stderr.
+    """
+
+    vehicle: VehicleConfig
+    solver: SolverConfig
+    params: Params
+    cache_dir: Path | None = None
+    log: Callable[[str], None] = _silent
+    show_progress: bool = False
+    vehicle_file: str = ""     # the YAML files it was loaded from ('' = shipped), for the node processes
+    solver_file: str = ""
+    _tables: Tables | None = field(default=None, repr=False)
+
+    @classmethod
+    def load(cls, vehicle_config=None, preset: str | None = None, solver_config=None, cache_dir=None,
+             log: Callable[[str], None] | None = None, show_progress: bool = False) -> "Setup":
+        """Load and validate the vehicle YAML (with a physics preset) and the solver YAML; None = shipped."""
+        vehicle = load_vehicle_config(vehicle_config, preset)
+        return cls(vehicle=vehicle, solver=load_solver_config(solver_config), params=build_params(vehicle),
+                   cache_dir=Path(cache_dir) if cache_dir else None, log=log or _silent,
+                   show_progress=show_progress,
+                   vehicle_file=str(Path(vehicle_config).resolve()) if vehicle_config else "",
+                   solver_file=str(Path(solver_config).resolve()) if solver_config else "")
+
+    def node_params(self) -> dict:
+        """The config parameters that give an ems_dp node this configuration (ros/params.py)."""
+        return {"vehicle_config": self.vehicle_file, "physics_preset": self.vehicle.preset,
+                "solver_config": self.solver_file}
+
+    def tables(self, rebuild: bool = True) -> Tables:
+        """The LT-DP tables of this configuration, from the cache or built (rebuild=False: CacheError instead)."""
+        if self._tables is None:
+            self._tables = load_or_build(self.vehicle, self.solver, self.params, self.cache_dir, rebuild=rebuild,
+                                         log=self.log)
+        return self._tables
+
+    def lookup(self) -> LookupDP:
+        return LookupDP.from_config(self.tables(), self.params, self.solver)
+
+    def standard(self) -> StandardDP:
+        return StandardDP.from_config(self.params, self.solver)
+
+    def drive(self, path=None, start: float = 0.0, duration: float | None = None) -> Drive:
+        """A segment of a drive CSV (default the shipped drive) on the solver's time step."""
+        d = load_drive(path or shipped_drive(), dt_expected=self.solver["time_step"])
+        return d.segment(start, duration)
+
+    def check_soc(self, soc_initial: float, soc_final: float) -> None:
+        """EmsDpError unless both SOCs lie in the battery's usable window."""
+        why = check_soc_window(self.params, soc_initial, soc_final)
+        if why:
+            raise EmsDpError(why)
+
+    def progress(self, label: str):
+        """A progress(done, total) callback for a long step, or None."""
+        if not self.show_progress:
+            return None
+        from ..progress import Progress
+        return Progress(label, stream=sys.stderr)

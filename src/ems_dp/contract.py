@@ -1,0 +1,97 @@
+"""The contract between the core and its users (ROS nodes, bags, the command line), without rclpy.
+
+Every code that the interface definitions in msg/ also define is defined here once, as an enum whose
+values are the message constants (tests/test_contract.py holds them equal): operating mode, plan flags,
+plan status, powertrain events; and the replan triggers, which travel as strings. A set-point is a
+frozen SetPoint. Topic names are relative, so that a node namespace (`--ros-args -r __ns:=/vehicle1`)
+moves a whole loop; /clock and /diagnostics are global by ROS convention.
+"""
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+
+class Mode(enum.IntEnum):
+    """Operating mode of a step (SetPoint.MODE_*)."""
+
+    STANDSTILL = 0   # vehicle held by the brakes, engine off
+    ELECTRIC = 1     # clutch open, engine off (no fuel), motor drives / regenerates, friction brakes the rest
+    HYBRID = 2       # clutch closed, engine on, engine + motor torque = request
+
+
+class Flag(enum.IntFlag):
+    """Per-step plan flags (Plan.FLAG_*)."""
+
+    BRAKE_BELOW_TABLE = 1    # braking deeper than the tables' lowest power row: friction takes it
+    BEYOND_DRIVETRAIN = 2    # demand the drivetrain cannot meet: planned as best effort
+    SPEED_BEYOND_TABLE = 4   # speed above the tables' top speed: planned at the top speed
+
+
+class Event(enum.IntFlag):
+    """What the forward model saw during a step (PowertrainState.EVENT_*)."""
+
+    CLUTCH_SLIP = 1          # vehicle below the engine's coupled speed: the clutch slips at the minimum
+    ENGINE_CLAMPED = 2       # planned engine torque above full load at the actual speed
+    MOTOR_SATURATED = 4      # motor torque or battery power limit reached
+    UNMET_TRACTION = 8       # demand above what engine + motor deliver: the vehicle falls behind
+
+
+class PlanStatus(str, enum.Enum):
+    """Outcome of a solve; the value is what JSON and logs show, `code` the Plan.STATUS_* constant."""
+
+    OK = "ok"
+    BEST_EFFORT = "best_effort"            # some steps flagged BEYOND_DRIVETRAIN / SPEED_BEYOND_TABLE
+    TARGET_ADJUSTED = "target_adjusted"    # final-SOC target unreachable: the nearest reachable one used
+    FAILED = "failed"                      # no plan (the message says why)
+
+    def __str__(self) -> str:
+        return self.value
+
+    @property
+    def code(self) -> int:
+        return _STATUS_CODES[self]
+
+
+_STATUS_CODES = {PlanStatus.OK: 0, PlanStatus.BEST_EFFORT: 1, PlanStatus.TARGET_ADJUSTED: 2, PlanStatus.FAILED: 3}
+
+
+class Trigger(str, enum.Enum):
+    """Why the planner replanned (Plan.trigger)."""
+
+    INITIAL = "initial"
+    ROUTE = "route"
+    SOC_DRIFT = "soc_drift"
+    PERIODIC = "periodic"
+
+    def __str__(self) -> str:
+        return self.value
+
+
+@dataclass(frozen=True)
+class SetPoint:
+    """Powertrain set-point for one drive step (SI units; see msg/SetPoint.msg)."""
+
+    step: int                 # drive step index
+    gear: int                 # 1..G, 0 = neutral (standstill)
+    mode: Mode
+    t_ice: float              # N m, engine torque (>= 0)
+    t_em: float               # N m, motor torque, feed-forward (motoring > 0)
+    soc_predicted: float = float("nan")   # -, planned SOC at the end of the step
+    plan_id: int = 0
+    route_id: int = 0
+
+    @property
+    def engine_on(self) -> bool:
+        """Engine coupled and fuelled."""
+        return self.mode == Mode.HYBRID
+
+
+# Topics, relative to the node's namespace
+TOPIC_ROUTE = "ems/route"
+TOPIC_BATTERY = "ems/battery_state"
+TOPIC_SETPOINT = "ems/setpoint"
+TOPIC_PLAN = "ems/plan"
+TOPIC_STATE = "ems/powertrain_state"
+TOPIC_CLOCK = "/clock"
+TOPIC_DIAGNOSTICS = "/diagnostics"

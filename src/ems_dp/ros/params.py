@@ -1,0 +1,51 @@
+"""Parameter declarations shared by the ems_dp nodes: descriptors with ranges, and the config parameters
+that every node modelling the vehicle or the time grid takes (the same names and meaning everywhere)."""
+from __future__ import annotations
+
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+
+from ..config import PRESETS, SolverConfig, VehicleConfig, load_solver_config, load_vehicle_config
+from ..errors import EmsDpError
+
+
+def float_range(description: str, lo: float, hi: float, read_only: bool = False) -> ParameterDescriptor:
+    """A float parameter's descriptor: rclpy refuses values outside [lo, hi] at start and at `param set`."""
+    return ParameterDescriptor(description=description, read_only=read_only,
+                               floating_point_range=[FloatingPointRange(from_value=float(lo), to_value=float(hi))])
+
+
+def int_range(description: str, lo: int, hi: int, read_only: bool = False) -> ParameterDescriptor:
+    return ParameterDescriptor(description=description, read_only=read_only,
+                               integer_range=[IntegerRange(from_value=int(lo), to_value=int(hi))])
+
+
+def text(description: str, choices: tuple[str, ...] | None = None, read_only: bool = False) -> ParameterDescriptor:
+    """A string parameter; with `choices`, they are listed in the description (checked by `choice`)."""
+    if choices:
+        description = f"{description}: {' | '.join(choices)}"
+    return ParameterDescriptor(description=description, read_only=read_only)
+
+
+def choice(node, name: str, choices: tuple[str, ...]) -> str:
+    """The value of string parameter `name`; EmsDpError naming it unless it is one of `choices`."""
+    value = node.get_parameter(name).value
+    if value not in choices:
+        raise EmsDpError(f"parameter '{name}' must be one of {', '.join(choices)}, got {value!r}")
+    return value
+
+
+def declare_config_params(node) -> None:
+    """vehicle_config, physics_preset, solver_config: read once, at start (or configure)."""
+    node.declare_parameter("vehicle_config", "", text("vehicle YAML ('' = the shipped config/vehicle.yaml)"))
+    node.declare_parameter("physics_preset", "physical",
+                           text("physics preset applied on top of the vehicle YAML", PRESETS))
+    node.declare_parameter("solver_config", "", text("solver YAML ('' = the shipped config/solver.yaml)"))
+
+
+def load_node_config(node) -> tuple[VehicleConfig, SolverConfig]:
+    """The vehicle and solver configuration the config parameters name (EmsDpError if invalid)."""
+    gp = node.get_parameter
+    choice(node, "physics_preset", PRESETS)
+    vehicle = load_vehicle_config(gp("vehicle_config").value or None, gp("physics_preset").value)
+    solver = load_solver_config(gp("solver_config").value or None)
+    return vehicle, solver

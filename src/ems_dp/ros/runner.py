@@ -1,0 +1,70 @@
+"""One way to run every ems_dp node process: init, construct, spin, shut down cleanly.
+
+SIGINT and SIGTERM end the spin loop (a launcher stops nodes with either); the node's optional close()
+then runs (the recorder closes its bag, the simulator stops its drive thread) before it is destroyed.
+Bad configuration, whether the node's own check (EmsDpError) or rclpy's range and type checks of a
+parameter, ends the process with one line on stderr and exit status 2, never a traceback.
+"""
+from __future__ import annotations
+
+import signal
+import sys
+import time
+from typing import Callable
+
+import rclpy
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
+
+from ..errors import EmsDpError
+
+EXIT_OK, EXIT_FAILED, EXIT_BAD_CONFIG = 0, 1, 2
+
+
+def run_node(factory: Callable, name: str, args=None, *, start: Callable | None = None,
+             done: Callable | None = None, linger: float = 0.0) -> int:
+    """Run the node `factory()` until `done(node)`, a signal or an external shutdown; returns the exit status.
+
+    start(node): called once the node exists (e.g. a lifecycle autostart); a non-zero int it returns
+    becomes the exit status without spinning. linger (s): spin this much longer at the end, so that the
+    last messages leave (or, for the recorder, arrive).
+    """
+    rclpy.init(args=args if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
+    stop = []
+
+    def on_signal(signum, frame):
+        stop.append(signum)
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    node = None
+    executor = None
+    try:
+        node = factory()
+        rc = start(node) if start else None
+        if rc:
+            return int(rc)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while not stop and rclpy.ok() and not (done and done(node)):
+            executor.spin_once(timeout_sec=0.1)
+        end = time.monotonic() + linger
+        while rclpy.ok() and time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+        return EXIT_OK
+    except (EmsDpError, ParameterException) as exc:
+        print(f"{name}: error: {exc}", file=sys.stderr, flush=True)
+        return EXIT_BAD_CONFIG
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return EXIT_OK
+    finally:
+        if node is not None:
+            close = getattr(node, "close", None)
+            if close is not None:
+                close()
+            if executor is not None:
+                executor.remove_node(node)
+            node.destroy_node()
+        rclpy.try_shutdown()
+        for s, h in old.items():
+            signal.signal(s, h)
