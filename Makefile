@@ -21,7 +21,7 @@ $(STAMP): requirements.txt requirements-ros.txt pyproject.toml
 
 # colcon workspace: the interface package and the ament_python package (a copy of src/ems_dp)
 $(ROS): $(STAMP) ros2_ws/build.sh $(wildcard msg/*.msg) $(wildcard ros2_ws/src/*/package.xml) \
-        ros2_ws/src/ems_dp_msgs/CMakeLists.txt ros2_ws/src/ems_dp/setup.py $(PYSRC) $(wildcard config/*.yaml config/presets/*.yaml)
+        ros2_ws/src/ems_dp_msgs/CMakeLists.txt ros2_ws/src/ems_dp/setup.py $(PYSRC) $(wildcard config/*.yaml config/presets/*.yaml launch/*.py)
 	ros2_ws/build.sh $(VENV)
 	@touch $@
 

@@ -1,7 +1,9 @@
 # Parameters of the recorder node
 /**:
   ros__parameters:
-    bag: ""                     # bag directory ('' = bags/ems_dp_<date>_<time>)
+    # read-only (read at start)
+    bag: ""                     # bag directory to create ('' = bags/ems_dp_<date>_<time>)
     chunk_size: 1048576         # bytes per MCAP chunk
     compression: zstd           # zstd | lz4 | none
-    flush_period: 2.0           # s (wall): close a chunk at least this often (crash loses at most this)
+    # live
+    flush_period: 2.0           # s (wall): close a chunk at least this often (a crash loses at most this)

@@ -1,13 +1,20 @@
-# Parameters of the route provider node
+# Parameters of the route provider node (the README's demo scenario; see planner.param.yaml)
 /**:
   ros__parameters:
+    # read-only (read at start)
+    vehicle_config: ""          # '' = the shipped config/vehicle.yaml
+    physics_preset: physical    # physical | paper
+    solver_config: ""           # '' = the shipped config/solver.yaml (its time_step is the route's)
     drive_file: ""              # '' = the shipped drive
     bag: ""                     # take the route from a recorded bag instead
     start: 0.0                  # s
-    duration: 0.0               # s (0 = to the end)
+    duration: 1903.0            # s (0 = to the end)
     route_id: 1
     horizon: 0.0                # s of prediction ahead (0 = whole trip)
+    seed: 0
+    # live
     update_period: 10           # steps between horizon updates
     noise_std: 0.0              # m/s, AR(1) speed prediction noise
     noise_correlation: 0.95
-    seed: 0
+    # rclpy's own (live)
+    use_sim_time: true          # stamps on the simulated powertrain's /clock

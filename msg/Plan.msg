@@ -17,7 +17,7 @@ uint32 start_step                  # drive step index of the first planned step
 float64 time_step                  # s
 uint8 status                       # STATUS_*
 string message                     # human-readable detail for non-OK status
-string trigger                     # what caused the replan: initial, route, soc_drift, periodic
+string trigger                     # what caused the replan: initial, route, soc_drift, periodic, parameter
 builtin_interfaces/Time route_stamp  # header stamp of the route prediction the plan was made from
 float64 solve_time                 # s, wall time of the solve
 float64 soc_initial                # -, measured SOC the plan starts from

@@ -49,7 +49,10 @@ def test_enums_equal_the_generated_messages(enum, msg, prefix, values):
 def test_string_enums_print_their_value():
     assert str(PlanStatus.TARGET_ADJUSTED) == "target_adjusted" and f"{Trigger.SOC_DRIFT}" == "soc_drift"
     assert PlanStatus("best_effort") is PlanStatus.BEST_EFFORT
-    assert {t.value for t in Trigger} == {"initial", "route", "soc_drift", "periodic"}
+    assert {t.value for t in Trigger} == {"initial", "route", "soc_drift", "periodic", "parameter"}
+    # and the Plan message documents exactly these
+    line = next(s for s in (MSG / "Plan.msg").read_text().splitlines() if s.startswith("string trigger"))
+    assert set(line.split(":", 1)[1].replace(" ", "").split(",")) == {t.value for t in Trigger}
 
 
 def test_topics_are_relative_and_setpoint_frozen():

@@ -6,8 +6,8 @@ from ems_dp.closed_loop import run_inprocess
 from ems_dp.contract import SetPoint
 from ems_dp.errors import EmsDpError
 from ems_dp.model import MODE_ELECTRIC, MODE_HYBRID
-from ems_dp.planner_core import (FRESH, STALE_STOP, STALE_WARN, TRIGGER_INITIAL, TRIGGER_PERIODIC,
-                                 TRIGGER_SOC_DRIFT, PlannerCore, PlannerSettings)
+from ems_dp.planner_core import (FRESH, STALE_STOP, STALE_WARN, TRIGGER_INITIAL, TRIGGER_PARAMETER,
+                                 TRIGGER_PERIODIC, TRIGGER_SOC_DRIFT, PlannerCore, PlannerSettings)
 from ems_dp.shortest_path import LookupDP
 from ems_dp.simulator_core import SimulatorCore, fallback_setpoint
 
@@ -41,6 +41,27 @@ def test_triggers(lookup, seg):
     core.accept_soc(float(core.plan.soc[60]), 60.0)
     assert core.replan_trigger(60) == TRIGGER_PERIODIC
     assert core.setpoint(5).plan_id == 1 and core.setpoint(500) is None
+
+
+def test_new_target_replans_with_trigger_parameter(lookup, seg):
+    """A changed final-SOC target (a live parameter) makes the next step replan to it; other setting
+    changes apply without a replan of their own."""
+    from dataclasses import replace
+    core = _core(lookup, seg, replan_period=0, soc_drift=1.0)
+    core.update_settings(replace(core.settings, soc_target=0.8))    # before any plan: nothing to redo
+    core.accept_soc(0.9, 0.0)
+    assert core.replan_trigger(0) == TRIGGER_INITIAL
+    req = core.begin_replan(0, TRIGGER_INITIAL)
+    core.install(core.solve_request(req), TRIGGER_INITIAL, 0.0)
+    assert core.plan.soc_target == pytest.approx(0.8)
+    core.update_settings(replace(core.settings, stale_limit=30.0))
+    assert core.replan_trigger(5) is None and core.settings.stale_limit == 30.0
+    core.update_settings(replace(core.settings, soc_target=0.85))
+    assert core.replan_trigger(5) == TRIGGER_PARAMETER
+    req = core.begin_replan(5, TRIGGER_PARAMETER)
+    assert req.target == pytest.approx(0.85) and core.replan_trigger(5) is None   # cleared once started
+    core.install(core.solve_request(req), TRIGGER_PARAMETER, 0.0)
+    assert core.plan.start_step == 5 and float(core.plan.soc[-1]) == pytest.approx(0.85, abs=2e-4)
 
 
 def test_input_rejections(lookup, seg):

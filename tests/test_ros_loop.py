@@ -68,7 +68,8 @@ def test_bag_is_read_by_independent_readers(loop_run):
         decoded = {}
         for c, _t, raw in r.messages():
             decoded.setdefault(c.topic, []).append(store.deserialize_cdr(raw, c.msgtype))
-    assert types == {"/ems/route": "ems_dp_msgs/msg/RoutePrediction", "/ems/battery_state": "sensor_msgs/msg/BatteryState",
+    assert types == {"/ems/route": "ems_dp_msgs/msg/RoutePrediction",
+                     "/ems/battery_state": "sensor_msgs/msg/BatteryState",
                      "/ems/setpoint": "ems_dp_msgs/msg/SetPoint", "/ems/plan": "ems_dp_msgs/msg/Plan",
                      "/ems/powertrain_state": "ems_dp_msgs/msg/PowertrainState", "/clock": "rosgraph_msgs/msg/Clock",
                      "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray"}
@@ -285,3 +286,107 @@ def test_cleanup_while_a_solve_runs(tmp_path):
     assert out["publishers_left"] == [], out
     assert out["reconfigure"] and out["plans_again"] and out["plan_id_after"] == 1, out
     assert "Traceback" not in r.stderr, r.stderr[-3000:]
+
+
+def test_two_namespaced_loops_in_one_domain(tmp_path):
+    """Two closed loops in one ROS domain, in /vehicle1 and /vehicle2: each bag holds only its own loop's
+    topics and messages (its route id everywhere), and neither planner saw the other's inputs."""
+    import random
+    import threading
+    domain = random.randint(1, 101)
+    out = {}
+
+    def loop(ns, route_id, start):
+        d = tmp_path / ns
+        try:
+            out[ns] = run_closed_loop(d / "bag", d / "logs", start=start, duration=150.0, soc_initial=0.9,
+                                      soc_target=0.85, drive_file=str(VAIL), timeout=240, namespace=ns,
+                                      domain_id=domain, planner_params={"replan_period_steps": 30},
+                                      sim_params={"max_rate": 50.0, "route_id": route_id},
+                                      route_params={"route_id": route_id})
+        except Exception as exc:  # noqa: BLE001 - reported below
+            out[ns] = exc
+
+    threads = [threading.Thread(target=loop, args=("vehicle1", 1, 200.0)),
+               threading.Thread(target=loop, args=("vehicle2", 2, 1000.0))]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    for ns, route_id in (("vehicle1", 1), ("vehicle2", 2)):
+        res = out[ns]
+        assert not isinstance(res, Exception), res
+        assert res["domain_id"] == domain and res["steps"] == 150 and res["fallback_steps"] == 0, res
+        rec = load_recording(tmp_path / ns / "bag")
+        assert rec.counts and all(t.startswith(f"/{ns}/") for t in rec.counts), rec.counts
+        assert {f"/{ns}/ems/setpoint", f"/{ns}/ems/plan", f"/{ns}/clock"} <= set(rec.counts)
+        assert {m.route_id for m in rec.routes} == {route_id}
+        assert {m.route_id for m in rec.plans} == {route_id} and {m.route_id for m in rec.setpoints} == {route_id}
+        assert {m.route_id for m in rec.states} == {route_id}
+        planner_log = (tmp_path / ns / "logs" / "planner.log").read_text()
+        assert "rejected" not in planner_log, planner_log[-2000:]
+
+
+def test_unthrottled_whole_drive_loses_nothing(tmp_path):
+    """The whole 5905 s drive as fast as the loop runs here: the bag holds every message published on
+    every topic (the simulator's counts; every set-point step once; plan ids without a gap) and its
+    metadata says no message was lost."""
+    import yaml
+    res = run_closed_loop(tmp_path / "bag", tmp_path / "logs", start=0.0, duration=0.0, soc_initial=0.9,
+                          soc_target=0.3, drive_file=str(VAIL), timeout=400, sim_params={"max_rate": 0.0})
+    rec = load_recording(tmp_path / "bag")
+    assert res["steps"] == 5905
+    for topic, n in res["published"].items():
+        assert rec.counts[topic] == n, (topic, n, rec.counts)
+    steps = [m.step for m in rec.setpoints]
+    assert sorted(steps) == list(range(5905)) and res["setpoints_received"] == 5905
+    ids = [p.plan_id for p in rec.plans]
+    assert ids == list(range(1, len(ids) + 1)) and len(ids) > 50
+    custom = yaml.safe_load((tmp_path / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"][
+        "custom_data"]
+    assert custom["messages_lost"] == "0" and custom["lost_detection"] == "True", custom
+    print(f"\nunthrottled whole drive: {res['steps'] / res['wall_s']:.0f} steps/s, "
+          f"{sum(rec.counts.values())} messages recorded, 0 lost")
+
+
+@pytest.mark.parametrize("part", ["loop", "route"])
+def test_live_and_read_only_parameters(tmp_path, part):
+    """`ros2 param set` on every node, through the parameter services: each parameter either takes effect
+    in the running loop or is refused with a reason (read-only, read at configure, out of range)."""
+    drive = {"drive_file": str(VAIL), "start": START, "duration": 2000.0}
+    with Session(tmp_path / "logs") as s:
+        if part == "loop":
+            s.start("recorder", {"bag": str(tmp_path / "bag")})
+            s.start("route_provider", {**drive, "use_sim_time": True})
+        else:
+            s.start("route_provider", {**drive, "use_sim_time": True, "horizon": 60.0, "update_period": 10})
+        s.start("planner", {"soc_target": 0.3, "use_sim_time": True})
+        s.start("powertrain_sim", {**drive, "soc_initial": 0.9, "max_rate": 25.0})
+        r = subprocess.run([sys.executable, str(Path(__file__).parent / "ros_params_probe.py"), part], env=s.env,
+                           capture_output=True, text=True, timeout=180)
+        logs = {n: s.log_text(n) for n in ("planner", "powertrain_sim", "route_provider")}
+    assert r.returncode == 0, r.stderr[-3000:]
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    assert out["driving"], (out, logs)
+    if part == "loop":
+        # planner, live: the next plan is a replan for the new target, and the target stays
+        assert out["soc_target_set"] == [True, ""] and out["soc_target_get"] == 0.5, out
+        assert out["parameter_plan"] and out["later_plans_target"] == [0.5], out
+        assert out["int_for_float"][0] and out["int_for_float_get"] == 20.0 and isinstance(
+            out["int_for_float_get"], float), out
+        for key in ("out_of_range", "wrong_type", "configure_time", "configure_time_cache", "planner_read_only"):
+            assert out[key][0], (key, out[key])
+        # simulator: the drive is fixed, the stepping rate follows max_rate at once
+        assert out["sim_read_only"] == [True] * 4, out
+        assert out["max_rate_set"][0] and 10 < out["rate_before"] < 30, out
+        # (200 steps/s from then on: not a burst to catch up on the slower start)
+        assert 2.5 * out["rate_before"] < out["rate_after"] < 1.2 * 200, out
+        assert out["recorder_read_only"] == [True] * 3, out
+        assert out["flush_set"][0] and out["flush_get"] == 1.0, out
+    else:
+        assert out["route_read_only"] == [True] * 3, out
+        assert out["update_period_set"][0] and out["noise_set"][0], out
+        assert out["update_spacing"] == [7], out
+        assert out["noise_max_dev"] is not None and out["noise_max_dev"] > 0.5, out
+    assert all("Traceback" not in t for t in logs.values()), logs
+    print(f"\n{part}: {json.dumps(out)}")

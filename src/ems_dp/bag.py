@@ -146,21 +146,26 @@ class BagWriter:
         self.t_min = log_time_ns if self.t_min is None else min(self.t_min, log_time_ns)
         self.t_max = log_time_ns if self.t_max is None else max(self.t_max, log_time_ns)
 
-    def close(self) -> None:
+    def close(self, custom: dict | None = None) -> None:
+        """Finish the MCAP file (index, summary) and write metadata.yaml; custom: string entries for both
+        (an MCAP metadata record "ems_dp" and metadata.yaml's custom_data)."""
         if self.closed:
             return
+        if custom:
+            self._w.add_metadata("ems_dp", {k: str(v) for k, v in custom.items()})
         self._w.finish()
         self._fh.flush()
         os.fsync(self._fh.fileno())
         self._fh.close()
         write_metadata(self.dir, [self.file_name], [(t.name, t.type, t.qos, t.count) for t in self.topics.values()],
-                       self.t_min or 0, self.t_max or 0, self.compression)
+                       self.t_min or 0, self.t_max or 0, self.compression,
+                       {k: str(v) for k, v in (custom or {}).items()})
         self.closed = True
 
 
 def write_metadata(directory: Path, files: list[str], topics: list[tuple[str, str, str, int]], t_min: int,
-                   t_max: int, compression: str = "zstd") -> None:
-    """rosbag2 metadata.yaml (format version 9)."""
+                   t_max: int, compression: str = "zstd", custom: dict | None = None) -> None:
+    """rosbag2 metadata.yaml (format version 9); custom: more custom_data entries (strings)."""
     total = sum(t[3] for t in topics)
     meta = {"rosbag2_bagfile_information": {
         "version": 9,
@@ -177,7 +182,7 @@ def write_metadata(directory: Path, files: list[str], topics: list[tuple[str, st
         "relative_file_paths": files,
         "files": [{"path": f, "starting_time": {"nanoseconds_since_epoch": int(t_min)},
                    "duration": {"nanoseconds": int(t_max - t_min)}, "message_count": total} for f in files],
-        "custom_data": {"mcap_compression": compression, "writer": "ems_dp"},
+        "custom_data": {"mcap_compression": compression, "writer": "ems_dp", **(custom or {})},
         "ros_distro": "jazzy",
     }}
     tmp = directory / "metadata.yaml.tmp"

@@ -63,6 +63,7 @@ class Trigger(str, enum.Enum):
     ROUTE = "route"
     SOC_DRIFT = "soc_drift"
     PERIODIC = "periodic"
+    PARAMETER = "parameter"    # a planning parameter (the final-SOC target) was changed at runtime
 
     def __str__(self) -> str:
         return self.value

@@ -24,6 +24,7 @@ TRIGGER_INITIAL = Trigger.INITIAL
 TRIGGER_ROUTE = Trigger.ROUTE
 TRIGGER_SOC_DRIFT = Trigger.SOC_DRIFT
 TRIGGER_PERIODIC = Trigger.PERIODIC
+TRIGGER_PARAMETER = Trigger.PARAMETER
 
 
 @dataclass
@@ -89,6 +90,7 @@ class PlannerCore:
         self.plan_trigger = ""
         self.last_replan_step: int | None = None
         self._route_pending = False
+        self._target_pending = False
 
     # -- inputs ---------------------------------------------------------------------------------
     def accept_route(self, route_id: int, start_step: int, start_time: float, time_step: float, speed,
@@ -166,6 +168,12 @@ class PlannerCore:
             return STALE_WARN, f"battery state late: newest stamp is {now - self.soc_stamp:.1f} s old"
         return FRESH, ""
 
+    def update_settings(self, settings: PlannerSettings) -> None:
+        """New settings, from now on; a new final-SOC target makes the next step replan (trigger parameter)."""
+        if settings.soc_target != self.settings.soc_target and self.plan is not None:
+            self._target_pending = True
+        self.settings = settings
+
     # -- decisions --------------------------------------------------------------------------------
     def replan_trigger(self, step: int) -> Trigger | None:
         """Why a replan is due at `step` (from the SOC measured at its start), or None."""
@@ -176,6 +184,8 @@ class PlannerCore:
             return TRIGGER_INITIAL
         if self._route_pending:
             return TRIGGER_ROUTE
+        if self._target_pending:
+            return TRIGGER_PARAMETER
         i = step - self.plan.start_step
         if not 0 <= i < self.plan.n_steps:
             return TRIGGER_ROUTE
@@ -247,6 +257,7 @@ class PlannerCore:
     def mark_solving(self, step: int) -> None:
         """Record that a replan for `step` was started (clears the pending-route trigger)."""
         self._route_pending = False
+        self._target_pending = False
         self.last_replan_step = step
 
     def install(self, plan: Plan, trigger: str, route_stamp: float) -> int:

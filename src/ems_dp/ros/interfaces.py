@@ -39,6 +39,14 @@ def qos_for(topic: str) -> QoSProfile:
     return TOPIC_QOS.get(topic, QOS_STREAM)
 
 
+def record_qos(topic: str) -> QoSProfile:
+    """The recorder's subscription: the topic's reliability and durability, history KEEP_ALL, so that a
+    recorder that falls behind for a moment (a chunk being compressed) queues messages instead of letting
+    the newest overwrite the oldest."""
+    q = qos_for(topic)
+    return QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=q.reliability, durability=q.durability)
+
+
 def to_time(seconds: float) -> Time:
     sec = int(np.floor(seconds))
     return Time(sec=sec, nanosec=int(round((seconds - sec) * 1e9)) % 1_000_000_000)

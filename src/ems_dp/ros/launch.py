@@ -55,8 +55,19 @@ def ros_env(domain_id: int | None = None, base: dict | None = None) -> dict:
     return env
 
 
-def node_command(node: str, params: dict | None = None, param_file: Path | None = None) -> list[str]:
-    cmd = [sys.executable, "-m", NODES[node], "--ros-args"]
+def loop_remaps(namespace: str) -> list[str]:
+    """--ros-args remappings that put one closed loop into `namespace` (e.g. /vehicle1): the node namespace,
+    which moves every contract topic, and /clock and /diagnostics, which each simulated vehicle has its own
+    of (two simulators on one /clock would tear each other's time base). Empty namespace: none."""
+    if not namespace:
+        return []
+    ns = "/" + namespace.strip("/")
+    return ["-r", f"__ns:={ns}", "-r", f"/clock:={ns}/clock", "-r", f"/diagnostics:={ns}/diagnostics"]
+
+
+def node_command(node: str, params: dict | None = None, param_file: Path | None = None,
+                 namespace: str = "") -> list[str]:
+    cmd = [sys.executable, "-m", NODES[node], "--ros-args", *loop_remaps(namespace)]
     pf = param_file or default_config_dir() / f"{node}.param.yaml"
     if pf.is_file():
         cmd += ["--params-file", str(pf)]
@@ -85,6 +96,7 @@ class Session:
     log_dir: Path
     domain_id: int = field(default_factory=lambda: random.randint(1, 101))
     procs: dict = field(default_factory=dict)
+    namespace: str = ""        # every node of the session in this namespace (see loop_remaps)
 
     def __post_init__(self):
         self.log_dir = Path(self.log_dir)
@@ -96,8 +108,8 @@ class Session:
         name = name or node
         log = self.log_dir / f"{name}.log"
         fh = open(log, "ab")
-        proc = subprocess.Popen(node_command(node, params), env=self.env, stdout=fh, stderr=subprocess.STDOUT,
-                                cwd=str(PACKAGE_ROOT), start_new_session=True,
+        proc = subprocess.Popen(node_command(node, params, namespace=self.namespace), env=self.env, stdout=fh,
+                                stderr=subprocess.STDOUT, cwd=str(PACKAGE_ROOT), start_new_session=True,
                                 preexec_fn=(lambda: os.nice(nice)) if nice else None)
         fh.close()
         self.procs[name] = Launched(name, proc, log)
@@ -137,11 +149,13 @@ class Session:
 def run_closed_loop(bag: Path, log_dir: Path, start: float = 0.0, duration: float = 0.0, soc_initial: float = 0.9,
                     soc_target: float = 0.3, mode: str = "lockstep", drive_file: str = "", timeout: float = 600.0,
                     planner_params: dict | None = None, sim_params: dict | None = None,
-                    route_params: dict | None = None, sim_nice: int = 10, progress=None) -> dict:
+                    route_params: dict | None = None, sim_nice: int = 10, progress=None, namespace: str = "",
+                    domain_id: int | None = None) -> dict:
     """Route provider + planner + simulator + recorder over DDS; returns the simulator's summary.
 
     The simulator runs at a lower CPU priority (sim_nice): in lockstep it would otherwise take every
     cycle it can and the planner's replans would measure the test harness, not the planner.
+    namespace: run the loop in it (loop_remaps); domain_id: the ROS domain (default: a random one).
     """
     log_dir = Path(log_dir)
     bag = Path(bag)
@@ -151,7 +165,9 @@ def run_closed_loop(bag: Path, log_dir: Path, start: float = 0.0, duration: floa
     if summary_file.exists():
         summary_file.unlink()
     drive = {"drive_file": drive_file, "start": float(start), "duration": float(duration)}
-    with Session(log_dir) as s:
+    session = Session(log_dir, namespace=namespace) if domain_id is None else \
+        Session(log_dir, domain_id=domain_id, namespace=namespace)
+    with session as s:
         s.start("recorder", {"bag": str(bag)})
         # planner and route provider follow the simulator's /clock, so that header-stamp watchdogs
         # compare like with like

@@ -3,6 +3,7 @@ that every node modelling the vehicle or the time grid takes (the same names and
 from __future__ import annotations
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.parameter import Parameter
 
 from ..config import PRESETS, SolverConfig, VehicleConfig, load_solver_config, load_vehicle_config
 from ..errors import EmsDpError
@@ -34,12 +35,39 @@ def choice(node, name: str, choices: tuple[str, ...]) -> str:
     return value
 
 
-def declare_config_params(node) -> None:
-    """vehicle_config, physics_preset, solver_config: read once, at start (or configure)."""
-    node.declare_parameter("vehicle_config", "", text("vehicle YAML ('' = the shipped config/vehicle.yaml)"))
-    node.declare_parameter("physics_preset", "physical",
-                           text("physics preset applied on top of the vehicle YAML", PRESETS))
-    node.declare_parameter("solver_config", "", text("solver YAML ('' = the shipped config/solver.yaml)"))
+def declarer(node):
+    """node.declare_parameter, except that an integer given for a float parameter is taken as that float,
+    at start (`-p duration:=300`, a launch argument) and at runtime (`ros2 param set ... 300`)."""
+    def coerce(params):
+        out = []
+        for p in params:
+            if p.type_ == Parameter.Type.INTEGER and node.has_parameter(p.name) \
+                    and node.get_parameter(p.name).type_ == Parameter.Type.DOUBLE:
+                p = Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
+            out.append(p)
+        return out
+
+    node.add_pre_set_parameters_callback(coerce)
+
+    def declare(name: str, default, descriptor: ParameterDescriptor):
+        overrides = node._parameter_overrides    # (rclpy keeps the --ros-args -p values here until declared)
+        ov = overrides.get(name)
+        if isinstance(default, float) and ov is not None and ov.type_ == Parameter.Type.INTEGER:
+            overrides[name] = Parameter(name, Parameter.Type.DOUBLE, float(ov.value))
+        return node.declare_parameter(name, default, descriptor)
+    return declare
+
+
+CONFIG_PARAMS = ("vehicle_config", "physics_preset", "solver_config")
+
+
+def declare_config_params(declare, read_only: bool = True) -> None:
+    """vehicle_config, physics_preset, solver_config (declare: from `declarer`). Nodes that read them once
+    at start declare them read-only; the planner reads them at configure and refuses changes otherwise."""
+    declare("vehicle_config", "", text("vehicle YAML ('' = the shipped config/vehicle.yaml)", read_only=read_only))
+    declare("physics_preset", "physical",
+            text("physics preset applied on top of the vehicle YAML", PRESETS, read_only=read_only))
+    declare("solver_config", "", text("solver YAML ('' = the shipped config/solver.yaml)", read_only=read_only))
 
 
 def load_node_config(node) -> tuple[VehicleConfig, SolverConfig]:

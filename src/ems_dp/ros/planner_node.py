@@ -21,6 +21,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from ems_dp_msgs.msg import Plan as PlanMsg
 from ems_dp_msgs.msg import RoutePrediction, SetPoint
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from sensor_msgs.msg import BatteryState
@@ -34,16 +35,24 @@ from ..table_cache import load_or_build
 from .interfaces import (QOS_LATCHED, QOS_STREAM, TOPIC_BATTERY, TOPIC_DIAGNOSTICS, TOPIC_PLAN,
                          TOPIC_ROUTE, TOPIC_SETPOINT, plan_to_msg, setpoint_to_msg, status, to_seconds,
                          view)
-from .params import declare_config_params, float_range, int_range, load_node_config, text
+from .params import CONFIG_PARAMS, declare_config_params, declarer, float_range, int_range, load_node_config, text
 from .runner import EXIT_FAILED, run_node
+
+
+CONFIGURE_PARAMS = (*CONFIG_PARAMS, "cache_dir", "preallocate_steps")
+LIVE_SETTINGS = ("soc_target", "soc_drift_threshold", "replan_period_steps", "battery_timeout", "stale_limit",
+                 "route_max_age")
 
 
 class PlannerNode(LifecycleNode):
     def __init__(self, **kwargs):
         super().__init__("ems_planner", **kwargs)
-        dp = self.declare_parameter
-        declare_config_params(self)
+        dp = declarer(self)
+        # read at configure: changed only while unconfigured (refused otherwise, with the reason)
+        declare_config_params(dp, read_only=False)
         dp("cache_dir", "", text("table cache directory ('' = $EMS_DP_CACHE_DIR or ~/.cache/ems_dp/tables)"))
+        dp("preallocate_steps", 2000, int_range("route steps whose solver memory is reserved at configure", 0, 1000000))
+        # live: take effect at once (a new soc_target replans at the next step, trigger "parameter")
         dp("soc_target", 0.3, float_range("final SOC at the end of the trip", 0.0, 1.0))
         dp("soc_drift_threshold", 0.01, float_range("|measured - planned SOC| that triggers a replan", 0.0, 1.0))
         dp("replan_period_steps", 60, int_range("steps between periodic replans, 0 = off", 0, 1000000))
@@ -51,9 +60,10 @@ class PlannerNode(LifecycleNode):
         dp("stale_limit", 10.0,
            float_range("s; battery state older than this stops set-points from the old plan", 0.0, 3600.0))
         dp("route_max_age", 0.0, float_range("s; route prediction older than this is stale (0 = never)", 0.0, 1e7))
-        dp("preallocate_steps", 2000, int_range("route steps whose solver memory is reserved at configure", 0, 1000000))
         dp("diagnostics_period", 1.0, float_range("s between diagnostics", 0.05, 60.0))
-        dp("autostart", True, text("configure + activate at start"))
+        dp("autostart", True, text("configure + activate at start (false: a lifecycle manager does)", read_only=True))
+        self.add_on_set_parameters_callback(self._check_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
         self.core: PlannerCore | None = None
         self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ltdp")
         self._results: queue.SimpleQueue = queue.SimpleQueue()
@@ -80,6 +90,33 @@ class PlannerNode(LifecycleNode):
         self._subs = []
         self._timer = None
 
+    def _settings(self) -> PlannerSettings:
+        gp = lambda n: self.get_parameter(n).value  # noqa: E731
+        return PlannerSettings(soc_target=gp("soc_target"), soc_drift=gp("soc_drift_threshold"),
+                               replan_period=gp("replan_period_steps"), battery_timeout=gp("battery_timeout"),
+                               stale_limit=gp("stale_limit"), route_max_age=gp("route_max_age"))
+
+    def _check_parameters(self, params) -> SetParametersResult:
+        """Refuse a change of what configure read while configured (the ranges rclpy checks itself)."""
+        late = [p.name for p in params if p.name in CONFIGURE_PARAMS]
+        if late and self.core is not None:
+            return SetParametersResult(successful=False, reason=(
+                f"{', '.join(late)}: read at configure; deactivate and clean up the node first"))
+        return SetParametersResult(successful=True)
+
+    def _apply_parameters(self, params) -> None:
+        names = {p.name for p in params}
+        if self.core is not None and names & set(LIVE_SETTINGS):
+            self.core.update_settings(self._settings())
+        if "diagnostics_period" in names and self._timer is not None:
+            self.destroy_timer(self._timer)
+            self._timer = self._diagnostics_timer()
+
+    def _diagnostics_timer(self):
+        # wall-clock timer: with use_sim_time a lockstep simulation runs the sim clock at ~200x
+        return self.create_timer(self.get_parameter("diagnostics_period").value, self._diagnostics,
+                                 clock=Clock(clock_type=ClockType.STEADY_TIME))
+
     # -- lifecycle ---------------------------------------------------------------------------------
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         gp = lambda n: self.get_parameter(n).value  # noqa: E731
@@ -95,12 +132,7 @@ class PlannerNode(LifecycleNode):
         except EmsDpError as exc:
             self.get_logger().error(f"cannot configure: {exc}")
             return TransitionCallbackReturn.FAILURE
-        self.core = PlannerCore(lookup, PlannerSettings(soc_target=gp("soc_target"),
-                                                        soc_drift=gp("soc_drift_threshold"),
-                                                        replan_period=gp("replan_period_steps"),
-                                                        battery_timeout=gp("battery_timeout"),
-                                                        stale_limit=gp("stale_limit"),
-                                                        route_max_age=gp("route_max_age")))
+        self.core = PlannerCore(lookup, self._settings())
         self._reset_counters()
         self._pub_sp = self.create_lifecycle_publisher(SetPoint, TOPIC_SETPOINT, QOS_STREAM)
         self._pub_plan = self.create_lifecycle_publisher(PlanMsg, TOPIC_PLAN, QOS_LATCHED)
@@ -110,9 +142,7 @@ class PlannerNode(LifecycleNode):
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         self._subs = [self.create_subscription(RoutePrediction, TOPIC_ROUTE, self._on_route, QOS_LATCHED),
                       self.create_subscription(BatteryState, TOPIC_BATTERY, self._on_battery, QOS_STREAM)]
-        # wall-clock timer: with use_sim_time a lockstep simulation runs the sim clock at ~200x
-        self._timer = self.create_timer(self.get_parameter("diagnostics_period").value, self._diagnostics,
-                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._timer = self._diagnostics_timer()
         rc = super().on_activate(state)
         self._active = True
         if self._plan_msg is not None:      # made while inactive

@@ -30,7 +30,7 @@ from ..route import load_drive, shipped_drive
 from ..simulator_core import SimulatorCore
 from .interfaces import (QOS_STREAM, TOPIC_BATTERY, TOPIC_CLOCK, TOPIC_DIAGNOSTICS, TOPIC_SETPOINT,
                          TOPIC_STATE, setpoint_from_msg, status, to_time)
-from .params import choice, declare_config_params, float_range, int_range, load_node_config, text
+from .params import choice, declare_config_params, declarer, float_range, int_range, load_node_config, text
 from .runner import run_node
 
 MODES = ("lockstep", "realtime")
@@ -39,8 +39,8 @@ MODES = ("lockstep", "realtime")
 class PowertrainSimNode(Node):
     def __init__(self, **kwargs):
         super().__init__("ems_powertrain_sim", **kwargs)
-        dp = self.declare_parameter
-        declare_config_params(self)
+        dp = declarer(self)
+        declare_config_params(dp)
         dp("drive_file", "", text("drive CSV ('' = the shipped Vail-Golden drive)", read_only=True))
         dp("start", 0.0, float_range("segment start, s", 0.0, 1e6, read_only=True))
         dp("duration", 0.0, float_range("segment duration, s (0 = to the end)", 0.0, 1e6, read_only=True))
@@ -150,7 +150,16 @@ class PowertrainSimNode(Node):
         if sp0 is None:
             log.warn("no set-point for step 0 before startup_timeout: starting on the fallback rule")
         log.info(f"driving {self.drive.n_steps} steps ({self.mode})")
-        t_start = time.monotonic()
+        # pacing (realtime: speed_factor, lockstep: max_rate) counts from an anchor that moves when the
+        # live parameter changes, so a new rate applies from now on (no burst to catch up, no stall)
+        anchor = (time.monotonic(), 0, None)
+
+        def due(k: int, per_step: float) -> float:
+            nonlocal anchor
+            if anchor[2] != per_step:
+                anchor = (time.monotonic(), k, per_step)
+            return anchor[0] + (k + 1 - anchor[1]) * per_step
+
         while not self._stop.is_set() and not self.sim.done:
             k = self.sim.step
             if k == 0:
@@ -161,7 +170,7 @@ class PowertrainSimNode(Node):
                 if self.mode == "lockstep":
                     deadline = t0 + gp("setpoint_timeout")
                 else:
-                    deadline = t_start + (k + 1) * dt / gp("speed_factor")
+                    deadline = due(k, dt / gp("speed_factor"))
                 sp = self._wait_for(k, deadline)
                 self._wait_s.append(time.monotonic() - t0)
             rep = self.sim.run_step(sp)
@@ -169,10 +178,13 @@ class PowertrainSimNode(Node):
                 self._last_reason = f"step {k}: {rep.reason}"
                 log.warn(f"step {k}: fallback rule ({rep.reason})", throttle_duration_sec=2.0)
             if self.mode == "realtime":
-                pause = t_start + (k + 1) * dt / gp("speed_factor") - time.monotonic()
+                pause = due(k, dt / gp("speed_factor")) - time.monotonic()
             else:
                 rate = gp("max_rate")
-                pause = t_start + (k + 1) / rate - time.monotonic() if rate > 0 else 0.0
+                if rate > 0:
+                    pause = due(k, 1.0 / rate) - time.monotonic()
+                else:
+                    pause, anchor = 0.0, (0.0, 0, None)
             if pause > 0:
                 self._stop.wait(pause)
         if self._stop.is_set():

@@ -7,23 +7,28 @@ SIGTERM. Topics are the contract's relative names; the bag holds them resolved i
 """
 from __future__ import annotations
 
+import json
 import sys
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.clock import Clock as RosClock, ClockType
+from rclpy.event_handler import SubscriptionEventCallbacks, UnsupportedEventTypeError
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 
 from ..bag import COMPRESSION, BagWriter, full_definition, qos_yaml
+from ..contract import TOPIC_DIAGNOSTICS
 from ..errors import EmsDpError
-from .interfaces import TOPIC_TYPES, qos_for
-from .params import choice, float_range, int_range, text
+from .interfaces import TOPIC_TYPES, qos_for, record_qos, status
+from .params import choice, declarer, float_range, int_range, text
 from .runner import run_node
 
 
 class RecorderNode(Node):
     def __init__(self, **kwargs):
         super().__init__("ems_recorder", **kwargs)
-        dp = self.declare_parameter
+        dp = declarer(self)
         dp("bag", "", text("bag directory to create ('' = bags/ems_dp_<time>)", read_only=True))
         dp("topics", list(TOPIC_TYPES), text(f"topics to record, of: {', '.join(TOPIC_TYPES)}", read_only=True))
         dp("chunk_size", 1 << 20, int_range("bytes per MCAP chunk", 1 << 10, 1 << 30, read_only=True))
@@ -42,6 +47,8 @@ class RecorderNode(Node):
         except (FileExistsError, OSError) as exc:
             raise EmsDpError(f"parameter 'bag': {exc}") from None
         self.counts: dict[str, int] = {}
+        self.lost: dict[str, int] = {}        # messages DDS reports lost before the recorder took them
+        self._lost_detection = True
         for topic in gp("topics"):
             type_name, cls = TOPIC_TYPES[topic]
             q = qos_for(topic)
@@ -49,9 +56,37 @@ class RecorderNode(Node):
             self.writer.add_topic(name, type_name, full_definition(type_name),
                                   qos_yaml(q.reliability == ReliabilityPolicy.RELIABLE,
                                            q.durability == DurabilityPolicy.TRANSIENT_LOCAL, q.depth))
-            self.create_subscription(cls, topic, lambda data, t=name: self._on_msg(t, data), q, raw=True)
+            self.counts[name] = 0
+            self.lost[name] = 0
+            self._subscribe(cls, topic, name)
+        self._pub_diag = self.create_publisher(DiagnosticArray, TOPIC_DIAGNOSTICS, 10)
+        self.create_timer(1.0, self._diagnostics, clock=RosClock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f"recording {len(self.writer.topics)} topics to {path}")
         self._last_flush = time.monotonic()
+
+    def _subscribe(self, cls, topic: str, name: str) -> None:
+        def on_lost(info, t=name):
+            self.lost[t] += int(info.total_count_change)
+            self.get_logger().error(f"{t}: {info.total_count_change} message(s) lost before recording",
+                                    throttle_duration_sec=2.0)
+        try:
+            events = SubscriptionEventCallbacks(message_lost=on_lost)
+            self.create_subscription(cls, topic, lambda data, t=name: self._on_msg(t, data), record_qos(topic),
+                                     raw=True, event_callbacks=events)
+        except UnsupportedEventTypeError:     # an RMW without the message-lost event: record, say so
+            self._lost_detection = False
+            self.create_subscription(cls, topic, lambda data, t=name: self._on_msg(t, data), record_qos(topic),
+                                     raw=True)
+
+    def _diagnostics(self) -> None:
+        lost = sum(self.lost.values())
+        arr = DiagnosticArray()
+        arr.status = [status("ems_dp: recorder", DiagnosticStatus.ERROR if lost else DiagnosticStatus.OK,
+                             f"{lost} message(s) lost" if lost else "recording",
+                             {"bag": str(self.writer.dir), "messages": sum(self.counts.values()),
+                              "lost": lost, "lost_detection": self._lost_detection,
+                              **{f"lost {t}": n for t, n in self.lost.items() if n}})]
+        self._pub_diag.publish(arr)
 
     def _on_msg(self, topic: str, data: bytes) -> None:
         self.writer.write(topic, data, time.time_ns())
@@ -62,9 +97,12 @@ class RecorderNode(Node):
             self._last_flush = time.monotonic()
 
     def close(self) -> None:
-        """Close the bag (index, summary, metadata.yaml); called by the runner at exit."""
-        self.writer.close()
-        self.get_logger().info(f"bag closed: {self.writer.dir} ({sum(self.counts.values())} messages)")
+        """Close the bag (index, summary, metadata.yaml with the lost-message counts); called at exit."""
+        lost = sum(self.lost.values())
+        self.writer.close({"messages_lost": lost, "messages_lost_by_topic": json.dumps(self.lost),
+                           "lost_detection": self._lost_detection})
+        log = self.get_logger().error if lost else self.get_logger().info
+        log(f"bag closed: {self.writer.dir} ({sum(self.counts.values())} messages, {lost} lost)")
 
 
 def main(args=None) -> int:

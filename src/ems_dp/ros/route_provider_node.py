@@ -16,15 +16,15 @@ from rclpy.node import Node
 from ..replay import route_from_bag
 from ..route import distance_profile, load_drive, shipped_drive
 from .interfaces import QOS_LATCHED, QOS_STREAM, TOPIC_ROUTE, TOPIC_STATE, f64
-from .params import declare_config_params, float_range, int_range, load_node_config, text
+from .params import declare_config_params, declarer, float_range, int_range, load_node_config, text
 from .runner import run_node
 
 
 class RouteProviderNode(Node):
     def __init__(self, **kwargs):
         super().__init__("ems_route_provider", **kwargs)
-        dp = self.declare_parameter
-        declare_config_params(self)
+        dp = declarer(self)
+        declare_config_params(dp)
         dp("drive_file", "", text("drive CSV ('' = the shipped Vail-Golden drive)", read_only=True))
         dp("bag", "", text("take the route from this recorded bag instead", read_only=True))
         dp("start", 0.0, float_range("segment start, s", 0.0, 1e6, read_only=True))
