@@ -65,7 +65,8 @@ def main():
                          "soc_final": round(res["soc_final"], 4), "replans": rec["replans"],
                          "solve_p50_ms": round(rec["solve_p50_ms"], 1), "solve_p99_ms": round(rec["solve_p99_ms"], 1),
                          "setpoint_latency_max_ms": round(rec.get("setpoint_latency_max_ms", float("nan")), 1),
-                         "steps_minus_recorded_while_driving": lost, "planner_rss_mb": round(rss_mb(planner.proc.pid), 1)})
+                         "steps_minus_recorded_while_driving": lost,
+                         "planner_rss_mb": round(rss_mb(planner.proc.pid), 1)})
             print(json.dumps(rows[-1]), flush=True)
         rss1 = rss_mb(planner.proc.pid)
     print(f"planner RSS: start {rss0:.1f} MB, end {rss1:.1f} MB")

@@ -123,7 +123,8 @@ def main():
         "route_backwards": dict(t=-5.0),
     }
     needles = {"route_nan": "speed[3] is not finite", "route_negative": "speed[5] = -1 m/s is negative",
-               "route_length": "slope has 299 samples, speed has 301", "route_dt_zero": "time_step must be finite and > 0",
+               "route_length": "slope has 299 samples, speed has 301",
+               "route_dt_zero": "time_step must be finite and > 0",
                "route_dt_negative": "time_step must be finite and > 0", "route_too_fast": "speed[7] = 60 m/s is above",
                "route_backwards": "goes backwards"}
     for name, kw in cases.items():
@@ -154,7 +155,8 @@ def main():
     out["resumes"] = p.wait_setpoint(80, 3.0)
     # unreachable target: a new 30 s trip starting at SOC 0.16 cannot recharge to the target
     new = p.new_trip(8, p.drive.speed[:31], p.drive.sin_slope[:31], 100.0, 0.16)
-    out["target_adjusted"] = bool(new) and new[-1].status == Plan.STATUS_TARGET_ADJUSTED and "unreachable" in new[-1].message
+    out["target_adjusted"] = (bool(new) and new[-1].status == Plan.STATUS_TARGET_ADJUSTED
+                              and "unreachable" in new[-1].message)
     # a demand beyond the drivetrain: 0 -> 100 km/h in 3 s
     v = np.concatenate([np.zeros(3), np.linspace(0, 27.8, 4), np.full(20, 27.8)])
     new = p.new_trip(9, v, np.zeros(v.size), 200.0, 0.8)

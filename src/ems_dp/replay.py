@@ -114,7 +114,8 @@ def setpoint_latency(rec: Recording) -> dict:
 def _core_with_route(lookup: LookupDP, route, settings: PlannerSettings) -> PlannerCore:
     core = PlannerCore(lookup, settings)
     why = core.accept_route(route.route_id, route.start_step, route.start_time, route.time_step,
-                            _arr(route.speed), _arr(route.elevation), _arr(route.slope), route.ends_trip, _t(route.header.stamp),
+                            _arr(route.speed), _arr(route.elevation), _arr(route.slope), route.ends_trip,
+                            _t(route.header.stamp),
                             float(getattr(route, "trip_remaining_distance", 0.0)))
     if why:
         raise ValueError(f"recorded route rejected: {why}")
@@ -173,7 +174,8 @@ def replay(rec: Recording, lookup: LookupDP, progress=None) -> dict:
         new_plans[int(p.plan_id)] = plan
         n = min(plan.n_steps, len(_arr(p.gear)))
         plan_diff["gear_mismatch_steps"] += int(np.count_nonzero(plan.gear[:n] != _arr(p.gear, int)[:n]))
-        for key, new, old in (("t_ice_max_abs", plan.t_ice, p.engine_torque), ("t_em_max_abs", plan.t_em, p.motor_torque),
+        for key, new, old in (("t_ice_max_abs", plan.t_ice, p.engine_torque),
+                              ("t_em_max_abs", plan.t_em, p.motor_torque),
                               ("soc_max_abs", plan.soc, p.soc)):
             old = _arr(old)
             m = min(len(new), len(old))

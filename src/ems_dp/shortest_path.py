@@ -1021,7 +1021,8 @@ class LookupDP:
                     and self._finished_fuel(e, trial) < self._finished_fuel(e, r) - 1e-7):
                 break
             r = trial
-        status, message, soc_used = r.status, r.message, (soc_final if r.status == STATUS_OK else r.energy[-1] / p.e_cap)
+        status, message = r.status, r.message
+        soc_used = soc_final if r.status == STATUS_OK else r.energy[-1] / p.e_cap
         spent = self._spend_leftover(e, r)
         soc = r.energy / p.e_cap
         flags = e.flags
