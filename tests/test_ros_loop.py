@@ -340,8 +340,12 @@ def test_unthrottled_whole_drive_loses_nothing(tmp_path):
         assert rec.counts[topic] == n, (topic, n, rec.counts)
     steps = [m.step for m in rec.setpoints]
     assert sorted(steps) == list(range(5905)) and res["setpoints_received"] == 5905
+    # every plan the planner made (its log, one line per plan) is in the bag, in order (how many there are
+    # depends on the machine's load: a periodic replan due while one is solving is skipped)
+    import re
+    made = re.findall(r"\]: plan (\d+) \(", (tmp_path / "logs" / "planner.log").read_text())
     ids = [p.plan_id for p in rec.plans]
-    assert ids == list(range(1, len(ids) + 1)) and len(ids) > 50
+    assert len(made) > 10 and ids == [int(i) for i in made] == list(range(1, len(made) + 1))
     custom = yaml.safe_load((tmp_path / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"][
         "custom_data"]
     assert custom["messages_lost"] == "0" and custom["lost_detection"] == "True", custom
