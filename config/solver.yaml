@@ -23,3 +23,29 @@ standard_dp:
   # against 62.5 J, so the reference runs at 125 J (LT-DP's lattice needs no interpolation: 1000 J).
   energy_step: 125.0
   motor_torque_step: 1.0      # N m, control grid of the reference DP (0.25 N m changes fuel by < 0.002 %)
+
+strategies:
+  # The baselines compared with the DP plans (ems-dp compare --strategies; the planner's `strategy`).
+  # Equivalence factors s are dimensionless: a step costs fuel + s * dE / LHV, dE the battery's internal
+  # energy change (J, > 0 discharging) and LHV the fuel's lower heating value.
+  # s that values a final SOC above or below the target when strategies are compared at equal final SOC:
+  # the marginal fuel value of battery energy, as the ECMS factors bisected on the five shipped drive
+  # cases measure it (2.14..2.43, mean 2.31; README "Baselines")
+  soc_correction_factor: 2.3
+  ecms:                       # constant s, bisected offline on the whole trip so it ends at the target
+    factor_min: 0.0
+    factor_max: 10.0
+    soc_tolerance: 0.0001     # -, bisection stops when the final SOC is this close above the target
+  # aecms and cdcs were tuned once, on WLTC 3b from SOC 0.9 to 0.6 (a grid: factor_initial 2.0..2.6,
+  # kp 5..160, ki 0 / 0.01; engine_on_power 2.5..40 kW, soc_band 0.01..0.04): the least SOC-corrected fuel
+  # among the settings that end within 0.01 of the target. The other drives were not used for tuning.
+  aecms:                      # s adapted online from SOC feedback to a distance-proportional SOC reference
+    factor_initial: 2.2
+    kp: 5.0                   # 1 per unit SOC error
+    ki: 0.01                  # 1 per (unit SOC error * s)
+    factor_min: 0.0
+    factor_max: 10.0
+  cdcs:                       # charge-depleting until the target, then charge-sustaining
+    soc_band: 0.04            # -, sustaining band around the target
+    engine_on_power: 10000.0  # W wheel power above which the engine runs while sustaining
+    engine_speed_min_rpm: 1500.0   # lowest engine speed the rule picks a gear for

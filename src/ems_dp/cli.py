@@ -19,6 +19,7 @@ from .errors import EmsDpError
 from .metrics import METRICS, relative_error_pct
 from .route import shipped_drive
 from .setpoints import Plan
+from .strategies import DEFAULT_STRATEGIES, LABELS, STRATEGIES, parse_strategies
 
 EXIT_DIFFERENT = 3     # replay: the re-solved set-points differ from the recording
 
@@ -111,8 +112,9 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_compare(args) -> int:
+    strategies = parse_strategies(args.strategies)
     setup = _setup(args)
-    res = compare(setup, _drive(setup, args), args.soc_initial, args.soc_final)
+    res = compare(setup, _drive(setup, args), args.soc_initial, args.soc_final, strategies)
     out = res.to_dict()
     if args.json:
         print(json.dumps(out))
@@ -122,6 +124,32 @@ def cmd_compare(args) -> int:
           f"SOC {res.soc_initial:g} -> {res.soc_final:g}")
     print(f"Physics: {describe_physics(res.physics)}")
     print()
+    if res.paper_pair:
+        _print_paper_tables(res)
+    if strategies != ("dp", "ltdp"):
+        _print_strategies(res)
+    return 0
+
+
+def _print_strategies(res) -> None:
+    runs = res.runs
+    factor = next(iter(runs.values())).soc_correction_factor
+    print(f"Strategies (forward model; planners with perfect knowledge, controllers in the loop; "
+          f"fuel at the target SOC with equivalence factor {factor:g})")
+    print(f"  {'':26s}" + "".join(f"{LABELS[n]:>13s}" for n in runs))
+    rows = [(m.label, m.key, m.fmt) for m in METRICS]
+    for label, key, fmt in rows:
+        print(f"  {label:26s}" + "".join(f"{fmt.format(r.metrics[key]):>13s}" for r in runs.values()))
+    print(f"  {'fuel at target SOC / g':26s}" + "".join(f"{r.fuel_corrected_kg * 1e3:13.1f}" for r in runs.values()))
+    if res.standard is not None:
+        print(f"  {'  vs standard DP / %':26s}" + "".join(f"{res.vs_optimum_pct(n):+13.2f}" for n in runs))
+    print(f"  {'compute / s':26s}" + "".join(f"{r.solve_seconds:13.3f}" for r in runs.values()))
+    print(f"  {'compute per step / ms':26s}" + "".join(f"{r.solve_seconds / r.steps * 1e3:13.4f}"
+                                                      for r in runs.values()))
+    print()
+
+
+def _print_paper_tables(res) -> None:
     print("Table III: calculation time (tables not included)")
     print(f"  standard DP          {res.standard.solve_seconds:10.3f} s")
     print(f"  lookup-table DP      {res.lookup.solve_seconds:10.3f} s")
@@ -136,7 +164,7 @@ def cmd_compare(args) -> int:
         print(f"  {m.label:24s}{m.format(ms[m.key]):>14s}{m.format(ml[m.key]):>14s}{e}")
     print(f"  speed tracking RMS error: standard {ms['speed_rms_error_mps']:.3f} m/s, "
           f"lookup {ml['speed_rms_error_mps']:.3f} m/s")
-    return 0
+    print()
 
 
 def cmd_loop(args) -> int:
@@ -207,7 +235,9 @@ def cmd_report(args) -> int:
     """HTML + PNG report of a comparison run and/or a recorded closed-loop bag."""
     setup = _setup(args)
     drive = None if (args.bag and not args.compare) else _drive(setup, args)
-    res = make_report(setup, drive, args.soc_initial, args.soc_final, bag=args.bag, out_dir=args.out)
+    strategies = parse_strategies(args.strategies)
+    res = make_report(setup, drive, args.soc_initial, args.soc_final, bag=args.bag, out_dir=args.out,
+                      strategies=strategies)
     if args.json:
         print(json.dumps(res.to_dict()))
     else:
@@ -236,8 +266,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plan", required=True)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_simulate)
-    p = sub.add_parser("compare", help="paper Tables III and IV on one drive: standard DP vs LT-DP")
+    p = sub.add_parser("compare", help="paper Tables III and IV on one drive (standard DP vs LT-DP), and the "
+                                       "baselines")
     _add_common(p)
+    p.add_argument("--strategies", default=",".join(DEFAULT_STRATEGIES),
+                   help=f"comma-separated, of {','.join(STRATEGIES)} (default {','.join(DEFAULT_STRATEGIES)})")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_compare)
     p = sub.add_parser("loop", help="closed loop over DDS (planner, simulator, route provider, recorder)")
@@ -268,7 +301,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("report", help="HTML + PNG report of a comparison and/or a recorded closed loop")
     _add_common(p)
     p.add_argument("--bag", default=None, help="recorded closed-loop bag to include")
-    p.add_argument("--compare", action="store_true", help="with --bag: also run both solvers on the drive")
+    p.add_argument("--compare", action="store_true", help="with --bag: also run the strategies on the drive")
+    p.add_argument("--strategies", default=",".join(DEFAULT_STRATEGIES),
+                   help=f"strategies compared on the drive, of {','.join(STRATEGIES)} (default "
+                        f"{','.join(DEFAULT_STRATEGIES)}); others than these add a fuel bar chart")
     p.add_argument("--out", default=None, help="output directory (default reports/report_<time>)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_report)

@@ -107,6 +107,15 @@ SOLVER_SCHEMA: dict[str, Any] = {
         "speed_step_kmh": (_F, 0.05, 10.0),
     },
     "standard_dp": {"energy_step": (_F, 10.0, 1e5), "motor_torque_step": (_F, 0.01, 50.0)},
+    "strategies": {
+        "soc_correction_factor": (_F, 0.0, 20.0),
+        "ecms": {"factor_min": (_F, 0.0, 100.0), "factor_max": (_F, 0.0, 100.0),
+                 "soc_tolerance": (_F, 1e-7, 0.1)},
+        "aecms": {"factor_initial": (_F, 0.0, 100.0), "kp": (_F, 0.0, 1e4), "ki": (_F, 0.0, 1e3),
+                  "factor_min": (_F, 0.0, 100.0), "factor_max": (_F, 0.0, 100.0)},
+        "cdcs": {"soc_band": (_F, 0.0, 0.5), "engine_on_power": (_F, 0.0, 1e6),
+                 "engine_speed_min_rpm": (_F, 0.0, 20000.0)},
+    },
 }
 
 
@@ -304,6 +313,10 @@ def load_solver_config(path: str | os.PathLike | None = None) -> SolverConfig:
     if abs(k - round(k)) > 1e-9:
         raise ConfigError(f"{src}: 'tables.power_min' must be a multiple of 'tables.power_step' "
                           f"(the axis must contain 0 W)")
+    for name in ("ecms", "aecms"):
+        s = data["strategies"][name]
+        if not s["factor_min"] < s["factor_max"]:
+            raise ConfigError(f"{src}: 'strategies.{name}.factor_min' must be below 'strategies.{name}.factor_max'")
     return SolverConfig(data=data, source=src)
 
 

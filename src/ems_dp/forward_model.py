@@ -309,20 +309,32 @@ def simulate(params: Params, drive: Drive, plan: Plan, soc_initial: float | None
         raise ValueError(f"plan covers steps {plan.start_step}..{plan.start_step + plan.n_steps}, "
                          f"drive has 0..{drive.n_steps}")
     soc0 = plan.soc[0] if soc_initial is None else soc_initial
-    fm = ForwardModel(params, drive, soc0, substeps, gains)
+    return drive_with(params, drive, lambda k, fm: (plan.gear[k], plan.mode[k], plan.t_ice[k], plan.t_em[k]),
+                      soc0, substeps, gains)
+
+
+def drive_with(params: Params, drive: Drive, choose, soc_initial: float, substeps: int = 10,
+               gains: DriverGains | None = None) -> SimResult:
+    """Forward-simulate `drive` with the set-point choose(k, model) -> (gear, mode, t_ice N m, t_em N m)
+    gives for each step k, from the model's state then (a plan, or a controller in the loop)."""
+    fm = ForwardModel(params, drive, soc_initial, substeps, gains)
     n = drive.n_steps
     outs = np.zeros((n, N_OUT))
     speed = np.zeros(n + 1)
     soc = np.zeros(n + 1)
     fuel = np.zeros(n + 1)
+    gear = np.zeros(n, np.int64)
+    mode = np.zeros(n, np.int64)
     speed[0], soc[0] = fm.speed, fm.soc
     for k in range(n):
-        outs[k] = fm.step(plan.gear[k], plan.mode[k], plan.t_ice[k], plan.t_em[k])
+        g, m, t_ice, t_em = choose(k, fm)
+        gear[k], mode[k] = g, m
+        outs[k] = fm.step(g, m, t_ice, t_em)
         speed[k + 1], soc[k + 1], fuel[k + 1] = fm.speed, fm.soc, fm.fuel
     n_int = n * fm.substeps
     return SimResult(time=drive.time.copy(), speed=speed, soc=soc, fuel=fuel, t_ice=outs[:, O_TICE],
                      t_em=outs[:, O_TEM], t_fric=outs[:, O_TFRIC], engine_speed=outs[:, O_W],
-                     p_batt=outs[:, O_PBATT], gear=plan.gear.copy(), mode=plan.mode.copy(),
+                     p_batt=outs[:, O_PBATT], gear=gear, mode=mode,
                      events=outs[:, O_EVENTS].astype(np.int64),
                      speed_rms_error=float(np.sqrt(outs[:, O_ERR2].sum() / n_int)),
                      speed_max_error=float(outs[:, O_ERRMAX].max()), distance=float(fm.state[S_DIST]))

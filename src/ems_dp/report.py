@@ -1,11 +1,12 @@
 """`ems-dp report`: a self-contained HTML page with PNG figures of a drive, its plans and a closed loop.
 
 Figures (paper figure in brackets): the drive (speed, elevation over time and distance); SOC of standard
-DP, LT-DP and the closed loop with the target [Fig. 9]; engine and motor torque and gear of both solvers
-and their differences [Fig. 5-7]; engine points on the BSFC map and motor points on the efficiency map;
-for a recorded closed loop, replans over the drive, solve time per replan and fallback steps. The
-calculation-time and consumption tables [Tables III, IV] are HTML tables. Each figure function returns
-the data ranges it drew, which the tests check against the data.
+DP, LT-DP, the other strategies compared and the closed loop with the target [Fig. 9]; fuel per
+strategy; engine and motor torque and gear of both solvers and their differences [Fig. 5-7]; engine
+points on the BSFC map and motor points on the efficiency map; for a recorded closed loop, replans over
+the drive, solve time per replan and fallback steps. The calculation-time and consumption tables
+[Tables III, IV] are HTML tables. Each figure function returns the data ranges it drew, which the tests
+check against the data.
 """
 from __future__ import annotations
 
@@ -52,6 +53,7 @@ class ReportData:
     table3: dict | None = None    # {"standard": s, "lookup": s, "speedup": x}
     table4: dict | None = None    # {"rows": [(label, std, lt, err)]}
     loop: dict | None = None      # closed-loop extras: plans, solve times, fallback steps
+    strategies: dict | None = None    # {drive name: {strategy label: (fuel g, fuel g at the target SOC)}}
 
 
 def _save(fig, path: Path) -> Path:
@@ -91,7 +93,8 @@ def fig_drive(d: ReportData, out: Path) -> dict:
 def fig_soc(d: ReportData, out: Path) -> dict:
     fig, ax = plt.subplots(figsize=(11, 4))
     styles = {"standard DP": dict(color="tab:cyan", lw=2.2), "LT-DP": dict(color="black", lw=1.0),
-              "closed loop": dict(color="tab:red", lw=1.0, ls="--")}
+              "closed loop": dict(color="tab:red", lw=1.0, ls="--"), "ECMS": dict(color="tab:blue", lw=1.0, ls="-."),
+              "A-ECMS": dict(color="tab:orange", lw=1.0), "CD-CS": dict(color="tab:green", lw=1.0)}
     for s in d.series:
         ax.plot(s.time, s.soc, label=s.label, **styles.get(s.label, {}))
     ax.axhline(d.soc_target, color="grey", lw=0.8, ls=":", label=f"target {d.soc_target:g}")
@@ -209,6 +212,38 @@ def fig_loop(d: ReportData, out: Path) -> dict | None:
     return info
 
 
+def fig_strategy_fuel(cases: dict, out: Path, name: str = "strategies.png") -> dict | None:
+    """Per drive, each strategy's fuel relative to the first strategy's (the standard DP where it ran), in
+    percent: bars at the target SOC (corrected), dots as driven (raw). cases: {drive name: {strategy
+    label: (fuel g, fuel g at the target SOC)}}, in the order to draw."""
+    if not cases:
+        return None
+    labels = list(dict.fromkeys(s for c in cases.values() for s in c))
+    fig, ax = plt.subplots(figsize=(max(7, 1.9 * len(cases) + 3), 4.2))
+    width = 0.8 / len(labels)
+    colors = plt.cm.tab10(np.arange(len(labels)))
+    for j, lab in enumerate(labels):
+        x = np.arange(len(cases)) + (j - (len(labels) - 1) / 2) * width
+        corr, raw = [], []
+        for c in cases.values():
+            ref = next(iter(c.values()))[1]
+            f, fc = c.get(lab, (np.nan, np.nan))
+            corr.append((fc - ref) / ref * 100.0)
+            raw.append((f - ref) / ref * 100.0)
+        ax.bar(x, corr, width * 0.92, color=colors[j], label=lab)
+        ax.plot(x, raw, "o", ms=4, mfc="white", mec="black", label="as driven (other final SOC)" if j == 0 else None)
+    ax.axhline(0.0, color="black", lw=0.6)
+    ax.set_xticks(np.arange(len(cases)), list(cases), fontsize=8)
+    ref_name = labels[0]
+    ax.set_ylabel(f"fuel vs {ref_name} / %")
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    ax.set_title(f"Fuel per strategy at the target SOC, relative to {ref_name} (forward model)", fontsize=10)
+    fig.tight_layout()
+    info = _ranges(ax)
+    info["path"] = str(_save(fig, out / name))
+    return info
+
+
 def _table(headers, rows) -> str:
     h = "".join(f"<th>{html.escape(str(x))}</th>" for x in headers)
     body = "".join("<tr>" + "".join(f"<td>{html.escape(str(x))}</td>" for x in r) + "</tr>" for r in rows)
@@ -220,7 +255,8 @@ def write_report(d: ReportData, params: Params, out_dir) -> dict:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     figs = {"drive": fig_drive(d, out), "soc": fig_soc(d, out), "torques": fig_torques(d, out),
-            "operating_points": fig_operating_points(d, params, out), "closed_loop": fig_loop(d, out)}
+            "operating_points": fig_operating_points(d, params, out), "closed_loop": fig_loop(d, out),
+            "strategies": fig_strategy_fuel(d.strategies, out) if d.strategies else None}
     figs = {k: v for k, v in figs.items() if v}
     parts = [f"<h1>ems_dp report: {html.escape(d.drive_name)}</h1>",
              f"<p>{d.time[-1]:.0f} s, {d.distance[-1] / 1e3:.2f} km, final-SOC target {d.soc_target:g}.</p>"]
@@ -233,8 +269,12 @@ def write_report(d: ReportData, params: Params, out_dir) -> dict:
         parts.append("<h2>Consumption (paper Table IV)</h2>" + _table(d.table4["headers"], d.table4["rows"]))
     if d.loop and d.loop.get("summary"):
         parts.append("<h2>Closed loop</h2>" + _table(["", ""], [[k, v] for k, v in d.loop["summary"].items()]))
+    if d.strategies:
+        rows = [[lab, f"{f:.1f}", f"{c:.1f}"] for case in d.strategies.values() for lab, (f, c) in case.items()]
+        parts.append("<h2>Strategies</h2>" + _table(["", "fuel / g", "fuel at the target SOC / g"], rows))
     titles = {"drive": "Drive", "soc": "State of charge", "torques": "Torques and gear",
-              "operating_points": "Operating points", "closed_loop": "Closed loop"}
+              "operating_points": "Operating points", "closed_loop": "Closed loop",
+              "strategies": "Fuel per strategy"}
     for k, info in figs.items():
         b64 = base64.b64encode(Path(info["path"]).read_bytes()).decode()
         parts.append(f"<h2>{titles[k]}</h2><img alt='{k}' src='data:image/png;base64,{b64}'>"

@@ -60,8 +60,12 @@ def simulate_plan(setup: Setup, drive: Drive, plan: Plan, soc_initial: float | N
     if plan.n_steps != drive.n_steps:
         raise EmsDpError(f"plan has {plan.n_steps} steps, the drive segment has {drive.n_steps}")
     soc0 = float(plan.soc[0]) if soc_initial is None else soc_initial
-    res = simulate(setup.params, drive, plan, soc_initial=soc0)
-    m = consumption(setup.params, drive.distance, soc0, res.soc_final, res.fuel_total)
-    m["speed_rms_error_mps"] = res.speed_rms_error
-    m["speed_max_error_mps"] = res.speed_max_error
-    return SimulationResult(simulation=res, metrics=m)
+    return simulation_result(setup, drive, simulate(setup.params, drive, plan, soc_initial=soc0), soc0)
+
+
+def simulation_result(setup: Setup, drive: Drive, sim: SimResult, soc_initial: float) -> SimulationResult:
+    """A forward simulation from soc_initial with its Table IV figures."""
+    m = consumption(setup.params, drive.distance, soc_initial, sim.soc_final, sim.fuel_total)
+    m["speed_rms_error_mps"] = sim.speed_rms_error
+    m["speed_max_error_mps"] = sim.speed_max_error
+    return SimulationResult(simulation=sim, metrics=m)

@@ -14,6 +14,7 @@ from ..metrics import METRICS
 from ..replay import Recording, load_recording, recorded_drive, summarize
 from ..report import ReportData, Series, write_report
 from ..route import Drive, distance_profile
+from ..strategies import DEFAULT_STRATEGIES, LABELS
 from .compare import CompareResult, compare
 from .setup import Setup
 
@@ -65,11 +66,11 @@ def _tables(res: CompareResult) -> tuple[dict, dict]:
 
 
 def make_report(setup: Setup, drive: Drive | None, soc_initial: float, soc_final: float, bag=None,
-                out_dir=None) -> ReportResult:
+                out_dir=None, strategies=DEFAULT_STRATEGIES) -> ReportResult:
     """Write a report into out_dir (default reports/report_<time>).
 
-    drive: compare both solvers on it (and draw the recorded loop of `bag` over it, if given); None: the
-    recorded drive of `bag` alone.
+    drive: compare the strategies on it (default the paper's two; and draw the recorded loop of `bag`
+    over it, if given); None: the recorded drive of `bag` alone.
     """
     if drive is None and bag is None:
         raise EmsDpError("a report needs a drive to compare the solvers on, or a bag, or both")
@@ -80,7 +81,7 @@ def make_report(setup: Setup, drive: Drive | None, soc_initial: float, soc_final
             recorded = recorded_drive(rec)
         except (OSError, ValueError) as exc:
             raise EmsDpError(f"{bag}: cannot read bag ({exc})") from None
-    series, t3, t4, res, loop = [], None, None, None, None
+    series, t3, t4, res, loop, fuel = [], None, None, None, None, None
     compared = drive is not None
     if not compared:
         drive = dataclasses.replace(recorded, name=Path(bag).name)
@@ -90,17 +91,25 @@ def make_report(setup: Setup, drive: Drive | None, soc_initial: float, soc_final
             raise EmsDpError(f"{bag}: the recorded drive ({loop_ser.time[-1]:g} s) is longer than the drive "
                              f"segment ({drive.time[-1]:g} s)")
     if compared:
-        res = compare(setup, drive, soc_initial, soc_final)
-        for label, run in (("standard DP", res.standard), ("LT-DP", res.lookup)):
-            plan, sim = run.plan, run.run.simulation
-            series.append(Series(label, drive.time, sim.soc, t_ice=plan.t_ice, t_em=plan.t_em, gear=plan.gear,
-                                 mode=plan.mode, engine_speed=sim.engine_speed))
-        t3, t4 = _tables(res)
+        res = compare(setup, drive, soc_initial, soc_final, strategies)
+        for name, run in res.runs.items():
+            sim = run.run.simulation
+            if name in ("dp", "ltdp"):      # the torque and operating-point figures compare these two
+                plan = run.plan
+                series.append(Series(LABELS[name], drive.time, sim.soc, t_ice=plan.t_ice, t_em=plan.t_em,
+                                     gear=plan.gear, mode=plan.mode, engine_speed=sim.engine_speed))
+            else:
+                series.append(Series(LABELS[name], drive.time, sim.soc))
+        if res.paper_pair:
+            t3, t4 = _tables(res)
+        if tuple(strategies) != DEFAULT_STRATEGIES:
+            fuel = {drive.name: {LABELS[n]: (r.metrics["fuel_g"], r.fuel_corrected_kg * 1e3)
+                                 for n, r in res.runs.items()}}
     if rec is not None:
         series.append(loop_ser)
     data = ReportData(drive_name=drive.name, time=drive.time, speed=drive.speed, elevation=drive.elevation,
                       distance=distance_profile(drive.speed, drive.dt), soc_target=soc_final, series=series,
-                      table3=t3, table4=t4, loop=loop)
+                      table3=t3, table4=t4, loop=loop, strategies=fuel)
     outdir = Path(out_dir) if out_dir else PACKAGE_ROOT / "reports" / time.strftime("report_%Y%m%d_%H%M%S")
     out = write_report(data, setup.params, outdir)
     return ReportResult(index=Path(out["index"]), figures=out["figures"], comparison=res)
