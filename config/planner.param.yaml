@@ -9,6 +9,7 @@
     solver_config: ""           # '' = the shipped config/solver.yaml
     cache_dir: ""               # '' = $EMS_DP_CACHE_DIR or ~/.cache/ems_dp/tables
     preallocate_steps: 2000     # route steps whose solver memory (~47 kB/step) is reserved at configure
+    strategy: ltdp              # ltdp | ecms (plans) | aecms | cdcs (a decision per step, no plans)
     # live (ros2 param set takes effect at once; a new soc_target replans with trigger "parameter")
     soc_target: 0.3             # -, final SOC at the end of the trip (charge-depleting)
     soc_drift_threshold: 0.01   # -, replan when the measured SOC leaves the plan by more

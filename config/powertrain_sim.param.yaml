@@ -13,6 +13,7 @@
     substeps: 10                # internal integration steps per drive step
     route_id: 1
     summary_file: ""            # write a JSON summary here at the end
+    fallback_soc_target: 0.3    # -, the fallback rule (CD-CS, for missing or invalid set-points) depletes to it
     # live
     speed_factor: 1.0           # realtime: drive seconds per wall second
     max_rate: 200.0             # lockstep: at most this many steps per wall second (0 = unlimited)

@@ -9,7 +9,7 @@ from ems_dp.model import MODE_ELECTRIC, MODE_HYBRID
 from ems_dp.planner_core import (FRESH, STALE_STOP, STALE_WARN, TRIGGER_INITIAL, TRIGGER_PARAMETER,
                                  TRIGGER_PERIODIC, TRIGGER_SOC_DRIFT, PlannerCore, PlannerSettings)
 from ems_dp.shortest_path import LookupDP
-from ems_dp.simulator_core import SimulatorCore, fallback_setpoint
+from ems_dp.simulator_core import SimulatorCore
 
 
 @pytest.fixture
@@ -118,13 +118,16 @@ def test_simulator_falls_back_on_bad_setpoints(params, seg, sp, reason):
     assert sim.fallback_steps == 31
 
 
-def test_fallback_rule_is_charge_sustaining(params):
-    g, mode, t_ice, t_em = fallback_setpoint(params, 25.0, 30e3, False, 0.16)
-    assert mode == MODE_HYBRID and t_ice > 0
-    g, mode, t_ice, t_em = fallback_setpoint(params, 25.0, 5e3, False, 0.8)
-    assert mode == MODE_ELECTRIC and t_ice == 0
-    g, mode, *_ = fallback_setpoint(params, 0.0, 0.0, True, 0.5)
-    assert g == 0
+def test_fallback_rule_is_the_cdcs_strategy(params, seg):
+    """The simulator's fallback is the CD-CS baseline: electric above its target, the engine charging
+    below it, neutral at standstill."""
+    sim = SimulatorCore(params, seg, 0.9, fallback_soc_target=0.3)
+    rule = sim.fallback
+    assert rule.name == "cdcs" and rule.soc_target == 0.3
+    assert rule.decide(8e3, 15.0, False, 0.8)[1] == MODE_ELECTRIC
+    g, mode, t_ice, t_em = rule.decide(8e3, 15.0, False, 0.25)
+    assert mode == MODE_HYBRID and t_ice > 0 and t_em <= 0     # below the target: engine on, charging
+    assert rule.decide(0.0, 0.0, True, 0.5)[0] == 0
 
 
 def test_inprocess_loop_tracks_the_target(lookup, seg):

@@ -394,3 +394,35 @@ def test_live_and_read_only_parameters(tmp_path, part):
         assert out["noise_max_dev"] is not None and out["noise_max_dev"] > 0.5, out
     assert all("Traceback" not in t for t in logs.values()), logs
     print(f"\n{part}: {json.dumps(out)}")
+
+
+@pytest.mark.parametrize("strategy", ["ecms", "aecms", "cdcs"])
+def test_planner_runs_every_strategy(tmp_path, strategy, vail, tables, params, solver_cfg):
+    """The planner node's `strategy`: ECMS plans (and replans) like LT-DP; A-ECMS and CD-CS serve a
+    set-point per step from the measured SOC without a plan. The loop never falls back and drives exactly
+    as the same strategy in the in-process loop."""
+    from ems_dp.closed_loop import run_inprocess
+    from ems_dp.planner_core import PlannerSettings
+    from ems_dp.strategies import ecms_planner, make_controller
+    res = run_closed_loop(tmp_path / "bag", tmp_path / "logs", start=START, duration=DURATION, soc_initial=0.9,
+                          soc_target=0.85, drive_file=str(VAIL), timeout=240,
+                          planner_params={"strategy": strategy}, sim_params={"max_rate": 100.0})
+    rec = load_recording(tmp_path / "bag")
+    assert res["steps"] == DURATION and res["fallback_steps"] == 0, res
+    assert sorted(m.step for m in rec.setpoints) == list(range(int(DURATION)))
+    log = (tmp_path / "logs" / "planner.log").read_text()
+    assert f"strategy {strategy}:" in log
+    kw = ({"planner": ecms_planner(params, solver_cfg)} if strategy == "ecms"
+          else {"controller": make_controller(strategy, params, solver_cfg)})
+    ref = run_inprocess(LookupDP.from_config(tables, params, solver_cfg), vail.segment(START, DURATION), 0.9,
+                        PlannerSettings(soc_target=0.85), **kw)
+    if strategy == "ecms":
+        assert rec.plans and all(m.plan_id > 0 for m in rec.setpoints)
+        assert res["soc_final"] == pytest.approx(0.85, abs=0.005)
+        # (replans are asynchronous over DDS: a plan may take effect a step later than in process)
+        assert res["fuel_g"] == pytest.approx(ref["fuel_g"], rel=2e-3)
+    else:
+        assert not rec.plans and all(m.plan_id == 0 for m in rec.setpoints)
+        assert res["soc_final"] == pytest.approx(ref["soc_final"], abs=1e-9)
+        assert res["fuel_g"] == pytest.approx(ref["fuel_g"], rel=1e-9)
+    print(f"\n{strategy}: SOC {res['soc_final']:.4f} (in process {ref['soc_final']:.4f}), fuel {res['fuel_g']:.1f} g")

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .contract import SetPoint, Trigger
+from .contract import Mode, SetPoint, Trigger
 from .errors import EmsDpError
 from .model import MODE_HYBRID
 from .power_demand import Demand, drive_demand
@@ -77,8 +77,16 @@ FRESH, STALE_WARN, STALE_STOP = 0, 1, 2
 class PlannerCore:
     """Holds the current route, SOC and plan; decides when to replan."""
 
-    def __init__(self, lookup: LookupDP, settings: PlannerSettings | None = None):
+    def __init__(self, lookup: LookupDP, settings: PlannerSettings | None = None, planner=None, controller=None):
+        """lookup: the LT-DP (its tables also define the routes accepted). planner: another planner with
+        the same `solve` (ECMS) instead of LT-DP; controller: a strategy deciding each step from the
+        measured SOC (A-ECMS, CD-CS): then no plans are made (see `setpoint`)."""
         self.lookup = lookup
+        self.planner = planner or lookup
+        self.controller = controller
+        self._decided: tuple[int, SetPoint | None] | None = None
+        self._trip = (0.0, 0.0)       # m: (trip length, distance driven before the route's first sample)
+        self._restart = True
         self.params = lookup.params
         self.settings = settings or PlannerSettings()
         self.route: Route | None = None
@@ -120,6 +128,7 @@ class PlannerCore:
         except EmsDpError as exc:
             return str(exc)
         demand = drive_demand(drive, self.params)
+        self._track_trip(route_id, int(start_step), demand, float(trip_distance))
         if self.route is not None and route_id != self.route.route_id:
             # a new trip: the old plan, SOC and time base mean nothing
             self.plan = None
@@ -169,14 +178,20 @@ class PlannerCore:
         return FRESH, ""
 
     def update_settings(self, settings: PlannerSettings) -> None:
-        """New settings, from now on; a new final-SOC target makes the next step replan (trigger parameter)."""
+        """New settings, from now on; a new final-SOC target makes the next step replan (trigger parameter)
+        (a controller takes it at once)."""
         if settings.soc_target != self.settings.soc_target and self.plan is not None:
             self._target_pending = True
+        if self.controller is not None:
+            self.controller.soc_target = settings.soc_target
         self.settings = settings
 
     # -- decisions --------------------------------------------------------------------------------
     def replan_trigger(self, step: int) -> Trigger | None:
-        """Why a replan is due at `step` (from the SOC measured at its start), or None."""
+        """Why a replan is due at `step` (from the SOC measured at its start), or None (always with a
+        controller)."""
+        if self.controller is not None:
+            return None
         r = self.route
         if r is None or self.soc is None or not r.start_step <= step < r.end_step:
             return None
@@ -237,8 +252,8 @@ class PlannerCore:
         """Solve `req`. Reads only `req` and the lookup DP, never this core's changing state, so a worker
         thread may run it while the core takes new inputs (one solve at a time: the DP's buffers are shared)."""
         demand = req.route.demand.slice(req.step - req.route.start_step)
-        return self.lookup.solve(demand, req.soc, req.target, start_step=req.step, on_unreachable="nearest",
-                                 engine_on=req.engine_on)
+        return self.planner.solve(demand, req.soc, req.target, start_step=req.step, on_unreachable="nearest",
+                                  engine_on=req.engine_on)
 
     def solve(self, step: int, soc: float, target: float | None = None) -> Plan:
         """Plan from `step` with measured `soc` to the end of the route, now (see `request`)."""
@@ -270,9 +285,52 @@ class PlannerCore:
 
     # -- outputs ----------------------------------------------------------------------------------
     def setpoint(self, step: int) -> SetPoint | None:
-        """Set-point for `step` from the current plan, or None if the plan does not cover it."""
+        """Set-point for `step` from the current plan, or None if the plan does not cover it. With a
+        controller: its decision for the route's demand at `step` and the measured SOC (made once per step;
+        None outside the route or before a SOC)."""
+        if self.controller is not None:
+            return self._decide(step)
         p = self.plan
         if p is None or not p.start_step <= step < p.start_step + p.n_steps:
             return None
         return dataclasses.replace(p.setpoint(step), plan_id=self.plan_id,
                                    route_id=self.route.route_id if self.route else 0)
+
+    def _track_trip(self, route_id: int, start_step: int, demand: Demand, trip_distance: float) -> None:
+        """Trip length and distance driven before the new route's first sample (m), for a controller's
+        distance-based SOC reference; a new trip (route id) also restarts the controller."""
+        length = float(np.sum(demand.speed)) * demand.dt
+        r = self.route
+        if r is None or route_id != r.route_id:
+            self._trip = (trip_distance or length, 0.0)
+            self._restart = True
+            return
+        total, before = self._trip
+        if trip_distance > 0:
+            before = total - trip_distance
+        else:
+            before += float(np.sum(r.demand.speed[:max(start_step - r.start_step, 0)])) * r.demand.dt
+        self._trip = (total, before)
+
+    def _decide(self, step: int) -> SetPoint | None:
+        if self._decided is not None and self._decided[0] == step:
+            return self._decided[1]
+        r = self.route
+        if r is None or self.soc is None or not r.start_step <= step < r.end_step:
+            return None
+        if self._restart:
+            self.controller.reset(self.soc, self.settings.soc_target)
+            self._restart = False
+        d = r.demand
+        i = step - r.start_step
+        total, before = self._trip
+        driven = before + float(np.sum(d.speed[:i])) * d.dt
+        sp = self.controller.decide(float(d.power[i]), float(d.speed[i]), bool(d.stopped[i]), self.soc,
+                                    driven / total if total > 0 else 0.0)
+        out = None
+        if sp is not None:
+            gear, mode, t_ice, t_em = sp
+            out = SetPoint(step=step, gear=gear, mode=Mode(mode), t_ice=t_ice, t_em=t_em, soc_predicted=self.soc,
+                           plan_id=0, route_id=r.route_id)
+        self._decided = (step, out)
+        return out

@@ -1,48 +1,23 @@
 """The simulated powertrain without ROS: forward model, set-point checks and the safe fallback rule.
 
-When a set-point is missing, late or invalid, the step runs on `fallback_setpoint`, a simple
-charge-sustaining rule that needs nothing but the current speed demand and SOC: electric below a power
-threshold while the battery has margin, engine on (and charging when the SOC is low) otherwise, the
-highest gear that keeps the engine above a comfortable speed, regeneration when braking.
+When a set-point is missing, late or invalid, the step runs on the rule-based CD-CS strategy
+(rule_based.ChargeDepletingSustaining, the same rule `ems-dp compare --strategies cdcs` evaluates): it
+needs nothing but the step's demand and the SOC, depletes electric-first down to its target and
+sustains there.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
 from .contract import SetPoint
-from .forward_model import (O_EVENTS, O_PBATT, O_TEM, O_TFRIC, O_TICE, O_W, DriverGains, ForwardModel)
-from .model import (MODE_ELECTRIC, MODE_HYBRID, MODE_STANDSTILL, Params, engine_torque_max,
-                    motor_torque_max, request_torque, shaft_speed)
+from .forward_model import S_DIST, O_EVENTS, O_PBATT, O_TEM, O_TFRIC, O_TICE, O_W, DriverGains, ForwardModel
+from .model import MODE_HYBRID, MODE_STANDSTILL, Params
 from .power_demand import drive_demand
 from .route import Drive
+from .rule_based import ChargeDepletingSustaining
 from .validation import check_setpoint
 
-FALLBACK_ENGINE_SPEED = 157.0   # rad/s (1500 rpm): lowest engine speed the rule picks a gear for
-FALLBACK_EV_POWER = 15e3        # W, electric driving below this wheel power while SOC has margin
-FALLBACK_SOC_MARGIN = 0.05      # -, above soc_min
-FALLBACK_CHARGE_TORQUE = 20.0   # N m of extra engine torque to recharge when the SOC is low
-
-
-def fallback_setpoint(params: Params, v_mean: float, power: float, stopped: bool, soc: float):
-    """Charge-sustaining rule: (gear, mode, engine torque, motor torque) for one step."""
-    if stopped:
-        return 0, MODE_STANDSTILL, 0.0, 0.0
-    n_g = len(params.ratios)
-    gear = 1
-    for g in range(n_g, 0, -1):
-        w = shaft_speed(v_mean, params.ratios[g - 1], params.r_wheel)
-        if w >= FALLBACK_ENGINE_SPEED and motor_torque_max(w, params) >= 0:
-            gear = g
-            break
-    ratio = params.ratios[gear - 1]
-    w = shaft_speed(v_mean, ratio, params.r_wheel)
-    t_req = request_torque(power / max(v_mean, 0.1) * params.r_wheel, ratio, params.eta_trans)
-    soc_low = soc < params.e_min / params.e_cap + FALLBACK_SOC_MARGIN
-    tmax_e = engine_torque_max(w, params)
-    if power <= 0.0 or tmax_e < 0.0 or (power < FALLBACK_EV_POWER and not soc_low):
-        return gear, MODE_ELECTRIC, 0.0, t_req
-    t_ice = min(max(t_req + (FALLBACK_CHARGE_TORQUE if soc_low else 0.0), 0.0), tmax_e)
-    return gear, MODE_HYBRID, t_ice, t_req - t_ice
+FALLBACK_SOC_TARGET = 0.3     # -, default SOC the fallback rule depletes to, then sustains
 
 
 @dataclass
@@ -61,9 +36,14 @@ class SimulatorCore:
     """Closed-loop plant: applies set-points (or the fallback) to the forward model step by step."""
 
     def __init__(self, params: Params, drive: Drive, soc_initial: float, substeps: int = 10,
-                 gains: DriverGains | None = None):
+                 gains: DriverGains | None = None, fallback: ChargeDepletingSustaining | None = None,
+                 fallback_soc_target: float = FALLBACK_SOC_TARGET):
+        """fallback: the rule for steps without a valid set-point (default CD-CS with default settings,
+        depleting to fallback_soc_target)."""
         self.params = params
         self.drive = drive
+        self.fallback = fallback or ChargeDepletingSustaining(params, drive.dt)
+        self.fallback.reset(soc_initial, fallback_soc_target)
         self.model = ForwardModel(params, drive, soc_initial, substeps, gains)
         self.demand = drive_demand(drive, params)
         self.fallback_steps = 0
@@ -95,8 +75,9 @@ class SimulatorCore:
                 self.invalid_setpoints += 1
         if reason:
             d = self.demand
-            gear, mode, t_ice, t_em = fallback_setpoint(self.params, float(d.speed[k]), float(d.power[k]),
-                                                        bool(d.stopped[k]), self.model.soc)
+            sp = self.fallback.decide(float(d.power[k]), float(d.speed[k]), bool(d.stopped[k]), self.model.soc,
+                                      float(self.model.state[S_DIST]) / max(self.drive.distance, 1e-9))
+            gear, mode, t_ice, t_em = sp if sp is not None else (0, MODE_STANDSTILL, 0.0, 0.0)
             self.fallback_steps += 1
         else:
             gear, mode = int(setpoint.gear), int(setpoint.mode)

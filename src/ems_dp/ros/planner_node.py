@@ -15,6 +15,7 @@ from __future__ import annotations
 import queue
 import sys
 import time
+import traceback
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -35,11 +36,15 @@ from ..table_cache import load_or_build
 from .interfaces import (QOS_LATCHED, QOS_STREAM, TOPIC_BATTERY, TOPIC_DIAGNOSTICS, TOPIC_PLAN,
                          TOPIC_ROUTE, TOPIC_SETPOINT, plan_to_msg, setpoint_to_msg, status, to_seconds,
                          view)
-from .params import CONFIG_PARAMS, declare_config_params, declarer, float_range, int_range, load_node_config, text
+from ..strategies import CONTROLLERS, ecms_planner, make_controller
+from .params import (CONFIG_PARAMS, choice, declare_config_params, declarer, float_range, int_range,
+                     load_node_config, text)
 from .runner import EXIT_FAILED, run_node
 
 
-CONFIGURE_PARAMS = (*CONFIG_PARAMS, "cache_dir", "preallocate_steps")
+CONFIGURE_PARAMS = (*CONFIG_PARAMS, "cache_dir", "preallocate_steps", "strategy")
+# the strategies an onboard planner can run (the standard DP takes seconds to minutes per solve: offline only)
+NODE_STRATEGIES = ("ltdp", "ecms", "aecms", "cdcs")
 LIVE_SETTINGS = ("soc_target", "soc_drift_threshold", "replan_period_steps", "battery_timeout", "stale_limit",
                  "route_max_age")
 
@@ -52,6 +57,8 @@ class PlannerNode(LifecycleNode):
         declare_config_params(dp, read_only=False)
         dp("cache_dir", "", text("table cache directory ('' = $EMS_DP_CACHE_DIR or ~/.cache/ems_dp/tables)"))
         dp("preallocate_steps", 2000, int_range("route steps whose solver memory is reserved at configure", 0, 1000000))
+        dp("strategy", "ltdp", text("energy management strategy: ltdp, ecms (plans, replanned); aecms, cdcs "
+                                    "(a decision per step, no plans)", NODE_STRATEGIES))
         # live: take effect at once (a new soc_target replans at the next step, trigger "parameter")
         dp("soc_target", 0.3, float_range("final SOC at the end of the trip", 0.0, 1.0))
         dp("soc_drift_threshold", 0.01, float_range("|measured - planned SOC| that triggers a replan", 0.0, 1.0))
@@ -65,6 +72,7 @@ class PlannerNode(LifecycleNode):
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         self.core: PlannerCore | None = None
+        self._strategy = ""
         self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ltdp")
         self._results: queue.SimpleQueue = queue.SimpleQueue()
         self._result_ready = self.create_guard_condition(self._on_result)
@@ -121,18 +129,31 @@ class PlannerNode(LifecycleNode):
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         gp = lambda n: self.get_parameter(n).value  # noqa: E731
         try:
+            strategy = choice(self, "strategy", NODE_STRATEGIES)
             vehicle, solver = load_node_config(self)
             params = build_params(vehicle)
             t0 = time.perf_counter()
             tables = load_or_build(vehicle, solver, params, cache_dir=gp("cache_dir") or None,
                                    log=lambda m: self.get_logger().info(m))
             lookup = LookupDP.from_config(tables, params, solver)
-            lookup.warm_up(gp("preallocate_steps"))
-            self.get_logger().info(f"tables ready and JIT warm in {time.perf_counter() - t0:.1f} s")
+            lookup.warm_up(gp("preallocate_steps") if strategy == "ltdp" else 0)
+            planner = controller = None
+            if strategy == "ecms":
+                planner = ecms_planner(params, solver)
+                planner.warm_up()
+            elif strategy in CONTROLLERS:
+                controller = make_controller(strategy, params, solver)
+                controller.decide(1e3, 10.0, False, 0.5, 0.0)     # JIT
+            self.get_logger().info(f"strategy {strategy}: tables ready and JIT warm in "
+                                   f"{time.perf_counter() - t0:.1f} s")
         except EmsDpError as exc:
             self.get_logger().error(f"cannot configure: {exc}")
             return TransitionCallbackReturn.FAILURE
-        self.core = PlannerCore(lookup, self._settings())
+        except Exception:  # noqa: BLE001 - a bug: say what it is instead of rclpy's bare "configure failed"
+            self.get_logger().error(f"cannot configure:\n{traceback.format_exc()}")
+            return TransitionCallbackReturn.FAILURE
+        self.core = PlannerCore(lookup, self._settings(), planner=planner, controller=controller)
+        self._strategy = strategy
         self._reset_counters()
         self._pub_sp = self.create_lifecycle_publisher(SetPoint, TOPIC_SETPOINT, QOS_STREAM)
         self._pub_plan = self.create_lifecycle_publisher(PlanMsg, TOPIC_PLAN, QOS_LATCHED)
@@ -307,7 +328,8 @@ class PlannerNode(LifecycleNode):
         st = self._solve_times
         plan = core.plan
         age = (self._last_step - plan.start_step) if (plan is not None and self._last_step is not None) else -1
-        values = {"plan_id": core.plan_id, "replans": self._replans, "solving": self._solving is not None,
+        values = {"strategy": self._strategy, "plan_id": core.plan_id, "replans": self._replans,
+                  "solving": self._solving is not None,
                   "solve_time_last": f"{st[-1]:.4f}" if st else "nan",
                   "solve_time_p50": f"{np.percentile(st, 50):.4f}" if st else "nan",
                   "solve_time_p99": f"{np.percentile(st, 99):.4f}" if st else "nan",

@@ -6,7 +6,8 @@ set-point and advances the model.
 - lockstep: waits up to `setpoint_timeout` (wall s) per step: deterministic, as fast as the planner allows
   (or at most `max_rate` steps per wall second, which leaves CPU to the planner on a small machine).
 - realtime: steps at dt / speed_factor wall seconds; a set-point must arrive within the step.
-A missing, late or invalid set-point runs the step on the built-in safe fallback rule (logged, counted).
+A missing, late or invalid set-point runs the step on the fallback rule, the CD-CS strategy depleting to
+`fallback_soc_target` (logged, counted).
 At the end it publishes a final state with `finished`, writes `summary_file` (JSON) and exits.
 """
 from __future__ import annotations
@@ -27,6 +28,7 @@ from ..contract import SetPoint as SetPointData
 from ..metrics import consumption
 from ..model import build_params
 from ..route import load_drive, shipped_drive
+from ..rule_based import ChargeDepletingSustaining
 from ..simulator_core import SimulatorCore
 from .interfaces import (QOS_STREAM, TOPIC_BATTERY, TOPIC_CLOCK, TOPIC_DIAGNOSTICS, TOPIC_SETPOINT,
                          TOPIC_STATE, setpoint_from_msg, status, to_time)
@@ -53,6 +55,8 @@ class PowertrainSimNode(Node):
         dp("substeps", 10, int_range("internal steps per drive step", 1, 1000, read_only=True))
         dp("route_id", 1, int_range("route id expected in set-points", 0, 2**31 - 1, read_only=True))
         dp("summary_file", "", text("write a JSON summary here at the end", read_only=True))
+        dp("fallback_soc_target", 0.3, float_range("SOC the fallback rule (CD-CS) depletes to, then sustains",
+                                                   0.0, 1.0, read_only=True))
         gp = lambda n: self.get_parameter(n).value  # noqa: E731
         self.mode = choice(self, "mode", MODES)
         vehicle, solver = load_node_config(self)
@@ -60,7 +64,9 @@ class PowertrainSimNode(Node):
         drive = load_drive(gp("drive_file") or shipped_drive(), dt_expected=solver["time_step"])
         self.drive = drive.segment(gp("start"), gp("duration") or None)
         self.soc0 = gp("soc_initial")
-        self.sim = SimulatorCore(self.params, self.drive, self.soc0, substeps=gp("substeps"))
+        self.sim = SimulatorCore(self.params, self.drive, self.soc0, substeps=gp("substeps"),
+                                 fallback=ChargeDepletingSustaining.from_config(self.params, solver),
+                                 fallback_soc_target=gp("fallback_soc_target"))
         self.route_id = gp("route_id")
         self._cv = threading.Condition()
         self._setpoints: dict[int, SetPointData] = {}
