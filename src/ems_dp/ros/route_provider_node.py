@@ -14,6 +14,7 @@ from ems_dp_msgs.msg import PowertrainState, RoutePrediction
 from rclpy.node import Node
 
 from ..replay import route_from_bag
+from ..prediction import ar1_noise
 from ..route import distance_profile, load_drive, shipped_drive
 from .interfaces import QOS_LATCHED, QOS_STREAM, TOPIC_ROUTE, TOPIC_STATE, f64
 from .params import declare_config_params, declarer, float_range, int_range, load_node_config, text
@@ -60,16 +61,7 @@ class RouteProviderNode(Node):
     def _noisy(self, v: np.ndarray) -> np.ndarray:
         std = self.get_parameter("noise_std").value
         rho = self.get_parameter("noise_correlation").value
-        if std <= 0:
-            return v
-        e = np.empty_like(v)
-        s = std * np.sqrt(1 - rho ** 2)
-        x = 0.0
-        for i in range(len(v)):
-            x = rho * x + self.rng.normal(0.0, s)
-            e[i] = x
-        e[0] = 0.0   # the current speed is known
-        return np.maximum(v + e, 0.0)
+        return np.maximum(v + ar1_noise(len(v), std, rho, self.rng), 0.0)
 
     def publish_from(self, step: int) -> None:
         n = len(self.speed)
