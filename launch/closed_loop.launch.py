@@ -23,6 +23,7 @@ ARGS = (  # name, default, description
     ("duration", "1903.0", "segment duration, s (0 = to the end of the drive)"),
     ("soc_initial", "0.9", "initial SOC"),
     ("soc_final", "0.3", "final-SOC target at the end of the drive"),
+    ("strategy", "ltdp", "planner strategy: ltdp | ecms | aecms | cdcs"),
     ("mode", "lockstep", "lockstep | realtime"),
     ("max_rate", "200.0", "lockstep: at most this many steps per wall second (0 = unlimited)"),
     ("speed_factor", "1.0", "realtime: drive seconds per wall second"),
@@ -54,7 +55,8 @@ def _nodes(context):
 
     recorder = node("recorder", {"bag": arg["bag"]} if arg["bag"] else {})
     route = node("route_provider", {**config, **drive, "use_sim_time": sim_time})
-    planner = node("planner", {**config, "soc_target": num["soc_final"], "use_sim_time": sim_time})
+    planner = node("planner", {**config, "soc_target": num["soc_final"], "strategy": arg["strategy"],
+                               "use_sim_time": sim_time})
     sim = node("powertrain_sim", {**config, **drive, "soc_initial": num["soc_initial"], "mode": arg["mode"],
                                   "max_rate": num["max_rate"], "speed_factor": num["speed_factor"]})
     done = RegisterEventHandler(OnProcessExit(target_action=sim, on_exit=[

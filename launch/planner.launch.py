@@ -23,6 +23,7 @@ ARGS = (  # name, default, description
     ("namespace", "", "namespace of the planner, e.g. vehicle1"),
     ("params_file", "", "planner parameter file ('' = the shipped config/planner.param.yaml)"),
     ("soc_final", "0.3", "final-SOC target at the end of the trip"),
+    ("strategy", "ltdp", "ltdp | ecms | aecms | cdcs"),
     ("physics_preset", "physical", "physical | paper"),
     ("vehicle_config", "", "vehicle YAML ('' = shipped)"),
     ("solver_config", "", "solver YAML ('' = shipped)"),
@@ -39,7 +40,8 @@ def _planner(context):
         package="ems_dp", executable="planner", name="ems_planner", namespace=arg["namespace"].strip("/"),
         parameters=[params_file, {"autostart": False, "soc_target": float(arg["soc_final"]),
                                   "use_sim_time": arg["use_sim_time"].lower() in ("true", "1", "yes"),
-                                  **{k: arg[k] for k in ("physics_preset", "vehicle_config", "solver_config")}}],
+                                  **{k: arg[k] for k in ("physics_preset", "vehicle_config", "solver_config",
+                                                         "strategy")}}],
         output="screen")
     actions = [planner]
     if arg["activate"].lower() in ("true", "1", "yes"):
