@@ -2,8 +2,12 @@
 its end (prints figures; nothing is asserted).
 
 For each trip: the cold first plan, then --replans replans from random steps, each starting at the
-plan's SOC there plus a drift (uniform +-0.01, the planner's default drift threshold), all on one core
-after JIT warm-up; then the process's peak RSS and the table size.
+plan's SOC there plus a drift (uniform +-0.01, the planner's default drift threshold), solved twice:
+exact (the whole lattice, edges computed for the rest of the route: the solver before the band search)
+and fast (what PlannerCore does: the route's edges computed once, a band search around the previous
+plan, the whole lattice where the band cannot hold the optimum). Then the fuel difference between the
+two on the five drive / SOC cases, the fallback count, the peak RSS and the table size. One core, after
+JIT warm-up.
 
 Usage: python benchmarks/bench_replan.py [--replans 60] [--seed 0]
 """
@@ -14,7 +18,40 @@ import time
 import numpy as np
 
 from ems_dp.app import Setup
+from ems_dp.config import PACKAGE_ROOT
+from ems_dp.planner_core import PlannerCore, PlannerSettings
 from ems_dp.power_demand import drive_demand
+
+CASES = (("Vail 1903 s", None, 1903.0, 0.9, 0.3), ("Vail 5905 s", None, None, 0.9, 0.3),
+         ("WLTC 3b", "data/cycles/wltc_class3b.csv", None, 0.9, 0.6), ("UDDS", "data/cycles/udds.csv", None, 0.6, 0.5),
+         ("HWFET", "data/cycles/hwfet.csv", None, 0.9, 0.5))
+
+
+def replans(setup, lt, drive, s0, s1, n, rng):
+    """(cold s, exact times, fast times, fallbacks, max |fuel diff| relative) over n random replans."""
+    p = setup.params
+    demand = drive_demand(drive, p)
+    core = PlannerCore(lt, PlannerSettings(soc_target=s1))
+    elev = drive.elevation if drive.absolute_elevation else np.empty(0)
+    core.accept_route(1, 0, 0.0, drive.dt, drive.speed, elev, drive.sin_slope, True, 0.0)
+    t = time.perf_counter()
+    core.install(core.solve(0, s0), "initial", 0.0)
+    cold = time.perf_counter() - t
+    plan = core.plan
+    exact, fast, fallbacks, worst = [], [], 0, 0.0
+    lo, hi = p.e_min / p.e_cap, p.e_max / p.e_cap
+    for _ in range(n):
+        k = int(rng.integers(0, demand.n_steps - 10))
+        soc = float(np.clip(plan.soc[k] + rng.uniform(-0.01, 0.01), lo, hi))
+        t = time.perf_counter()
+        a = lt.solve(demand.slice(k), soc, s1, start_step=k, on_unreachable="nearest")
+        exact.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        b = core.solve(k, soc)
+        fast.append(time.perf_counter() - t)
+        fallbacks += b.stats["band"] != "used"
+        worst = max(worst, abs(b.fuel_total - a.fuel_total) / max(a.fuel_total, 1e-4))
+    return cold, np.array(exact) * 1e3, np.array(fast) * 1e3, fallbacks, worst
 
 
 def main():
@@ -23,30 +60,18 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args()
     setup = Setup.load()
-    p = setup.params
     tab = setup.tables()
     lt = setup.lookup()
-    t0 = time.perf_counter()
-    lt.warm_up()
-    print(f"tables: {tab.describe()}; warm-up {time.perf_counter() - t0:.2f} s")
+    lt.warm_up(6000)
+    print(f"tables: {tab.describe()}")
     rng = np.random.default_rng(a.seed)
-    soc_min, soc_max = p.e_min / p.e_cap, p.e_max / p.e_cap
-    for duration in (1903.0, None):
-        drive = setup.drive(None, 0.0, duration)
-        demand = drive_demand(drive, p)
-        t = time.perf_counter()
-        plan = lt.solve(demand, 0.9, 0.3)
-        cold = time.perf_counter() - t
-        times = []
-        for _ in range(a.replans):
-            k = int(rng.integers(0, demand.n_steps - 10))
-            soc = float(np.clip(plan.soc[k] + rng.uniform(-0.01, 0.01), soc_min, soc_max))
-            t = time.perf_counter()
-            lt.solve(demand.slice(k), soc, 0.3, start_step=k, on_unreachable="nearest")
-            times.append(time.perf_counter() - t)
-        ms = np.array(times) * 1e3
-        print(f"{drive.n_steps} steps: cold plan {cold * 1e3:.0f} ms; replan p50 {np.percentile(ms, 50):.1f} ms, "
-              f"p99 {np.percentile(ms, 99):.1f} ms, max {ms.max():.1f} ms ({a.replans} replans from random steps)")
+    q = lambda x, pct: np.percentile(x, pct)  # noqa: E731
+    for name, cycle, duration, s0, s1 in CASES:
+        drive = setup.drive(PACKAGE_ROOT / cycle if cycle else None, 0.0, duration)
+        cold, ex, fa, fb, worst = replans(setup, lt, drive, s0, s1, a.replans, rng)
+        print(f"{name} ({drive.n_steps} steps): cold plan {cold * 1e3:.0f} ms; replan exact p50 {q(ex, 50):.1f} / "
+              f"p99 {q(ex, 99):.1f} ms, fast p50 {q(fa, 50):.1f} / p99 {q(fa, 99):.1f} ms; {fb} of {a.replans} "
+              f"fell back to the whole lattice; fuel fast vs exact at most {worst * 100:.5f} %")
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"peak RSS of this process {rss:.0f} MB; tables {tab.nbytes / 1e6:.1f} MB")
 

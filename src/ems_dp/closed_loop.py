@@ -50,6 +50,7 @@ def run_inprocess(lookup: LookupDP, drive: Drive, soc_initial: float, settings: 
     times = []
     triggers = []
     failed = []
+    bands = []
     while not sim.done:
         k = sim.step
         if prediction is not None and k > 0 and k % prediction.update_period == 0:
@@ -66,11 +67,14 @@ def run_inprocess(lookup: LookupDP, drive: Drive, soc_initial: float, settings: 
                 core.install(plan, trigger, req.route.stamp)
                 times.append(plan.solve_seconds)
                 triggers.append(trigger)
+                bands.append(str(plan.stats.get("band", "off")))
         sim.run_step(core.setpoint(k))
     m = sim.model
     out = consumption(params, drive.distance, soc_initial, m.soc, m.fuel)
     out.update({"steps": sim.step, "fallback_steps": sim.fallback_steps, "distance_km": drive.distance / 1e3,
-                "triggers": {t: triggers.count(t) for t in sorted(set(triggers))}, "replans_failed": failed})
+                "triggers": {t: triggers.count(t) for t in sorted(set(triggers))}, "replans_failed": failed,
+                "band_searches": bands.count("used"),
+                "band_fallbacks": sum(b.startswith("fallback") for b in bands)})
     out.update(solve_time_stats(times))
     return out
 

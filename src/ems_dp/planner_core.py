@@ -68,7 +68,10 @@ class SolveRequest:
     engine_on: bool         # engine running before `step` (no start cost)
     route: Route            # the route prediction it plans over (immutable once accepted)
     trigger: Trigger
+    near: np.ndarray | None = None   # J per step boundary: where the optimum is expected (band search)
 
+
+NEAR_END_TOLERANCE = 1e-3   # -, a plan this close to its target ended there (band search for its replans)
 
 # watchdog levels
 FRESH, STALE_WARN, STALE_STOP = 0, 1, 2
@@ -85,6 +88,7 @@ class PlannerCore:
         self.planner = planner or lookup
         self.controller = controller
         self._decided: tuple[int, SetPoint | None] | None = None
+        self._edges = None           # (route, its LatticeEdges), used by solve_request only
         self._trip = (0.0, 0.0)       # m: (trip length, distance driven before the route's first sample)
         self._restart = True
         self.params = lookup.params
@@ -241,7 +245,24 @@ class PlannerCore:
         soc = min(max(soc, self.params.e_min / self.params.e_cap), self.params.e_max / self.params.e_cap)
         tgt = self.horizon_target(step, soc) if target is None else target
         return SolveRequest(step=step, soc=soc, target=tgt, engine_on=self.engine_running(step), route=self.route,
-                            trigger=Trigger(trigger))
+                            trigger=Trigger(trigger), near=self._near(step, soc, tgt))
+
+    def _near(self, step: int, soc: float, target: float) -> np.ndarray | None:
+        """The current LT-DP plan's battery energy from `step` to the route's end (J), moved to start at
+        `soc` and to end shifted by the change of the target (linearly), as the band of a replan; None
+        without such a plan, or if it did not end at its target (a free end: the optimum may lie anywhere)."""
+        p, r = self.plan, self.route
+        if p is None or p.solver != "lookup" or r is None or p.start_step + p.n_steps != r.end_step:
+            return None
+        if abs(p.soc_final - p.soc_target_used) > NEAR_END_TOLERANCE:
+            return None
+        i = step - p.start_step
+        e = p.soc[i:] * self.params.e_cap
+        if i < 0 or e.size < 2:
+            return None
+        t = np.linspace(0.0, 1.0, e.size)
+        cap = self.params.e_cap
+        return e + (soc * cap - e[0]) * (1.0 - t) + (target - p.soc_target_used) * cap * t
 
     def begin_replan(self, step: int, trigger: Trigger) -> "SolveRequest":
         """The request for the replan `trigger` asks for at `step`, marked as started."""
@@ -251,9 +272,17 @@ class PlannerCore:
     def solve_request(self, req: "SolveRequest") -> Plan:
         """Solve `req`. Reads only `req` and the lookup DP, never this core's changing state, so a worker
         thread may run it while the core takes new inputs (one solve at a time: the DP's buffers are shared)."""
-        demand = req.route.demand.slice(req.step - req.route.start_step)
-        return self.planner.solve(demand, req.soc, req.target, start_step=req.step, on_unreachable="nearest",
-                                  engine_on=req.engine_on)
+        i = req.step - req.route.start_step
+        demand = req.route.demand.slice(i)
+        if self.planner is not self.lookup:
+            return self.planner.solve(demand, req.soc, req.target, start_step=req.step, on_unreachable="nearest",
+                                      engine_on=req.engine_on)
+        # the route's edges once per route (the worker's cache: only the solving thread touches it)
+        cached = self._edges
+        if cached is None or cached[0] is not req.route:
+            cached = self._edges = (req.route, self.lookup.edges(req.route.demand))
+        return self.lookup.solve(demand, req.soc, req.target, start_step=req.step, on_unreachable="nearest",
+                                 engine_on=req.engine_on, near=req.near, edges=cached[1].slice(i))
 
     def solve(self, step: int, soc: float, target: float | None = None) -> Plan:
         """Plan from `step` with measured `soc` to the end of the route, now (see `request`)."""

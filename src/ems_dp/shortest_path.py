@@ -55,6 +55,11 @@ TAIL_LOSS = 5e-6
 TAIL_LOOKBACK = 50
 MAX_TAIL_RESOLVES = 3
 # kg: a realised edge dearer than its interpolated cost by more (or by 0.1 %) is corrected and re-solved
+# Band search (replans): the lattice is restricted to +-BAND_HALF_WIDTH around a previous trajectory; a
+# path within BAND_MARGIN nodes of a band edge that is not the SOC window's may be cut off by the band,
+# and the solve is repeated on the whole lattice.
+BAND_HALF_WIDTH = 300e3     # J (about 0.02 SOC of the shipped 4 kWh battery)
+BAND_MARGIN = 2.0           # nodes
 COST_TOLERANCE = 1e-6
 MAX_COST_CORRECTIONS = 8
 
@@ -187,8 +192,10 @@ def lattice_sweep(cost, xn, xim, xcost, d_off, win_lo, win_hi, j0, y_target, pen
     (+inf: a hard constraint). The last step is evaluated against this terminal cost exactly, not
     interpolated, so that a final state between two nodes meets the target if it is above it.
     J[k, pad + j] receives the cost-to-go; every entry outside the forward cone (cone_lo/hi, filled
-    here) is +inf, which is what lets the inner loops run without bounds checks. Returns (cost-to-go at
-    j0, first step whose cone is empty or -1).
+    here) is +inf, which is what lets the inner loops run without bounds checks. (Only the part of a row
+    that is ever read is reset: its cone, two nodes either side, and every successor position the step
+    before can name; a narrow cone, as in a band search, then costs little whatever the row's length.)
+    Returns (cost-to-go at j0, first step whose cone is empty or -1).
     """
     K, n_m = cost.shape
     W = J.shape[1]
@@ -205,7 +212,11 @@ def lattice_sweep(cost, xn, xim, xcost, d_off, win_lo, win_hi, j0, y_target, pen
         lo_k = cone_lo[k]
         n = cone_hi[k] - lo_k + 1
         row = J[k]
-        for x in range(W):
+        a, b = lo_k - 2, cone_hi[k] + 3
+        if k > 0:       # what step k - 1 reads: j + d_off - im (extra edges: and the node above)
+            a = min(a, cone_lo[k - 1] + d_off[k - 1] - n_m - 1)
+            b = max(b, cone_hi[k - 1] + d_off[k - 1] + 2)
+        for x in range(max(pad + a, 0), min(pad + b, W)):
             row[x] = np.inf
         dst = row[pad + lo_k: pad + lo_k + n]
         if k == K - 1:
@@ -975,12 +986,17 @@ class LookupDP:
 
     # -- the solve --------------------------------------------------------------------------
     def solve(self, demand: Demand, soc_initial: float, soc_final: float, start_step: int = 0,
-              on_unreachable: str = "raise", engine_on: bool = False) -> Plan:
+              on_unreachable: str = "raise", engine_on: bool = False, near: np.ndarray | None = None,
+              edges: "LatticeEdges | None" = None) -> Plan:
         """Plan demand's steps from soc_initial to at least soc_final.
 
         on_unreachable: "raise" (InfeasibleError with the reachable range) or "nearest" (plan to the
         nearest reachable final SOC and report status target_adjusted). engine_on: whether the engine
         runs before the first step (with `engine.start_fuel` > 0, starting it costs that fuel).
+        near: battery energy (J, per step boundary, K + 1) of a trajectory the optimum is expected close
+        to (a replan): the lattice is first searched within +-BAND_HALF_WIDTH of it, and on the whole
+        lattice only if the path found touches the band (or the band has no plan); stats["band"] says
+        which. edges: this demand's `edges` if already known (e.g. a slice of the route's; not modified).
         """
         t0 = time.perf_counter()
         p, t = self.params, self.tables
@@ -990,11 +1006,27 @@ class LookupDP:
         K = demand.n_steps
         if K < 1:
             raise InfeasibleError("nothing to plan: the route has no step left")
-        e = self.edges(demand)
+        if edges is None:
+            e = self.edges(demand)
+        else:       # the solve may correct or drop edges: on copies
+            e = dataclasses.replace(edges, cost=edges.cost.copy(), cost_e=edges.cost_e.copy())
         t_edges = time.perf_counter() - t0
         stopped = np.ascontiguousarray(demand.stopped)
-        r = self._lattice_solve(e, stopped, soc_initial * p.e_cap, soc_final * p.e_cap, on_unreachable,
-                                start_step, demand, engine_on)
+        r, band = None, "off"
+        if near is not None:
+            near = np.asarray(near, float)
+            if near.shape != (K + 1,):
+                raise EmsDpError(f"near has {near.size} values, the plan {K + 1} step boundaries")
+            try:
+                r = self._lattice_solve(e, stopped, soc_initial * p.e_cap, soc_final * p.e_cap, on_unreachable,
+                                        start_step, demand, engine_on,
+                                        band=(near - BAND_HALF_WIDTH, near + BAND_HALF_WIDTH))
+                band = "used"
+            except (_BandMiss, InfeasibleError) as miss:   # the whole lattice decides
+                band = f"fallback: {miss}"
+        if r is None:
+            r = self._lattice_solve(e, stopped, soc_initial * p.e_cap, soc_final * p.e_cap, on_unreachable,
+                                    start_step, demand, engine_on)
         # After an extra edge the state lies between nodes and the cost-to-go is interpolated. Where the
         # cost-to-go jumps between two nodes (one more engine start needed below a threshold, typically
         # near the end of the trip), the interpolation misjudges it and the path pays for it. Re-solve
@@ -1038,7 +1070,7 @@ class LookupDP:
                            "extra_edges_per_step": float(np.mean(e.xn)), "extra_edges_used": r.extras_used,
                            "cone_nodes": r.cone_nodes, "realise_retries": r.retries,
                            "cost_corrections": r.corrections, "tail_resolves": tails, "leftover_spent_j": spent,
-                           "cost_to_go_kg": r.j_opt,
+                           "cost_to_go_kg": r.j_opt, "band": band,
                            "brake_below_table_steps": int(np.count_nonzero(flags & FLAG_BRAKE_BELOW_TABLE))})
         plan.solve_seconds = time.perf_counter() - t0
         return plan
@@ -1058,9 +1090,11 @@ class LookupDP:
         return float(np.sum(c.fuel))
 
     def _lattice_solve(self, e: "LatticeEdges", stopped, e0: float, e_target: float, on_unreachable: str,
-                       start_step: int, demand, engine_on: bool = False) -> "_LatticeResult":
+                       start_step: int, demand, engine_on: bool = False, band=None) -> "_LatticeResult":
         """One sweep-and-follow on the lattice anchored at battery energy e0 (J), to e_target (J);
-        engine_on: the engine's state before the first step (matters with a cost per start)."""
+        engine_on: the engine's state before the first step (matters with a cost per start).
+        band: (low, high) battery energy (J) per step boundary: search only there; _BandMiss where that
+        cannot be the whole lattice's answer."""
         p, t = self.params, self.tables
         K = e.cost.shape[0]
         de = t.energy_step
@@ -1075,6 +1109,12 @@ class LookupDP:
         win_lo = (np.ceil(p.e_min / de - o - 1e-9) - n_base).astype(np.int64)
         win_hi = (np.floor(p.e_max / de - o + 1e-9) - n_base).astype(np.int64)
         j0 = math.floor(e0 / de) - n_base
+        if band is not None:
+            full_lo, full_hi = win_lo, win_hi
+            win_lo = np.maximum(win_lo, (np.ceil(band[0] / de - o - 1e-9) - n_base).astype(np.int64))
+            win_hi = np.minimum(win_hi, (np.floor(band[1] / de - o + 1e-9) - n_base).astype(np.int64))
+            if not (win_lo[0] <= j0 <= win_hi[0]) or np.any(win_lo > win_hi):
+                raise _BandMiss("the band misses the start or closes")
         d_off = (c - t.m_min).astype(np.int64)
         y_target = e_target / de - o[K] - n_base       # the target as a fractional node position at step K
         # every read j + d_off - im (-1 for an extra edge) must stay inside the padded row
@@ -1167,6 +1207,13 @@ class LookupDP:
             r.sweep_s += time.perf_counter() - ts
             if not np.isfinite(j_opt):
                 raise InfeasibleError(f"no feasible plan from SOC {soc0:.4f} over {K} steps")
+        if band is not None:
+            if r.status != STATUS_OK:
+                raise _BandMiss("no plan to the target inside the band")
+            touch = np.flatnonzero(((win_lo > full_lo) & (path_y <= win_lo + BAND_MARGIN))
+                                   | ((win_hi < full_hi) & (path_y >= win_hi - BAND_MARGIN)))
+            if touch.size:
+                raise _BandMiss(f"the path touches the band at step {start_step + int(touch[0])}")
         r.energy[:] = (path_y + n_base + o) * de
         if two:
             path_losses2(J, J_off, pad, path_y, path_on, z0, start, r.fuel, r.loss)
@@ -1177,6 +1224,10 @@ class LookupDP:
         r.extras_used = int(np.sum(path_x >= 0))
         r.cone_nodes = int(np.sum(cone_hi - cone_lo + 1))
         return r
+
+
+class _BandMiss(Exception):
+    """A band search that cannot stand for the whole lattice (the solve falls back to it)."""
 
 
 class _LatticeResult:
