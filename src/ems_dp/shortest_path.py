@@ -705,14 +705,20 @@ def step_edges(power, speed, stopped, ip, fp, iv, fv, gear, m_min, de_step, dt, 
 
 @njit(cache=True, nogil=True)
 def realise_path(power, speed, stopped, ip, fp, iv, fv, gear_tab, m_min, de_step, dt, p, path_de,
-                 path_x, path_on, xgear, xte, xtm, xcost, out_gear, out_mode, out_tice, out_tem, out_fuel):
+                 path_x, path_on, xgear, xte, xtm, xcost, out_gear, out_mode, out_tice, out_tem, out_fuel,
+                 cache, cache_i, c0):
     """Exact gear and torques of each planned step: an extra edge as it was evaluated; the fuel-free
     edge if dE is one (and the path did not take an engine-on edge, path_on[k] == 1); else the best of
     the table's candidate gears (then of all gears) evaluated exactly. Returns the first step that
-    cannot be realised, or -1."""
+    cannot be realised, or -1.
+
+    cache [n, 7] (power, speed, dE, t_ice, t_em, fuel, gear) and cache_i [n, 3] (edge x, path_on, mode),
+    indexed by c0 + k (a replan: the step's index in the route): a step whose power, speed and edge are
+    the cached ones takes the cached result (the realisation is a function of them), and every step
+    realised here is cached. cache_i[:, 0] == -2 marks an empty entry."""
     K = power.shape[0]
-    n_g = p.ratios.shape[0]
     n_t = p.mot_t.shape[0]
+    n_c = cache.shape[0]
     tk = np.empty(2 * n_t - 1)
     pk = np.empty(2 * n_t - 1)
     for k in range(K):
@@ -723,52 +729,81 @@ def realise_path(power, speed, stopped, ip, fp, iv, fv, gear_tab, m_min, de_step
         out_fuel[k] = 0.0
         if stopped[k]:
             continue
-        x = path_x[k]
-        if x >= 0:
-            out_gear[k] = xgear[k, x]
-            out_mode[k] = MODE_HYBRID
-            out_tice[k] = xte[k, x]
-            out_tem[k] = xtm[k, x]
-            out_fuel[k] = xcost[k, x]
+        c = c0 + k
+        if 0 <= c < n_c and cache_i[c, 0] == path_x[k] and cache_i[c, 1] == path_on[k] \
+                and cache[c, 0] == power[k] and cache[c, 1] == speed[k] and cache[c, 2] == path_de[k]:
+            out_tice[k] = cache[c, 3]
+            out_tem[k] = cache[c, 4]
+            out_fuel[k] = cache[c, 5]
+            out_gear[k] = int(cache[c, 6])
+            out_mode[k] = cache_i[c, 2]
             continue
-        P = power[k]
-        v = speed[k]
-        de = path_de[k]
-        tol = 1e-6 * (1.0 + abs(de))
-        best_lo = np.inf
-        for g in range(n_g if path_on[k] != 1 else 0):
-            lo, hi, t_req = electric_range(P, v, p.ratios[g], dt, p, tk, pk)
-            if lo == lo and lo - tol <= de <= hi + tol and lo < best_lo:
-                tm = electric_torque(de, t_req, motor_torque_max(shaft_speed(v, p.ratios[g], p.r_wheel), p), dt, p,
-                                     tk, pk)
-                if tm == tm:
-                    best_lo = lo
-                    out_gear[k] = g + 1
-                    out_mode[k] = MODE_ELECTRIC
-                    out_tem[k] = tm
-        if out_gear[k] > 0:
-            continue
-        if path_on[k] == 0:
+        if _realise_step(k, power, speed, ip, fp, iv, fv, gear_tab, m_min, de_step, dt, p, path_de, path_x,
+                         path_on, xgear, xte, xtm, xcost, out_gear, out_mode, out_tice, out_tem, out_fuel, tk, pk):
             return k
-        mask = _gear_mask(gear_tab, ip[k], fp[k], iv[k], fv[k], de / de_step - m_min)
-        best = np.inf
-        for attempt in range(2):
-            for g in range(1, n_g + 1):
-                if attempt == 0 and not (mask >> (g - 1)) & 1:
-                    continue
-                f, te, tm, _ = hybrid_point(P, v, p.ratios[g - 1], de, dt, p, tk, pk)
-                if f < best:
-                    best = f
-                    out_gear[k] = g
-                    out_mode[k] = MODE_HYBRID
-                    out_tice[k] = te
-                    out_tem[k] = tm
-                    out_fuel[k] = f
-            if best < np.inf:
-                break
-        if not best < np.inf:
-            return k
+        if 0 <= c < n_c:
+            cache[c, 0] = power[k]
+            cache[c, 1] = speed[k]
+            cache[c, 2] = path_de[k]
+            cache[c, 3] = out_tice[k]
+            cache[c, 4] = out_tem[k]
+            cache[c, 5] = out_fuel[k]
+            cache[c, 6] = out_gear[k]
+            cache_i[c, 0] = path_x[k]
+            cache_i[c, 1] = path_on[k]
+            cache_i[c, 2] = out_mode[k]
     return -1
+
+
+@njit(cache=True, nogil=True)
+def _realise_step(k, power, speed, ip, fp, iv, fv, gear_tab, m_min, de_step, dt, p, path_de, path_x, path_on,
+                  xgear, xte, xtm, xcost, out_gear, out_mode, out_tice, out_tem, out_fuel, tk, pk):
+    """Realise step k of the path (see realise_path) into the out_* arrays; True if it cannot be."""
+    n_g = p.ratios.shape[0]
+    x = path_x[k]
+    if x >= 0:
+        out_gear[k] = xgear[k, x]
+        out_mode[k] = MODE_HYBRID
+        out_tice[k] = xte[k, x]
+        out_tem[k] = xtm[k, x]
+        out_fuel[k] = xcost[k, x]
+        return False
+    P = power[k]
+    v = speed[k]
+    de = path_de[k]
+    tol = 1e-6 * (1.0 + abs(de))
+    best_lo = np.inf
+    for g in range(n_g if path_on[k] != 1 else 0):
+        lo, hi, t_req = electric_range(P, v, p.ratios[g], dt, p, tk, pk)
+        if lo == lo and lo - tol <= de <= hi + tol and lo < best_lo:
+            tm = electric_torque(de, t_req, motor_torque_max(shaft_speed(v, p.ratios[g], p.r_wheel), p), dt, p,
+                                 tk, pk)
+            if tm == tm:
+                best_lo = lo
+                out_gear[k] = g + 1
+                out_mode[k] = MODE_ELECTRIC
+                out_tem[k] = tm
+    if out_gear[k] > 0:
+        return False
+    if path_on[k] == 0:
+        return True
+    mask = _gear_mask(gear_tab, ip[k], fp[k], iv[k], fv[k], de / de_step - m_min)
+    best = np.inf
+    for attempt in range(2):
+        for g in range(1, n_g + 1):
+            if attempt == 0 and not (mask >> (g - 1)) & 1:
+                continue
+            f, te, tm, _ = hybrid_point(P, v, p.ratios[g - 1], de, dt, p, tk, pk)
+            if f < best:
+                best = f
+                out_gear[k] = g
+                out_mode[k] = MODE_HYBRID
+                out_tice[k] = te
+                out_tem[k] = tm
+                out_fuel[k] = f
+        if best < np.inf:
+            break
+    return not best < np.inf
 
 
 @njit(cache=True, nogil=True)
@@ -884,6 +919,7 @@ class LookupDP:
         self.params = params
         self._J = None
         self._J_off = None
+        self._rcache = None
         t = tables
         self._p0 = float(t.power[0])
         self._dp = float(t.power[1] - t.power[0])
@@ -891,6 +927,19 @@ class LookupDP:
         # per speed: the highest power row that some edge meets (for best-effort planning)
         self._top_row = np.array([np.flatnonzero(t.feasible[:, iv]).max() if t.feasible[:, iv].any() else -1
                                   for iv in range(len(t.speed))])
+
+    def _realised(self, steps: int):
+        """The realisation cache of realise_path, for steps 0..steps-1 of a route (grown on demand). A
+        replan re-realises only the steps whose edge changed."""
+        c = self._rcache
+        if c is None or c[0].shape[0] < steps:
+            n = max(steps, 2 * (c[0].shape[0] if c is not None else 0))
+            new = (np.zeros((n, 7)), np.full((n, 3), -2, np.int64))
+            if c is not None:
+                new[0][: c[0].shape[0]] = c[0]
+                new[1][: c[1].shape[0]] = c[1]
+            c = self._rcache = new
+        return c
 
     def _buffer(self, rows: int, cols: int, which: int = 0) -> np.ndarray:
         """Cost-to-go storage reused across solves (a fresh 90 MB array costs ~20 ms of page faults);
@@ -1041,10 +1090,20 @@ class LookupDP:
             te = e.slice(k_r)
             te = dataclasses.replace(te, xn=np.zeros_like(te.xn), cost=te.cost.copy(),
                                      cost_e=te.cost_e.copy())   # on the nodes only
+            on = bool(r.mode[k_r - 1] == MODE_HYBRID) if k_r > 0 else engine_on
+            tail = None
+            if band == "used":      # a replan: the tail too in a band, around the path just found
+                try:
+                    tail = self._lattice_solve(te, stopped[k_r:], float(r.energy[k_r]), r.e_target, "nearest",
+                                               start_step + k_r, None, on,
+                                               band=(r.energy[k_r:] - BAND_HALF_WIDTH,
+                                                     r.energy[k_r:] + BAND_HALF_WIDTH))
+                except (_BandMiss, InfeasibleError):
+                    tail = None
             try:
-                on = bool(r.mode[k_r - 1] == MODE_HYBRID) if k_r > 0 else engine_on
-                tail = self._lattice_solve(te, stopped[k_r:], float(r.energy[k_r]), r.e_target, "nearest",
-                                           start_step + k_r, None, on)
+                if tail is None:
+                    tail = self._lattice_solve(te, stopped[k_r:], float(r.energy[k_r]), r.e_target, "nearest",
+                                               start_step + k_r, None, on)
             except InfeasibleError:
                 break
             trial = r.copy()
@@ -1162,6 +1221,7 @@ class LookupDP:
         if not np.isfinite(j_opt):
             raise InfeasibleError(f"no feasible plan from SOC {soc0:.4f} over {K} steps")
         k_fail = follow(target, penalty)
+        followed = True          # the path of the current sweep is in path_* already
         if k_fail < 0 and path_y[-1] < y_target - 1e-3:
             # the target is out of reach: the path ends as high as it can (the penalty rules). Re-solve to
             # that end so that the cost-to-go of the states that matter is fuel, at full float32 resolution.
@@ -1178,15 +1238,18 @@ class LookupDP:
             ts = time.perf_counter()
             j_opt, _ = sweep(target, penalty)
             r.sweep_s += time.perf_counter() - ts
+            followed = False
         while True:
-            k_fail = follow(target, penalty)
+            if not followed:
+                k_fail = follow(target, penalty)
+            followed = False
             if k_fail >= 0:
                 raise InfeasibleError(f"no feasible edge from the planned state at step {start_step + k_fail}")
             pos = path_y[:-1] + d_off - path_y[1:]            # column index of each step's edge
             path_de = (t.m_min + pos) * de + e.shift
             k_fail = realise_path(e.power, e.speed, stopped, e.ip, e.fp, e.iv, e.fv, t.gear, t.m_min,
                                   de, t.dt, p, path_de, path_x, path_on, e.xgear, e.xte, e.xtm, e.xcost, r.gear, r.mode,
-                                  r.t_ice, r.t_em, r.fuel)
+                                  r.t_ice, r.t_em, r.fuel, *self._realised(start_step + K), start_step)
             if k_fail >= 0:
                 # the edge has no exact realisation: drop it and solve again
                 r.retries += 1
