@@ -1081,6 +1081,7 @@ class LookupDP:
         # near the end of the trip), the interpolation misjudges it and the path pays for it. Re-solve
         # the rest of the trip from the state a little before such a step, with the lattice anchored there.
         tails = 0
+        fuel_r = None       # r's fuel once its leftover is spent (kg), computed when first needed
         while tails < MAX_TAIL_RESOLVES:
             jumps = np.flatnonzero(r.loss > TAIL_LOSS)
             if jumps.size == 0:
@@ -1108,10 +1109,12 @@ class LookupDP:
                 break
             trial = r.copy()
             trial.splice(k_r, tail)
-            if not (trial.energy[-1] >= r.e_target - 1.0
-                    and self._finished_fuel(e, trial) < self._finished_fuel(e, r) - 1e-7):
+            if fuel_r is None:
+                fuel_r = self._finished_fuel(e, r)
+            fuel_t = self._finished_fuel(e, trial) if trial.energy[-1] >= r.e_target - 1.0 else np.inf
+            if not fuel_t < fuel_r - 1e-7:
                 break
-            r = trial
+            r, fuel_r = trial, fuel_t
         status, message = r.status, r.message
         soc_used = soc_final if r.status == STATUS_OK else r.energy[-1] / p.e_cap
         spent = self._spend_leftover(e, r)
