@@ -6,10 +6,14 @@ compared against.
 """
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from .errors import EmsDpError
+from .forward_model import S_DIST, drive_with
 from .metrics import consumption
+from .model import MODE_STANDSTILL
 from .power_demand import drive_demand
 from .prediction import PredictionError, predict_route
 from .planner_core import PlannerCore, PlannerSettings
@@ -83,9 +87,6 @@ def run_controller(params, drive: Drive, controller, soc_initial: float, soc_tar
     """Drive `drive` with a controller in the loop (aecms, cdcs): each step it decides from the step's
     true demand, the model's SOC and the distance driven so far. Returns (SimResult, per-step decision
     times in s, steps where no operating point met the demand)."""
-    import time
-    from .forward_model import S_DIST, drive_with
-    from .model import MODE_STANDSTILL
     demand = drive_demand(drive, params)
     total = max(drive.distance, 1e-9)
     times = []

@@ -26,7 +26,7 @@ from numba import njit
 from .config import SolverConfig
 from .errors import InfeasibleError
 from .model import INF, Params
-from .operating_points import ENGINE_SUBDIVISIONS, StepPoints, points_capacity, step_points
+from .operating_points import ENGINE_SUBDIVISIONS, StepPoints, step_points
 from .power_demand import Demand
 from .setpoints import STATUS_OK, STATUS_TARGET_ADJUSTED, Plan
 
@@ -57,19 +57,12 @@ def pick(fuel, de, n, lam, e, e_min, e_max):
 
 
 @njit(cache=True, nogil=True)
-def ecms_pass(power, speed, stopped, dt, p, n_sub, lam, e0, out_gear, out_mode, out_tice, out_tem, out_fuel,
-              energy):
+def ecms_pass(power, speed, stopped, dt, p, n_sub, lam, e0, g, md, te, tm, f, d, out_gear, out_mode, out_tice,
+              out_tem, out_fuel, energy):
     """Drive the demand steps with lam[k] (kg/J) on the backward model; fills the set-points, fuel per
-    step (kg) and the battery energy at each step boundary (J, length K + 1). Returns the first step no
-    point meets, or -1."""
+    step (kg) and the battery energy at each step boundary (J, length K + 1). g..d: the point buffers
+    (operating_points.StepPoints). Returns the first step no point meets, or -1."""
     m = out_gear.shape[0]
-    mx = points_capacity(p, n_sub)
-    g = np.empty(mx, np.int64)
-    md = np.empty(mx, np.int64)
-    te = np.empty(mx)
-    tm = np.empty(mx)
-    f = np.empty(mx)
-    d = np.empty(mx)
     energy[0] = e0
     bad = -1
     for k in range(m):
@@ -97,6 +90,8 @@ class ECMS:
         self.dt = float(dt)
         self.factor_min, self.factor_max = float(factor_min), float(factor_max)
         self.soc_tolerance = float(soc_tolerance)
+        pts = StepPoints(params)
+        self._scratch = (pts.gear, pts.mode, pts.t_ice, pts.t_em, pts.fuel, pts.de)
 
     @classmethod
     def from_config(cls, params: Params, solver: SolverConfig) -> "ECMS":
@@ -122,7 +117,7 @@ class ECMS:
             lam[switch:] = factor_after / self.params.lhv
         bad = ecms_pass(np.ascontiguousarray(demand.power, float), np.ascontiguousarray(demand.speed, float),
                         np.ascontiguousarray(demand.stopped), self.dt, self.params, ENGINE_SUBDIVISIONS,
-                        lam, soc_initial * self.params.e_cap, *out)
+                        lam, soc_initial * self.params.e_cap, *self._scratch, *out)
         return (*out, bad)
 
     def solve(self, demand: Demand, soc_initial: float, soc_final: float, start_step: int = 0,

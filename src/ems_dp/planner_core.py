@@ -91,6 +91,7 @@ class PlannerCore:
         self._edges = None           # (route, its LatticeEdges), used by solve_request only
         self._trip = (0.0, 0.0)       # m: (trip length, distance driven before the route's first sample)
         self._restart = True
+        self._route_dist = np.zeros(1)   # m, from the route's first sample to each step
         self.params = lookup.params
         self.settings = settings or PlannerSettings()
         self.route: Route | None = None
@@ -327,18 +328,20 @@ class PlannerCore:
 
     def _track_trip(self, route_id: int, start_step: int, demand: Demand, trip_distance: float) -> None:
         """Trip length and distance driven before the new route's first sample (m), for a controller's
-        distance-based SOC reference; a new trip (route id) also restarts the controller."""
-        length = float(np.sum(demand.speed)) * demand.dt
-        r = self.route
+        distance-based SOC reference; a new trip (route id) also restarts the controller. Keeps the new
+        route's distance from its first sample to each step (m, `_route_dist`)."""
+        dist = np.concatenate([[0.0], np.cumsum(demand.speed) * demand.dt])
+        r, old = self.route, self._route_dist
+        self._route_dist = dist
         if r is None or route_id != r.route_id:
-            self._trip = (trip_distance or length, 0.0)
+            self._trip = (trip_distance or float(dist[-1]), 0.0)
             self._restart = True
             return
         total, before = self._trip
         if trip_distance > 0:
             before = total - trip_distance
         else:
-            before += float(np.sum(r.demand.speed[:max(start_step - r.start_step, 0)])) * r.demand.dt
+            before += float(old[min(max(start_step - r.start_step, 0), old.size - 1)])
         self._trip = (total, before)
 
     def _decide(self, step: int) -> SetPoint | None:
@@ -353,7 +356,7 @@ class PlannerCore:
         d = r.demand
         i = step - r.start_step
         total, before = self._trip
-        driven = before + float(np.sum(d.speed[:i])) * d.dt
+        driven = before + float(self._route_dist[i])
         sp = self.controller.decide(float(d.power[i]), float(d.speed[i]), bool(d.stopped[i]), self.soc,
                                     driven / total if total > 0 else 0.0)
         out = None
