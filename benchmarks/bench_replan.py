@@ -73,7 +73,9 @@ def main():
               f"p99 {q(ex, 99):.1f} ms, fast p50 {q(fa, 50):.1f} / p99 {q(fa, 99):.1f} ms; {fb} of {a.replans} "
               f"fell back to the whole lattice; fuel fast vs exact at most {worst * 100:.5f} %")
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(f"peak RSS of this process {rss:.0f} MB; tables {tab.nbytes / 1e6:.1f} MB")
+    held = sum(b.nbytes for b in lt._flat if b is not None) / 1e6
+    print(f"peak RSS of this process {rss:.0f} MB; cost-to-go storage {held:.1f} MB (budget "
+          f"{lt.cost_to_go_bytes / 1e6:.0f} MB); tables {tab.nbytes / 1e6:.1f} MB")
 
 
 if __name__ == "__main__":

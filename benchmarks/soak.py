@@ -1,6 +1,7 @@
 """Soak: the full 5906 s recorded drive in closed loop, three times in a row, one planner process.
 
-Prints the planner's RSS at start and end, replan latency p50/p99 per run, and compares the messages the
+Prints the planner's RSS at start and end (and its peak), solve time p50/p99 per run (all plans, and the
+replans alone: the initial plan of each run is a cold solve), and compares the messages the
 simulator published with what the recorder wrote (nothing may be dropped). Nothing is asserted; the
 figures go in the closing note. Usage: python benchmarks/soak.py [--runs 3] [--duration 0] [--max-rate 200]
 """
@@ -11,15 +12,18 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 from ems_dp.bag import read_messages
 from ems_dp.route import shipped_drive
 from ems_dp.replay import load_recording, summarize
 from ems_dp.ros.launch import Session
 
 
-def rss_mb(pid: int) -> float:
+def rss_mb(pid: int, field: str = "VmRSS") -> float:
+    """Resident memory of a process (MB); field VmHWM: its peak so far."""
     for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
+        if line.startswith(field + ":"):
             return int(line.split()[1]) / 1024
     return float("nan")
 
@@ -51,7 +55,9 @@ def main():
             s.stop(f"route{run}")
             s.stop(f"recorder{run}")
             res = json.loads(summary.read_text())
-            rec = summarize(load_recording(bag))
+            recording = load_recording(bag)
+            rec = summarize(recording)
+            replan_ms = np.array([p.solve_time for p in recording.plans if p.trigger != "initial"]) * 1e3
             # during the drive each step publishes once on each topic (stamps > 0); copies of the initial
             # state sent before discovery matched the recorder are not counted
             driving = {}
@@ -64,9 +70,12 @@ def main():
                          "fallback_steps": res["fallback_steps"], "fuel_l_per_100km": round(res["fuel_l_per_100km"], 4),
                          "soc_final": round(res["soc_final"], 4), "replans": rec["replans"],
                          "solve_p50_ms": round(rec["solve_p50_ms"], 1), "solve_p99_ms": round(rec["solve_p99_ms"], 1),
+                         "replan_p50_ms": round(float(np.percentile(replan_ms, 50)), 1),
+                         "replan_p99_ms": round(float(np.percentile(replan_ms, 99)), 1),
                          "setpoint_latency_max_ms": round(rec.get("setpoint_latency_max_ms", float("nan")), 1),
                          "steps_minus_recorded_while_driving": lost,
-                         "planner_rss_mb": round(rss_mb(planner.proc.pid), 1)})
+                         "planner_rss_mb": round(rss_mb(planner.proc.pid), 1),
+                         "planner_peak_rss_mb": round(rss_mb(planner.proc.pid, "VmHWM"), 1)})
             print(json.dumps(rows[-1]), flush=True)
         rss1 = rss_mb(planner.proc.pid)
     print(f"planner RSS: start {rss0:.1f} MB, end {rss1:.1f} MB")

@@ -9,28 +9,27 @@ from ems_dp.forward_model import simulate
 from ems_dp.model import MODE_HYBRID
 from ems_dp.power_demand import drive_demand, step_demand
 from ems_dp.setpoints import FLAG_BEYOND_DRIVETRAIN, STATUS_BEST_EFFORT, STATUS_TARGET_ADJUSTED
-from ems_dp.shortest_path import LookupDP, follow_path, lattice_sweep
+from ems_dp.lattice import Lattice
+from ems_dp.shortest_path import LookupDP
 from ems_dp.standard_dp import StandardDP, max_controls, step_controls
 
 
-def _sweep(cost, d_off, win_lo, win_hi, j0, target_lo, N):
+def _sweep(cost, d_off, win_lo, win_hi, j0, target_lo, budget_bytes):
     K, n_m = cost.shape
-    pad = int(np.max(np.abs(d_off))) + n_m + 4
-    J = np.empty((K + 1, N + 2 * pad), np.float32)
-    lo, hi = np.empty(K + 1, np.int64), np.empty(K + 1, np.int64)
     c32 = cost.astype(np.float32)
     xn, xim, xcost = np.zeros(K, np.int64), np.zeros((K, 1)), np.zeros((K, 1))
-    best, kbad = lattice_sweep(c32, xn, xim, xcost, d_off, win_lo, win_hi, j0, float(target_lo), np.inf, J, pad,
-                               lo, hi)
+    lat = Lattice(c32, xn, xim, xcost, c32[:0], d_off, win_lo, win_hi, j0, budget_bytes=budget_bytes)
+    best, kbad = lat.sweep(float(target_lo), np.inf)
     path_im, path_x, path_y = np.empty(K, np.int64), np.empty(K, np.int64), np.empty(K + 1)
     if np.isfinite(best):
-        follow_path(c32, xn, xim, xcost, c32[:0], J, J, pad, d_off, j0, 0, 0.0, float(target_lo), np.inf,
-                    win_lo[K], win_hi[K], path_im, path_x, path_y, np.empty(K, np.int64))
-    return best, kbad, path_im, np.rint(path_y).astype(np.int64)
+        lat.follow(float(target_lo), np.inf, path_im, path_x, path_y, np.empty(K, np.int64), np.empty(K + 1))
+    return best, kbad, path_im, np.rint(path_y).astype(np.int64), lat.stored_rows
 
 
+# budget 1 byte: only row 0 is kept, every other row is swept again on the way forward
+@pytest.mark.parametrize("budget_bytes", [32e6, 1])
 @pytest.mark.parametrize("seed", range(12))
-def test_lattice_sweep_equals_brute_force(seed):
+def test_lattice_sweep_equals_brute_force(seed, budget_bytes):
     rng = np.random.default_rng(seed)
     K, n_m, N = 5, 6, 14
     cost = rng.uniform(0, 1, (K, n_m))
@@ -41,7 +40,9 @@ def test_lattice_sweep_equals_brute_force(seed):
     win_hi = (N - 1 - rng.integers(0, 3, K + 1)).astype(np.int64)
     j0 = 7
     target_lo = int(rng.integers(3, 9))
-    best, kbad, path_im, path_j = _sweep(cost, d_off, win_lo, win_hi, j0, target_lo, N)
+    best, kbad, path_im, path_j, stored = _sweep(cost, d_off, win_lo, win_hi, j0, target_lo, budget_bytes)
+    if np.isfinite(best):
+        assert (stored == K) if budget_bytes > 1 else (stored < K)
     bf = np.inf
     for seq in itertools.product(range(n_m), repeat=K):
         j, c, ok = j0, 0.0, True
@@ -163,3 +164,26 @@ def test_demand_beyond_drivetrain_is_best_effort(tables, params, solver_cfg):
     assert plan.status == STATUS_BEST_EFFORT
     assert plan.flags[1] & FLAG_BEYOND_DRIVETRAIN
     assert "best effort" in plan.message
+
+
+@pytest.mark.parametrize("start_fuel", [0.0, 0.0005])
+def test_checkpointed_cost_to_go_gives_the_same_plan(tables, params, vail, start_fuel):
+    """With a memory budget far below the trip's cost-to-go, the lattice keeps checkpoint rows only and
+    sweeps the rows between them again on the way forward: the very same plan (one and two layers, a
+    cold plan and a band replan)."""
+    from ems_dp.model import Params
+    p = Params(**params._values._replace(eng_start=start_fuel)._asdict())
+    full, small = LookupDP(tables, p, cost_to_go_bytes=1e10), LookupDP(tables, p, cost_to_go_bytes=2e5)
+    dem = drive_demand(vail, p).slice(0, 1500)
+    plans = []
+    for lt in (full, small):
+        a = lt.solve(dem, 0.9, 0.5)
+        k = 600
+        near = (a.soc[k:] + 0.004) * p.e_cap
+        b = lt.solve(dem.slice(k), float(a.soc[k]) + 0.004, 0.5, start_step=k, near=near)
+        plans.append((a, b))
+    for x, y in zip(*plans):
+        for f in ("gear", "mode", "t_ice", "t_em", "soc", "fuel"):
+            assert np.array_equal(getattr(x, f), getattr(y, f)), f
+    assert plans[0][0].stats["stored_rows"] == 1500
+    assert plans[1][0].stats["stored_rows"] < 150 and plans[1][1].stats["band"] == "used"

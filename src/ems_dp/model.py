@@ -128,6 +128,16 @@ def _params_from_fields(fields: dict) -> Params:
 structref.define_proxy(Params, ParamsType, list(_ParamFields._fields))
 
 
+@njit(cache=True)
+def _new_params(*values):
+    return Params(*values)
+
+
+# The proxy's own constructor is compiled anew in every process (~0.5 s and ~55 MB of compiler memory that
+# stays resident); this one comes from numba's cache.
+Params._StructRefProxy__numba_ctor = _new_params
+
+
 def engine_kinks(torque: np.ndarray, fuel_rate: np.ndarray, rel: float = 1e-3) -> np.ndarray:
     """Indices of the torque columns of a fuel map where the fuel rate's slope in torque increases at
     some speed.

@@ -34,6 +34,7 @@ import numpy as np
 from numba import njit
 
 from .errors import EmsDpError, InfeasibleError
+from .lattice import COST_TO_GO_BYTES, Lattice, edge_span, path_losses
 from .model import (INF, MODE_ELECTRIC, MODE_HYBRID, MODE_STANDSTILL, Params, ac_power_for_battery,
                     battery_internal_power, electric_range, electric_torque, engine_fuel_row,
                     engine_torque_max, hybrid_point, inverter_dc_power, motor_nodes, motor_torque_max,
@@ -71,326 +72,7 @@ def require_soc_window(params: Params, soc_initial: float, soc_final: float) -> 
         raise InfeasibleError(why)
 
 
-PAD_EXTRA = 4
 ON_UNREACHABLE = ("raise", "nearest")   # what solve does when the final-SOC target cannot be reached
-
-
-# No fastmath: +inf marks infeasible edges and nodes, and fastmath would assume it never occurs.
-@njit(cache=True, nogil=True)
-def _cone(cost, cost_e, xn, xim, d_off, win_lo, win_hi, j0, cone_lo, cone_hi):
-    """Forward cone of the nodes reachable from j0 (cone_lo/hi, per step boundary) through the edges of
-    cost (and cost_e, if it has rows) and the extra edges. Returns the first step with no edge or an
-    empty cone, or -1."""
-    K, n_m = cost.shape
-    two = cost_e.shape[0] > 0
-    cone_lo[0] = j0
-    cone_hi[0] = j0
-    for k in range(K):
-        im_lo = -1
-        im_hi = -1
-        for im in range(n_m):
-            if cost[k, im] < np.inf or (two and cost_e[k, im] < np.inf):
-                if im_lo < 0:
-                    im_lo = im
-                im_hi = im
-        for x in range(xn[k]):
-            a = int(math.floor(xim[k, x]))
-            if im_lo < 0 or a < im_lo:
-                im_lo = a
-            if a + 1 > im_hi:
-                im_hi = a + 1
-        if im_lo < 0:
-            return k
-        lo = max(cone_lo[k] + d_off[k] - im_hi, win_lo[k + 1])
-        hi = min(cone_hi[k] + d_off[k] - im_lo, win_hi[k + 1])
-        if lo > hi:
-            return k
-        cone_lo[k + 1] = lo
-        cone_hi[k + 1] = hi
-    return -1
-
-
-@njit(cache=True, nogil=True)
-def _accumulate_scratch(n_m):
-    """Work arrays of _accumulate: the finite edges of a step (n_m at most) and one block of 4 extra edges."""
-    return np.empty(n_m, np.int64), np.empty(4, np.float32), np.empty(4, np.float32), np.empty(4, np.int64)
-
-
-@njit(cache=True, nogil=True)
-def _accumulate(dst, cost, k, nx, xim, xcost, nxt, base0, n, fin, xph, xc, xb):
-    """dst[t] = min(dst[t], min over the step's edges of cost + cost-to-go of the successor) for the n
-    nodes from the one whose successor via column im sits at nxt[base0 - im]. Lattice edges four per
-    pass over the nodes (one load/store of dst per four edges), then nx extra edges four per pass."""
-    n_m = cost.shape[1]
-    m = 0
-    for im in range(n_m):
-        if cost[k, im] < np.inf:
-            fin[m] = im
-            m += 1
-    q = 0
-    while q + 3 < m:
-        i0 = fin[q]
-        i1 = fin[q + 1]
-        i2 = fin[q + 2]
-        i3 = fin[q + 3]
-        c0 = cost[k, i0]
-        c1 = cost[k, i1]
-        c2 = cost[k, i2]
-        c3 = cost[k, i3]
-        s0 = nxt[base0 - i0: base0 - i0 + n]
-        s1 = nxt[base0 - i1: base0 - i1 + n]
-        s2 = nxt[base0 - i2: base0 - i2 + n]
-        s3 = nxt[base0 - i3: base0 - i3 + n]
-        for t in range(n):
-            a = min(c0 + s0[t], c1 + s1[t])
-            b = min(c2 + s2[t], c3 + s3[t])
-            dst[t] = min(dst[t], min(a, b))
-        q += 4
-    while q < m:
-        c = cost[k, fin[q]]
-        s = nxt[base0 - fin[q]: base0 - fin[q] + n]
-        for t in range(n):
-            dst[t] = min(dst[t], c + s[t])
-        q += 1
-    # extra edges: successor position j + d - xim = (j + d - a) - phi, 0 < phi < 1, interpolated
-    one = np.float32(1.0)
-    x = 0
-    while x < nx:
-        g = min(4, nx - x)
-        for u in range(4):
-            xu = x + min(u, g - 1)      # a short group repeats its last edge (harmless for a min)
-            a = int(math.floor(xim[k, xu]))
-            xph[u] = np.float32(xim[k, xu] - a)
-            xc[u] = np.float32(xcost[k, xu])
-            xb[u] = base0 - a
-        p0, p1, p2, p3 = xph[0], xph[1], xph[2], xph[3]
-        q0, q1, q2, q3 = one - p0, one - p1, one - p2, one - p3
-        e0, e1, e2, e3 = xc[0], xc[1], xc[2], xc[3]
-        u0 = nxt[xb[0] - 1: xb[0] + n]
-        u1 = nxt[xb[1] - 1: xb[1] + n]
-        u2 = nxt[xb[2] - 1: xb[2] + n]
-        u3 = nxt[xb[3] - 1: xb[3] + n]
-        for t in range(n):
-            v0 = e0 + q0 * u0[t + 1] + p0 * u0[t]
-            v1 = e1 + q1 * u1[t + 1] + p1 * u1[t]
-            v2 = e2 + q2 * u2[t + 1] + p2 * u2[t]
-            v3 = e3 + q3 * u3[t + 1] + p3 * u3[t]
-            dst[t] = min(dst[t], min(min(v0, v1), min(v2, v3)))
-        x += 4
-
-
-@njit(cache=True, nogil=True)
-def lattice_sweep(cost, xn, xim, xcost, d_off, win_lo, win_hi, j0, y_target, penalty, J, pad, cone_lo,
-                  cone_hi):
-    """Backward min-plus sweep on the moving lattice.
-
-    cost[k, im]: edge fuel (kg, +inf infeasible); the successor of node j at step k via edge im is
-    j + d_off[k] - im. Step k also has xn[k] extra edges at fractional columns xim[k, x] with costs
-    xcost[k, x]; they land between two nodes, whose cost-to-go is interpolated linearly (+inf if either
-    is). win_lo/win_hi[k]: node range inside the SOC window; y_target: the final-SOC target as a
-    (fractional) node position at step K; a final state below it costs `penalty` per node of shortfall
-    (+inf: a hard constraint). The last step is evaluated against this terminal cost exactly, not
-    interpolated, so that a final state between two nodes meets the target if it is above it.
-    J[k, pad + j] receives the cost-to-go; every entry outside the forward cone (cone_lo/hi, filled
-    here) is +inf, which is what lets the inner loops run without bounds checks. (Only the part of a row
-    that is ever read is reset: its cone, two nodes either side, and every successor position the step
-    before can name; a narrow cone, as in a band search, then costs little whatever the row's length.)
-    Returns (cost-to-go at j0, first step whose cone is empty or -1).
-    """
-    K, n_m = cost.shape
-    W = J.shape[1]
-    fin, xph, xc, xb = _accumulate_scratch(n_m)
-    k_bad = _cone(cost, cost[:0], xn, xim, d_off, win_lo, win_hi, j0, cone_lo, cone_hi)
-    if k_bad >= 0:
-        return np.inf, k_bad
-    rowK = J[K]
-    for x in range(W):
-        rowK[x] = np.inf
-    for j in range(cone_lo[K], cone_hi[K] + 1):
-        rowK[pad + j] = _terminal(j, y_target, penalty)
-    for k in range(K - 1, -1, -1):
-        lo_k = cone_lo[k]
-        n = cone_hi[k] - lo_k + 1
-        row = J[k]
-        a, b = lo_k - 2, cone_hi[k] + 3
-        if k > 0:       # what step k - 1 reads: j + d_off - im (extra edges: and the node above)
-            a = min(a, cone_lo[k - 1] + d_off[k - 1] - n_m - 1)
-            b = max(b, cone_hi[k - 1] + d_off[k - 1] + 2)
-        for x in range(max(pad + a, 0), min(pad + b, W)):
-            row[x] = np.inf
-        dst = row[pad + lo_k: pad + lo_k + n]
-        if k == K - 1:
-            _last_step(cost, xn, xim, xcost, d_off[k], lo_k, n, y_target, penalty, win_lo[K], win_hi[K], dst)
-        else:
-            _accumulate(dst, cost, k, xn[k], xim, xcost, J[k + 1], pad + lo_k + d_off[k], n, fin, xph, xc, xb)
-    return J[0, pad + j0], -1
-
-
-@njit(cache=True, nogil=True)
-def lattice_sweep2(cost_h, xn, xim, xcost, cost_e, d_off, win_lo, win_hi, j0, y_target, penalty, start, J_on,
-                   J_off, pad, cone_lo, cone_hi, tmp):
-    """`lattice_sweep` with the engine state as a second dimension, for a cost per engine start.
-
-    cost_h and the extra edges are engine-on edges, cost_e the fuel-free ones. J_on[k] is the cost-to-go
-    with the engine running at the start of step k, J_off[k] with it off: an engine-on edge from the off
-    state costs `start` (kg) more. tmp: scratch of at least one row. Returns (cost-to-go at j0 with the
-    engine off, first step whose cone is empty or -1).
-    """
-    K, n_m = cost_h.shape
-    W = J_on.shape[1]
-    fin, xph, xc, xb = _accumulate_scratch(n_m)
-    k_bad = _cone(cost_h, cost_e, xn, xim, d_off, win_lo, win_hi, j0, cone_lo, cone_hi)
-    if k_bad >= 0:
-        return np.inf, k_bad
-    for J in (J_on, J_off):
-        rowK = J[K]
-        for x in range(W):
-            rowK[x] = np.inf
-        for j in range(cone_lo[K], cone_hi[K] + 1):
-            rowK[pad + j] = _terminal(j, y_target, penalty)
-    st = np.float32(start)
-    for k in range(K - 1, -1, -1):
-        lo_k = cone_lo[k]
-        n = cone_hi[k] - lo_k + 1
-        ron = J_on[k]
-        roff = J_off[k]
-        for x in range(W):
-            ron[x] = np.inf
-            roff[x] = np.inf
-        a = ron[pad + lo_k: pad + lo_k + n]         # engine-on edges: into the on state
-        b = tmp[:n]                                 # fuel-free edges: into the off state
-        for t in range(n):
-            b[t] = np.inf
-        if k == K - 1:
-            _last_step(cost_h, xn, xim, xcost, d_off[k], lo_k, n, y_target, penalty, win_lo[K], win_hi[K], a)
-            _last_step(cost_e, xn[:0], xim, xcost, d_off[k], lo_k, n, y_target, penalty, win_lo[K], win_hi[K], b)
-        else:
-            base0 = pad + lo_k + d_off[k]
-            _accumulate(a, cost_h, k, xn[k], xim, xcost, J_on[k + 1], base0, n, fin, xph, xc, xb)
-            _accumulate(b, cost_e, k, 0, xim, xcost, J_off[k + 1], base0, n, fin, xph, xc, xb)
-        c = roff[pad + lo_k: pad + lo_k + n]
-        for t in range(n):
-            c[t] = min(a[t] + st, b[t])
-            a[t] = min(a[t], b[t])
-    return J_off[0, pad + j0], -1
-
-
-@njit(cache=True, nogil=True)
-def _terminal(y, y_target, penalty):
-    """Terminal cost (kg) of a final state at fractional node position y."""
-    if y >= y_target - 1e-9:
-        return 0.0
-    return penalty * (y_target - y)
-
-
-@njit(cache=True, nogil=True)
-def _last_step(cost, xn, xim, xcost, d, lo_k, n, y_target, penalty, lo_K, hi_K, dst):
-    """Cost-to-go of the last step's nodes against the exact terminal cost (see lattice_sweep)."""
-    k = cost.shape[0] - 1
-    n_m = cost.shape[1]
-    nx = xn[k] if xn.shape[0] > k else 0
-    for t in range(n):
-        j = lo_k + t
-        best = dst[t]
-        for im in range(n_m):
-            c = cost[k, im]
-            if c < np.inf:
-                y = j + d - im
-                if lo_K <= y <= hi_K:
-                    v = c + _terminal(y, y_target, penalty)
-                    if v < best:
-                        best = v
-        for x in range(nx):
-            y = j + d - xim[k, x]
-            if lo_K - 1e-9 <= y <= hi_K + 1e-9:
-                v = np.float32(xcost[k, x]) + _terminal(y, y_target, penalty)
-                if v < best:
-                    best = v
-        dst[t] = best
-
-
-@njit(cache=True, nogil=True)
-def _interp_row(row, pos):
-    """Row value at fractional index pos (linear; +inf if a neighbour used is +inf)."""
-    i = int(math.floor(pos + 1e-9))
-    f = pos - i
-    if f < 1e-9:
-        return row[i]
-    a = row[i]
-    b = row[i + 1]
-    if not (a < np.inf and b < np.inf):
-        return np.inf
-    return (1.0 - f) * a + f * b
-
-
-@njit(cache=True, nogil=True)
-def _value(c, pos, last, row, pad, y_target, penalty, lo_K, hi_K):
-    """Edge cost plus the cost-to-go of its fractional successor position (exact terminal at the end)."""
-    if last:
-        if lo_K - 1e-9 <= pos <= hi_K + 1e-9:
-            return c + _terminal(pos, y_target, penalty)
-        return np.inf
-    return c + _interp_row(row, pad + pos)
-
-
-@njit(cache=True, nogil=True)
-def follow_path(cost, xn, xim, xcost, cost_e, J, J_off, pad, d_off, j0, z0, start, y_target, penalty, win_lo_K,
-                win_hi_K, path_im, path_x, path_y, path_on):
-    """The optimal edges, forward from node j0 against the stored cost-to-go.
-
-    The state leaves the nodes after an extra edge; from there every edge lands between nodes and the
-    cost-to-go is interpolated, as in standard DP; the last step meets the exact terminal cost (see
-    lattice_sweep). With engine states (cost_e has rows; see lattice_sweep2) cost and the extra edges
-    are engine-on edges valued against J, cost_e the fuel-free ones against J_off, and an engine-on edge
-    after an engine-off step costs `start` more; the engine starts off if z0 == 0.
-    path_im[k]: the lattice edge taken (or -1), path_x[k]: the extra edge taken (or -1), path_y[k]:
-    fractional node position at each step boundary, path_on[k]: 1 engine-on edge, 0 fuel-free, -1 not
-    known (one layer). Returns the first step with no finite edge, or -1.
-    """
-    K, n_m = cost.shape
-    two = cost_e.shape[0] > 0
-    y = float(j0)
-    z = z0
-    path_y[0] = y
-    for k in range(K):
-        d = d_off[k]
-        last = k == K - 1
-        extra_on = start if (two and z == 0) else 0.0
-        best = np.inf
-        bi = -1
-        bx = -1
-        bon = -1
-        by = y
-        for im in range(n_m):
-            c = cost[k, im]
-            if c < np.inf:
-                pos = y + d - im
-                v = _value(c + extra_on, pos, last, J[k + 1], pad, y_target, penalty, win_lo_K, win_hi_K)
-                if v < best:
-                    best, bi, bx, bon, by = v, im, -1, 1 if two else -1, pos
-            if two:
-                c = cost_e[k, im]
-                if c < np.inf:
-                    pos = y + d - im
-                    v = _value(c, pos, last, J_off[k + 1], pad, y_target, penalty, win_lo_K, win_hi_K)
-                    if v < best:
-                        best, bi, bx, bon, by = v, im, -1, 0, pos
-        for x in range(xn[k]):
-            pos = y + d - xim[k, x]
-            v = _value(np.float32(xcost[k, x]) + extra_on, pos, last, J[k + 1], pad, y_target, penalty, win_lo_K,
-                       win_hi_K)
-            if v < best:
-                best, bi, bx, bon, by = v, -1, x, 1 if two else -1, pos
-        path_im[k] = bi
-        path_x[k] = bx
-        path_on[k] = bon
-        if two:
-            z = bon
-        y = by
-        path_y[k + 1] = y
-        if not best < np.inf:
-            return k
-    return -1
 
 
 @njit(cache=True, nogil=True)
@@ -806,34 +488,6 @@ def _realise_step(k, power, speed, ip, fp, iv, fv, gear_tab, m_min, de_step, dt,
     return not best < np.inf
 
 
-@njit(cache=True, nogil=True)
-def path_losses(J, pad, path_y, fuel, loss):
-    """Per step, how much the realised path lost against the cost-to-go (kg): fuel of the step plus the
-    interpolated cost-to-go after it, minus the cost-to-go before it (0 for an exact forward pass)."""
-    K = fuel.shape[0]
-    prev = _interp_row(J[0], pad + path_y[0])
-    for k in range(K):
-        nxt = _interp_row(J[k + 1], pad + path_y[k + 1]) if k + 1 < K else 0.0
-        loss[k] = fuel[k] + nxt - prev if prev < np.inf and nxt < np.inf else 0.0
-        prev = nxt
-
-
-@njit(cache=True, nogil=True)
-def path_losses2(J_on, J_off, pad, path_y, path_on, z0, start, fuel, loss):
-    """`path_losses` with engine states (fuel without the start costs, which are added here)."""
-    K = fuel.shape[0]
-    prev = _interp_row(J_on[0] if z0 else J_off[0], pad + path_y[0])
-    for k in range(K):
-        row = J_on[k + 1] if path_on[k] == 1 else J_off[k + 1]
-        nxt = _interp_row(row, pad + path_y[k + 1]) if k + 1 < K else 0.0
-        zprev = z0 if k == 0 else path_on[k - 1]
-        c = fuel[k]
-        if path_on[k] == 1 and zprev == 0:
-            c += start
-        loss[k] = c + nxt - prev if prev < np.inf and nxt < np.inf else 0.0
-        prev = nxt
-
-
 def engine_starts(mode: np.ndarray, engine_on: bool = False) -> np.ndarray:
     """1 where the engine starts (a hybrid step after a non-hybrid one, or the first step if the engine was
     off), else 0."""
@@ -843,11 +497,12 @@ def engine_starts(mode: np.ndarray, engine_on: bool = False) -> np.ndarray:
 
 
 @njit(cache=True, nogil=True)
-def spend_leftover(power, speed, gear, mode, t_ice, t_em, fuel, energy, leftover, dt, p):
+def spend_leftover(power, speed, gear, mode, t_ice, t_em, fuel, energy, leftover, dt, p, engine):
     """Spend the battery energy a path leaves above its final target (the lattice ends on a node, up to
     one energy step above the target) in the engine-on step where it saves the most fuel, the gear kept
     and the SOC window respected. Updates the step's torques and fuel and the energies after it in place;
-    returns the energy spent (J, 0 if no step gains)."""
+    returns the energy spent (J, 0 if no step gains). engine[k]: the engine fuel of step k as realised (kg,
+    without an engine start's), which the step saves against."""
     K = power.shape[0]
     n_t = p.mot_t.shape[0]
     tk = np.empty(2 * n_t - 1)
@@ -865,10 +520,9 @@ def spend_leftover(power, speed, gear, mode, t_ice, t_em, fuel, energy, leftover
         if mode[k] != MODE_HYBRID or low[k + 1] - leftover < p.e_min:
             continue
         de = energy[k] - energy[k + 1]
-        f0, _, _, _ = hybrid_point(power[k], speed[k], p.ratios[gear[k] - 1], de, dt, p, tk, pk)
         f, te, tm, _ = hybrid_point(power[k], speed[k], p.ratios[gear[k] - 1], de + leftover, dt, p, tk, pk)
-        if f < INF and f0 < INF and f0 - f > best:
-            best = f0 - f
+        if f < INF and engine[k] - f > best:
+            best = engine[k] - f
             bk = k
             b_te = te
             b_tm = tm
@@ -902,6 +556,10 @@ class LatticeEdges:
     power: np.ndarray    # W planned for (the demand, or its best-effort limit)
     speed: np.ndarray    # m/s planned for
     flags: np.ndarray    # FLAG_* per step
+    im_lo: np.ndarray    # lowest column an edge of the step reaches (-1: none), see lattice.edge_span
+    im_hi: np.ndarray    # highest
+
+    owned = False        # whether cost and cost_e are this object's own (a solve corrects them on copies)
 
     def slice(self, k0: int) -> "LatticeEdges":
         """The edges of steps k0.. (views; the lattice is re-anchored by whoever solves them)."""
@@ -914,11 +572,13 @@ class LookupDP:
     solve() plans from any step of a route, starting at a measured SOC, down to a final-SOC target.
     """
 
-    def __init__(self, tables: Tables, params: Params):
+    def __init__(self, tables: Tables, params: Params, cost_to_go_bytes: float = COST_TO_GO_BYTES):
         self.tables = tables
         self.params = params
-        self._J = None
-        self._J_off = None
+        # memory for the cost-to-go of one solve: beyond it the lattice keeps checkpoint rows only and
+        # sweeps the rows between two of them again as the path reaches them (same path, same numbers)
+        self.cost_to_go_bytes = float(cost_to_go_bytes)
+        self._flat = [None, None]
         self._rcache = None
         t = tables
         self._p0 = float(t.power[0])
@@ -941,27 +601,24 @@ class LookupDP:
             c = self._rcache = new
         return c
 
-    def _buffer(self, rows: int, cols: int, which: int = 0) -> np.ndarray:
-        """Cost-to-go storage reused across solves (a fresh 90 MB array costs ~20 ms of page faults);
-        which = 1: the second one, for the engine-off state."""
-        buf = self._J if which == 0 else self._J_off
-        if buf is None or buf.size < rows * cols:
-            buf = np.empty((max(rows, 1), cols), np.float32)
-            if which == 0:
-                self._J = buf
-            else:
-                self._J_off = buf
-        return buf.reshape(-1)[: rows * cols].reshape(rows, cols)
+    def _buffer(self, n: int, layer: int = 0) -> np.ndarray:
+        """Cost-to-go storage (n float32 values) reused across solves, so that a replan pays no page
+        faults; layer 1: the engine-off state's."""
+        buf = self._flat[layer]
+        if buf is None or buf.size < n:
+            buf = self._flat[layer] = np.empty(max(n, 1), np.float32)
+        return buf
 
     @classmethod
     def from_config(cls, tables, params, solver_cfg=None):
         return cls(tables, params)
 
     def warm_up(self, preallocate_steps: int = 0) -> None:
-        """Compile / load the numba kernels and pre-fault the cost-to-go buffer for that many steps.
+        """Compile / load the numba kernels and pre-fault the cost-to-go buffer for a whole-lattice solve
+        of that many steps (at most the memory budget).
 
-        Run once before the first real-time solve: the first touch of a ~90 MB buffer (1903 steps)
-        costs as much as the solve itself.
+        Run once before the first real-time solve: the first touch of a 30 MB buffer costs a good part of
+        a solve.
         """
         t = self.tables
         n = 4
@@ -972,9 +629,11 @@ class LookupDP:
         self.solve(d, mid, self.params.e_min / self.params.e_cap, on_unreachable="nearest")
         if preallocate_steps > 0:
             n = math.ceil(self.params.e_max / t.energy_step) - math.floor(self.params.e_min / t.energy_step) + 5
-            cols = n + 2 * (t.n_m + PAD_EXTRA + 4)
-            buf = self._buffer(preallocate_steps + 1, cols)
-            buf.fill(np.inf)
+            cols = n + 2 * t.n_m + 16
+            layers = 2 if self.params.eng_start > 0.0 else 1
+            size = min(preallocate_steps * cols, int(self.cost_to_go_bytes / (4 * layers)) + 16 * cols)
+            for layer in range(layers):
+                self._buffer(size, layer).fill(np.inf)
 
     # -- eq. 34-36: where each step looks the tables up -----------------------------------------
     def lookup(self, demand: Demand):
@@ -1028,9 +687,10 @@ class LookupDP:
                          xn=np.empty(K, np.int64),
                          xim=np.empty((K, mx)), xcost=np.empty((K, mx)), xgear=np.empty((K, mx), np.int64),
                          xte=np.empty((K, mx)), xtm=np.empty((K, mx)), ip=ip, fp=fp, iv=iv, fv=fv, power=power,
-                         speed=speed, flags=flags)
+                         speed=speed, flags=flags, im_lo=np.empty(K, np.int64), im_hi=np.empty(K, np.int64))
         step_edges(power, speed, demand.stopped, ip, fp, iv, fv, t.gear, t.m_min, t.energy_step, t.dt, p,
                    FRICTION_TIE_BREAK, e.cost, e.cost_e, e.shift, e.xn, e.xim, e.xcost, e.xgear, e.xte, e.xtm)
+        e.im_lo[:], e.im_hi[:] = edge_span(e.cost, e.cost_e, e.xn, e.xim)
         return e
 
     # -- the solve --------------------------------------------------------------------------
@@ -1057,8 +717,9 @@ class LookupDP:
             raise InfeasibleError("nothing to plan: the route has no step left")
         if edges is None:
             e = self.edges(demand)
-        else:       # the solve may correct or drop edges: on copies
-            e = dataclasses.replace(edges, cost=edges.cost.copy(), cost_e=edges.cost_e.copy())
+            e.owned = True
+        else:       # the solve may correct or drop edges: on copies, made when it does
+            e = dataclasses.replace(edges)
         t_edges = time.perf_counter() - t0
         stopped = np.ascontiguousarray(demand.stopped)
         r, band = None, "off"
@@ -1081,7 +742,7 @@ class LookupDP:
         # near the end of the trip), the interpolation misjudges it and the path pays for it. Re-solve
         # the rest of the trip from the state a little before such a step, with the lattice anchored there.
         tails = 0
-        fuel_r = None       # r's fuel once its leftover is spent (kg), computed when first needed
+        done = None         # r with its leftover spent: (result, J spent), when first needed
         while tails < MAX_TAIL_RESOLVES:
             jumps = np.flatnonzero(r.loss > TAIL_LOSS)
             if jumps.size == 0:
@@ -1089,8 +750,7 @@ class LookupDP:
             k_r = max(0, int(jumps[-1]) - TAIL_LOOKBACK)
             tails += 1
             te = e.slice(k_r)
-            te = dataclasses.replace(te, xn=np.zeros_like(te.xn), cost=te.cost.copy(),
-                                     cost_e=te.cost_e.copy())   # on the nodes only
+            te = dataclasses.replace(te, xn=np.zeros_like(te.xn))   # on the nodes only
             on = bool(r.mode[k_r - 1] == MODE_HYBRID) if k_r > 0 else engine_on
             tail = None
             if band == "used":      # a replan: the tail too in a band, around the path just found
@@ -1109,15 +769,17 @@ class LookupDP:
                 break
             trial = r.copy()
             trial.splice(k_r, tail)
-            if fuel_r is None:
-                fuel_r = self._finished_fuel(e, r)
-            fuel_t = self._finished_fuel(e, trial) if trial.energy[-1] >= r.e_target - 1.0 else np.inf
-            if not fuel_t < fuel_r - 1e-7:
+            if done is None:
+                done = self._finished(e, r, engine_on)
+            if not trial.energy[-1] >= r.e_target - 1.0:
                 break
-            r, fuel_r = trial, fuel_t
+            done_t = self._finished(e, trial, engine_on)
+            if not np.sum(done_t[0].fuel) < np.sum(done[0].fuel) - 1e-7:
+                break
+            r, done = trial, done_t
         status, message = r.status, r.message
         soc_used = soc_final if r.status == STATUS_OK else r.energy[-1] / p.e_cap
-        spent = self._spend_leftover(e, r)
+        r, spent = done if done is not None else self._finished(e, r, engine_on)
         soc = r.energy / p.e_cap
         flags = e.flags
         if np.any(flags & (FLAG_BEYOND_DRIVETRAIN | FLAG_SPEED_BEYOND_TABLE)):
@@ -1130,26 +792,24 @@ class LookupDP:
                     soc_target_used=float(soc_used), status=status, message=message,
                     stats={"sweep_s": r.sweep_s, "edges_s": t_edges, "nodes": r.nodes, "edges_per_step": int(t.n_m),
                            "extra_edges_per_step": float(np.mean(e.xn)), "extra_edges_used": r.extras_used,
-                           "cone_nodes": r.cone_nodes, "realise_retries": r.retries,
+                           "cone_nodes": r.cone_nodes, "stored_rows": r.stored_rows, "realise_retries": r.retries,
                            "cost_corrections": r.corrections, "tail_resolves": tails, "leftover_spent_j": spent,
                            "cost_to_go_kg": r.j_opt, "band": band,
                            "brake_below_table_steps": int(np.count_nonzero(flags & FLAG_BRAKE_BELOW_TABLE))})
         plan.solve_seconds = time.perf_counter() - t0
         return plan
 
-    def _spend_leftover(self, e: "LatticeEdges", r: "_LatticeResult") -> float:
-        """Spend the energy the path ends above its target (in place); returns it (J)."""
-        leftover = r.energy[-1] - max(r.e_target if r.status == STATUS_OK else r.energy[-1], self.params.e_min)
-        if leftover <= 1.0:
-            return 0.0
-        return spend_leftover(e.power, e.speed, r.gear, r.mode, r.t_ice, r.t_em, r.fuel, r.energy, leftover,
-                              self.tables.dt, self.params)
-
-    def _finished_fuel(self, e: "LatticeEdges", r: "_LatticeResult") -> float:
-        """Fuel of the path once its leftover energy is spent (kg), without changing it."""
+    def _finished(self, e: "LatticeEdges", r: "_LatticeResult", engine_on: bool):
+        """A copy of r with the energy it ends above its target spent; returns (the copy, J spent).
+        engine_on: the engine's state before the path (its fuel holds the starts' fuel)."""
         c = r.copy()
-        self._spend_leftover(e, c)
-        return float(np.sum(c.fuel))
+        leftover = c.energy[-1] - max(c.e_target if c.status == STATUS_OK else c.energy[-1], self.params.e_min)
+        if leftover <= 1.0:
+            return c, 0.0
+        engine = c.fuel - self.params.eng_start * engine_starts(c.mode, engine_on)
+        spent = spend_leftover(e.power, e.speed, c.gear, c.mode, c.t_ice, c.t_em, c.fuel, c.energy, leftover,
+                               self.tables.dt, self.params, engine)
+        return c, spent
 
     def _lattice_solve(self, e: "LatticeEdges", stopped, e0: float, e_target: float, on_unreachable: str,
                        start_step: int, demand, engine_on: bool = False, band=None) -> "_LatticeResult":
@@ -1179,35 +839,31 @@ class LookupDP:
                 raise _BandMiss("the band misses the start or closes")
         d_off = (c - t.m_min).astype(np.int64)
         y_target = e_target / de - o[K] - n_base       # the target as a fractional node position at step K
-        # every read j + d_off - im (-1 for an extra edge) must stay inside the padded row
-        pad = int(np.max(np.abs(d_off))) + t.n_m + PAD_EXTRA
-        J = self._buffer(K + 1, N + 2 * pad)
         two = e.cost_e.shape[0] > 0
-        J_off = self._buffer(K + 1, N + 2 * pad, 1) if two else J
-        tmp = np.empty(N + 2 * pad, np.float32)
-        cone_lo = np.empty(K + 1, np.int64)
-        cone_hi = np.empty(K + 1, np.int64)
+        z0 = 1 if engine_on else 0
+        start = p.eng_start
+        lattice = Lattice(e.cost, e.xn, e.xim, e.xcost, e.cost_e, d_off, win_lo, win_hi, j0, z0, start,
+                      self.cost_to_go_bytes, self._buffer, (e.im_lo, e.im_hi))
+
+        def own():      # the edge costs are about to change: on this solve's own copy
+            if not e.owned:
+                e.cost, e.cost_e, e.owned = e.cost.copy(), e.cost_e.copy(), True
+                lattice.cost, lattice.cost_e = e.cost, e.cost_e
+        cone_lo, cone_hi = lattice.cone_lo, lattice.cone_hi
         r = _LatticeResult(K, e_target, N)
         path_im = np.empty(K, np.int64)
         path_x = np.empty(K, np.int64)
         path_y = np.empty(K + 1)
         path_on = np.empty(K, np.int64)
+        path_v = np.empty(K + 1)
         target = y_target
-        z0 = 1 if engine_on else 0
-        start = p.eng_start
         soc0 = e0 / p.e_cap
 
         def sweep(target, penalty):
-            if not two:
-                return lattice_sweep(e.cost, e.xn, e.xim, e.xcost, d_off, win_lo, win_hi, j0, target, penalty, J,
-                                     pad, cone_lo, cone_hi)
-            j, kb = lattice_sweep2(e.cost, e.xn, e.xim, e.xcost, e.cost_e, d_off, win_lo, win_hi, j0, target,
-                                   penalty, start, J, J_off, pad, cone_lo, cone_hi, tmp)
-            return (float(J[0, pad + j0]) if z0 else j), kb
+            return lattice.sweep(target, penalty)
 
         def follow(target, penalty):
-            return follow_path(e.cost, e.xn, e.xim, e.xcost, e.cost_e, J, J_off, pad, d_off, j0, z0, start, target,
-                               penalty, win_lo[K], win_hi[K], path_im, path_x, path_y, path_on)
+            return lattice.follow(target, penalty, path_im, path_x, path_y, path_on, path_v)
 
         # The final-SOC target is a penalty (SHORTFALL_PENALTY per node short, far above any fuel
         # difference), not a hard constraint: with a hard one, a state between a node that meets the
@@ -1258,6 +914,7 @@ class LookupDP:
                 r.retries += 1
                 if r.retries > MAX_REALISE_RETRIES:
                     raise InfeasibleError(f"could not realise the plan exactly at step {start_step + k_fail}")
+                own()
                 (e.cost_e if path_on[k_fail] == 0 else e.cost)[k_fail, path_im[k_fail]] = np.inf
             else:
                 # a realised edge dearer than the cost the sweep used misled it: correct and solve again
@@ -1267,6 +924,7 @@ class LookupDP:
                 if bad.size == 0 or r.corrections >= MAX_COST_CORRECTIONS:
                     break
                 r.corrections += 1
+                own()
                 e.cost[bad, path_im[bad]] = r.fuel[bad]
             ts = time.perf_counter()
             j_opt, _ = sweep(target, penalty)
@@ -1282,13 +940,14 @@ class LookupDP:
                 raise _BandMiss(f"the path touches the band at step {start_step + int(touch[0])}")
         r.energy[:] = (path_y + n_base + o) * de
         if two:
-            path_losses2(J, J_off, pad, path_y, path_on, z0, start, r.fuel, r.loss)
+            path_losses(path_v, r.fuel, r.loss, path_on, z0, start)
             r.fuel += start * engine_starts(r.mode, engine_on)   # each start's fuel, in its step
         else:
-            path_losses(J, pad, path_y, r.fuel, r.loss)
+            path_losses(path_v, r.fuel, r.loss)
         r.j_opt = float(j_opt)
         r.extras_used = int(np.sum(path_x >= 0))
         r.cone_nodes = int(np.sum(cone_hi - cone_lo + 1))
+        r.stored_rows = lattice.stored_rows
         return r
 
 
@@ -1309,7 +968,7 @@ class _LatticeResult:
         self.loss = np.zeros(K)       # kg the forward pass lost against the cost-to-go at each step
         self.e_target = e_target
         self.status, self.message = STATUS_OK, ""
-        self.retries = self.corrections = self.extras_used = self.cone_nodes = 0
+        self.retries = self.corrections = self.extras_used = self.cone_nodes = self.stored_rows = 0
         self.sweep_s = 0.0
         self.j_opt = 0.0
         self.nodes = int(nodes)

@@ -7,6 +7,8 @@ parameter, ends the process with one line on stderr and exit status 2, never a t
 """
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import signal
 import sys
 import time
@@ -20,6 +22,19 @@ from rclpy.signals import SignalHandlerOptions
 from ..errors import EmsDpError
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_CONFIG = 0, 1, 2
+MMAP_THRESHOLD = 256 * 1024     # bytes: larger blocks are mapped on their own and go back to the OS when freed
+
+
+def fix_mmap_threshold(nbytes: int = MMAP_THRESHOLD) -> bool:
+    """Keep glibc from raising its mmap threshold as arrays are freed (it does, up to 32 MB): otherwise a
+    solve's per-trip arrays (MBs each, allocated on the solver thread) are recycled through per-thread
+    heaps that never shrink, and a planner's RSS creeps up by tens of MB over a few long trips. Returns
+    whether it applied (glibc only)."""
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        return bool(libc.mallopt(-3, int(nbytes)))       # M_MMAP_THRESHOLD
+    except (OSError, AttributeError):
+        return False
 
 
 def run_node(factory: Callable, name: str, args=None, *, start: Callable | None = None,
@@ -30,6 +45,7 @@ def run_node(factory: Callable, name: str, args=None, *, start: Callable | None 
     becomes the exit status without spinning. linger (s): spin this much longer at the end, so that the
     last messages leave (or, for the recorder, arrive).
     """
+    fix_mmap_threshold()
     rclpy.init(args=args if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
     stop = []
 
