@@ -1,13 +1,13 @@
 """Replan benchmark, as the planner node replans: from the SOC measured at a random step of the trip to
 its end (prints figures; nothing is asserted).
 
-For each trip: the cold first plan, then --replans replans from random steps, each starting at the
-plan's SOC there plus a drift (uniform +-0.01, the planner's default drift threshold), solved twice:
-exact (the whole lattice, edges computed for the rest of the route: the solver before the band search)
-and fast (what PlannerCore does: the route's edges computed once, a band search around the previous
-plan, the whole lattice where the band cannot hold the optimum). Then the fuel difference between the
-two on the five drive / SOC cases, the fallback count, the peak RSS and the table size. One core, after
-JIT warm-up.
+For each trip: the cold first plan (a new route: its edges and the whole lattice; median of 3), then
+--replans replans from random steps, each starting at the plan's SOC there plus a drift (uniform
++-0.01, the planner's default drift threshold), solved twice: exact (the whole lattice, edges computed
+for the rest of the route) and fast (what PlannerCore does: the route's edges computed once, a band
+search around the previous plan, the whole lattice where the band cannot hold the optimum). Then the
+fuel difference between the two on the five drive / SOC cases, the fallback count, the peak RSS, the
+cost-to-go storage and the table size. One core, after JIT warm-up.
 
 Usage: python benchmarks/bench_replan.py [--replans 60] [--seed 0]
 """
@@ -31,12 +31,15 @@ def replans(setup, lt, drive, s0, s1, n, rng):
     """(cold s, exact times, fast times, fallbacks, max |fuel diff| relative) over n random replans."""
     p = setup.params
     demand = drive_demand(drive, p)
-    core = PlannerCore(lt, PlannerSettings(soc_target=s1))
     elev = drive.elevation if drive.absolute_elevation else np.empty(0)
-    core.accept_route(1, 0, 0.0, drive.dt, drive.speed, elev, drive.sin_slope, True, 0.0)
-    t = time.perf_counter()
-    core.install(core.solve(0, s0), "initial", 0.0)
-    cold = time.perf_counter() - t
+    colds = []
+    for _ in range(3):      # a new route each time: its edges, then the whole lattice (median of 3)
+        core = PlannerCore(lt, PlannerSettings(soc_target=s1))
+        core.accept_route(1, 0, 0.0, drive.dt, drive.speed, elev, drive.sin_slope, True, 0.0)
+        t = time.perf_counter()
+        core.install(core.solve(0, s0), "initial", 0.0)
+        colds.append(time.perf_counter() - t)
+    cold = float(np.median(colds))
     plan = core.plan
     exact, fast, fallbacks, worst = [], [], 0, 0.0
     lo, hi = p.e_min / p.e_cap, p.e_max / p.e_cap

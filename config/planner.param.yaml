@@ -8,7 +8,7 @@
     physics_preset: physical    # physical | paper
     solver_config: ""           # '' = the shipped config/solver.yaml
     cache_dir: ""               # '' = $EMS_DP_CACHE_DIR or ~/.cache/ems_dp/tables
-    preallocate_steps: 2000     # route steps whose solver memory (~47 kB/step) is reserved at configure
+    preallocate_steps: 2000     # route steps whose solver memory is reserved at configure (<= cost_to_go_mb)
     strategy: ltdp              # ltdp | ecms (plans) | aecms | cdcs (a decision per step, no plans)
     # live (ros2 param set takes effect at once; a new soc_target replans with trigger "parameter")
     soc_target: 0.3             # -, final SOC at the end of the trip (charge-depleting)

@@ -17,6 +17,12 @@ tables:
   # Battery-energy change per step is covered from the largest charge to the largest discharge the
   # battery current limits allow; the axis is derived from vehicle.yaml, not set here.
 
+lookup_dp:
+  # MB of memory for one solve's cost-to-go. Beyond it the lattice keeps checkpoint rows only and sweeps
+  # the rows between two of them again as the path reaches them: the same plan, no measurable extra time
+  # (all rows of a cold 2 h plan would take ~280 MB; a replan's band search ~16 MB).
+  cost_to_go_mb: 16.0
+
 standard_dp:
   # J, battery-energy grid of the reference DP. Its cost-to-go is interpolated between grid nodes, and
   # it converges slowly: UDDS 0.6 -> 0.5 fuel is +0.11 % at 1000 J, +0.021 % at 250 J, +0.004 % at 125 J

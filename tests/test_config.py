@@ -73,6 +73,17 @@ def test_bad_solver_config(tmp_path):
     p.write_text(yaml.safe_dump(data))
     with pytest.raises(ConfigError, match="'standard_dp.motor_torque_step' must be a number"):
         load_solver_config(p)
+    data["standard_dp"]["motor_torque_step"] = 1.0
+    data["lookup_dp"]["cost_to_go_mb"] = 0.0
+    p.write_text(yaml.safe_dump(data))
+    with pytest.raises(ConfigError, match="'lookup_dp.cost_to_go_mb' = 0 is out of range"):
+        load_solver_config(p)
+
+
+def test_cost_to_go_budget_from_the_solver_config(tables, params, solver_cfg):
+    from ems_dp.shortest_path import LookupDP
+    assert LookupDP.from_config(tables, params, solver_cfg).cost_to_go_bytes == \
+        solver_cfg["lookup_dp"]["cost_to_go_mb"] * 1e6 == 16e6
 
 
 @pytest.mark.parametrize("edit, needle", [

@@ -106,6 +106,7 @@ SOLVER_SCHEMA: dict[str, Any] = {
         "speed_max_kmh": (_F, 10.0, 400.0),
         "speed_step_kmh": (_F, 0.05, 10.0),
     },
+    "lookup_dp": {"cost_to_go_mb": (_F, 0.001, 1e6)},
     "standard_dp": {"energy_step": (_F, 10.0, 1e5), "motor_torque_step": (_F, 0.01, 50.0)},
     "strategies": {
         "soc_correction_factor": (_F, 0.0, 20.0),

@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from .model import Params, air_density, road_force
 from .route import Drive
@@ -49,12 +50,20 @@ def step_demand(speed_samples, sin_slope_samples, dt: float, params: Params, ele
         else np.asarray(elevation_samples, float)
     vm = 0.5 * (v[1:] + v[:-1])
     sm = 0.5 * (s[1:] + s[:-1])
-    rho = np.array([air_density(hi, params) for hi in 0.5 * (h[1:] + h[:-1])])
     a = np.diff(v) / dt
     stopped = vm < STANDSTILL_SPEED
-    f = np.array([road_force(vi, ai, si, ri, params) for vi, ai, si, ri in zip(vm, a, sm, rho)])
+    rho, f = np.empty(vm.shape), np.empty(vm.shape)
+    _road_load(vm, a, sm, 0.5 * (h[1:] + h[:-1]), params, rho, f)
     pw = np.where(stopped, 0.0, f * vm)
     return Demand(dt=dt, speed=vm, accel=a, sin_slope=sm, air_density=rho, force=f, power=pw, stopped=stopped)
+
+
+@njit(cache=True, nogil=True)
+def _road_load(v, a, sin_slope, elevation, p, rho, force):
+    """Air density (kg/m^3) and wheel force (N) of each step, into rho and force."""
+    for k in range(v.shape[0]):
+        rho[k] = air_density(elevation[k], p)
+        force[k] = road_force(v[k], a[k], sin_slope[k], rho[k], p)
 
 
 def drive_elevation(drive: Drive, params: Params) -> np.ndarray:

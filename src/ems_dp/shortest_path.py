@@ -611,7 +611,9 @@ class LookupDP:
 
     @classmethod
     def from_config(cls, tables, params, solver_cfg=None):
-        return cls(tables, params)
+        if solver_cfg is None:
+            return cls(tables, params)
+        return cls(tables, params, solver_cfg["lookup_dp"]["cost_to_go_mb"] * 1e6)
 
     def warm_up(self, preallocate_steps: int = 0) -> None:
         """Compile / load the numba kernels and pre-fault the cost-to-go buffer for a whole-lattice solve
@@ -691,6 +693,10 @@ class LookupDP:
         step_edges(power, speed, demand.stopped, ip, fp, iv, fv, t.gear, t.m_min, t.energy_step, t.dt, p,
                    FRICTION_TIE_BREAK, e.cost, e.cost_e, e.shift, e.xn, e.xim, e.xcost, e.xgear, e.xte, e.xtm)
         e.im_lo[:], e.im_hi[:] = edge_span(e.cost, e.cost_e, e.xn, e.xim)
+        used = max(int(e.xn.max()), 1) if K else 1       # a step keeps far fewer than mx (hull): ~15 MB less
+        if used < mx:                                    # per 2 h route
+            for name in ("xim", "xcost", "xgear", "xte", "xtm"):
+                setattr(e, name, np.ascontiguousarray(getattr(e, name)[:, :used]))
         return e
 
     # -- the solve --------------------------------------------------------------------------
