@@ -1,4 +1,4 @@
-"""`ems-dp` command-line tool: tables, plan, simulate, compare, loop, replay, report, bag.
+"""`ems-dp` command-line tool: tables, plan, simulate, compare, loop, replay, report, bag, batch.
 
 Every command reads the same drive options (--cycle, --start, --duration) and SOC options; bad input
 ends with a one-line `ems-dp: error: ...` on stderr and exit status 2, before any output is written.
@@ -11,8 +11,8 @@ import json
 import sys
 
 from . import __version__
-from .app import (Setup, bag_info, build_tables, compare, make_report, plan_drive, repair_bag, replay_bag,
-                  resimulate_bag, run_loop, simulate_plan)
+from .app import (Setup, bag_info, build_tables, compare, load_manifest, make_batch_report, make_report, plan_drive,
+                  repair_bag, replay_bag, resimulate_bag, run_batch, run_loop, simulate_plan)
 from .app.loop import LoopOptions
 from .config import PRESETS, describe_physics
 from .errors import EmsDpError
@@ -231,8 +231,45 @@ def cmd_bag(args) -> int:
     return 0
 
 
+def cmd_batch(args) -> int:
+    """Every case of a manifest on Dask, one Parquet row per case; resumes an interrupted batch."""
+    quiet = args.quiet or args.json
+    manifest = load_manifest(args.manifest)
+    last = [0.0]
+
+    def progress(done, total, failed, elapsed):
+        if quiet or (elapsed - last[0] < 1.0 and done < total):
+            return
+        last[0] = elapsed
+        rate = done / elapsed if elapsed > 0 else 0.0
+        eta = (total - done) / rate if rate > 0 else float("nan")
+        print(f"batch: {done}/{total} cases, {failed} failed, {elapsed:.0f} s, {rate:.2f} cases/s, "
+              f"ETA {eta:.0f} s", file=sys.stderr, flush=True)
+
+    if not quiet:
+        print(f"batch: {len(manifest.cases)} cases from {manifest.source} "
+              f"({len(manifest.variants)} variants) -> {args.out}", file=sys.stderr, flush=True)
+    res = run_batch(manifest, args.out, args.scheduler, args.workers, args.cache_dir, progress)
+    if args.json:
+        print(json.dumps(res.to_dict()))
+        return 0
+    print(f"batch: {res.total} cases ({res.skipped} already done, {res.ran} run, {res.failed} failed) in "
+          f"{res.seconds:.1f} s on {res.workers} worker(s) ({res.scheduler}): {res.cases_per_s:.2f} cases/s, "
+          f"worker peak RSS {res.worker_peak_rss_mb:.0f} MB")
+    print(f"  {'strategy':10s}{'ok':>6s}{'failed':>8s}{'l/100km':>10s}{'vs DP %':>10s}{'max %':>9s}{'solve s':>10s}")
+    for s, v in res.summary.items():
+        print(f"  {LABELS[s]:10s}{v['ok']:6d}{v['failed']:8d}{v['fuel_l_per_100km_mean']:10.3f}"
+              f"{v['vs_dp_pct_mean']:10.3f}{v['vs_dp_pct_max']:9.3f}{v['solve_s_median']:10.4f}")
+    print(f"  rows: {res.results}")
+    return 0
+
+
 def cmd_report(args) -> int:
-    """HTML + PNG report of a comparison run and/or a recorded closed-loop bag."""
+    """HTML + PNG report of a comparison run and/or a recorded closed-loop bag, or of a batch."""
+    if args.batch:
+        res = make_batch_report(args.batch, args.out)
+        print(json.dumps(res.to_dict()) if args.json else f"report: {res.index} ({len(res.figures)} figures)")
+        return 0
     setup = _setup(args)
     drive = None if (args.bag and not args.compare) else _drive(setup, args)
     strategies = parse_strategies(args.strategies)
@@ -305,9 +342,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--strategies", default=",".join(DEFAULT_STRATEGIES),
                    help=f"strategies compared on the drive, of {','.join(STRATEGIES)} (default "
                         f"{','.join(DEFAULT_STRATEGIES)}); others than these add a fuel bar chart")
-    p.add_argument("--out", default=None, help="output directory (default reports/report_<time>)")
+    p.add_argument("--out", default=None, help="output directory (default reports/report_<time>; with --batch "
+                                                "DIR/report)")
+    p.add_argument("--batch", default=None, metavar="DIR", help="report the batch written to DIR (ems-dp batch "
+                                                                "--out DIR) instead of a drive")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_report)
+    p = sub.add_parser("batch", help="many drives x SOC pairs x vehicle variants x strategies on Dask, one Parquet "
+                                     "row per case (resumable)")
+    p.add_argument("manifest", help="batch manifest YAML (drives, soc_pairs, variants, strategies)")
+    p.add_argument("--out", required=True, help="output directory (cases/*.parquet, results.parquet)")
+    p.add_argument("--scheduler", default="local",
+                   help="local (a LocalCluster, default), none (in this process) or a Dask scheduler address "
+                        "tcp://host:port")
+    p.add_argument("--workers", type=int, default=2, help="LocalCluster worker processes (default 2)")
+    p.add_argument("--cache-dir", default=None, help="table cache directory the workers share "
+                   "(default: $EMS_DP_CACHE_DIR or ~/.cache/ems_dp/tables)")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_batch)
     p = sub.add_parser("bag", help="inspect a bag, or repair one whose recorder was killed")
     p.add_argument("action", choices=("info", "repair"))
     p.add_argument("bag")

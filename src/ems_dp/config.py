@@ -168,6 +168,14 @@ def _validate(src: str, data: Any, schema: dict, prefix: str = "") -> dict:
     return out
 
 
+def read_yaml_mapping(path: Path) -> dict:
+    """A YAML file whose top level is a mapping (ConfigError otherwise, or if unreadable)."""
+    data = _read_yaml(path)
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: top level must be a mapping, got {type(data).__name__}")
+    return data
+
+
 def _read_yaml(path: Path) -> Any:
     try:
         text = Path(path).read_text()
@@ -257,10 +265,13 @@ def preset_path(name: str) -> Path:
     return default_config_dir() / "presets" / f"{name}.yaml"
 
 
-def load_vehicle_config(path: str | os.PathLike | None = None, preset: str | None = None) -> VehicleConfig:
+def load_vehicle_config(path: str | os.PathLike | None = None, preset: str | None = None,
+                        overrides: dict | None = None, overrides_source: str = "overrides") -> VehicleConfig:
     """Load and validate vehicle.yaml (default: the shipped config), with a physics preset applied.
 
-    preset: one of PRESETS (None = "physical", the file as it is).
+    preset: one of PRESETS (None = "physical", the file as it is). overrides: vehicle.yaml fields that
+    replace the file's (and the preset's), e.g. {"battery": {"capacity_kwh": 8.0}} for a variant;
+    overrides_source names them in errors.
     """
     path = Path(path) if path is not None else default_config_dir() / "vehicle.yaml"
     src = str(path)
@@ -275,6 +286,9 @@ def load_vehicle_config(path: str | os.PathLike | None = None, preset: str | Non
             raise ConfigError(f"{pp}: a preset needs a mapping 'overrides'")
         raw = _merge(raw, over["overrides"], str(pp))
         src = f"{src} + preset {preset}"
+    if overrides:
+        raw = _merge(raw, overrides, overrides_source)
+        src = f"{src} + {overrides_source}"
     data = _validate(src, raw, VEHICLE_SCHEMA)
     tr = data["transmission"]
     if len(tr["gear_ratios"]) != len(tr["final_drive"]):

@@ -36,6 +36,16 @@ def relative_error_pct(a: float, ref: float) -> float:
     return (a - ref) / abs(ref) * 100.0 if ref != 0 else float("nan")
 
 
+OPTIMUM_FLOOR_KG = 0.1     # kg: below it a fuel difference is taken relative to this, not to the optimum's fuel
+
+
+def vs_optimum_pct(fuel_kg: float, optimum_kg: float) -> float:
+    """Fuel at equal final SOC against the optimum's, percent of the optimum's fuel (at least
+    OPTIMUM_FLOOR_KG: a short or downhill drive needs almost none, or less than none once the SOC it ends
+    above the target is credited, and a percentage of that says nothing)."""
+    return (fuel_kg - optimum_kg) / max(abs(optimum_kg), OPTIMUM_FLOOR_KG) * 100.0
+
+
 @dataclass(frozen=True)
 class Metric:
     """One row of the consumption tables: the `consumption` key, its label (paper Table IV), its format."""

@@ -47,6 +47,15 @@ def ecms_planner(params: Params, solver: SolverConfig) -> ECMS:
     return ECMS.from_config(params, solver)
 
 
+def shortfall_charged_fuel(params: Params, fuel_kg: float, soc_final: float, soc_target: float,
+                           factor: float) -> float:
+    """Fuel (kg) with only a final SOC below the target charged (soc_corrected_fuel's rate), a surplus not
+    credited: the planners' own objective (the target is a lower bound), under which standard DP is the
+    optimum every strategy is measured against. (On a downhill the planners are indifferent to how much
+    of the free braking energy they keep above the target; crediting it would rank plans by that.)"""
+    return fuel_kg + factor * max(0.0, soc_target - soc_final) * params.e_cap / params.lhv
+
+
 def soc_corrected_fuel(params: Params, fuel_kg: float, soc_final: float, soc_target: float, factor: float) -> float:
     """Fuel (kg) at equal final SOC: the battery energy a run ends below the target (above: negative),
     charged with the stated equivalence factor, fuel + factor * (target - final) * E_cap / LHV."""

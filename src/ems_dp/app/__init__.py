@@ -5,10 +5,13 @@
     res.lookup.metrics["fuel_g"], res.speedup, res.to_dict()
 
 Jobs: `build_tables`, `plan_drive`, `simulate_plan`, `compare`, `run_loop`, `replay_bag`, `resimulate_bag`,
-`make_report`, `bag_info`, `repair_bag`. They use the core (model, tables, solvers, forward simulation,
+`make_report`, `bag_info`, `repair_bag`, `load_manifest` + `run_batch` (many cases on Dask) and
+`make_batch_report`. They use the core (model, tables, solvers, forward simulation,
 metrics, recordings) and print nothing; `ems-dp` (cli.py) parses arguments, calls one job and prints its
 result. Bad input raises EmsDpError with a message naming what was wrong.
 """
+from .batch import BatchResult, Manifest, load_manifest, run_batch
+from .batch_report import BatchReportResult, make_batch_report
 from .compare import CompareResult, SolverRun, compare
 from .loop import LoopResult, run_loop
 from .plan import PlanResult, SimulationResult, plan_drive, simulate_plan
@@ -20,4 +23,5 @@ from .tables import TablesResult, build_tables
 __all__ = ["Setup", "TablesResult", "build_tables", "PlanResult", "plan_drive", "SimulationResult", "simulate_plan",
            "SolverRun", "CompareResult", "compare", "LoopResult", "run_loop", "ReplayResult", "replay_bag",
            "ResimulationResult", "resimulate_bag", "ReportResult", "make_report", "BagResult", "bag_info",
-           "repair_bag"]
+           "repair_bag", "Manifest", "load_manifest", "BatchResult", "run_batch", "BatchReportResult",
+           "make_batch_report"]

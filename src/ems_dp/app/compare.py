@@ -13,7 +13,7 @@ import numpy as np
 
 from ..closed_loop import run_controller
 from ..config import physics_summary
-from ..metrics import METRICS, differences_pct
+from ..metrics import METRICS, differences_pct, vs_optimum_pct
 from ..power_demand import drive_demand
 from ..route import Drive
 from ..setpoints import Plan
@@ -116,7 +116,7 @@ class CompareResult:
         if self.standard is None or name not in self.runs:
             return None
         ref = self.standard.fuel_corrected_kg
-        return (self.runs[name].fuel_corrected_kg - ref) / max(abs(ref), 0.1) * 100.0
+        return vs_optimum_pct(self.runs[name].fuel_corrected_kg, ref)
 
     def to_dict(self) -> dict:
         """`ems-dp compare --json`: `cycle`, `physics`, `strategies`; with dp and ltdp also the paper's
@@ -145,10 +145,11 @@ class CompareResult:
 
 
 def compare(setup: Setup, drive: Drive, soc_initial: float, soc_final: float,
-            strategies=DEFAULT_STRATEGIES) -> CompareResult:
+            strategies=DEFAULT_STRATEGIES, lookup_repeats: int = LOOKUP_REPEATS) -> CompareResult:
     """Run each strategy on `drive` from soc_initial towards soc_final and forward-simulate it.
 
-    Solve times are taken after a JIT warm-up of each solver (the algorithms', not the compiler's).
+    Solve times are taken after a JIT warm-up of each solver (the algorithms', not the compiler's);
+    LT-DP's is the median of lookup_repeats solves.
     """
     p = setup.params
     demand = drive_demand(drive, p)
@@ -174,7 +175,7 @@ def compare(setup: Setup, drive: Drive, soc_initial: float, soc_final: float,
             if name == "ltdp":
                 lt = setup.lookup()
                 lt.warm_up()
-                solves = [lt.solve(demand, soc_initial, soc_final) for _ in range(LOOKUP_REPEATS)]
+                solves = [lt.solve(demand, soc_initial, soc_final) for _ in range(max(1, lookup_repeats))]
                 plan, solve_s = solves[-1], statistics.median(r.solve_seconds for r in solves)
             elif name == "dp":
                 sd.solve(demand.slice(0, min(3, demand.n_steps)), soc_initial, p.e_min / p.e_cap)
