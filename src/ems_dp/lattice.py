@@ -47,6 +47,7 @@ def edge_span(cost: np.ndarray, cost_e: np.ndarray, xn: np.ndarray, xim: np.ndar
     return lo, hi
 
 
+# No fastmath anywhere here: +inf marks infeasible edges and nodes, and fastmath would assume it never occurs.
 @njit(cache=True, nogil=True)
 def cone_from(im_lo, im_hi, d_off, win_lo, win_hi, k_a, k_b, lo0, hi0, cone_lo, cone_hi):
     """Forward cone (cone_lo/hi per step boundary k_a..k_b) of the nodes reachable from lo0..hi0 at step

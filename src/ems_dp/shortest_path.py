@@ -181,7 +181,7 @@ def step_edges(power, speed, stopped, ip, fp, iv, fv, gear, m_min, de_step, dt, 
     """Edge costs (kg, +inf = none), lattice offsets E_shift (J) and extra edges of every step (see the
     module doc). Node im of step k stands for dE = (m_min + im) * de_step + shift[k].
 
-    If cost_e has rows (engine states, see lattice_sweep2), the fuel-free edges go to cost_e and cost
+    If cost_e has rows (engine states, see lattice.sweep_rows2), the fuel-free edges go to cost_e and cost
     holds the engine-on edges only, over the whole dE range: with a cost per start, running the engine
     at a dE a fuel-free edge also reaches can pay (it saves the next start)."""
     K, n_m = cost.shape

@@ -83,9 +83,6 @@ class Manifest:
     variants: dict       # name -> Variant, in manifest order
     cases: tuple         # Case, drives x SOC pairs x variants x strategies
 
-    def needs_tables(self, variant: str) -> bool:
-        return any(c.variant == variant and c.strategy == "ltdp" for c in self.cases)
-
 
 # -- the manifest --------------------------------------------------------------------------------------
 def _num(src, path, v, lo, hi=math.inf, allow_none=False):
