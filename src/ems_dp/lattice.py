@@ -85,11 +85,11 @@ def _accumulate(dst, cost, k, nx, xim, xcost, nxt, base0, n, fin, xph, xc, xb):
             fin[m] = im
             m += 1
     q = 0
-    while q + 3 < m:
+    while q < m:        # a short last group repeats its last edge (one pass instead of up to three)
         i0 = fin[q]
-        i1 = fin[q + 1]
-        i2 = fin[q + 2]
-        i3 = fin[q + 3]
+        i1 = fin[min(q + 1, m - 1)]
+        i2 = fin[min(q + 2, m - 1)]
+        i3 = fin[min(q + 3, m - 1)]
         c0 = cost[k, i0]
         c1 = cost[k, i1]
         c2 = cost[k, i2]
@@ -103,12 +103,6 @@ def _accumulate(dst, cost, k, nx, xim, xcost, nxt, base0, n, fin, xph, xc, xb):
             b = min(c2 + s2[t], c3 + s3[t])
             dst[t] = min(dst[t], min(a, b))
         q += 4
-    while q < m:
-        c = cost[k, fin[q]]
-        s = nxt[base0 - fin[q]: base0 - fin[q] + n]
-        for t in range(n):
-            dst[t] = min(dst[t], c + s[t])
-        q += 1
     # extra edges: successor position j + d - xim = (j + d - a) - phi, 0 < phi < 1, interpolated
     one = np.float32(1.0)
     x = 0
