@@ -12,7 +12,6 @@ import time
 import rclpy
 from builtin_interfaces.msg import Time
 from ems_dp_msgs.msg import Plan, RoutePrediction, SetPoint
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import BatteryState
@@ -20,6 +19,7 @@ from sensor_msgs.msg import BatteryState
 from ems_dp.contract import TOPIC_DIAGNOSTICS, TOPIC_PLAN, TOPIC_SETPOINT
 from ems_dp.ros.interfaces import QOS_LATCHED, QOS_STREAM, f64
 from ems_dp.ros.planner_node import PlannerNode
+from ems_dp.ros.runner import make_executor
 from ems_dp.route import load_drive
 
 
@@ -57,7 +57,7 @@ def main():
     got = {"plan": [], "setpoint": []}
     probe.create_subscription(Plan, TOPIC_PLAN, lambda m: got["plan"].append(time.monotonic()), QOS_LATCHED)
     probe.create_subscription(SetPoint, TOPIC_SETPOINT, lambda m: got["setpoint"].append(time.monotonic()), QOS_STREAM)
-    ex = SingleThreadedExecutor()
+    ex = make_executor(sys.argv[2] if len(sys.argv) > 2 else None)    # events or single
     ex.add_node(node)
     ex.add_node(probe)
     started, release = threading.Event(), threading.Event()

@@ -271,12 +271,14 @@ def test_recorder_killed_bag_is_readable_and_repairable(tmp_path, capsys):
         assert r.message_count == len(got)
 
 
-def test_cleanup_while_a_solve_runs(tmp_path):
+@pytest.mark.parametrize("executor", ["events", "single"])
+def test_cleanup_while_a_solve_runs(tmp_path, executor):
     """Deactivate and clean up the planner during a replan: no exception, nothing published after the
-    cleanup, the finished solve dropped, every publisher destroyed, and the node plans again afterwards."""
+    cleanup, the finished solve dropped, every publisher destroyed, and the node plans again afterwards;
+    with either executor a node process may spin (the finished solve comes back as an executor task)."""
     env = ros_env()
-    r = subprocess.run([sys.executable, str(Path(__file__).parent / "ros_cleanup_race.py"), str(VAIL)], env=env,
-                       capture_output=True, text=True, timeout=180)
+    r = subprocess.run([sys.executable, str(Path(__file__).parent / "ros_cleanup_race.py"), str(VAIL), executor],
+                       env=env, capture_output=True, text=True, timeout=180)
     assert r.returncode == 0, r.stderr[-3000:]
     out = json.loads(r.stdout.strip().splitlines()[-1])
     assert out["errors"] == [], (out, r.stderr[-3000:])

@@ -6,7 +6,8 @@ activate:  subscribe to the route prediction and the battery state; publish a se
 cleanup:   drop the planner and everything configure created; a solve still running finishes unseen.
 Every callback runs on the executor thread. A replan is solved on one worker thread (numba releases the
 GIL, so set-points keep flowing) from a snapshot of its inputs (planner_core.SolveRequest); its result
-comes back through a guard condition and is installed and published on the executor thread.
+comes back as a task of the node's executor (any executor: the events executor has no guard conditions)
+and is installed and published on the executor thread.
 With `autostart` (default) the node configures and activates itself; a lifecycle manager can instead
 drive the transitions through the standard lifecycle services.
 """
@@ -75,7 +76,6 @@ class PlannerNode(LifecycleNode):
         self._strategy = ""
         self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ltdp")
         self._results: queue.SimpleQueue = queue.SimpleQueue()
-        self._result_ready = self.create_guard_condition(self._on_result)
         self._config_id = 0        # bumped at cleanup: results of an older configuration are dropped
         self._solving: SolveRequest | None = None
         self._active = False
@@ -261,9 +261,11 @@ class PlannerNode(LifecycleNode):
         except Exception as exc:  # noqa: BLE001 - reported on the executor thread, the last plan stays
             plan, error = None, exc
         self._results.put((config_id, req, plan, error))
+        executor = self.executor
         try:
-            self._result_ready.trigger()
-        except Exception:  # noqa: BLE001 - the node is being destroyed: nobody waits for the result
+            if executor is not None:
+                executor.create_task(self._on_result)
+        except Exception:  # noqa: BLE001 - the executor is shutting down: nobody waits for the result
             pass
 
     def _on_result(self) -> None:

@@ -4,11 +4,20 @@ SIGINT and SIGTERM end the spin loop (a launcher stops nodes with either); the n
 then runs (the recorder closes its bag, the simulator stops its drive thread) before it is destroyed.
 Bad configuration, whether the node's own check (EmsDpError) or rclpy's range and type checks of a
 parameter, ends the process with one line on stderr and exit status 2, never a traceback.
+
+Executor: rclpy's events executor (C++, `rclpy.experimental`) where this rclpy has it, else the
+SingleThreadedExecutor; EMS_DP_EXECUTOR=single|events chooses. Both run every callback on one thread.
+The events executor takes a message and calls its callback from C++, where the SingleThreadedExecutor
+rebuilds a wait set in Python for each: in the closed loop at 200 steps/s it halves the processes' CPU
+time (planner 9.7 -> 4.5 s, recorder 8.3 -> 2.5 s over the 5905 s drive), time the planner's solve
+thread gets back. It has no guard conditions: no node here uses one (the planner hands a finished
+solve back as an executor task).
 """
 from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import os
 import signal
 import sys
 import time
@@ -23,6 +32,22 @@ from ..errors import EmsDpError
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_CONFIG = 0, 1, 2
 MMAP_THRESHOLD = 256 * 1024     # bytes: larger blocks are mapped on their own and go back to the OS when freed
+EXECUTORS = ("events", "single")
+
+
+def make_executor(kind: str | None = None):
+    """The executor a node process spins: kind "events" (rclpy's events executor, where available) or
+    "single" (SingleThreadedExecutor); None: $EMS_DP_EXECUTOR, default "events"."""
+    kind = kind if kind is not None else os.environ.get("EMS_DP_EXECUTOR", "events")
+    if kind not in EXECUTORS:
+        raise EmsDpError(f"EMS_DP_EXECUTOR must be one of {', '.join(EXECUTORS)}, got {kind!r}")
+    if kind == "events":
+        try:
+            from rclpy.experimental import EventsExecutor
+        except ImportError:         # an rclpy without it (before Jazzy's 7.1)
+            return SingleThreadedExecutor()
+        return EventsExecutor()
+    return SingleThreadedExecutor()
 
 
 def fix_mmap_threshold(nbytes: int = MMAP_THRESHOLD) -> bool:
@@ -60,7 +85,7 @@ def run_node(factory: Callable, name: str, args=None, *, start: Callable | None 
         rc = start(node) if start else None
         if rc:
             return int(rc)
-        executor = SingleThreadedExecutor()
+        executor = make_executor()
         executor.add_node(node)
         while not stop and rclpy.ok() and not (done and done(node)):
             executor.spin_once(timeout_sec=0.1)
