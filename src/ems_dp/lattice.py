@@ -2,7 +2,8 @@
 path (the kernels of LT-DP's online solve; see shortest_path for the edges and the lattice itself).
 
 Step k's lattice edge im leads from node j to node j + d_off[k] - im and costs cost[k, im] (kg, +inf
-where infeasible); xn[k] extra edges land between two nodes (fractional column xim[k, x], cost
+where infeasible; cols = (ptr, idx): step k's columns that may be finite are idx[ptr[k]: ptr[k + 1]], a
+superset is fine); xn[k] extra edges land between two nodes (fractional column xim[k, x], cost
 xcost[k, x]) and their successor's cost-to-go is interpolated. Nodes outside the SOC window
 (win_lo/win_hi per step boundary) do not exist. The final state is priced exactly by the terminal cost
 (a penalty per node short of the target position y_target), not interpolated. With fuel-free edges in
@@ -47,6 +48,16 @@ def edge_span(cost: np.ndarray, cost_e: np.ndarray, xn: np.ndarray, xim: np.ndar
     return lo, hi
 
 
+def finite_columns(cost: np.ndarray):
+    """(ptr, idx): the columns of each row of cost [K, n_m] that are finite, idx[ptr[k]: ptr[k + 1]] for
+    row k (once per route: the sweep then skips the row's infeasible columns without looking at them;
+    an edge set to +inf later stays listed, harmlessly)."""
+    fin = np.isfinite(cost)
+    ptr = np.zeros(cost.shape[0] + 1, np.int64)
+    np.cumsum(fin.sum(axis=1), out=ptr[1:])
+    return ptr, np.nonzero(fin)[1].astype(np.int64)
+
+
 # No fastmath anywhere here: +inf marks infeasible edges and nodes, and fastmath would assume it never occurs.
 @njit(cache=True, nogil=True)
 def cone_from(im_lo, im_hi, d_off, win_lo, win_hi, k_a, k_b, lo0, hi0, cone_lo, cone_hi):
@@ -68,22 +79,19 @@ def cone_from(im_lo, im_hi, d_off, win_lo, win_hi, k_a, k_b, lo0, hi0, cone_lo, 
 
 
 @njit(cache=True, nogil=True)
-def _scratch(n_m):
-    """Work arrays of _accumulate: the finite edges of a step (n_m at most) and one block of 4 extra edges."""
-    return np.empty(n_m, np.int64), np.empty(4, np.float32), np.empty(4, np.float32), np.empty(4, np.int64)
+def _scratch():
+    """Work arrays of _accumulate: one block of 4 extra edges."""
+    return np.empty(4, np.float32), np.empty(4, np.float32), np.empty(4, np.int64)
 
 
 @njit(cache=True, nogil=True)
-def _accumulate(dst, cost, k, nx, xim, xcost, nxt, base0, n, fin, xph, xc, xb):
+def _accumulate(dst, cost, k, nx, xim, xcost, nxt, base0, n, ptr, idx, xph, xc, xb):
     """dst[t] = min(dst[t], min over the step's edges of cost + cost-to-go of the successor) for the n
-    nodes from the one whose successor via column im sits at nxt[base0 - im]. Lattice edges four per
-    pass over the nodes (one load/store of dst per four edges), then nx extra edges four per pass."""
-    n_m = cost.shape[1]
-    m = 0
-    for im in range(n_m):
-        if cost[k, im] < np.inf:
-            fin[m] = im
-            m += 1
+    nodes from the one whose successor via column im sits at nxt[base0 - im]. Lattice edges (columns
+    idx[ptr[k]: ptr[k + 1]]) four per pass over the nodes (one load/store of dst per four edges), then nx
+    extra edges four per pass."""
+    fin = idx[ptr[k]: ptr[k + 1]]
+    m = fin.shape[0]
     q = 0
     while q < m:        # a short last group repeats its last edge (one pass instead of up to three)
         i0 = fin[q]
@@ -178,13 +186,14 @@ def _reset(row, p, k, c0, cone_lo, cone_hi, d_off, im_lo, im_hi):
 
 
 @njit(cache=True, nogil=True)
-def sweep_rows(cost, xn, xim, xcost, d_off, im_lo, im_hi, win_lo_K, win_hi_K, y_target, penalty, flat, ro, pk,
-               rw, cone_lo, cone_hi, c0, k_lo, k_hi):
+def sweep_rows(cost, cols, xn, xim, xcost, d_off, im_lo, im_hi, win_lo_K, win_hi_K, y_target, penalty, flat, ro,
+               pk, rw, cone_lo, cone_hi, c0, k_lo, k_hi):
     """Backward min-plus sweep of rows k_hi - 1 .. k_lo (row k_hi must hold its values unless it is the
     last boundary K): row k, node j = min over the step's edges of cost + cost-to-go of the successor,
     +inf outside the cone (cone_lo/hi, defined from step c0 <= k_lo on)."""
-    K, n_m = cost.shape
-    fin, xph, xc, xb = _scratch(n_m)
+    K = cost.shape[0]
+    ptr, idx = cols
+    xph, xc, xb = _scratch()
     for k in range(k_hi - 1, k_lo - 1, -1):
         lo_k = cone_lo[k]
         n = cone_hi[k] - lo_k + 1
@@ -195,18 +204,18 @@ def sweep_rows(cost, xn, xim, xcost, d_off, im_lo, im_hi, win_lo_K, win_hi_K, y_
             _last_step(cost, xn, xim, xcost, d_off[k], lo_k, n, y_target, penalty, win_lo_K, win_hi_K, dst)
         else:
             nxt = flat[ro[k + 1]: ro[k + 1] + rw[k + 1]]
-            _accumulate(dst, cost, k, xn[k], xim, xcost, nxt, pk[k + 1] + lo_k + d_off[k], n, fin, xph, xc, xb)
+            _accumulate(dst, cost, k, xn[k], xim, xcost, nxt, pk[k + 1] + lo_k + d_off[k], n, ptr, idx, xph, xc, xb)
 
 
 @njit(cache=True, nogil=True)
-def sweep_rows2(cost_h, xn, xim, xcost, cost_e, d_off, im_lo, im_hi, win_lo_K, win_hi_K, y_target, penalty,
-                start, f_on, f_off, ro, pk, rw, cone_lo, cone_hi, c0, k_lo, k_hi, tmp):
+def sweep_rows2(cost_h, cols_h, xn, xim, xcost, cost_e, cols_e, d_off, im_lo, im_hi, win_lo_K, win_hi_K, y_target,
+                penalty, start, f_on, f_off, ro, pk, rw, cone_lo, cone_hi, c0, k_lo, k_hi, tmp):
     """`sweep_rows` with the engine state as a second layer: cost_h and the extra edges are engine-on
     edges (into f_on's rows, the cost-to-go with the engine running at the start of the step), cost_e the
     fuel-free ones (into f_off's); an engine-on edge from the off state costs `start` (kg) more.
     tmp: scratch of at least one row."""
-    K, n_m = cost_h.shape
-    fin, xph, xc, xb = _scratch(n_m)
+    K = cost_h.shape[0]
+    xph, xc, xb = _scratch()
     st = np.float32(start)
     for k in range(k_hi - 1, k_lo - 1, -1):
         lo_k = cone_lo[k]
@@ -226,8 +235,10 @@ def sweep_rows2(cost_h, xn, xim, xcost, cost_e, d_off, im_lo, im_hi, win_lo_K, w
         else:
             base0 = pk[k + 1] + lo_k + d_off[k]
             s = ro[k + 1]
-            _accumulate(a, cost_h, k, xn[k], xim, xcost, f_on[s: s + rw[k + 1]], base0, n, fin, xph, xc, xb)
-            _accumulate(b, cost_e, k, 0, xim, xcost, f_off[s: s + rw[k + 1]], base0, n, fin, xph, xc, xb)
+            _accumulate(a, cost_h, k, xn[k], xim, xcost, f_on[s: s + rw[k + 1]], base0, n, cols_h[0], cols_h[1],
+                        xph, xc, xb)
+            _accumulate(b, cost_e, k, 0, xim, xcost, f_off[s: s + rw[k + 1]], base0, n, cols_e[0], cols_e[1],
+                        xph, xc, xb)
         c = roff[p + lo_k: p + lo_k + n]
         for t in range(n):
             c[t] = min(a[t] + st, b[t])
@@ -259,8 +270,8 @@ def _value(c, pos, last, row, p, y_target, penalty, lo_K, hi_K):
 
 
 @njit(cache=True, nogil=True)
-def follow_path(cost, xn, xim, xcost, cost_e, im_lo, im_hi, f_on, f_off, ro, pk, rw, stored, seg_base, seg_w,
-                d_off, win_lo, win_hi, cone_lo, cone_hi, sub_lo, sub_hi, j0, z0, start, y_target, penalty, tmp,
+def follow_path(cost, cols, xn, xim, xcost, cost_e, cols_e, im_lo, im_hi, f_on, f_off, ro, pk, rw, stored, seg_base,
+                seg_w, d_off, win_lo, win_hi, cone_lo, cone_hi, sub_lo, sub_hi, j0, z0, start, y_target, penalty, tmp,
                 path_im, path_x, path_y, path_on, path_v):
     """The optimal edges, forward from node j0 against the cost-to-go of the last sweep.
 
@@ -276,7 +287,7 @@ def follow_path(cost, xn, xim, xcost, cost_e, im_lo, im_hi, f_on, f_off, ro, pk,
     known (one layer), path_v[k]: the cost-to-go at path_y[k] in the state the path is in (kg).
     Returns the first step with no finite edge, or -1.
     """
-    K, n_m = cost.shape
+    K = cost.shape[0]
     two = cost_e.shape[0] > 0
     y = float(j0)
     z = z0
@@ -292,10 +303,10 @@ def follow_path(cost, xn, xim, xcost, cost_e, im_lo, im_hi, f_on, f_off, ro, pk,
             hi0 = min(int(math.ceil(y + 1e-6)), cone_hi[k])
             cone_from(im_lo, im_hi, d_off, win_lo, win_hi, k, kb, lo0, hi0, sub_lo, sub_hi)
             if two:
-                sweep_rows2(cost, xn, xim, xcost, cost_e, d_off, im_lo, im_hi, win_lo[K], win_hi[K], y_target,
-                            penalty, start, f_on, f_off, ro, pk, rw, sub_lo, sub_hi, k, k + 1, kb, tmp)
+                sweep_rows2(cost, cols, xn, xim, xcost, cost_e, cols_e, d_off, im_lo, im_hi, win_lo[K], win_hi[K],
+                            y_target, penalty, start, f_on, f_off, ro, pk, rw, sub_lo, sub_hi, k, k + 1, kb, tmp)
             else:
-                sweep_rows(cost, xn, xim, xcost, d_off, im_lo, im_hi, win_lo[K], win_hi[K], y_target, penalty,
+                sweep_rows(cost, cols, xn, xim, xcost, d_off, im_lo, im_hi, win_lo[K], win_hi[K], y_target, penalty,
                            f_on, ro, pk, rw, sub_lo, sub_hi, k, k + 1, kb)
         here = (f_on if (z != 0 or not two) else f_off)[ro[k]: ro[k] + rw[k]]
         path_v[k] = _interp_row(here, pk[k] + y)
@@ -310,14 +321,23 @@ def follow_path(cost, xn, xim, xcost, cost_e, im_lo, im_hi, f_on, f_off, ro, pk,
         bx = -1
         bon = -1
         by = y
-        for im in range(n_m):
-            c = cost[k, im]
-            if c < np.inf:
-                pos = y + d - im
-                v = _value(c + extra_on, pos, last, row_on, p1, y_target, penalty, win_lo[K], win_hi[K])
-                if v < best:
-                    best, bi, bx, bon, by = v, im, -1, 1 if two else -1, pos
-            if two:
+        # the finite columns of both layers in ascending order, engine-on first at equal columns (ties
+        # go to the first edge found)
+        a, a_end = cols[0][k], cols[0][k + 1]
+        b, b_end = (cols_e[0][k], cols_e[0][k + 1]) if two else (0, 0)
+        while a < a_end or b < b_end:
+            if b >= b_end or (a < a_end and cols[1][a] <= cols_e[1][b]):
+                im = cols[1][a]
+                a += 1
+                c = cost[k, im]
+                if c < np.inf:
+                    pos = y + d - im
+                    v = _value(c + extra_on, pos, last, row_on, p1, y_target, penalty, win_lo[K], win_hi[K])
+                    if v < best:
+                        best, bi, bx, bon, by = v, im, -1, 1 if two else -1, pos
+            else:
+                im = cols_e[1][b]
+                b += 1
                 c = cost_e[k, im]
                 if c < np.inf:
                     pos = y + d - im
@@ -387,13 +407,15 @@ class Lattice:
     The arrays are those of the module docstring; j0: start node, z0: engine state before the first step
     (1 on); start: kg per engine start (with cost_e rows); budget_bytes: memory for the stored rows;
     alloc(n, layer): a float32 buffer of at least n values for layer 0 or 1 (reused across solves);
-    span: (im_lo, im_hi) from edge_span if known (a superset is fine: edges may since have been dropped).
+    span: (im_lo, im_hi) from edge_span if known (a superset is fine: edges may since have been dropped);
+    cols: (finite_columns(cost), finite_columns(cost_e)) if known (supersets are fine, as for span).
     """
 
     def __init__(self, cost, xn, xim, xcost, cost_e, d_off, win_lo, win_hi, j0, z0=0, start=0.0,
-                 budget_bytes=COST_TO_GO_BYTES, alloc=None, span=None):
+                 budget_bytes=COST_TO_GO_BYTES, alloc=None, span=None, cols=None):
         self.cost, self.xn, self.xim, self.xcost, self.cost_e = cost, xn, xim, xcost, cost_e
         self.im_lo, self.im_hi = span if span is not None else edge_span(cost, cost_e, xn, xim)
+        self.cols, self.cols_e = cols if cols is not None else (finite_columns(cost), finite_columns(cost_e))
         self.d_off, self.win_lo, self.win_hi = d_off, win_lo, win_hi
         self.j0, self.z0, self.start = int(j0), int(z0), float(start)
         self.two = cost_e.shape[0] > 0
@@ -426,12 +448,12 @@ class Lattice:
         self.tmp = np.empty(seg_w, np.float32)
         lo_K, hi_K = self.win_lo[K], self.win_hi[K]
         if self.two:
-            sweep_rows2(self.cost, self.xn, self.xim, self.xcost, self.cost_e, self.d_off, self.im_lo, self.im_hi, lo_K,
-                        hi_K, y_target, penalty, self.start, self.f_on, self.f_off, ro, pk, rw, self.cone_lo,
-                        self.cone_hi, 0, 0, K, self.tmp)
+            sweep_rows2(self.cost, self.cols, self.xn, self.xim, self.xcost, self.cost_e, self.cols_e, self.d_off,
+                        self.im_lo, self.im_hi, lo_K, hi_K, y_target, penalty, self.start, self.f_on, self.f_off, ro,
+                        pk, rw, self.cone_lo, self.cone_hi, 0, 0, K, self.tmp)
         else:
-            sweep_rows(self.cost, self.xn, self.xim, self.xcost, self.d_off, self.im_lo, self.im_hi, lo_K, hi_K,
-                       y_target, penalty, self.f_on, ro, pk, rw, self.cone_lo, self.cone_hi, 0, 0, K)
+            sweep_rows(self.cost, self.cols, self.xn, self.xim, self.xcost, self.d_off, self.im_lo, self.im_hi, lo_K,
+                       hi_K, y_target, penalty, self.f_on, ro, pk, rw, self.cone_lo, self.cone_hi, 0, 0, K)
         f = self.f_on if (self.z0 or not self.two) else self.f_off
         return float(f[ro[0] + pk[0] + self.j0]), -1
 
@@ -439,10 +461,10 @@ class Lattice:
         """The path against the last sweep (same target and penalty; see follow_path for the arrays).
         Returns the first step with no finite edge, or -1."""
         ro, pk, rw, stored, seg_base, seg_w, _ = self.layout
-        return follow_path(self.cost, self.xn, self.xim, self.xcost, self.cost_e, self.im_lo, self.im_hi, self.f_on,
-                           self.f_off, ro.copy(), pk, rw, stored, seg_base, seg_w, self.d_off, self.win_lo, self.win_hi,
-                           self.cone_lo, self.cone_hi, self._sub_lo, self._sub_hi, self.j0, self.z0, self.start,
-                           y_target, penalty, self.tmp, path_im, path_x, path_y, path_on, path_v)
+        return follow_path(self.cost, self.cols, self.xn, self.xim, self.xcost, self.cost_e, self.cols_e, self.im_lo,
+                           self.im_hi, self.f_on, self.f_off, ro.copy(), pk, rw, stored, seg_base, seg_w, self.d_off,
+                           self.win_lo, self.win_hi, self.cone_lo, self.cone_hi, self._sub_lo, self._sub_hi, self.j0,
+                           self.z0, self.start, y_target, penalty, self.tmp, path_im, path_x, path_y, path_on, path_v)
 
 
 def path_losses(path_v: np.ndarray, fuel: np.ndarray, loss: np.ndarray, path_on=None, z0: int = 0,

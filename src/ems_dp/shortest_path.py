@@ -34,7 +34,7 @@ import numpy as np
 from numba import njit
 
 from .errors import EmsDpError, InfeasibleError
-from .lattice import COST_TO_GO_BYTES, Lattice, edge_span, path_losses
+from .lattice import COST_TO_GO_BYTES, Lattice, edge_span, finite_columns, path_losses
 from .model import (INF, MODE_ELECTRIC, MODE_HYBRID, MODE_STANDSTILL, Params, ac_power_for_battery,
                     battery_internal_power, electric_range, electric_torque, engine_fuel_row,
                     engine_torque_max, hybrid_point, inverter_dc_power, motor_nodes, motor_torque_max,
@@ -558,12 +558,25 @@ class LatticeEdges:
     flags: np.ndarray    # FLAG_* per step
     im_lo: np.ndarray    # lowest column an edge of the step reaches (-1: none), see lattice.edge_span
     im_hi: np.ndarray    # highest
+    col_ptr: np.ndarray  # [K + 1] the columns of cost that are finite, see lattice.finite_columns (k0 of a
+    col_idx: np.ndarray  # slice: col_ptr[k0:], col_idx whole)
+    col_ptr_e: np.ndarray    # the same for cost_e
+    col_idx_e: np.ndarray
 
     owned = False        # whether cost and cost_e are this object's own (a solve corrects them on copies)
 
     def slice(self, k0: int) -> "LatticeEdges":
         """The edges of steps k0.. (views; the lattice is re-anchored by whoever solves them)."""
-        return LatticeEdges(**{f.name: getattr(self, f.name)[k0:] for f in dataclasses.fields(self)})
+        return LatticeEdges(**{f.name: getattr(self, f.name)[k0:] if f.name not in _WHOLE else getattr(self, f.name)
+                               for f in dataclasses.fields(self)})
+
+    @property
+    def cols(self):
+        """(finite columns of cost, of cost_e) as Lattice takes them."""
+        return (self.col_ptr, self.col_idx), (self.col_ptr_e, self.col_idx_e)
+
+
+_WHOLE = ("col_idx", "col_idx_e")     # LatticeEdges fields a slice keeps whole
 
 
 class LookupDP:
@@ -689,10 +702,12 @@ class LookupDP:
                          xn=np.empty(K, np.int64),
                          xim=np.empty((K, mx)), xcost=np.empty((K, mx)), xgear=np.empty((K, mx), np.int64),
                          xte=np.empty((K, mx)), xtm=np.empty((K, mx)), ip=ip, fp=fp, iv=iv, fv=fv, power=power,
-                         speed=speed, flags=flags, im_lo=np.empty(K, np.int64), im_hi=np.empty(K, np.int64))
+                         speed=speed, flags=flags, im_lo=np.empty(K, np.int64), im_hi=np.empty(K, np.int64),
+                         col_ptr=None, col_idx=None, col_ptr_e=None, col_idx_e=None)
         step_edges(power, speed, demand.stopped, ip, fp, iv, fv, t.gear, t.m_min, t.energy_step, t.dt, p,
                    FRICTION_TIE_BREAK, e.cost, e.cost_e, e.shift, e.xn, e.xim, e.xcost, e.xgear, e.xte, e.xtm)
         e.im_lo[:], e.im_hi[:] = edge_span(e.cost, e.cost_e, e.xn, e.xim)
+        (e.col_ptr, e.col_idx), (e.col_ptr_e, e.col_idx_e) = finite_columns(e.cost), finite_columns(e.cost_e)
         used = max(int(e.xn.max()), 1) if K else 1       # a step keeps far fewer than mx (hull): ~15 MB less
         if used < mx:                                    # per 2 h route
             for name in ("xim", "xcost", "xgear", "xte", "xtm"):
@@ -849,7 +864,7 @@ class LookupDP:
         z0 = 1 if engine_on else 0
         start = p.eng_start
         lattice = Lattice(e.cost, e.xn, e.xim, e.xcost, e.cost_e, d_off, win_lo, win_hi, j0, z0, start,
-                      self.cost_to_go_bytes, self._buffer, (e.im_lo, e.im_hi))
+                      self.cost_to_go_bytes, self._buffer, (e.im_lo, e.im_hi), e.cols)
 
         def own():      # the edge costs are about to change: on this solve's own copy
             if not e.owned:
