@@ -32,30 +32,63 @@ COST_TO_GO_BYTES = 16e6      # default memory budget of one lattice's cost-to-go
 def edge_span(cost: np.ndarray, cost_e: np.ndarray, xn: np.ndarray, xim: np.ndarray):
     """Per step, the lowest and highest column an edge reaches (im_lo, im_hi; an extra edge at fractional
     column xim reaches floor(xim) and the column above), im_lo = -1 where the step has no edge."""
-    fin = np.isfinite(cost)
-    if cost_e.shape[0]:
-        fin |= np.isfinite(cost_e)
-    n_m = cost.shape[1]
-    has = fin.any(axis=1)
-    lo = np.where(has, np.argmax(fin, axis=1), n_m).astype(np.int64)
-    hi = np.where(has, n_m - 1 - np.argmax(fin[:, ::-1], axis=1), -1).astype(np.int64)
-    if xim.shape[1]:
-        used = np.arange(xim.shape[1]) < xn[:, None]
-        a = np.floor(np.where(used, xim, 0.0)).astype(np.int64)
-        lo = np.minimum(lo, np.where(used, a, n_m).min(axis=1))
-        hi = np.maximum(hi, np.where(used, a + 1, -1).max(axis=1))
-    lo[hi < 0] = -1
+    K = cost.shape[0]
+    lo = np.empty(K, np.int64)
+    hi = np.empty(K, np.int64)
+    _edge_span(cost, cost_e, xn, xim, lo, hi)
     return lo, hi
+
+
+@njit(cache=True, nogil=True)
+def _edge_span(cost, cost_e, xn, xim, lo, hi):
+    K, n_m = cost.shape
+    two = cost_e.shape[0] > 0
+    for k in range(K):
+        a, b = n_m, -1
+        for im in range(n_m):
+            if math.isfinite(cost[k, im]) or (two and math.isfinite(cost_e[k, im])):
+                a = min(a, im)
+                b = im
+        for x in range(xn[k] if xim.shape[1] else 0):
+            f = int(math.floor(xim[k, x]))
+            a = min(a, f)
+            b = max(b, f + 1)
+        lo[k] = a if b >= 0 else -1
+        hi[k] = b
 
 
 def finite_columns(cost: np.ndarray):
     """(ptr, idx): the columns of each row of cost [K, n_m] that are finite, idx[ptr[k]: ptr[k + 1]] for
     row k (once per route: the sweep then skips the row's infeasible columns without looking at them;
     an edge set to +inf later stays listed, harmlessly)."""
-    fin = np.isfinite(cost)
     ptr = np.zeros(cost.shape[0] + 1, np.int64)
-    np.cumsum(fin.sum(axis=1), out=ptr[1:])
-    return ptr, np.nonzero(fin)[1].astype(np.int64)
+    n = _count_finite(cost, ptr)
+    idx = np.empty(n, np.int64)
+    _list_finite(cost, idx)
+    return ptr, idx
+
+
+@njit(cache=True, nogil=True)
+def _count_finite(cost, ptr):
+    K, n_m = cost.shape
+    n = 0
+    for k in range(K):
+        for im in range(n_m):
+            if math.isfinite(cost[k, im]):
+                n += 1
+        ptr[k + 1] = n
+    return n
+
+
+@njit(cache=True, nogil=True)
+def _list_finite(cost, idx):
+    K, n_m = cost.shape
+    n = 0
+    for k in range(K):
+        for im in range(n_m):
+            if math.isfinite(cost[k, im]):
+                idx[n] = im
+                n += 1
 
 
 # No fastmath anywhere here: +inf marks infeasible edges and nodes, and fastmath would assume it never occurs.
