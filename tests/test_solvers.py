@@ -9,9 +9,30 @@ from ems_dp.forward_model import simulate
 from ems_dp.model import MODE_HYBRID
 from ems_dp.power_demand import drive_demand, step_demand
 from ems_dp.setpoints import FLAG_BEYOND_DRIVETRAIN, STATUS_BEST_EFFORT, STATUS_TARGET_ADJUSTED
-from ems_dp.lattice import Lattice
+from ems_dp.lattice import Lattice, edge_span, finite_columns
 from ems_dp.shortest_path import LookupDP
 from ems_dp.standard_dp import StandardDP, max_controls, step_controls
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_edge_spans_and_finite_columns(seed):
+    """The per-step edge spans and finite-column lists against a direct enumeration: one and two layers,
+    rows with no edge, extra edges between columns."""
+    rng = np.random.default_rng(seed)
+    K, n_m, mx = 9, 11, 3
+    cost = np.where(rng.uniform(size=(K, n_m)) < 0.6, np.inf, rng.uniform(0, 1, (K, n_m))).astype(np.float32)
+    cost[2] = np.inf
+    cost_e = np.where(rng.uniform(size=(K, n_m)) < 0.7, np.inf, 0.0).astype(np.float32) if seed % 2 else cost[:0]
+    xn = rng.integers(0, mx + 1, K).astype(np.int64)
+    xn[2] = 0
+    xim = rng.uniform(0, n_m - 1, (K, mx))
+    lo, hi = edge_span(cost, cost_e, xn, xim)
+    ptr, idx = finite_columns(cost)
+    for k in range(K):
+        cols = [im for im in range(n_m) if np.isfinite(cost[k, im]) or (cost_e.shape[0] and np.isfinite(cost_e[k, im]))]
+        reach = cols + [int(np.floor(x)) + d for x in xim[k, :xn[k]] for d in (0, 1)]
+        assert (lo[k], hi[k]) == ((min(reach), max(reach)) if reach else (-1, -1))
+        assert list(idx[ptr[k]: ptr[k + 1]]) == [im for im in range(n_m) if np.isfinite(cost[k, im])]
 
 
 def _sweep(cost, d_off, win_lo, win_hi, j0, target_lo, budget_bytes):
