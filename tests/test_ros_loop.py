@@ -241,6 +241,18 @@ def test_nodes_refuse_bad_parameters_in_one_line(tmp_path, node, params, needle)
     assert f"ems_{node}: error:" in text, text
 
 
+def test_bad_executor_choice_ends_the_node_before_it_publishes(tmp_path):
+    """EMS_DP_EXECUTOR is checked before the node exists: exit status 2, one line naming it, no route sent."""
+    with Session(tmp_path / "logs") as s:
+        s.env["EMS_DP_EXECUTOR"] = "threads"
+        s.start("route_provider")
+        rc = s.wait("route_provider", 60)
+        text = s.log_text("route_provider")
+    assert rc == 2, text
+    assert "ems_route_provider: error: EMS_DP_EXECUTOR must be one of events, single, got 'threads'" in text, text
+    assert "published" not in text and "Traceback" not in text, text
+
+
 def test_recorder_killed_bag_is_readable_and_repairable(tmp_path, capsys):
     from ems_dp.cli import main
     bag = tmp_path / "bag"

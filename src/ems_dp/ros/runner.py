@@ -81,11 +81,11 @@ def run_node(factory: Callable, name: str, args=None, *, start: Callable | None 
     node = None
     executor = None
     try:
+        executor = make_executor()      # first: a bad EMS_DP_EXECUTOR ends the process before it publishes
         node = factory()
         rc = start(node) if start else None
         if rc:
             return int(rc)
-        executor = make_executor()
         executor.add_node(node)
         while not stop and rclpy.ok() and not (done and done(node)):
             executor.spin_once(timeout_sec=0.1)
