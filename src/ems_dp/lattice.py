@@ -62,22 +62,10 @@ def finite_columns(cost: np.ndarray):
     row k (once per route: the sweep then skips the row's infeasible columns without looking at them;
     an edge set to +inf later stays listed, harmlessly)."""
     ptr = np.zeros(cost.shape[0] + 1, np.int64)
-    n = _count_finite(cost, ptr)
-    idx = np.empty(n, np.int64)
+    np.cumsum(np.isfinite(cost).sum(axis=1), out=ptr[1:])
+    idx = np.empty(int(ptr[-1]), np.int64)
     _list_finite(cost, idx)
     return ptr, idx
-
-
-@njit(cache=True, nogil=True)
-def _count_finite(cost, ptr):
-    K, n_m = cost.shape
-    n = 0
-    for k in range(K):
-        for im in range(n_m):
-            if math.isfinite(cost[k, im]):
-                n += 1
-        ptr[k + 1] = n
-    return n
 
 
 @njit(cache=True, nogil=True)
