@@ -281,7 +281,7 @@ class PlannerCore:
         # the route's edges once per route (the worker's cache: only the solving thread touches it)
         cached = self._edges
         if cached is None or cached[0] is not req.route:
-            self._edges = cached = None         # the old route's edges go before the new ones are built
+            self._edges = None          # the old route's edges go before the new ones are built
             cached = self._edges = (req.route, self.lookup.edges(req.route.demand))
         return self.lookup.solve(demand, req.soc, req.target, start_step=req.step, on_unreachable="nearest",
                                  engine_on=req.engine_on, near=req.near, edges=cached[1].slice(i))
