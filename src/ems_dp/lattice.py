@@ -294,7 +294,8 @@ def _value(c, pos, last, row, p, y_target, penalty, lo_K, hi_K):
 def follow_path(cost, cols, xn, xim, xcost, cost_e, cols_e, im_lo, im_hi, f_on, f_off, ro, pk, rw, stored, seg_base,
                 seg_w, d_off, win_lo, win_hi, cone_lo, cone_hi, sub_lo, sub_hi, j0, z0, start, y_target, penalty, tmp,
                 path_im, path_x, path_y, path_on, path_v):
-    """The optimal edges, forward from node j0 against the cost-to-go of the last sweep.
+    """The optimal edges, forward from node position j0 (a node, or between two) against the cost-to-go of
+    the last sweep.
 
     The state leaves the nodes after an extra edge; from there every edge lands between nodes and the
     cost-to-go is interpolated, as in standard DP; the last step meets the exact terminal cost. With
@@ -425,7 +426,8 @@ def row_layout(cone_lo: np.ndarray, cone_hi: np.ndarray, d_off: np.ndarray, im_l
 class Lattice:
     """One lattice shortest-path problem: sweep() the cost-to-go, then follow() the path forward.
 
-    The arrays are those of the module docstring; j0: start node, z0: engine state before the first step
+    The arrays are those of the module docstring; j0: start node position (fractional: a state between two
+    nodes, valued by interpolation as after an extra edge), z0: engine state before the first step
     (1 on); start: kg per engine start (with cost_e rows); budget_bytes: memory for the stored rows;
     alloc(n, layer): a float32 buffer of at least n values for layer 0 or 1 (reused across solves);
     span: (im_lo, im_hi) from edge_span if known (a superset is fine: edges may since have been dropped);
@@ -438,7 +440,9 @@ class Lattice:
         self.im_lo, self.im_hi = span if span is not None else edge_span(cost, cost_e, xn, xim)
         self.cols, self.cols_e = cols if cols is not None else (finite_columns(cost), finite_columns(cost_e))
         self.d_off, self.win_lo, self.win_hi = d_off, win_lo, win_hi
-        self.j0, self.z0, self.start = int(j0), int(z0), float(start)
+        self.y0, self.z0, self.start = float(j0), int(z0), float(start)
+        self.j0 = math.floor(self.y0 + 1e-9)             # the node at or below the start, and the one above
+        self.j1 = self.j0 if self.y0 - self.j0 < 1e-9 else self.j0 + 1
         self.two = cost_e.shape[0] > 0
         self.budget = int(budget_bytes / (4 * (2 if self.two else 1)))
         self._alloc = alloc or (lambda n, layer: np.empty(n, np.float32))
@@ -456,7 +460,7 @@ class Lattice:
         short; +inf: a hard constraint). Returns (cost-to-go at the start, kg; the first step whose
         cone is empty, or -1)."""
         K = self.K
-        k_bad = cone_from(self.im_lo, self.im_hi, self.d_off, self.win_lo, self.win_hi, 0, K, self.j0, self.j0,
+        k_bad = cone_from(self.im_lo, self.im_hi, self.d_off, self.win_lo, self.win_hi, 0, K, self.j0, self.j1,
                           self.cone_lo, self.cone_hi)
         if k_bad >= 0:
             return np.inf, k_bad
@@ -476,7 +480,7 @@ class Lattice:
             sweep_rows(self.cost, self.cols, self.xn, self.xim, self.xcost, self.d_off, self.im_lo, self.im_hi, lo_K,
                        hi_K, y_target, penalty, self.f_on, ro, pk, rw, self.cone_lo, self.cone_hi, 0, 0, K)
         f = self.f_on if (self.z0 or not self.two) else self.f_off
-        return float(f[ro[0] + pk[0] + self.j0]), -1
+        return float(_interp_row(f[ro[0]: ro[0] + rw[0]], pk[0] + self.y0)), -1
 
     def follow(self, y_target: float, penalty: float, path_im, path_x, path_y, path_on, path_v) -> int:
         """The path against the last sweep (same target and penalty; see follow_path for the arrays).
@@ -484,7 +488,7 @@ class Lattice:
         ro, pk, rw, stored, seg_base, seg_w, _ = self.layout
         return follow_path(self.cost, self.cols, self.xn, self.xim, self.xcost, self.cost_e, self.cols_e, self.im_lo,
                            self.im_hi, self.f_on, self.f_off, ro.copy(), pk, rw, stored, seg_base, seg_w, self.d_off,
-                           self.win_lo, self.win_hi, self.cone_lo, self.cone_hi, self._sub_lo, self._sub_hi, self.j0,
+                           self.win_lo, self.win_hi, self.cone_lo, self.cone_hi, self._sub_lo, self._sub_hi, self.y0,
                            self.z0, self.start, y_target, penalty, self.tmp, path_im, path_x, path_y, path_on, path_v)
 
 
@@ -500,3 +504,40 @@ def path_losses(path_v: np.ndarray, fuel: np.ndarray, loss: np.ndarray, path_on=
     before, after = path_v[:-1], path_v[1:]
     ok = np.isfinite(before) & np.isfinite(after)
     loss[:] = np.where(ok, c + np.where(ok, after, 0.0) - np.where(ok, before, 0.0), 0.0)
+
+
+class NeedsSweep(Exception):
+    """A path on a kept cost-to-go that cannot stand without a new sweep (an edge to correct or drop)."""
+
+
+class LatticeView:
+    """Rows i.. of a Lattice swept before, to follow again from node position y0 (fractional: between two
+    nodes, valued by interpolation): a replan that reuses the cost-to-go of an earlier solve.
+
+    The cost-to-go of a step depends only on the edges from there on, the target and the lattice's nodes,
+    not on where the earlier solve started: on the same lattice, rows i.. of its sweep are the cost-to-go
+    of the rest of the trip, and following them from y0 gives the path a sweep of the same rows would.
+    Anything that needs the rows swept again (corrected or dropped edges, another target) raises
+    NeedsSweep. The view holds the lattice's buffers: valid while nobody else sweeps into them.
+    """
+
+    def __init__(self, lattice: Lattice, i: int, y0: float, z0: int):
+        self.base, self.i, self.y0, self.z0 = lattice, int(i), float(y0), int(z0)
+        self.K = lattice.K - self.i
+        self.cone_lo, self.cone_hi = lattice.cone_lo[self.i:], lattice.cone_hi[self.i:]
+        self.stored_rows = self.K
+
+    def sweep(self, y_target: float, penalty: float):
+        raise NeedsSweep("the kept cost-to-go would have to be swept again")
+
+    def follow(self, y_target: float, penalty: float, path_im, path_x, path_y, path_on, path_v) -> int:
+        """As Lattice.follow, on rows i.. from y0."""
+        lat, i = self.base, self.i
+        ro, pk, rw, stored, seg_base, seg_w, _ = lat.layout
+        (ptr, idx), (ptr_e, idx_e) = lat.cols, lat.cols_e
+        cost_e = lat.cost_e[i:] if lat.two else lat.cost_e
+        return follow_path(lat.cost[i:], (ptr[i:], idx), lat.xn[i:], lat.xim[i:], lat.xcost[i:], cost_e,
+                           (ptr_e[i:] if lat.two else ptr_e, idx_e), lat.im_lo[i:], lat.im_hi[i:], lat.f_on, lat.f_off,
+                           ro[i:].copy(), pk[i:], rw[i:], stored[i:], seg_base, seg_w, lat.d_off[i:], lat.win_lo[i:],
+                           lat.win_hi[i:], lat.cone_lo[i:], lat.cone_hi[i:], lat._sub_lo[i:], lat._sub_hi[i:], self.y0,
+                           self.z0, lat.start, y_target, penalty, lat.tmp, path_im, path_x, path_y, path_on, path_v)
