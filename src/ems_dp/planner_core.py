@@ -17,7 +17,7 @@ from .model import MODE_HYBRID
 from .power_demand import Demand, drive_demand
 from .route import make_drive
 from .setpoints import Plan
-from .shortest_path import LookupDP
+from .shortest_path import LookupDP, lattice_offsets
 from .validation import check_percentage, check_route
 
 TRIGGER_INITIAL = Trigger.INITIAL
@@ -89,6 +89,7 @@ class PlannerCore:
         self.controller = controller
         self._decided: tuple[int, SetPoint | None] | None = None
         self._edges = None           # (route, its LatticeEdges), used by solve_request only
+        self._lattice = None         # (route, first step, its lattice_offsets): the route's lattice, likewise
         self._trip = (0.0, 0.0)       # m: (trip length, distance driven before the route's first sample)
         self._restart = True
         self._route_dist = np.zeros(1)   # m, from the route's first sample to each step
@@ -281,10 +282,27 @@ class PlannerCore:
         # the route's edges once per route (the worker's cache: only the solving thread touches it)
         cached = self._edges
         if cached is None or cached[0] is not req.route:
-            self._edges = None          # the old route's edges go before the new ones are built
+            self._edges = self._lattice = None      # the old route's edges go before the new ones are built
+            self.lookup.forget()
             cached = self._edges = (req.route, self.lookup.edges(req.route.demand))
+        # one lattice per route, through the state of its first solve: a replan starts between two of its
+        # nodes and may follow the cost-to-go of the last solve (same lattice, same target) again
+        if self._lattice is None or self._lattice[0] is not req.route or i < self._lattice[1]:
+            shift = cached[1].shift[i:]
+            self._lattice = (req.route, i, lattice_offsets(shift, req.soc * self.params.e_cap,
+                                                           self.lookup.tables.energy_step))
         return self.lookup.solve(demand, req.soc, req.target, start_step=req.step, on_unreachable="nearest",
-                                 engine_on=req.engine_on, near=req.near, edges=cached[1].slice(i))
+                                 engine_on=req.engine_on, near=req.near, edges=cached[1].slice(i),
+                                 offsets=self._lattice[2][i - self._lattice[1]:])
+
+    def lattice_offsets(self, step: int) -> np.ndarray | None:
+        """The route's lattice (shortest_path.lattice_offsets) from `step` to its end, as the LT-DP replans
+        on it; None before the route's first solve. An exact solve of a replan on the same lattice:
+        lookup.solve(..., offsets=lattice_offsets(step))."""
+        lat, r = self._lattice, self.route
+        if lat is None or r is None or lat[0] is not r or step - r.start_step < lat[1]:
+            return None
+        return lat[2][step - r.start_step - lat[1]:]
 
     def solve(self, step: int, soc: float, target: float | None = None) -> Plan:
         """Plan from `step` with measured `soc` to the end of the route, now (see `request`)."""

@@ -19,6 +19,14 @@ fuel of each step at its actual power and speed. Energy the path ends above the 
 best engine-on step; where the interpolated cost-to-go misled the path, the rest of the trip is solved
 again from the actual state. With a cost per engine start the engine state is a second dimension.
 
+Replans (`solve(..., edges=, offsets=)`, as PlannerCore makes them) stay on their route's lattice, the one
+through the state of the route's first plan: a replan starts between two of its nodes (valued by
+interpolation, as after an extra edge). The cost-to-go of a step depends only on the route from there on,
+the target and the lattice, so a replan on the same route, lattice and target follows the rows the last
+sweep kept (a band around its trajectory, all rows stored) from the measured state instead of sweeping
+again, unless the state or the path comes within 2 nodes of that band's edge, or an edge of the path has
+to be corrected (then it sweeps a band of its own). The plan is the one a sweep of those rows gives.
+
 Ties: a fuel-free braking edge that leaves more than the most regeneration to the friction brakes costs
 FRICTION_TIE_BREAK per joule not recovered, so that at equal fuel the plan regenerates (the SOC window's
 upper bound still makes it brake by friction when the battery is full).
@@ -34,7 +42,8 @@ import numpy as np
 from numba import njit
 
 from .errors import EmsDpError, InfeasibleError
-from .lattice import COST_TO_GO_BYTES, Lattice, edge_span, finite_columns, path_losses
+from .lattice import (COST_TO_GO_BYTES, Lattice, LatticeView, NeedsSweep, edge_span, finite_columns,
+                      path_losses)
 from .model import (INF, MODE_ELECTRIC, MODE_HYBRID, MODE_STANDSTILL, Params, ac_power_for_battery,
                     battery_internal_power, electric_range, electric_torque, engine_fuel_row,
                     engine_torque_max, hybrid_point, inverter_dc_power, motor_nodes, motor_torque_max,
@@ -63,6 +72,17 @@ BAND_HALF_WIDTH = 300e3     # J (about 0.02 SOC of the shipped 4 kWh battery)
 BAND_MARGIN = 2.0           # nodes
 COST_TOLERANCE = 1e-6
 MAX_COST_CORRECTIONS = 8
+# floats per layer a tail re-solve's own buffers may grow to (a larger one takes the main buffers, and the
+# cost-to-go kept for replans is lost)
+TAIL_BUFFER = 1_000_000
+
+
+def lattice_offsets(shift: np.ndarray, e0: float, de: float) -> np.ndarray:
+    """Position of the moving lattice at each step boundary (in nodes, before the integer part is taken)
+    for a lattice with a node at battery energy e0 (J) at the first boundary: node n of boundary k is at
+    (n + floor(q[k])) de + (q[k] - floor(q[k])) de, up to the solver's fixed base. shift: E_shift of each
+    step (J); the cumulative form keeps rounding from accumulating."""
+    return e0 / de - math.floor(e0 / de) - np.concatenate([[0.0], np.cumsum(shift / de)])
 
 
 def require_soc_window(params: Params, soc_initial: float, soc_final: float) -> None:
@@ -564,11 +584,21 @@ class LatticeEdges:
     col_idx_e: np.ndarray
 
     owned = False        # whether cost and cost_e are this object's own (a solve corrects them on copies)
+    origin = None        # the route's edges these are a slice of (None: they are the route's)
+    k0 = 0               # and the step of the route where they start
 
     def slice(self, k0: int) -> "LatticeEdges":
         """The edges of steps k0.. (views; the lattice is re-anchored by whoever solves them)."""
-        return LatticeEdges(**{f.name: getattr(self, f.name)[k0:] if f.name not in _WHOLE else getattr(self, f.name)
-                               for f in dataclasses.fields(self)})
+        s = LatticeEdges(**{f.name: getattr(self, f.name)[k0:] if f.name not in _WHOLE else getattr(self, f.name)
+                            for f in dataclasses.fields(self)})
+        s.origin, s.k0 = self.origin if self.origin is not None else self, self.k0 + k0
+        return s
+
+    def view(self) -> "LatticeEdges":
+        """A new object on the same arrays, not owned (a solve that corrects costs copies them first)."""
+        s = dataclasses.replace(self)
+        s.origin, s.k0 = self.origin if self.origin is not None else self, self.k0
+        return s
 
     @property
     def cols(self):
@@ -577,6 +607,23 @@ class LatticeEdges:
 
 
 _WHOLE = ("col_idx", "col_idx_e")     # LatticeEdges fields a slice keeps whole
+
+
+@dataclass
+class _Kept:
+    """A route's last lattice solve (all rows stored) whose cost-to-go later replans may follow again."""
+
+    origin: LatticeEdges       # the route's edges
+    edges: LatticeEdges        # the solve's (uncorrected)
+    lattice: Lattice
+    q: np.ndarray              # its lattice offsets (lattice_offsets) per step boundary
+    o: np.ndarray              # q - floor(q)
+    n_base: int
+    y_target: float
+    e_target: float            # J
+    win: tuple                 # (lo, hi) its windows per step boundary
+    full: tuple | None         # (lo, hi) the SOC windows, where it searched a band
+    gen: int                   # generation of the buffers it lives in
 
 
 class LookupDP:
@@ -592,6 +639,9 @@ class LookupDP:
         # sweeps the rows between two of them again as the path reaches them (same path, same numbers)
         self.cost_to_go_bytes = float(cost_to_go_bytes)
         self._flat = [None, None]
+        self._flat_tail = [None, None]
+        self._gen = 0              # bumped whenever the main buffers are handed out for a sweep
+        self._kept: _Kept | None = None
         self._rcache = None
         t = tables
         self._p0 = float(t.power[0])
@@ -617,9 +667,23 @@ class LookupDP:
     def _buffer(self, n: int, layer: int = 0) -> np.ndarray:
         """Cost-to-go storage (n float32 values) reused across solves, so that a replan pays no page
         faults; layer 1: the engine-off state's."""
+        self._gen += 1
         buf = self._flat[layer]
         if buf is None or buf.size < n:
             buf = self._flat[layer] = np.empty(max(n, 1), np.float32)
+        return buf
+
+    def forget(self) -> None:
+        """Drop the cost-to-go kept for replans (and the edges it holds), e.g. when a route is replaced."""
+        self._kept = None
+
+    def _tail_buffer(self, n: int, layer: int = 0) -> np.ndarray:
+        """A tail re-solve's buffers: its own while small, so that the cost-to-go kept for replans stays."""
+        if n > TAIL_BUFFER:
+            return self._buffer(n, layer)
+        buf = self._flat_tail[layer]
+        if buf is None or buf.size < n:
+            buf = self._flat_tail[layer] = np.empty(n, np.float32)
         return buf
 
     @classmethod
@@ -717,7 +781,7 @@ class LookupDP:
     # -- the solve --------------------------------------------------------------------------
     def solve(self, demand: Demand, soc_initial: float, soc_final: float, start_step: int = 0,
               on_unreachable: str = "raise", engine_on: bool = False, near: np.ndarray | None = None,
-              edges: "LatticeEdges | None" = None) -> Plan:
+              edges: "LatticeEdges | None" = None, offsets: np.ndarray | None = None) -> Plan:
         """Plan demand's steps from soc_initial to at least soc_final.
 
         on_unreachable: "raise" (InfeasibleError with the reachable range) or "nearest" (plan to the
@@ -727,6 +791,12 @@ class LookupDP:
         to (a replan): the lattice is first searched within +-BAND_HALF_WIDTH of it, and on the whole
         lattice only if the path found touches the band (or the band has no plan); stats["band"] says
         which. edges: this demand's `edges` if already known (e.g. a slice of the route's; not modified).
+        offsets: the lattice to plan on (lattice_offsets per step boundary, K + 1; default: the one with a
+        node at the initial state): a replan on its route's lattice starts between two nodes, and a solve
+        with edges given keeps its cost-to-go, so that the next replan on the same lattice, route and
+        target follows it again instead of sweeping (stats["reused_cost_to_go"]; the same plan a sweep
+        of the same band would give). A start within a node of the SOC window's bounds plans on the
+        lattice through the initial state instead.
         """
         t0 = time.perf_counter()
         p, t = self.params, self.tables
@@ -740,24 +810,40 @@ class LookupDP:
             e = self.edges(demand)
             e.owned = True
         else:       # the solve may correct or drop edges: on copies, made when it does
-            e = dataclasses.replace(edges)
+            e = edges.view()
+        if offsets is not None:
+            offsets = np.asarray(offsets, float)
+            if offsets.shape != (K + 1,):
+                raise EmsDpError(f"offsets has {offsets.size} values, the plan {K + 1} step boundaries")
+        keep = edges is not None and offsets is not None    # a route's lattice: later replans may follow it
         t_edges = time.perf_counter() - t0
         stopped = np.ascontiguousarray(demand.stopped)
-        r, band = None, "off"
+        e0, e_target = soc_initial * p.e_cap, soc_final * p.e_cap
+        r, band, reused = None, "off", False
         if near is not None:
             near = np.asarray(near, float)
             if near.shape != (K + 1,):
                 raise EmsDpError(f"near has {near.size} values, the plan {K + 1} step boundaries")
-            try:
-                r = self._lattice_solve(e, stopped, soc_initial * p.e_cap, soc_final * p.e_cap, on_unreachable,
-                                        start_step, demand, engine_on,
-                                        band=(near - BAND_HALF_WIDTH, near + BAND_HALF_WIDTH))
-                band = "used"
-            except (_BandMiss, InfeasibleError) as miss:   # the whole lattice decides
-                band = f"fallback: {miss}"
+            warm = self._warm_start(e, e0, e_target, K, offsets) if keep else None
+            if warm is not None:        # the kept cost-to-go, followed from the measured state
+                try:
+                    we = warm[0].edges.slice(warm[1])
+                    r = self._lattice_solve(we, stopped, e0, e_target, on_unreachable, start_step, demand,
+                                            engine_on, warm=warm)
+                    e, band, reused = we, "used", True
+                except (_BandMiss, NeedsSweep, InfeasibleError):
+                    r = None
+            if r is None:
+                try:
+                    r = self._lattice_solve(e, stopped, e0, e_target, on_unreachable, start_step, demand, engine_on,
+                                            band=(near - BAND_HALF_WIDTH, near + BAND_HALF_WIDTH), offsets=offsets,
+                                            keep=keep)
+                    band = "used"
+                except (_BandMiss, InfeasibleError) as miss:   # the whole lattice decides
+                    band = f"fallback: {miss}"
         if r is None:
-            r = self._lattice_solve(e, stopped, soc_initial * p.e_cap, soc_final * p.e_cap, on_unreachable,
-                                    start_step, demand, engine_on)
+            r = self._lattice_solve(e, stopped, e0, e_target, on_unreachable, start_step, demand, engine_on,
+                                    offsets=offsets, keep=keep)
         # After an extra edge the state lies between nodes and the cost-to-go is interpolated. Where the
         # cost-to-go jumps between two nodes (one more engine start needed below a threshold, typically
         # near the end of the trip), the interpolation misjudges it and the path pays for it. Re-solve
@@ -779,13 +865,13 @@ class LookupDP:
                     tail = self._lattice_solve(te, stopped[k_r:], float(r.energy[k_r]), r.e_target, "nearest",
                                                start_step + k_r, None, on,
                                                band=(r.energy[k_r:] - BAND_HALF_WIDTH,
-                                                     r.energy[k_r:] + BAND_HALF_WIDTH))
+                                                     r.energy[k_r:] + BAND_HALF_WIDTH), tail=True)
                 except (_BandMiss, InfeasibleError):
                     tail = None
             try:
                 if tail is None:
                     tail = self._lattice_solve(te, stopped[k_r:], float(r.energy[k_r]), r.e_target, "nearest",
-                                               start_step + k_r, None, on)
+                                               start_step + k_r, None, on, tail=True)
             except InfeasibleError:
                 break
             trial = r.copy()
@@ -815,7 +901,7 @@ class LookupDP:
                            "extra_edges_per_step": float(np.mean(e.xn)), "extra_edges_used": r.extras_used,
                            "cone_nodes": r.cone_nodes, "stored_rows": r.stored_rows, "realise_retries": r.retries,
                            "cost_corrections": r.corrections, "tail_resolves": tails, "leftover_spent_j": spent,
-                           "cost_to_go_kg": r.j_opt, "band": band,
+                           "cost_to_go_kg": r.j_opt, "band": band, "reused_cost_to_go": reused,
                            "brake_below_table_steps": int(np.count_nonzero(flags & FLAG_BRAKE_BELOW_TABLE))})
         plan.solve_seconds = time.perf_counter() - t0
         return plan
@@ -832,39 +918,89 @@ class LookupDP:
                                self.tables.dt, self.params, engine)
         return c, spent
 
+    def _start_node(self, e0: float, o0: float, n_base: int) -> float:
+        """Node position of battery energy e0 (J) at a boundary whose lattice offset is o0 (a node if within
+        1e-9 of one)."""
+        y = e0 / self.tables.energy_step - o0 - n_base
+        return float(round(y)) if abs(y - round(y)) < 1e-9 else y
+
+    def _warm_start(self, e: "LatticeEdges", e0: float, e_target: float, K: int, offsets):
+        """(kept solve, its row of this solve's first step, start node position) if the kept cost-to-go is
+        that of the rest of this trip (same route, lattice, target and buffers) and holds e0 (J) off its
+        band's edges; else None."""
+        kp = self._kept
+        if kp is None or kp.gen != self._gen or offsets is None or e.origin is None or e.origin is not kp.origin:
+            return None
+        i = e.k0 - kp.edges.k0
+        if not 0 <= i < kp.lattice.K or kp.lattice.K - i != K or abs(e_target - kp.e_target) > 1e-6 \
+                or not np.array_equal(offsets, kp.q[i:]):
+            return None
+        y0 = self._start_node(e0, kp.o[i], kp.n_base)
+        lo, hi = kp.win[0][i], kp.win[1][i]
+        if kp.full is not None:         # off the band's edges (where they are not the SOC window's)
+            lo = lo + BAND_MARGIN if lo > kp.full[0][i] else lo
+            hi = hi - BAND_MARGIN if hi < kp.full[1][i] else hi
+        lat = kp.lattice
+        if not (lo <= y0 <= hi and lat.cone_lo[i] <= math.floor(y0) and math.ceil(y0) <= lat.cone_hi[i]):
+            return None
+        return kp, i, y0
+
     def _lattice_solve(self, e: "LatticeEdges", stopped, e0: float, e_target: float, on_unreachable: str,
-                       start_step: int, demand, engine_on: bool = False, band=None) -> "_LatticeResult":
-        """One sweep-and-follow on the lattice anchored at battery energy e0 (J), to e_target (J);
-        engine_on: the engine's state before the first step (matters with a cost per start).
-        band: (low, high) battery energy (J) per step boundary: search only there; _BandMiss where that
-        cannot be the whole lattice's answer."""
+                       start_step: int, demand, engine_on: bool = False, band=None, offsets=None, keep=False,
+                       tail=False, warm=None) -> "_LatticeResult":
+        """One sweep-and-follow from battery energy e0 (J) to e_target (J), on the lattice `offsets`
+        (lattice_offsets; default: a node at e0); engine_on: the engine's state before the first step
+        (matters with a cost per start). band: (low, high) battery energy (J) per step boundary: search
+        only there; _BandMiss where that cannot be the whole lattice's answer. keep: keep the cost-to-go
+        for replans on the same lattice (if all its rows are stored); tail: a tail re-solve (its own small
+        buffers). warm: from _warm_start: follow the kept cost-to-go from e0 instead of sweeping (e: the
+        kept solve's edges from there on; NeedsSweep or _BandMiss where that cannot stand for a sweep)."""
         p, t = self.params, self.tables
         K = e.cost.shape[0]
         de = t.energy_step
-        # moving lattice: E(k, n) = (n + n_base + o_k) de; the cumulative form keeps rounding from
-        # accumulating
-        q = e0 / de - math.floor(e0 / de) - np.concatenate([[0.0], np.cumsum(e.shift / de)])
-        base = np.floor(q)
-        o = q - base
-        c = (base[1:] - base[:-1]).astype(np.int64)
-        n_base = math.floor(p.e_min / de) - 2
-        N = math.ceil(p.e_max / de) - n_base + 3
-        win_lo = (np.ceil(p.e_min / de - o - 1e-9) - n_base).astype(np.int64)
-        win_hi = (np.floor(p.e_max / de - o + 1e-9) - n_base).astype(np.int64)
-        j0 = math.floor(e0 / de) - n_base
-        if band is not None:
-            full_lo, full_hi = win_lo, win_hi
-            win_lo = np.maximum(win_lo, (np.ceil(band[0] / de - o - 1e-9) - n_base).astype(np.int64))
-            win_hi = np.minimum(win_hi, (np.floor(band[1] / de - o + 1e-9) - n_base).astype(np.int64))
-            if not (win_lo[0] <= j0 <= win_hi[0]) or np.any(win_lo > win_hi):
-                raise _BandMiss("the band misses the start or closes")
-        d_off = (c - t.m_min).astype(np.int64)
-        y_target = e_target / de - o[K] - n_base       # the target as a fractional node position at step K
         two = e.cost_e.shape[0] > 0
         z0 = 1 if engine_on else 0
         start = p.eng_start
-        lattice = Lattice(e.cost, e.xn, e.xim, e.xcost, e.cost_e, d_off, win_lo, win_hi, j0, z0, start,
-                      self.cost_to_go_bytes, self._buffer, (e.im_lo, e.im_hi), e.cols)
+        n_base = math.floor(p.e_min / de) - 2
+        N = math.ceil(p.e_max / de) - n_base + 3
+        if warm is not None:
+            kp, i, j0 = warm
+            q, o, y_target = kp.q[i:], kp.o[i:], kp.y_target
+            d_off = kp.lattice.d_off[i:]
+            win_lo, win_hi = kp.win[0][i:], kp.win[1][i:]
+            if kp.full is not None:
+                band = True
+                full_lo, full_hi = kp.full[0][i:], kp.full[1][i:]
+            lattice = LatticeView(kp.lattice, i, j0, z0)
+        else:
+            def place(q):   # moving lattice: node n of boundary k at E = (n + n_base + o_k) de
+                base = np.floor(q)
+                o = q - base
+                return (base, o, (np.ceil(p.e_min / de - o - 1e-9) - n_base).astype(np.int64),
+                        (np.floor(p.e_max / de - o + 1e-9) - n_base).astype(np.int64))
+            j0 = None
+            if offsets is not None:
+                q = offsets
+                base, o, win_lo, win_hi = place(q)
+                j0 = self._start_node(e0, o[0], n_base)
+                if not (win_lo[0] <= math.floor(j0) and math.ceil(j0) <= win_hi[0]):
+                    j0 = None       # no node on one side of the start (within a node of the window's bounds)
+            if j0 is None:          # the lattice through the start
+                q = lattice_offsets(e.shift, e0, de)
+                base, o, win_lo, win_hi = place(q)
+                j0, keep = math.floor(e0 / de) - n_base, keep and offsets is None
+            c = (base[1:] - base[:-1]).astype(np.int64)
+            if band is not None:
+                full_lo, full_hi = win_lo, win_hi
+                win_lo = np.maximum(win_lo, (np.ceil(band[0] / de - o - 1e-9) - n_base).astype(np.int64))
+                win_hi = np.minimum(win_hi, (np.floor(band[1] / de - o + 1e-9) - n_base).astype(np.int64))
+                if not (win_lo[0] <= math.floor(j0) and math.ceil(j0) <= win_hi[0]) or np.any(win_lo > win_hi):
+                    raise _BandMiss("the band misses the start or closes")
+            d_off = (c - t.m_min).astype(np.int64)
+            y_target = e_target / de - o[K] - n_base       # the target as a fractional node position at step K
+            lattice = Lattice(e.cost, e.xn, e.xim, e.xcost, e.cost_e, d_off, win_lo, win_hi, j0, z0, start,
+                              self.cost_to_go_bytes, self._tail_buffer if tail else self._buffer, (e.im_lo, e.im_hi),
+                              e.cols)
 
         def own():      # the edge costs are about to change: on this solve's own copy
             if not e.owned:
@@ -892,7 +1028,7 @@ class LookupDP:
         # cost-to-go is steep, the path would keep a node or more of battery unused.
         penalty = SHORTFALL_PENALTY
         ts = time.perf_counter()
-        j_opt, k_bad = sweep(target, penalty)
+        j_opt, k_bad = sweep(target, penalty) if warm is None else (0.0, -1)
         r.sweep_s += time.perf_counter() - ts
         if k_bad >= 0:
             where = (f" (power {demand.power[k_bad] / 1e3:.1f} kW at {demand.speed[k_bad] * 3.6:.1f} km/h)"
@@ -902,6 +1038,8 @@ class LookupDP:
             raise InfeasibleError(f"no feasible plan from SOC {soc0:.4f} over {K} steps")
         k_fail = follow(target, penalty)
         followed = True          # the path of the current sweep is in path_* already
+        if warm is not None:
+            j_opt = path_v[0]
         if k_fail < 0 and path_y[-1] < y_target - 1e-3:
             # the target is out of reach: the path ends as high as it can (the penalty rules). Re-solve to
             # that end so that the cost-to-go of the states that matter is fuel, at full float32 resolution.
@@ -959,6 +1097,9 @@ class LookupDP:
                                    | ((win_hi < full_hi) & (path_y >= win_hi - BAND_MARGIN)))
             if touch.size:
                 raise _BandMiss(f"the path touches the band at step {start_step + int(touch[0])}")
+        if keep and r.status == STATUS_OK and r.retries == 0 and r.corrections == 0 and lattice.stored_rows == K:
+            self._kept = _Kept(e.origin if e.origin is not None else e, e, lattice, q, o, n_base, y_target, e_target,
+                               (win_lo, win_hi), (full_lo, full_hi) if band is not None else None, self._gen)
         r.energy[:] = (path_y + n_base + o) * de
         if two:
             path_losses(path_v, r.fuel, r.loss, path_on, z0, start)
