@@ -68,6 +68,7 @@ def main():
             lost = {t: res["steps"] - driving.get(t, 0) for t in res["published"]}
             rows.append({"run": run, "rc": rc, "wall_s": round(wall, 1), "steps": res["steps"],
                          "fallback_steps": res["fallback_steps"], "fuel_l_per_100km": round(res["fuel_l_per_100km"], 4),
+                         "fuel_g": round(res["fuel_g"], 2),
                          "soc_final": round(res["soc_final"], 4), "replans": rec["replans"],
                          "solve_p50_ms": round(rec["solve_p50_ms"], 1), "solve_p99_ms": round(rec["solve_p99_ms"], 1),
                          "replan_p50_ms": round(float(np.percentile(replan_ms, 50)), 1),
