@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 11580079493
+    nanoseconds: 11873221163
   starting_time:
-    nanoseconds_since_epoch: 1797216483279439729
-  message_count: 7673
+    nanoseconds_since_epoch: 1797324150104124581
+  message_count: 7685
   topics_with_message_count:
   - topic_metadata:
       name: /ems/route
@@ -83,7 +83,7 @@ rosbag2_bagfile_information:
         \    sec: 2147483647\n    nsec: 4294967295\n  avoid_ros_namespace_conventions:\
         \ false\n"
       type_description_hash: ''
-    message_count: 22
+    message_count: 34
   compression_format: ''
   compression_mode: ''
   relative_file_paths:
@@ -91,11 +91,16 @@ rosbag2_bagfile_information:
   files:
   - path: vail_to_golden_1903s_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797216483279439729
+      nanoseconds_since_epoch: 1797324150104124581
     duration:
-      nanoseconds: 11580079493
-    message_count: 7673
+      nanoseconds: 11873221163
+    message_count: 7685
   custom_data:
     mcap_compression: zstd
     writer: ems_dp
+    messages_lost: '0'
+    messages_lost_by_topic: '{"/ems/route": 0, "/ems/battery_state": 0, "/ems/setpoint":
+      0, "/ems/plan": 0, "/ems/powertrain_state": 0, "/clock": 0, "/diagnostics":
+      0}'
+    lost_detection: 'True'
   ros_distro: jazzy

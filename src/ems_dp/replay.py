@@ -157,19 +157,25 @@ def route_from_bag(path) -> tuple[Drive, int]:
 def replay(rec: Recording, lookup: LookupDP, progress=None) -> dict:
     """Re-solve every recorded plan; compare plans and set-points with the recording.
 
-    progress(done, total) is called after each plan.
+    The plans of one route are solved in their order by one planner core, as the planner did: the first
+    fixes the route's lattice and each replan plans on it (a bag that misses a route's first plan replays
+    its replans on another lattice: plans then differ by a discretization's worth). progress(done, total)
+    is called after each plan.
     """
     if not rec.routes or not rec.plans:
         raise ValueError("the bag holds no route prediction or no plan to replay")
     by_stamp = {_t(r.header.stamp): r for r in rec.routes}
     new_plans = {}
     plan_diff = {"gear_mismatch_steps": 0, "t_ice_max_abs": 0.0, "t_em_max_abs": 0.0, "soc_max_abs": 0.0}
+    cores = {}          # route message -> its planner core
     for i_plan, p in enumerate(rec.plans):
         if progress:
             progress(i_plan, len(rec.plans))
         route = by_stamp.get(_t(p.route_stamp), rec.routes[-1])
-        settings = PlannerSettings(soc_target=float(p.soc_target))
-        core = _core_with_route(lookup, route, settings)
+        if id(route) not in cores:
+            cores.clear()           # (one route at a time: a core holds the route's edges)
+            cores[id(route)] = _core_with_route(lookup, route, PlannerSettings(soc_target=float(p.soc_target)))
+        core = cores[id(route)]
         plan = core.solve(int(p.start_step), float(p.soc_initial), target=float(p.soc_target))
         new_plans[int(p.plan_id)] = plan
         n = min(plan.n_steps, len(_arr(p.gear)))
