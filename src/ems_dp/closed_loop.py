@@ -54,7 +54,7 @@ def run_inprocess(lookup: LookupDP, drive: Drive, soc_initial: float, settings: 
     times = []
     triggers = []
     failed = []
-    bands = []
+    bands, reused = [], 0
     while not sim.done:
         k = sim.step
         if prediction is not None and k > 0 and k % prediction.update_period == 0:
@@ -72,13 +72,14 @@ def run_inprocess(lookup: LookupDP, drive: Drive, soc_initial: float, settings: 
                 times.append(plan.solve_seconds)
                 triggers.append(trigger)
                 bands.append(str(plan.stats.get("band", "off")))
+                reused += bool(plan.stats.get("reused_cost_to_go", False))
         sim.run_step(core.setpoint(k))
     m = sim.model
     out = consumption(params, drive.distance, soc_initial, m.soc, m.fuel)
     out.update({"steps": sim.step, "fallback_steps": sim.fallback_steps, "distance_km": drive.distance / 1e3,
                 "triggers": {t: triggers.count(t) for t in sorted(set(triggers))}, "replans_failed": failed,
                 "band_searches": bands.count("used"),
-                "band_fallbacks": sum(b.startswith("fallback") for b in bands)})
+                "band_fallbacks": sum(b.startswith("fallback") for b in bands), "cost_to_go_reused": reused})
     out.update(solve_time_stats(times))
     return out
 

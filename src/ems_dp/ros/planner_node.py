@@ -89,6 +89,7 @@ class PlannerNode(LifecycleNode):
         self._solve_times: list[float] = []
         self._replans = 0
         self._band = {"used": 0, "fallback": 0}     # replans searched in a band / repeated on the lattice
+        self._reused = 0                            # replans that followed the kept cost-to-go
         self._dropped = 0
         self._rejected = {"route": 0, "battery_state": 0}
         self._last_rejection = ""
@@ -298,6 +299,7 @@ class PlannerNode(LifecycleNode):
         band = str(plan.stats.get("band", "off"))
         if band != "off":
             self._band["used" if band == "used" else "fallback"] += 1
+        self._reused += bool(plan.stats.get("reused_cost_to_go", False))
         msg = plan_to_msg(plan, plan_id, core.route.route_id, req.trigger, time.time(), req.route.stamp)
         if self._active:
             self._pub_plan.publish(msg)
@@ -336,6 +338,7 @@ class PlannerNode(LifecycleNode):
         age = (self._last_step - plan.start_step) if (plan is not None and self._last_step is not None) else -1
         values = {"strategy": self._strategy, "plan_id": core.plan_id, "replans": self._replans,
                   "band_searches": self._band["used"], "band_fallbacks": self._band["fallback"],
+                  "cost_to_go_reused": self._reused,
                   "solving": self._solving is not None,
                   "solve_time_last": f"{st[-1]:.4f}" if st else "nan",
                   "solve_time_p50": f"{np.percentile(st, 50):.4f}" if st else "nan",
