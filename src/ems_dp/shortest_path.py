@@ -988,7 +988,7 @@ class LookupDP:
             if j0 is None:          # the lattice through the start
                 q = lattice_offsets(e.shift, e0, de)
                 base, o, win_lo, win_hi = place(q)
-                j0, keep = math.floor(e0 / de) - n_base, keep and offsets is None
+                j0, keep = math.floor(e0 / de) - n_base, False     # (not the route's lattice: not kept)
             c = (base[1:] - base[:-1]).astype(np.int64)
             if band is not None:
                 full_lo, full_hi = win_lo, win_hi
