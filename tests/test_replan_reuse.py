@@ -137,3 +137,25 @@ def test_a_routes_first_plan_on_its_lattice_is_the_plan_through_its_start(solver
                                                                       lt.tables.energy_step))
     for name in ("gear", "mode", "t_ice", "t_em", "fuel", "soc"):
         assert np.array_equal(getattr(a, name), getattr(b, name)), name
+
+
+def test_a_replan_within_a_node_of_the_soc_window_plans_on_the_lattice_through_its_start(solvers, drives, params):
+    """A start between the window's lower bound and the route lattice's first node above it (no node of
+    that lattice below it in the window): that replan is solved on the lattice through the start (not
+    kept), as its exact solve is."""
+    lt, ref = solvers
+    d = drives["udds"].segment(0.0, 500.0)
+    dem = drive_demand(d, params)
+    core = planner_on(lt, d, params.e_min / params.e_cap)
+    core.install(core.solve(0, 0.5), "initial", 0.0)
+    q0 = core.lattice_offsets(200)[0]
+    de = lt.tables.energy_step
+    o = q0 - np.floor(q0)
+    first = (np.ceil(params.e_min / de - o) + o) * de       # the route lattice's lowest node in the window
+    req = core.request(200, (params.e_min + 0.5 * (first - params.e_min)) / params.e_cap)
+    fast = core.solve_request(req)
+    ex = exact(ref, core, dem, req)
+    through = ref.solve(dem.slice(200), req.soc, req.target, start_step=200, on_unreachable="nearest")
+    assert not fast.stats["reused_cost_to_go"]
+    assert fast.fuel_total == pytest.approx(ex.fuel_total, rel=1e-9, abs=1e-9) == through.fuel_total
+    assert np.array_equal(fast.gear, through.gear)
