@@ -24,8 +24,10 @@ through the state of the route's first plan: a replan starts between two of its 
 interpolation, as after an extra edge). The cost-to-go of a step depends only on the route from there on,
 the target and the lattice, so a replan on the same route, lattice and target follows the rows the last
 sweep kept (a band around its trajectory, all rows stored) from the measured state instead of sweeping
-again, unless the state or the path comes within 2 nodes of that band's edge, or an edge of the path has
-to be corrected (then it sweeps a band of its own). The plan is the one a sweep of those rows gives.
+again. It does not where the trajectory it would search around has moved more than KEPT_BAND_DRIFT from
+the kept band's centre, where the state or the path comes within 2 nodes of that band's edge, or where an
+edge of the path has to be corrected: then it sweeps a band of its own. The plan is the one a sweep of
+those rows gives.
 
 Ties: a fuel-free braking edge that leaves more than the most regeneration to the friction brakes costs
 FRICTION_TIE_BREAK per joule not recovered, so that at equal fuel the plan regenerates (the SOC window's
@@ -70,6 +72,11 @@ MAX_TAIL_RESOLVES = 3
 # and the solve is repeated on the whole lattice.
 BAND_HALF_WIDTH = 300e3     # J (about 0.02 SOC of the shipped 4 kWh battery)
 BAND_MARGIN = 2.0           # nodes
+# a replan follows a kept band's cost-to-go only while the trajectory it would search around (near) stays
+# this close to the kept band's centre at every step: the kept band then holds near +-(BAND_HALF_WIDTH -
+# this), almost the band a new search would take (a band centred on an older plan can mislead a path
+# without it touching the band's edge)
+KEPT_BAND_DRIFT = 100e3     # J
 COST_TOLERANCE = 1e-6
 MAX_COST_CORRECTIONS = 8
 # floats per layer a tail re-solve's own buffers may grow to (a larger one takes the main buffers, and the
@@ -623,6 +630,7 @@ class _Kept:
     e_target: float            # J
     win: tuple                 # (lo, hi) its windows per step boundary
     full: tuple | None         # (lo, hi) the SOC windows, where it searched a band
+    centre: np.ndarray | None  # J per step boundary: the trajectory its band was centred on
     gen: int                   # generation of the buffers it lives in
 
 
@@ -824,7 +832,7 @@ class LookupDP:
             near = np.asarray(near, float)
             if near.shape != (K + 1,):
                 raise EmsDpError(f"near has {near.size} values, the plan {K + 1} step boundaries")
-            warm = self._warm_start(e, e0, e_target, K, offsets) if keep else None
+            warm = self._warm_start(e, e0, e_target, K, offsets, near) if keep else None
             if warm is not None:        # the kept cost-to-go, followed from the measured state
                 try:
                     we = warm[0].edges.slice(warm[1])
@@ -924,16 +932,19 @@ class LookupDP:
         y = e0 / self.tables.energy_step - o0 - n_base
         return float(round(y)) if abs(y - round(y)) < 1e-9 else y
 
-    def _warm_start(self, e: "LatticeEdges", e0: float, e_target: float, K: int, offsets):
+    def _warm_start(self, e: "LatticeEdges", e0: float, e_target: float, K: int, offsets, near):
         """(kept solve, its row of this solve's first step, start node position) if the kept cost-to-go is
-        that of the rest of this trip (same route, lattice, target and buffers) and holds e0 (J) off its
-        band's edges; else None."""
+        that of the rest of this trip (same route, lattice, target and buffers), holds e0 (J) off its
+        band's edges and its band is centred within KEPT_BAND_DRIFT of near (J per step boundary); else
+        None."""
         kp = self._kept
         if kp is None or kp.gen != self._gen or offsets is None or e.origin is None or e.origin is not kp.origin:
             return None
         i = e.k0 - kp.edges.k0
         if not 0 <= i < kp.lattice.K or kp.lattice.K - i != K or abs(e_target - kp.e_target) > 1e-6 \
                 or not np.array_equal(offsets, kp.q[i:]):
+            return None
+        if kp.centre is not None and not np.max(np.abs(near - kp.centre[i:])) <= KEPT_BAND_DRIFT:
             return None
         y0 = self._start_node(e0, kp.o[i], kp.n_base)
         lo, hi = kp.win[0][i], kp.win[1][i]
@@ -1099,7 +1110,8 @@ class LookupDP:
                 raise _BandMiss(f"the path touches the band at step {start_step + int(touch[0])}")
         if keep and r.status == STATUS_OK and r.retries == 0 and r.corrections == 0 and lattice.stored_rows == K:
             self._kept = _Kept(e.origin if e.origin is not None else e, e, lattice, q, o, n_base, y_target, e_target,
-                               (win_lo, win_hi), (full_lo, full_hi) if band is not None else None, self._gen)
+                               (win_lo, win_hi), (full_lo, full_hi) if band is not None else None,
+                               0.5 * (band[0] + band[1]) if band is not None else None, self._gen)
         r.energy[:] = (path_y + n_base + o) * de
         if two:
             path_losses(path_v, r.fuel, r.loss, path_on, z0, start)
