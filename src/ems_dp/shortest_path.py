@@ -624,7 +624,6 @@ class _Kept:
     edges: LatticeEdges        # the solve's (uncorrected)
     lattice: Lattice
     q: np.ndarray              # its lattice offsets (lattice_offsets) per step boundary
-    o: np.ndarray              # q - floor(q)
     n_base: int
     y_target: float
     e_target: float            # J
@@ -946,7 +945,7 @@ class LookupDP:
             return None
         if kp.centre is not None and not np.max(np.abs(near - kp.centre[i:])) <= KEPT_BAND_DRIFT:
             return None
-        y0 = self._start_node(e0, kp.o[i], kp.n_base)
+        y0 = self._start_node(e0, kp.q[i] - math.floor(kp.q[i]), kp.n_base)
         lo, hi = kp.win[0][i], kp.win[1][i]
         if kp.full is not None:         # off the band's edges (where they are not the SOC window's)
             lo = lo + BAND_MARGIN if lo > kp.full[0][i] else lo
@@ -976,7 +975,8 @@ class LookupDP:
         N = math.ceil(p.e_max / de) - n_base + 3
         if warm is not None:
             kp, i, j0 = warm
-            q, o, y_target = kp.q[i:], kp.o[i:], kp.y_target
+            q, y_target = kp.q[i:], kp.y_target
+            o = q - np.floor(q)
             d_off = kp.lattice.d_off[i:]
             win_lo, win_hi = kp.win[0][i:], kp.win[1][i:]
             if kp.full is not None:
@@ -1109,7 +1109,7 @@ class LookupDP:
             if touch.size:
                 raise _BandMiss(f"the path touches the band at step {start_step + int(touch[0])}")
         if keep and r.status == STATUS_OK and r.retries == 0 and r.corrections == 0 and lattice.stored_rows == K:
-            self._kept = _Kept(e.origin if e.origin is not None else e, e, lattice, q, o, n_base, y_target, e_target,
+            self._kept = _Kept(e.origin if e.origin is not None else e, e, lattice, q, n_base, y_target, e_target,
                                (win_lo, win_hi), (full_lo, full_hi) if band is not None else None,
                                0.5 * (band[0] + band[1]) if band is not None else None, self._gen)
         r.energy[:] = (path_y + n_base + o) * de
