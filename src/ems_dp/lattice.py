@@ -26,6 +26,8 @@ import numpy as np
 from numba import njit
 
 PAD_EXTRA = 4                # nodes of margin either side of a stored row
+# follow_path's value window when none is wanted
+NO_WINDOW = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 0)), np.zeros((0, 0)))
 COST_TO_GO_BYTES = 16e6      # default memory budget of one lattice's cost-to-go (all layers)
 
 
@@ -293,7 +295,7 @@ def _value(c, pos, last, row, p, y_target, penalty, lo_K, hi_K):
 @njit(cache=True, nogil=True)
 def follow_path(cost, cols, xn, xim, xcost, cost_e, cols_e, im_lo, im_hi, f_on, f_off, ro, pk, rw, stored, seg_base,
                 seg_w, d_off, win_lo, win_hi, cone_lo, cone_hi, sub_lo, sub_hi, j0, z0, start, y_target, penalty, tmp,
-                path_im, path_x, path_y, path_on, path_v):
+                path_im, path_x, path_y, path_on, path_v, spread, v_off, v_base, v_on_rows, v_off_rows):
     """The optimal edges, forward from node position j0 (a node, or between two) against the cost-to-go of
     the last sweep.
 
@@ -307,6 +309,11 @@ def follow_path(cost, cols, xn, xim, xcost, cost_e, cols_e, im_lo, im_hi, f_on, 
     path_im[k]: the lattice edge taken (or -1), path_x[k]: the extra edge taken (or -1), path_y[k]:
     fractional node position at each step boundary, path_on[k]: 1 engine-on edge, 0 fuel-free, -1 not
     known (one layer), path_v[k]: the cost-to-go at path_y[k] in the state the path is in (kg).
+    Value window (for the execution at the measured demand): at each step boundary k < v_base.shape[0],
+    the cost-to-go of both layers (one layer: the same) at the nodes v_base[k] + v_off[s] around the path,
+    v_base[k] the node at or below the path; +inf outside the computed rows (cone, window, band). A
+    re-swept row's cone starts `spread` nodes either side of the path's state (the first rows are as wide
+    as the sweep's: see Lattice's spread).
     Returns the first step with no finite edge, or -1.
     """
     K = cost.shape[0]
@@ -314,6 +321,7 @@ def follow_path(cost, cols, xn, xim, xcost, cost_e, cols_e, im_lo, im_hi, f_on, 
     y = float(j0)
     z = z0
     path_y[0] = y
+    n_win = v_base.shape[0]
     for k in range(K):
         if stored[k] and k + 1 < K and not stored[k + 1]:
             kb = k + 1
@@ -321,8 +329,9 @@ def follow_path(cost, cols, xn, xim, xcost, cost_e, cols_e, im_lo, im_hi, f_on, 
                 kb += 1
             for i in range(k + 1, kb):
                 ro[i] = seg_base + (i - k - 1) * seg_w
-            lo0 = max(int(math.floor(y - 1e-6)), cone_lo[k])
-            hi0 = min(int(math.ceil(y + 1e-6)), cone_hi[k])
+            w = spread if k < n_win else 0
+            lo0 = max(int(math.floor(y - 1e-6)) - w, cone_lo[k])
+            hi0 = min(int(math.ceil(y + 1e-6)) + w, cone_hi[k])
             cone_from(im_lo, im_hi, d_off, win_lo, win_hi, k, kb, lo0, hi0, sub_lo, sub_hi)
             if two:
                 sweep_rows2(cost, cols, xn, xim, xcost, cost_e, cols_e, d_off, im_lo, im_hi, win_lo[K], win_hi[K],
@@ -332,6 +341,10 @@ def follow_path(cost, cols, xn, xim, xcost, cost_e, cols_e, im_lo, im_hi, f_on, 
                            f_on, ro, pk, rw, sub_lo, sub_hi, k, k + 1, kb)
         here = (f_on if (z != 0 or not two) else f_off)[ro[k]: ro[k] + rw[k]]
         path_v[k] = _interp_row(here, pk[k] + y)
+        if k < n_win:
+            lo_c, hi_c = (cone_lo[k], cone_hi[k]) if stored[k] else (sub_lo[k], sub_hi[k])
+            _sample_rows(f_on[ro[k]: ro[k] + rw[k]], f_off[ro[k]: ro[k] + rw[k]], pk[k], lo_c, hi_c, y, v_off,
+                         v_base, v_on_rows, v_off_rows, k)
         d = d_off[k]
         last = k == K - 1
         row_on = f_on[ro[k + 1]: ro[k + 1] + rw[k + 1]]
@@ -382,7 +395,31 @@ def follow_path(cost, cols, xn, xim, xcost, cost_e, cols_e, im_lo, im_hi, f_on, 
         if not best < np.inf:
             return k
     path_v[K] = 0.0
+    if n_win > K:       # the terminal cost, exactly
+        b = int(math.floor(y + 1e-9))
+        v_base[K] = b
+        for s in range(v_off.shape[0]):
+            j = b + v_off[s]
+            v = _terminal(j, y_target, penalty) if win_lo[K] <= j <= win_hi[K] else np.inf
+            v_on_rows[K, s] = v
+            v_off_rows[K, s] = v
     return -1
+
+
+@njit(cache=True, nogil=True)
+def _sample_rows(row_on, row_off, p, lo_c, hi_c, y, v_off, v_base, v_on_rows, v_off_rows, k):
+    """The value window of boundary k: both layers' cost-to-go at the nodes floor(y) + v_off (computed
+    nodes lo_c..hi_c only, +inf elsewhere)."""
+    b = int(math.floor(y + 1e-9))
+    v_base[k] = b
+    for s in range(v_off.shape[0]):
+        j = b + v_off[s]
+        if lo_c <= j <= hi_c:
+            v_on_rows[k, s] = row_on[p + j]
+            v_off_rows[k, s] = row_off[p + j]
+        else:
+            v_on_rows[k, s] = np.inf
+            v_off_rows[k, s] = np.inf
 
 
 def row_layout(cone_lo: np.ndarray, cone_hi: np.ndarray, d_off: np.ndarray, im_lo: np.ndarray, im_hi: np.ndarray,
@@ -432,10 +469,13 @@ class Lattice:
     alloc(n, layer): a float32 buffer of at least n values for layer 0 or 1 (reused across solves);
     span: (im_lo, im_hi) from edge_span if known (a superset is fine: edges may since have been dropped);
     cols: (finite_columns(cost), finite_columns(cost_e)) if known (supersets are fine, as for span).
+    spread: nodes either side of the start whose cost-to-go is computed too (the cone starts that wide),
+    so that the value window (follow_path) holds states the measured SOC may reach off the path; the
+    path and its values are the same for any spread (a node's cost-to-go reads only its successors).
     """
 
     def __init__(self, cost, xn, xim, xcost, cost_e, d_off, win_lo, win_hi, j0, z0=0, start=0.0,
-                 budget_bytes=COST_TO_GO_BYTES, alloc=None, span=None, cols=None):
+                 budget_bytes=COST_TO_GO_BYTES, alloc=None, span=None, cols=None, spread=0):
         self.cost, self.xn, self.xim, self.xcost, self.cost_e = cost, xn, xim, xcost, cost_e
         self.im_lo, self.im_hi = span if span is not None else edge_span(cost, cost_e, xn, xim)
         self.cols, self.cols_e = cols if cols is not None else (finite_columns(cost), finite_columns(cost_e))
@@ -444,6 +484,7 @@ class Lattice:
         self.j0 = math.floor(self.y0 + 1e-9)             # the node at or below the start, and the one above
         self.j1 = self.j0 if self.y0 - self.j0 < 1e-9 else self.j0 + 1
         self.two = cost_e.shape[0] > 0
+        self.spread = int(spread)
         self.budget = int(budget_bytes / (4 * (2 if self.two else 1)))
         self._alloc = alloc or (lambda n, layer: np.empty(n, np.float32))
         K = cost.shape[0]
@@ -460,7 +501,9 @@ class Lattice:
         short; +inf: a hard constraint). Returns (cost-to-go at the start, kg; the first step whose
         cone is empty, or -1)."""
         K = self.K
-        k_bad = cone_from(self.im_lo, self.im_hi, self.d_off, self.win_lo, self.win_hi, 0, K, self.j0, self.j1,
+        lo0 = max(self.j0 - self.spread, min(int(self.win_lo[0]), self.j0))
+        hi0 = min(self.j1 + self.spread, max(int(self.win_hi[0]), self.j1))
+        k_bad = cone_from(self.im_lo, self.im_hi, self.d_off, self.win_lo, self.win_hi, 0, K, lo0, hi0,
                           self.cone_lo, self.cone_hi)
         if k_bad >= 0:
             return np.inf, k_bad
@@ -482,14 +525,16 @@ class Lattice:
         f = self.f_on if (self.z0 or not self.two) else self.f_off
         return float(_interp_row(f[ro[0]: ro[0] + rw[0]], pk[0] + self.y0)), -1
 
-    def follow(self, y_target: float, penalty: float, path_im, path_x, path_y, path_on, path_v) -> int:
-        """The path against the last sweep (same target and penalty; see follow_path for the arrays).
+    def follow(self, y_target: float, penalty: float, path_im, path_x, path_y, path_on, path_v, window=None) -> int:
+        """The path against the last sweep (same target and penalty; see follow_path for the arrays;
+        window: (v_off, v_base, v_on_rows, v_off_rows), the value window to fill, or None).
         Returns the first step with no finite edge, or -1."""
         ro, pk, rw, stored, seg_base, seg_w, _ = self.layout
         return follow_path(self.cost, self.cols, self.xn, self.xim, self.xcost, self.cost_e, self.cols_e, self.im_lo,
                            self.im_hi, self.f_on, self.f_off, ro.copy(), pk, rw, stored, seg_base, seg_w, self.d_off,
                            self.win_lo, self.win_hi, self.cone_lo, self.cone_hi, self._sub_lo, self._sub_hi, self.y0,
-                           self.z0, self.start, y_target, penalty, self.tmp, path_im, path_x, path_y, path_on, path_v)
+                           self.z0, self.start, y_target, penalty, self.tmp, path_im, path_x, path_y, path_on, path_v,
+                           self.spread, *(window or NO_WINDOW))
 
 
 def path_losses(path_v: np.ndarray, fuel: np.ndarray, loss: np.ndarray, path_on=None, z0: int = 0,
@@ -530,7 +575,7 @@ class LatticeView:
     def sweep(self, y_target: float, penalty: float):
         raise NeedsSweep("the kept cost-to-go would have to be swept again")
 
-    def follow(self, y_target: float, penalty: float, path_im, path_x, path_y, path_on, path_v) -> int:
+    def follow(self, y_target: float, penalty: float, path_im, path_x, path_y, path_on, path_v, window=None) -> int:
         """As Lattice.follow, on rows i.. from y0."""
         lat, i = self.base, self.i
         ro, pk, rw, stored, seg_base, seg_w, _ = lat.layout
@@ -540,4 +585,5 @@ class LatticeView:
                            (ptr_e[i:] if lat.two else ptr_e, idx_e), lat.im_lo[i:], lat.im_hi[i:], lat.f_on, lat.f_off,
                            ro[i:].copy(), pk[i:], rw[i:], stored[i:], seg_base, seg_w, lat.d_off[i:], lat.win_lo[i:],
                            lat.win_hi[i:], lat.cone_lo[i:], lat.cone_hi[i:], lat._sub_lo[i:], lat._sub_hi[i:], self.y0,
-                           self.z0, lat.start, y_target, penalty, lat.tmp, path_im, path_x, path_y, path_on, path_v)
+                           self.z0, lat.start, y_target, penalty, lat.tmp, path_im, path_x, path_y, path_on, path_v,
+                           lat.spread, *(window or NO_WINDOW))

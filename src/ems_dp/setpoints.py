@@ -24,6 +24,26 @@ STATUS_BEST_EFFORT = PlanStatus.BEST_EFFORT
 STATUS_TARGET_ADJUSTED = PlanStatus.TARGET_ADJUSTED
 
 
+@dataclass(frozen=True)
+class ValueWindow:
+    """A plan's cost-to-go near its trajectory: what the execution at the measured demand needs of it.
+
+    Row i is step boundary start_step + i of the plan (i = 0..n_steps, the last the terminal cost): the
+    least fuel (kg) from battery energy base[i] + offsets[s] (J) to the trip's end, +inf where the solve
+    did not compute it (outside its cone, band or the SOC window). `on`: with the engine running at that
+    boundary, `off`: stopped (None: the same, no cost per engine start).
+    """
+
+    base: np.ndarray       # J per step boundary, [n + 1]
+    offsets: np.ndarray    # J, ascending, [S]
+    on: np.ndarray         # kg, [n + 1, S]
+    off: np.ndarray | None = None
+
+    @property
+    def rows(self) -> int:
+        return self.base.shape[0]
+
+
 @dataclass
 class Plan:
     """Planned trajectory. Arrays of length n_steps unless noted; SI units."""
@@ -44,6 +64,9 @@ class Plan:
     status: PlanStatus = STATUS_OK
     message: str = ""
     stats: dict = field(default_factory=dict)
+    power: np.ndarray | None = None    # W, wheel power each step was planned for (the predicted demand)
+    speed: np.ndarray | None = None    # m/s, its mean speed
+    value: ValueWindow | None = None   # the cost-to-go near the trajectory (LT-DP)
 
     @property
     def n_steps(self) -> int:

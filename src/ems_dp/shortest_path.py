@@ -52,7 +52,7 @@ from .model import (INF, MODE_ELECTRIC, MODE_HYBRID, MODE_STANDSTILL, Params, ac
                     nodes_eval, regen_max_power, request_torque, split_start, split_walk, shaft_speed)
 from .power_demand import Demand
 from .setpoints import (FLAG_BEYOND_DRIVETRAIN, FLAG_BRAKE_BELOW_TABLE, FLAG_SPEED_BEYOND_TABLE,
-                        STATUS_BEST_EFFORT, STATUS_OK, STATUS_TARGET_ADJUSTED, Plan)
+                        STATUS_BEST_EFFORT, STATUS_OK, STATUS_TARGET_ADJUSTED, Plan, ValueWindow)
 from .tables import Tables
 from .validation import check_soc_window
 
@@ -82,6 +82,14 @@ MAX_COST_CORRECTIONS = 8
 # floats per layer a tail re-solve's own buffers may grow to (a larger one takes the main buffers, and the
 # cost-to-go kept for replans is lost)
 TAIL_BUFFER = 1_000_000
+BEST_EFFORT_BISECTIONS = 24  # halvings of a step's power towards the most the drivetrain delivers (~6e-8)
+# Value window of a plan (setpoints.ValueWindow, for the execution at the measured demand): the cost-to-go
+# at these nodes around the path at every step boundary. Fine near the path (the slope: the energy price),
+# coarse further out: the measured state wanders off the path between replans (SOC drift up to the replan
+# threshold, 144 kJ at 0.01 of 4 kWh) and a step moves it by up to the battery's power limit (~60 kJ).
+VALUE_OFFSETS = np.array([-250, -200, -155, -115, -85, -62, -45, -32, -23, -16, -11, -7, -4, -2, -1, 0,
+                          1, 2, 4, 7, 11, 16, 23, 32, 45, 62, 85, 115, 155, 200, 250], np.int64)
+VALUE_SPREAD = 250          # nodes either side of the start whose cost-to-go is computed (Lattice spread)
 
 
 def lattice_offsets(shift: np.ndarray, e0: float, de: float) -> np.ndarray:
@@ -778,12 +786,48 @@ class LookupDP:
         step_edges(power, speed, demand.stopped, ip, fp, iv, fv, t.gear, t.m_min, t.energy_step, t.dt, p,
                    FRICTION_TIE_BREAK, e.cost, e.cost_e, e.shift, e.xn, e.xim, e.xcost, e.xgear, e.xte, e.xtm)
         e.im_lo[:], e.im_hi[:] = edge_span(e.cost, e.cost_e, e.xn, e.xim)
+        self._best_effort(e, demand.stopped)
         (e.col_ptr, e.col_idx), (e.col_ptr_e, e.col_idx_e) = finite_columns(e.cost), finite_columns(e.cost_e)
         used = max(int(e.xn.max()), 1) if K else 1       # a step keeps far fewer than mx (hull): ~15 MB less
         if used < mx:                                    # per 2 h route
             for name in ("xim", "xcost", "xgear", "xte", "xtm"):
                 setattr(e, name, np.ascontiguousarray(getattr(e, name)[:, :used]))
         return e
+
+    def _best_effort(self, e: "LatticeEdges", stopped) -> None:
+        """A moving step with no edge at its exact power and speed (the table's rows around it meet it, the
+        gears at the step's own speed do not): planned at the most the drivetrain does there (bisected
+        power, BEST_EFFORT_TOL of the demand), flagged FLAG_BEYOND_DRIVETRAIN."""
+        bad = np.flatnonzero((e.im_lo < 0) & ~np.asarray(stopped) & (e.power > 0.0))
+        for k in bad:
+            lo, hi = 0.0, float(e.power[k])
+            for _ in range(BEST_EFFORT_BISECTIONS):
+                mid = 0.5 * (lo + hi)
+                if self._step_edges_at(e, k, mid, stopped):
+                    lo = mid
+                else:
+                    hi = mid
+            self._step_edges_at(e, k, lo, stopped)
+            e.power[k] = lo
+            e.flags[k] |= FLAG_BEYOND_DRIVETRAIN
+        if bad.size:
+            e.im_lo[bad], e.im_hi[bad] = edge_span(e.cost[bad], e.cost_e[bad] if e.cost_e.shape[0] else e.cost_e,
+                                                   e.xn[bad], e.xim[bad])
+
+    def _step_edges_at(self, e: "LatticeEdges", k: int, power: float, stopped) -> bool:
+        """Step k's edges at wheel power `power` (W) into e; whether it has one."""
+        t = self.tables
+        x = min(max((power - self._p0) / self._dp, 0.0), t.gear.shape[0] - 1)
+        ip = min(int(math.floor(x)), t.gear.shape[0] - 2)
+        fp = x - ip if x - ip >= 1e-12 else 0.0
+        e.ip[k], e.fp[k] = ip, fp
+        s = slice(k, k + 1)
+        two = e.cost_e.shape[0] > 0
+        step_edges(np.array([power]), e.speed[s], np.asarray(stopped)[s], e.ip[s], e.fp[s], e.iv[s], e.fv[s], t.gear,
+                   t.m_min, t.energy_step, t.dt, self.params, FRICTION_TIE_BREAK, e.cost[s],
+                   e.cost_e[s] if two else e.cost_e, e.shift[s], e.xn[s], e.xim[s], e.xcost[s], e.xgear[s], e.xte[s],
+                   e.xtm[s])
+        return bool(np.isfinite(e.cost[k]).any() or (two and np.isfinite(e.cost_e[k]).any()) or e.xn[k] > 0)
 
     # -- the solve --------------------------------------------------------------------------
     def solve(self, demand: Demand, soc_initial: float, soc_final: float, start_step: int = 0,
@@ -909,7 +953,8 @@ class LookupDP:
                            "cone_nodes": r.cone_nodes, "stored_rows": r.stored_rows, "realise_retries": r.retries,
                            "cost_corrections": r.corrections, "tail_resolves": tails, "leftover_spent_j": spent,
                            "cost_to_go_kg": r.j_opt, "band": band, "reused_cost_to_go": reused,
-                           "brake_below_table_steps": int(np.count_nonzero(flags & FLAG_BRAKE_BELOW_TABLE))})
+                           "brake_below_table_steps": int(np.count_nonzero(flags & FLAG_BRAKE_BELOW_TABLE))},
+                    power=np.asarray(demand.power, float), speed=np.asarray(demand.speed, float), value=r.value)
         plan.solve_seconds = time.perf_counter() - t0
         return plan
 
@@ -1011,7 +1056,7 @@ class LookupDP:
             y_target = e_target / de - o[K] - n_base       # the target as a fractional node position at step K
             lattice = Lattice(e.cost, e.xn, e.xim, e.xcost, e.cost_e, d_off, win_lo, win_hi, j0, z0, start,
                               self.cost_to_go_bytes, self._tail_buffer if tail else self._buffer, (e.im_lo, e.im_hi),
-                              e.cols)
+                              e.cols, spread=0 if tail else VALUE_SPREAD)
 
         def own():      # the edge costs are about to change: on this solve's own copy
             if not e.owned:
@@ -1019,6 +1064,12 @@ class LookupDP:
                 lattice.cost, lattice.cost_e = e.cost, e.cost_e
         cone_lo, cone_hi = lattice.cone_lo, lattice.cone_hi
         r = _LatticeResult(K, e_target, N)
+        # the value window: only for a plan's own path (a tail re-solve's path is spliced into it)
+        n_win = 0 if tail else K + 1
+        v_base = np.zeros(n_win, np.int64)
+        v_on = np.empty((n_win, VALUE_OFFSETS.size))
+        v_off = np.empty((n_win, VALUE_OFFSETS.size)) if two else v_on
+        window = (VALUE_OFFSETS, v_base, v_on, v_off)
         path_im = np.empty(K, np.int64)
         path_x = np.empty(K, np.int64)
         path_y = np.empty(K + 1)
@@ -1031,7 +1082,7 @@ class LookupDP:
             return lattice.sweep(target, penalty)
 
         def follow(target, penalty):
-            return lattice.follow(target, penalty, path_im, path_x, path_y, path_on, path_v)
+            return lattice.follow(target, penalty, path_im, path_x, path_y, path_on, path_v, window)
 
         # The final-SOC target is a penalty (SHORTFALL_PENALTY per node short, far above any fuel
         # difference), not a hard constraint: with a hard one, a state between a node that meets the
@@ -1113,6 +1164,9 @@ class LookupDP:
                                (win_lo, win_hi), (full_lo, full_hi) if band is not None else None,
                                0.5 * (band[0] + band[1]) if band is not None else None, self._gen)
         r.energy[:] = (path_y + n_base + o) * de
+        if n_win:
+            r.value = ValueWindow(base=(v_base + n_base + o) * de, offsets=VALUE_OFFSETS * de, on=v_on,
+                                  off=v_off if two else None)
         if two:
             path_losses(path_v, r.fuel, r.loss, path_on, z0, start)
             r.fuel += start * engine_starts(r.mode, engine_on)   # each start's fuel, in its step
@@ -1144,6 +1198,7 @@ class _LatticeResult:
         self.status, self.message = STATUS_OK, ""
         self.retries = self.corrections = self.extras_used = self.cone_nodes = self.stored_rows = 0
         self.sweep_s = 0.0
+        self.value = None             # ValueWindow of the path (not of a tail re-solve)
         self.j_opt = 0.0
         self.nodes = int(nodes)
 
