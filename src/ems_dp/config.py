@@ -107,6 +107,9 @@ SOLVER_SCHEMA: dict[str, Any] = {
         "speed_step_kmh": (_F, 0.05, 10.0),
     },
     "lookup_dp": {"cost_to_go_mb": (_F, 0.001, 1e6)},
+    "prediction": {"ensemble_weight": (_F, 0.01, 1.0), "slow_window_s": (_F, 2.0, 600.0),
+                   "trust_lead_s": (_F, 1.0, 3600.0), "replay_s": (_F, 10.0, 36000.0),
+                   "min_evidence_s": (_F, 0.0, 36000.0)},
     "standard_dp": {"energy_step": (_F, 10.0, 1e5), "motor_torque_step": (_F, 0.01, 50.0)},
     "strategies": {
         "soc_correction_factor": (_F, 0.0, 20.0),
