@@ -1,9 +1,10 @@
 """The contract between the core and its users (ROS nodes, bags, the command line), without rclpy.
 
 Every code that the interface definitions in msg/ also define is defined here once, as an enum whose
-values are the message constants (tests/test_contract.py holds them equal): operating mode, plan flags,
-plan status, powertrain events; and the replan triggers, which travel as strings. A set-point is a
-frozen SetPoint. Topic names are relative, so that a node namespace (`--ros-args -r __ns:=/vehicle1`)
+values are the message constants (tests/test_contract.py holds them equal): operating mode, set-point
+decision, plan flags, plan status, powertrain events; and the replan triggers and the execution modes,
+which travel as strings. A set-point is a frozen SetPoint, the driver's request for a step a frozen
+DriverDemand. Topic names are relative, so that a node namespace (`--ros-args -r __ns:=/vehicle1`)
 moves a whole loop; /clock and /diagnostics are global by ROS convention.
 """
 from __future__ import annotations
@@ -35,6 +36,25 @@ class Event(enum.IntFlag):
     ENGINE_CLAMPED = 2       # planned engine torque above full load at the actual speed
     MOTOR_SATURATED = 4      # motor torque or battery power limit reached
     UNMET_TRACTION = 8       # demand above what engine + motor deliver: the vehicle falls behind
+
+
+class Execution(str, enum.Enum):
+    """How the planner turns its plan into each step's set-point (planner setting `execution`)."""
+
+    DEMAND = "demand"   # decided at the driver's measured demand of the step, against the plan's cost-to-go
+    PLAN = "plan"       # the planned set-point of the step, for the predicted demand (no demand input needed)
+
+    def __str__(self) -> str:
+        return self.value
+
+
+class Decision(enum.IntEnum):
+    """Where a set-point came from (SetPoint.DECISION_*)."""
+
+    PLANNED = 0      # the plan's own set-point for the predicted demand (execution `plan`)
+    VALUE = 1        # decided at the measured demand against the plan's cost-to-go
+    PRICE = 2        # decided at the measured demand at a constant energy price (ECMS plans; past a plan's end)
+    CONTROLLER = 3   # a controller's decision (A-ECMS, CD-CS)
 
 
 class PlanStatus(str, enum.Enum):
@@ -81,6 +101,10 @@ class SetPoint:
     soc_predicted: float = float("nan")   # -, planned SOC at the end of the step
     plan_id: int = 0
     route_id: int = 0
+    equivalence_factor: float = float("nan")  # -, energy price of the decision: fuel-equivalent of 1 J of battery
+                                              # energy is s / LHV kg (nan: none)
+    demand_power: float = float("nan")        # W, the driver's wheel power it was decided for (nan: planned)
+    decision: int = 0                         # Decision code
 
     @property
     def engine_on(self) -> bool:
@@ -88,10 +112,22 @@ class SetPoint:
         return self.mode == Mode.HYBRID
 
 
+@dataclass(frozen=True)
+class DriverDemand:
+    """The driver's request for one drive step, known to the powertrain before the step is driven (SI;
+    see msg/DriverDemand.msg)."""
+
+    step: int                 # drive step index
+    power: float              # W at the wheels, mean over the step (< 0 braking)
+    speed: float              # m/s, mean vehicle speed over the step
+    stopped: bool = False     # standstill step: the brakes hold the car
+
+
 # Topics, relative to the node's namespace
 TOPIC_ROUTE = "ems/route"
 TOPIC_BATTERY = "ems/battery_state"
 TOPIC_SETPOINT = "ems/setpoint"
+TOPIC_DEMAND = "ems/driver_demand"
 TOPIC_PLAN = "ems/plan"
 TOPIC_STATE = "ems/powertrain_state"
 TOPIC_CLOCK = "/clock"

@@ -2,7 +2,8 @@
 
 The driver compares the vehicle speed with the cycle speed and corrects the torque request with a PI
 law. The planned gear and engine torque are applied as they are; the planned motor torque is the
-feed-forward and the driver's correction goes to the motor, as in the paper. Friction braking that the
+feed-forward and the driver's correction goes to the motor, as in the paper, and the traction the
+motor cannot give to the running engine, up to its full load. Friction braking that the
 plan leaves to the brakes (the cycle's braking request beyond the planned regeneration) is applied as
 feed-forward too; regeneration is limited by the motor and the battery, friction brakes take the rest.
 The vehicle is integrated with a finer internal step than the plan (`substeps` per plan step), road
@@ -144,12 +145,17 @@ def advance(state, v_cyc0, v_cyc1, gear, mode, t_ice_plan, t_em_plan, t_brake_pl
                 if t_ice > tmax_e:
                     t_ice = tmax_e
                     events |= EV_ENGINE_CLAMPED
-        # the motor takes the planned torque plus the driver's correction, within its limits; the brakes
-        # take the planned friction and any braking the motor cannot
+        # the motor takes the planned torque plus the driver's correction, within its limits; what traction
+        # it cannot give the running engine gives, up to its full load (a powertrain controller would);
+        # the brakes take the planned friction and any braking the motor cannot
         t_em, sat = _limit_motor(t_em_plan + t_corr, w, p)
         if sat:
             events |= EV_MOTOR_SATURATED
         rest = t_brake_plan + t_em_plan + t_corr - t_em
+        if rest > 0.0 and mode == MODE_HYBRID and w_e <= p.eng_wmax:
+            extra = min(rest, max(engine_torque_max(w_e, p) - t_ice, 0.0))
+            t_ice += extra
+            rest -= extra
         t_gb = t_ice + t_em
         t_fric = 0.0
         if rest < 0.0:

@@ -1,7 +1,13 @@
-"""The planner's logic without ROS: accept routes and SOC, decide replans, solve, serve set-points.
+"""The planner's logic without ROS: accept routes, SOC and the driver's demand, decide replans, solve,
+decide each step's set-point.
 
 The ROS planner node (and the replay tool) wrap this class. All decisions are functions of the inputs
-and the drive step, never of wall-clock time, so a recorded drive replays to the same plans.
+and the drive step, never of wall-clock time, so a recorded drive replays to the same plans and
+set-points. The order of a step: the step's inputs (routes starting there, the SOC measured at its
+start, the driver's demand), then its set-point (`decide`, from the plan installed before the step;
+the first plan of a trip is waited for), then the replan it triggers (`replan_trigger`), which takes
+effect from the next step. A new prediction is blended with the earlier ones when it arrives and
+conditioned on what was driven when it is first planned on (prediction_trust).
 """
 from __future__ import annotations
 
@@ -11,14 +17,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .contract import Mode, SetPoint, Trigger
+from .contract import Decision, DriverDemand, Execution, Mode, SetPoint, Trigger
 from .errors import EmsDpError
+from .execution import Executor
 from .model import MODE_HYBRID
 from .power_demand import Demand, drive_demand
+from .prediction_trust import PredictionTrust, Trust, TrustSettings
 from .route import make_drive
 from .setpoints import Plan
 from .shortest_path import LookupDP, lattice_offsets
-from .validation import check_percentage, check_route
+from .validation import check_demand, check_percentage, check_route
 
 TRIGGER_INITIAL = Trigger.INITIAL
 TRIGGER_ROUTE = Trigger.ROUTE
@@ -40,7 +48,11 @@ class Route:
     ends_trip: bool
     stamp: float            # s, header stamp of the prediction
     trip_distance: float    # m, first sample to the trip end (0 = unknown)
-    demand: Demand          # per step between samples
+    demand: Demand          # per step between samples (of the speed planned on)
+    elevation: np.ndarray | None = None   # m per sample (None: the configured default)
+    raw_speed: np.ndarray | None = None   # m/s as received (speed: blended, then conditioned)
+    next_update_step: int = 0   # drive step of the next prediction, as the source announced it (0: none)
+    trust: Trust | None = None  # how it was conditioned (None: not yet, planned on as blended)
 
     @property
     def end_step(self) -> int:
@@ -56,6 +68,7 @@ class PlannerSettings:
     battery_timeout: float = 3.0     # s, battery state older than this: warn in diagnostics
     stale_limit: float = 10.0        # s, battery state older than this: no set-points from the old plan
     route_max_age: float = 0.0       # s, route prediction older than this is stale (0 = never)
+    execution: Execution = Execution.DEMAND   # set-points decided at the measured demand, or as planned
 
 
 @dataclass(frozen=True)
@@ -80,10 +93,12 @@ FRESH, STALE_WARN, STALE_STOP = 0, 1, 2
 class PlannerCore:
     """Holds the current route, SOC and plan; decides when to replan."""
 
-    def __init__(self, lookup: LookupDP, settings: PlannerSettings | None = None, planner=None, controller=None):
+    def __init__(self, lookup: LookupDP, settings: PlannerSettings | None = None, planner=None, controller=None,
+                 trust: TrustSettings | None = None):
         """lookup: the LT-DP (its tables also define the routes accepted). planner: another planner with
         the same `solve` (ECMS) instead of LT-DP; controller: a strategy deciding each step from the
-        measured SOC (A-ECMS, CD-CS): then no plans are made (see `setpoint`)."""
+        measured SOC and demand (A-ECMS, CD-CS): then no plans are made (see `decide`). trust: solver.yaml's
+        `prediction` settings (prediction_trust)."""
         self.lookup = lookup
         self.planner = planner or lookup
         self.controller = controller
@@ -95,21 +110,28 @@ class PlannerCore:
         self._route_dist = np.zeros(1)   # m, from the route's first sample to each step
         self.params = lookup.params
         self.settings = settings or PlannerSettings()
+        self.executor = Executor(self.params, lookup.tables.dt)
+        self.trust = PredictionTrust(lookup.tables.dt, trust)
         self.route: Route | None = None
         self.soc: float | None = None
         self.soc_stamp: float | None = None
+        self.demand: DriverDemand | None = None
         self.plan: Plan | None = None
         self.plan_id = 0
         self.plan_route_stamp = 0.0
         self.plan_trigger = ""
         self.last_replan_step: int | None = None
+        self.engine_on = False           # the engine ran in the last step decided
+        self.best_effort_steps = 0       # steps decided at the most the drivetrain does (demand beyond it)
         self._route_pending = False
         self._target_pending = False
 
     # -- inputs ---------------------------------------------------------------------------------
     def accept_route(self, route_id: int, start_step: int, start_time: float, time_step: float, speed,
-                     elevation, slope, ends_trip: bool, stamp: float, trip_distance: float = 0.0) -> str | None:
-        """Validate and take a route prediction; returns the rejection reason or None."""
+                     elevation, slope, ends_trip: bool, stamp: float, trip_distance: float = 0.0,
+                     next_update_step: int = 0) -> str | None:
+        """Validate and take a route prediction; returns the rejection reason or None. next_update_step:
+        the step the source will send its next prediction at (0: not announced; see `route_due`)."""
         why = check_route(speed, elevation, slope, float(time_step), self.lookup.tables.dt, float(start_time),
                           max_speed=float(self.lookup.tables.speed[-1]))
         if why:
@@ -126,27 +148,72 @@ class PlannerCore:
         speed = np.asarray(speed, dtype=float)
         elevation = np.asarray(elevation, dtype=float)
         slope = np.asarray(slope, dtype=float)
-        t = np.arange(speed.size) * time_step
         try:
-            drive = make_drive(t, speed, elevation=elevation if elevation.size else None,
-                               sin_slope=slope if slope.size else None,
-                               name=f"route {route_id}")
+            drive = self._route_drive(route_id, speed, elevation, slope, float(time_step))
         except EmsDpError as exc:
             return str(exc)
+        new_trip = self.route is not None and route_id != self.route.route_id
+        if new_trip or self.route is None:
+            self.trust.reset()
+            self.executor.reset()
+        blended = self.trust.blend(int(start_step), drive.speed)
+        if not np.array_equal(blended, drive.speed):
+            drive = self._route_drive(route_id, blended, elevation, drive.sin_slope, float(time_step))
         demand = drive_demand(drive, self.params)
         self._track_trip(route_id, int(start_step), demand, float(trip_distance))
-        if self.route is not None and route_id != self.route.route_id:
-            # a new trip: the old plan, SOC and time base mean nothing
+        if new_trip:
+            # a new trip: the old plan, SOC, demand and time base mean nothing
             self.plan = None
             self.last_replan_step = None
             self.soc = None
             self.soc_stamp = None
+            self.demand = None
+            self._decided = None
         self.route = Route(route_id=int(route_id), start_step=int(start_step), start_time=float(start_time),
                            time_step=float(time_step), speed=drive.speed, sin_slope=drive.sin_slope,
                            ends_trip=bool(ends_trip), stamp=float(stamp), demand=demand,
-                           trip_distance=float(trip_distance))
+                           trip_distance=float(trip_distance), elevation=elevation if elevation.size else None,
+                           raw_speed=speed, next_update_step=int(next_update_step))
         self._route_pending = True
         return None
+
+    def _route_drive(self, route_id: int, speed: np.ndarray, elevation: np.ndarray, slope: np.ndarray,
+                     time_step: float):
+        t = np.arange(speed.size) * time_step
+        return make_drive(t, speed, elevation=elevation if elevation.size else None,
+                          sin_slope=slope if slope.size else None, name=f"route {route_id}")
+
+    def accept_demand(self, step: int, power: float, speed: float, stopped: bool) -> str | None:
+        """Validate and take the driver's demand for drive step `step` (W at the wheels, mean speed m/s,
+        standstill); returns the rejection reason or None. Steps go forward only."""
+        why = check_demand(power, speed, bool(stopped))
+        if why:
+            return why
+        if self.demand is not None and step < self.demand.step:
+            return f"step {step} goes backwards (the last demand was for step {self.demand.step})"
+        self.demand = DriverDemand(step=int(step), power=float(power), speed=float(speed), stopped=bool(stopped))
+        self.trust.record_speed(int(step), float(speed))
+        return None
+
+    def route_due(self, step: int) -> bool:
+        """Whether a prediction the current route announced for a step <= `step` has not arrived yet (a
+        deterministic loop waits for it before deciding `step`)."""
+        r = self.route
+        return r is not None and 0 < r.next_update_step <= step
+
+    def _conditioned(self) -> Route:
+        """The current route conditioned on what was driven before its first step (once per route)."""
+        r = self.route
+        if r.trust is None:
+            v, tr = self.trust.condition(r.start_step, r.speed, max_speed=float(self.lookup.tables.speed[-1]))
+            if v is r.speed:
+                r = dataclasses.replace(r, trust=tr)
+            else:
+                drive = self._route_drive(r.route_id, v, r.elevation if r.elevation is not None else np.empty(0),
+                                          r.sin_slope, r.time_step)
+                r = dataclasses.replace(r, speed=drive.speed, demand=drive_demand(drive, self.params), trust=tr)
+            self.route = r
+        return r
 
     def accept_soc(self, soc, stamp: float) -> str | None:
         """Validate and take a battery SOC (0..1) measured at clock time `stamp` (s)."""
@@ -246,7 +313,8 @@ class PlannerCore:
         """
         soc = min(max(soc, self.params.e_min / self.params.e_cap), self.params.e_max / self.params.e_cap)
         tgt = self.horizon_target(step, soc) if target is None else target
-        return SolveRequest(step=step, soc=soc, target=tgt, engine_on=self.engine_running(step), route=self.route,
+        route = self._conditioned()
+        return SolveRequest(step=step, soc=soc, target=tgt, engine_on=self.engine_running(step), route=route,
                             trigger=Trigger(trigger), near=self._near(step, soc, tgt))
 
     def _near(self, step: int, soc: float, target: float) -> np.ndarray | None:
@@ -313,7 +381,11 @@ class PlannerCore:
         return self.route is not None and self.route.route_id == req.route.route_id
 
     def engine_running(self, step: int) -> bool:
-        """Whether the current plan ran the engine in the step before `step` (its start costs fuel)."""
+        """Whether the engine ran in the step before `step` (its start costs fuel): as decided, or with
+        planned set-points as the current plan ran it."""
+        if self.settings.execution == Execution.DEMAND and self._decided is not None \
+                and self._decided[0] == step - 1:
+            return self.engine_on
         p = self.plan
         i = step - 1 - (p.start_step if p is not None else 0)
         return p is not None and 0 <= i < p.n_steps and bool(p.mode[i] == MODE_HYBRID)
@@ -333,17 +405,43 @@ class PlannerCore:
         return self.plan_id
 
     # -- outputs ----------------------------------------------------------------------------------
+    def decide(self, step: int) -> SetPoint | None:
+        """The set-point for `step` (made once per step). Execution `demand`: decided at the driver's
+        demand for the step (accept_demand) against the current plan (execution.Executor), None before the
+        step's demand, a SOC or a plan. Execution `plan`: the plan's own set-point (`setpoint`). A
+        controller: its decision for the step's demand (the measured one, else the route's) and the
+        measured SOC."""
+        if self.controller is not None:
+            return self._decide(step)
+        if self.settings.execution == Execution.PLAN:
+            return self.setpoint(step)
+        if self._decided is not None and self._decided[0] == step:
+            return self._decided[1]
+        d = self.demand
+        if self.plan is None or self.soc is None or d is None or d.step != step:
+            return None
+        out = self.executor.decide(self.plan, d, self.soc, self.engine_running(step), plan_id=self.plan_id,
+                                   route_id=self.route.route_id if self.route else 0)
+        sp = out.setpoint if out is not None else None
+        if sp is not None:
+            self.engine_on = sp.mode == Mode.HYBRID
+            self.best_effort_steps += out.best_effort
+        self._decided = (step, sp)
+        return sp
+
     def setpoint(self, step: int) -> SetPoint | None:
-        """Set-point for `step` from the current plan, or None if the plan does not cover it. With a
-        controller: its decision for the route's demand at `step` and the measured SOC (made once per step;
-        None outside the route or before a SOC)."""
+        """Set-point for `step` from the current plan as planned (for the predicted demand), or None if the
+        plan does not cover it. With a controller: as `decide`."""
         if self.controller is not None:
             return self._decide(step)
         p = self.plan
         if p is None or not p.start_step <= step < p.start_step + p.n_steps:
             return None
+        i = step - p.start_step
+        price = self.executor.price(p, i, float(p.soc[i]) * self.params.e_cap)
         return dataclasses.replace(p.setpoint(step), plan_id=self.plan_id,
-                                   route_id=self.route.route_id if self.route else 0)
+                                   route_id=self.route.route_id if self.route else 0, equivalence_factor=price,
+                                   decision=int(Decision.PLANNED))
 
     def _track_trip(self, route_id: int, start_step: int, demand: Demand, trip_distance: float) -> None:
         """Trip length and distance driven before the new route's first sample (m), for a controller's
@@ -372,16 +470,22 @@ class PlannerCore:
         if self._restart:
             self.controller.reset(self.soc, self.settings.soc_target)
             self._restart = False
-        d = r.demand
         i = step - r.start_step
         total, before = self._trip
         driven = before + float(self._route_dist[i])
-        sp = self.controller.decide(float(d.power[i]), float(d.speed[i]), bool(d.stopped[i]), self.soc,
-                                    driven / total if total > 0 else 0.0)
+        m = self.demand
+        if m is not None and m.step == step:       # the driver's demand, as measured
+            power, speed, stopped = m.power, m.speed, m.stopped
+        else:                                      # no demand input: the route's prediction of it
+            d = r.demand
+            power, speed, stopped = float(d.power[i]), float(d.speed[i]), bool(d.stopped[i])
+        sp = self.controller.decide(power, speed, stopped, self.soc, driven / total if total > 0 else 0.0)
         out = None
         if sp is not None:
             gear, mode, t_ice, t_em = sp
+            factor = getattr(self.controller, "factor", float("nan"))
             out = SetPoint(step=step, gear=gear, mode=Mode(mode), t_ice=t_ice, t_em=t_em, soc_predicted=self.soc,
-                           plan_id=0, route_id=r.route_id)
+                           plan_id=0, route_id=r.route_id, equivalence_factor=float(factor), demand_power=power,
+                           decision=int(Decision.CONTROLLER))
         self._decided = (step, out)
         return out

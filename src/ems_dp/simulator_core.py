@@ -9,8 +9,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from .contract import SetPoint
-from .forward_model import S_DIST, O_EVENTS, O_PBATT, O_TEM, O_TFRIC, O_TICE, O_W, DriverGains, ForwardModel
+from .contract import DriverDemand, Event, SetPoint
+from .forward_model import (S_DIST, O_ERR2, O_ERRMAX, O_EVENTS, O_PBATT, O_TEM, O_TFRIC, O_TICE, O_W, DriverGains,
+                            ForwardModel)
 from .model import MODE_HYBRID, MODE_STANDSTILL, Params
 from .power_demand import drive_demand
 from .route import Drive
@@ -49,7 +50,25 @@ class SimulatorCore:
         self.fallback_steps = 0
         self.invalid_setpoints = 0
         self.missing_setpoints = 0
+        self.unmet_traction_steps = 0     # steps the powertrain fell short of the driver's demand
+        self.speed_max_error = 0.0        # m/s, largest gap between the vehicle and the trace
+        self._err2 = 0.0
+        self.gear_shifts = 0              # changes between two gears (not into or out of neutral)
+        self._gear = 0
         self.last: StepReport | None = None
+
+    @property
+    def speed_rms_error(self) -> float:
+        """m/s, RMS gap between the vehicle and the trace over the steps driven (internal steps)."""
+        n = self.model.k * self.model.substeps
+        return float((self._err2 / n) ** 0.5) if n else 0.0
+
+    def driver_demand(self, step: int | None = None) -> DriverDemand:
+        """The driver's request for `step` (default: the next step to run): the trace's wheel power and
+        mean speed over the step, what the powertrain must deliver (the PI driver corrects only the gap)."""
+        k = self.model.k if step is None else int(step)
+        d = self.demand
+        return DriverDemand(step=k, power=float(d.power[k]), speed=float(d.speed[k]), stopped=bool(d.stopped[k]))
 
     @property
     def step(self) -> int:
@@ -83,6 +102,12 @@ class SimulatorCore:
             gear, mode = int(setpoint.gear), int(setpoint.mode)
             t_ice, t_em = float(setpoint.t_ice), float(setpoint.t_em)
         out = self.model.step(gear, mode, t_ice, t_em)
+        self.unmet_traction_steps += bool(int(out[O_EVENTS]) & Event.UNMET_TRACTION)
+        self.speed_max_error = max(self.speed_max_error, float(out[O_ERRMAX]))
+        self._err2 += float(out[O_ERR2])
+        if gear > 0:
+            self.gear_shifts += self._gear > 0 and gear != self._gear
+            self._gear = gear
         self.last = StepReport(step=k, fallback=bool(reason), reason=reason, gear=gear, mode=mode,
                                out=out.tolist())
         return self.last

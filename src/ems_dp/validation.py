@@ -109,3 +109,21 @@ def check_setpoint(gear: int, mode: int, engine_torque: float, motor_torque: flo
     if mode != MODE_HYBRID and engine_torque > 1e-6:
         return f"engine_torque {engine_torque:g} N m with the engine off"
     return None
+
+
+MAX_WHEEL_POWER = 5e6   # W, plausibility bound of a driver's wheel-power request
+
+
+def check_demand(power, speed, stopped, max_speed: float = MAX_SPEED) -> str | None:
+    """A driver demand (DriverDemand.msg): finite wheel power (W) within +-MAX_WHEEL_POWER, mean speed
+    (m/s) finite in [0, max_speed], a standstill without traction."""
+    for name, x in (("wheel_power", power), ("speed", speed)):
+        if isinstance(x, bool) or not isinstance(x, (int, float, np.floating, np.integer)) or not math.isfinite(x):
+            return f"{name} must be a finite number, got {x!r}"
+    if abs(power) > MAX_WHEEL_POWER:
+        return f"wheel_power {power:g} W is implausible (beyond +-{MAX_WHEEL_POWER:g} W)"
+    if not 0.0 <= speed <= max_speed:
+        return f"speed {speed:g} m/s is outside [0, {max_speed:g}]"
+    if stopped and power > 1e-6:
+        return f"wheel_power {power:g} W at standstill"
+    return None

@@ -1,0 +1,131 @@
+"""Execution at the measured demand (execution.py): the plan's value window against the solver, each
+decision against a brute-force search over the step's operating points, the closed loop against the
+offline plan with a perfect prediction."""
+import numpy as np
+import pytest
+
+from ems_dp.closed_loop import run_inprocess
+from ems_dp.contract import Decision, DriverDemand
+from ems_dp.execution import Executor, value_at
+from ems_dp.forward_model import simulate
+from ems_dp.model import MODE_HYBRID
+from ems_dp.operating_points import StepPoints
+from ems_dp.planner_core import PlannerSettings
+from ems_dp.power_demand import drive_demand
+from ems_dp.shortest_path import LookupDP
+from ems_dp.validation import check_setpoint
+
+
+@pytest.fixture(scope="module")
+def lookup(tables, params, solver_cfg):
+    lk = LookupDP.from_config(tables, params, solver_cfg)
+    lk.warm_up()
+    return lk
+
+
+@pytest.fixture(scope="module")
+def plan_and_drive(lookup, params, vail):
+    d = vail.segment(300, 600)
+    return lookup.solve(drive_demand(d, params), 0.8, 0.7), d
+
+
+def test_value_window_is_the_cost_to_go(lookup, params, plan_and_drive):
+    """At the plan's own trajectory the window holds the fuel still to come (the realised plan's), and
+    off the trajectory the cost-to-go a solve from that state finds (row 0: the solve's start)."""
+    plan, d = plan_and_drive
+    w = plan.value
+    assert w.rows == plan.n_steps + 1 and w.off is None
+    remaining = np.concatenate([np.cumsum(plan.fuel[::-1])[::-1], [0.0]])
+    e = plan.soc * params.e_cap
+    for i in (0, 1, 7, 150, 400, plan.n_steps - 2):
+        v = value_at(e[i] - w.base[i], w.offsets, w.on[i])
+        assert v == pytest.approx(remaining[i], abs=3e-4), i     # (the lattice vs the exact realisation)
+    demand = drive_demand(d, params)
+    for de in (-60e3, -15e3, 20e3, 90e3):       # fresh solves from other initial states
+        other = lookup.solve(demand, 0.8 + de / params.e_cap, 0.7)
+        v = value_at(0.8 * params.e_cap + de - w.base[0], w.offsets, w.on[0])
+        assert v == pytest.approx(other.fuel_total, abs=3e-4), de
+    # the price is the slope of the cost-to-go: ~2.1..2.6 here, and it falls where energy is plentiful
+    ex = Executor(params, d.dt)
+    s_here, s_rich = ex.price(plan, 10, e[10]), ex.price(plan, 10, e[10] + 150e3)
+    assert 1.5 < s_here < 3.5 and s_rich <= s_here + 1e-6
+
+
+def _brute_force(pts, n, e, params, row_on, row_off, base, offsets, engine_on):
+    best, ib = np.inf, -1
+    for i in range(n):
+        e1 = e - pts.de[i]
+        if not params.e_min - 1e-6 <= e1 <= params.e_max + 1e-6:
+            continue
+        on = pts.mode[i] == MODE_HYBRID
+        c = pts.fuel[i] + (params.eng_start if on and not engine_on else 0.0)
+        # linear interpolation of the finite samples, extended with the end slopes
+        fin = np.isfinite(row_on if on else row_off)
+        xs, ys = offsets[fin], (row_on if on else row_off)[fin]
+        x = e1 - base
+        if x < xs[0]:
+            v = ys[0] + (ys[1] - ys[0]) / (xs[1] - xs[0]) * (x - xs[0])
+        elif x > xs[-1]:
+            v = ys[-1] + (ys[-1] - ys[-2]) / (xs[-1] - xs[-2]) * (x - xs[-1])
+        else:
+            v = np.interp(x, xs, ys)
+        if c + v < best - 1e-12:
+            best, ib = c + v, i
+    return best, ib
+
+
+def test_each_decision_is_the_best_point_at_the_measured_demand(params, plan_and_drive):
+    """Random demands and states: the executor's choice costs (fuel + cost-to-go after it) what a
+    brute-force search over the same operating points finds, and is a valid set-point."""
+    plan, d = plan_and_drive
+    ex = Executor(params, d.dt)
+    pts = StepPoints(params, braking_engine=True)
+    rng = np.random.default_rng(3)
+    w = plan.value
+    checked = 0
+    for _ in range(300):
+        i = int(rng.integers(0, plan.n_steps - 1))
+        speed = float(rng.uniform(1.0, 35.0))
+        power = float(rng.uniform(-60e3, 70e3))
+        e = float(plan.soc[i] * params.e_cap + rng.uniform(-80e3, 80e3))
+        out = ex.decide(plan, DriverDemand(plan.start_step + i, power, speed), e / params.e_cap, bool(i % 2))
+        if out is None:
+            continue
+        sp = out.setpoint
+        assert sp.decision == Decision.VALUE and check_setpoint(sp.gear, int(sp.mode), sp.t_ice, sp.t_em, params) is None
+        n = pts.fill(power, speed, False, d.dt)
+        k = i + 1
+        best, ib = _brute_force(pts, n, e, params, w.on[k], w.on[k], w.base[k], w.offsets, bool(i % 2))
+        j = next(j for j in range(n) if (pts.gear[j], pts.mode[j], pts.t_ice[j], pts.t_em[j])
+                 == (sp.gear, int(sp.mode), sp.t_ice, sp.t_em))
+        got = pts.fuel[j] + np.interp(e - pts.de[j] - w.base[k], w.offsets, w.on[k])
+        assert got == pytest.approx(best, abs=1e-9) or ib == j
+        checked += 1
+    assert checked > 250
+
+
+def test_a_demand_beyond_the_drivetrain_is_met_as_far_as_it_goes(params, plan_and_drive):
+    plan, d = plan_and_drive
+    ex = Executor(params, d.dt)
+    out = ex.decide(plan, DriverDemand(plan.start_step + 5, 400e3, 20.0), 0.8, False)
+    sp = out.setpoint
+    assert out.best_effort and sp.mode == MODE_HYBRID
+    assert check_setpoint(sp.gear, int(sp.mode), sp.t_ice, sp.t_em, params) is None
+    # past the plan's end the last price is held
+    late = ex.decide(plan, DriverDemand(plan.start_step + plan.n_steps + 3, 5e3, 10.0), 0.7, False)
+    assert late.setpoint.decision == Decision.PRICE and late.setpoint.equivalence_factor == ex.last_price
+
+
+@pytest.mark.parametrize("segment, soc", [((300, 600), (0.8, 0.7)), ((1200, 700), (0.6, 0.35))])
+def test_perfect_prediction_executes_the_plan(lookup, params, vail, segment, soc):
+    """The true route: deciding each step at its (exact) demand against the plan gives the offline plan's
+    fuel within 0.03 %, lands on the target, and the car follows its driver."""
+    d = vail.segment(*segment)
+    plan = lookup.solve(drive_demand(d, params), *soc)
+    ref = simulate(params, d, plan)
+    r = run_inprocess(lookup, d, soc[0], PlannerSettings(soc_target=soc[1]))
+    assert r["fuel_g"] == pytest.approx(ref.fuel_total * 1e3, rel=3e-4)
+    assert r["soc_final"] == pytest.approx(soc[1], abs=1e-3)
+    assert r["unmet_traction_steps"] == 0 and r["speed_max_error_mps"] < 0.3 and r["fallback_steps"] == 0
+    old = run_inprocess(lookup, d, soc[0], PlannerSettings(soc_target=soc[1], execution="plan"))
+    assert old["fuel_g"] == pytest.approx(ref.fuel_total * 1e3, rel=2e-3)

@@ -1,0 +1,65 @@
+"""How far the planner trusts a prediction (prediction_trust.py): a perfect prediction is planned on
+unchanged, a noisy one is shrunk, a smooth one gets the driven fast part back; blending predictions
+removes noise that is new at every update and nothing else."""
+import numpy as np
+import pytest
+
+from ems_dp.prediction import PredictionError, predict_route
+from ems_dp.prediction_trust import PredictionTrust, TrustSettings, slow_part
+
+
+def _drive_through(trust, d, err, every=10, rng=None, until=None):
+    """Feed a trip's predictions and driven speeds as the planner gets them; returns the last prediction
+    conditioned, with its trust."""
+    rng = rng or np.random.default_rng(0)
+    until = until or d.n_steps - 200
+    mean = 0.5 * (d.speed[1:] + d.speed[:-1])
+    out = None
+    for k in range(0, until, every):
+        for j in range(max(k - every, 0), k):
+            trust.record_speed(j, float(mean[j]))
+        r = predict_route(d, k, err, rng)
+        v = trust.blend(k, r.speed)
+        out = (k, r.speed, v, *trust.condition(k, v))
+    return out
+
+
+def test_a_perfect_prediction_is_planned_on_unchanged(vail):
+    d = vail.segment(0, 1500)
+    t = PredictionTrust(d.dt)
+    k, raw, blended, cond, tr = _drive_through(t, d, PredictionError())
+    assert tr.alpha == pytest.approx(1.0) and tr.beta == pytest.approx(0.0, abs=1e-6) and tr.evidence > 500
+    assert cond is blended and np.array_equal(blended, raw)
+
+
+def test_noise_is_shrunk_and_a_smooth_profile_gets_the_road_back(vail):
+    d = vail.segment(0, 1500)
+    # noise whose fast part is large (a short correlation): shrunk, the rest made up from the road
+    k, raw, blended, cond, noisy = _drive_through(PredictionTrust(d.dt), d,
+                                                  PredictionError(noise_std=3.0, noise_correlation=0.7))
+    assert 0.05 < noisy.alpha < 0.9 and noisy.beta > 0.3
+    k, raw, blended, cond, nav = _drive_through(PredictionTrust(d.dt), d,
+                                                PredictionError(profile="segment_mean", segment_length=500))
+    assert nav.beta > 0.8          # (alpha hardly matters: the segment profile has almost no fast part)
+    w = 40
+    fast_cond = np.std((cond - slow_part(cond, w))[40:-40])
+    driven = np.std((d.speed[:k] - slow_part(d.speed[:k], w))[40:-40])
+    assert fast_cond == pytest.approx(driven, rel=0.5)           # about as lively as the road has been
+    assert np.array_equal(cond[:6], blended[:6])                  # the near future as predicted
+
+
+def test_blending_removes_fresh_noise_only():
+    t = PredictionTrust(1.0, TrustSettings(ensemble_weight=0.15))
+    base = 15 + 5 * np.sin(np.arange(800) / 30.0)
+    for k in range(0, 300, 10):
+        same = t.blend(k, base[k:])
+        assert np.array_equal(same, base[k:])
+    t = PredictionTrust(1.0, TrustSettings(ensemble_weight=0.15))
+    rng = np.random.default_rng(1)
+    for k in range(0, 600, 10):
+        out = t.blend(k, base[k:] + rng.normal(0, 2.0, base.size - k))
+    err = (out - base[590:])[40:150]
+    assert np.std(err) < 2.0 * np.sqrt(0.15 / 1.85) * 1.5        # the EWMA's variance factor a / (2 - a)
+    # a new trip starts from nothing
+    t.reset()
+    assert np.array_equal(t.blend(0, base), base)
