@@ -31,3 +31,4 @@ float64[] motor_torque             # N m per step
 float64[] soc                      # -, predicted SOC at each step boundary
 float64[] fuel                     # kg per step, predicted
 uint8[] flags                      # per step, FLAG_* bits
+float64[] equivalence_factor       # -, per step: energy price along the planned trajectory (see SetPoint)

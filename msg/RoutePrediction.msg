@@ -14,3 +14,5 @@ float64[] slope               # -, sin(road angle) at each sample, uphill positi
 bool ends_trip                # true if the last sample is the end of the trip (the final-SOC target applies there)
 float64 trip_remaining_distance  # m, from the first sample to the end of the trip (0 = unknown); with a
                                  # shorter horizon the planner spends the battery in proportion to distance
+uint32 next_update_step       # drive step at which the source will publish its next prediction (0: not
+                              # announced); a deterministic (lockstep) planner waits for it before that step

@@ -11,7 +11,7 @@ import time
 
 import rclpy
 from builtin_interfaces.msg import Time
-from ems_dp_msgs.msg import Plan, RoutePrediction, SetPoint
+from ems_dp_msgs.msg import DriverDemand, Plan, RoutePrediction, SetPoint
 from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import BatteryState
@@ -38,6 +38,13 @@ def battery_msg(t, soc):
     b.header.stamp = Time(sec=int(t), nanosec=0)
     b.percentage = float(soc)
     return b
+
+
+def demand_msg(step, route_id=1):
+    d = DriverDemand()
+    d.header.stamp = Time(sec=int(step), nanosec=0)
+    d.route_id, d.step, d.wheel_power, d.speed = route_id, step, 5000.0, 15.0
+    return d
 
 
 def spin_until(executor, cond, timeout):
@@ -77,6 +84,7 @@ def main():
         hold(node.core)
         node._on_route(route_msg(drive, 1))
         node._on_battery(battery_msg(0, 0.9))          # initial plan: the worker starts and waits
+        node._on_demand(demand_msg(0))
         out["solve_started"] = started.wait(10)
         spin_until(ex, lambda: False, 0.3)             # let DDS deliver whatever was sent so far
         out["deactivate"] = node.trigger_deactivate() == TransitionCallbackReturn.SUCCESS
@@ -95,6 +103,7 @@ def main():
         node.trigger_activate()
         node._on_route(route_msg(drive, 2))
         node._on_battery(battery_msg(0, 0.9))
+        node._on_demand(demand_msg(0, route_id=2))
         out["plans_again"] = spin_until(ex, lambda: len(got["plan"]) >= 1, 30)
         out["plan_id_after"] = node.core.plan_id if node.core else None
     except Exception as exc:  # noqa: BLE001 - the test asserts there is none

@@ -9,12 +9,12 @@ import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
-from ems_dp_msgs.msg import Plan, RoutePrediction, SetPoint
+from ems_dp_msgs.msg import DriverDemand, Plan, RoutePrediction, SetPoint
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import BatteryState
 
-from ems_dp.contract import (TOPIC_BATTERY, TOPIC_CLOCK, TOPIC_DIAGNOSTICS, TOPIC_PLAN, TOPIC_ROUTE,
-                             TOPIC_SETPOINT)
+from ems_dp.contract import (TOPIC_BATTERY, TOPIC_CLOCK, TOPIC_DEMAND, TOPIC_DIAGNOSTICS, TOPIC_PLAN,
+                             TOPIC_ROUTE, TOPIC_SETPOINT)
 from ems_dp.ros.interfaces import QOS_LATCHED, QOS_STREAM, f64
 from ems_dp.route import load_drive
 
@@ -30,6 +30,8 @@ class Probe:
         self.pub_route = n.create_publisher(RoutePrediction, TOPIC_ROUTE, QOS_LATCHED)
         self.pub_batt = n.create_publisher(BatteryState, TOPIC_BATTERY, QOS_STREAM)
         self.pub_clock = n.create_publisher(Clock, TOPIC_CLOCK, 10)
+        self.pub_demand = n.create_publisher(DriverDemand, TOPIC_DEMAND, QOS_STREAM)
+        self.route_id, self.t0 = 7, 0.0
         self.setpoints, self.plans, self.diag = [], [], []
         n.create_subscription(SetPoint, TOPIC_SETPOINT, lambda m: self.setpoints.append(m), QOS_STREAM)
         n.create_subscription(Plan, TOPIC_PLAN, lambda m: self.plans.append(m), QOS_LATCHED)
@@ -60,12 +62,23 @@ class Probe:
         m.ends_trip = ends_trip
         self.pub_route.publish(m)
 
-    def battery(self, t, soc, clock=None):
+    def battery(self, t, soc, clock=None, demand=True):
+        """The battery state at clock time t and, as a powertrain sends it, the driver's demand for the
+        step that starts then (5 kW at 15 m/s)."""
         self.pub_clock.publish(Clock(clock=stamp(t if clock is None else clock)))
         b = BatteryState()
         b.header.stamp = stamp(t)
         b.percentage = float(soc)
         self.pub_batt.publish(b)
+        if demand:
+            self.demand(int(round(t - self.t0)), t=t)
+
+    def demand(self, step, power=5000.0, speed=15.0, stopped=False, route_id=None, t=0.0):
+        d = DriverDemand()
+        d.header.stamp = stamp(t)
+        d.route_id = self.route_id if route_id is None else route_id
+        d.step, d.wheel_power, d.speed, d.stopped = int(step), float(power), float(speed), bool(stopped)
+        self.pub_demand.publish(d)
 
     def wait_setpoint(self, step, timeout=3.0):
         end = time.monotonic() + timeout
@@ -77,6 +90,7 @@ class Probe:
 
     def new_trip(self, route_id, speed, slope, t0, soc):
         """Start a new trip at clock time t0 from `soc`; returns the plans made for it."""
+        self.route_id, self.t0 = route_id, t0
         self.route(route_id=route_id, speed=speed, slope=slope, start_time=t0, t=t0)
         self.spin(0.5)
         n_plans = len(self.plans)
@@ -134,7 +148,16 @@ def main():
     for name, (t, soc, needle) in {"battery_over": (10.0, 1.5, "percentage 1.5 is outside [0, 1]"),
                                    "battery_nan": (10.0, float("nan"), "percentage is not finite"),
                                    "battery_backwards": (5.0, 0.89, "is older than the previous")}.items():
-        p.battery(t, soc, clock=10.0)
+        p.battery(t, soc, clock=10.0, demand=False)
+        out[name] = p.wait_diag(needle) is not None
+        p.diag.clear()
+    for name, (kw, needle) in {
+            "demand_nan": (dict(step=10, power=float("nan")), "wheel_power must be a finite number"),
+            "demand_negative_speed": (dict(step=10, speed=-3.0), "speed -3 m/s is outside"),
+            "demand_backwards": (dict(step=4), "step 4 goes backwards"),
+            "demand_other_route": (dict(step=10, route_id=99), "route_id 99 is not the route's 7"),
+            "demand_traction_at_standstill": (dict(step=10, stopped=True), "wheel_power 5000 W at standstill")}.items():
+        p.demand(**kw)
         out[name] = p.wait_diag(needle) is not None
         p.diag.clear()
     # the planner keeps running on its last valid inputs

@@ -5,14 +5,15 @@ from pathlib import Path
 
 import pytest
 
-from ems_dp.contract import (TOPIC_BATTERY, TOPIC_PLAN, TOPIC_ROUTE, TOPIC_SETPOINT, TOPIC_STATE, Event, Flag,
-                             Mode, PlanStatus, SetPoint, Trigger)
+from ems_dp.contract import (TOPIC_BATTERY, TOPIC_DEMAND, TOPIC_PLAN, TOPIC_ROUTE, TOPIC_SETPOINT, TOPIC_STATE,
+                             Decision, Event, Flag, Mode, PlanStatus, SetPoint, Trigger)
 
 MSG = Path(__file__).resolve().parents[1] / "msg"
 
 # enum, message, constant prefix, enum member -> value as the message names it
 CASES = [
     (Mode, "SetPoint", "MODE_", {m.name: int(m) for m in Mode}),
+    (Decision, "SetPoint", "DECISION_", {m.name: int(m) for m in Decision}),
     (Flag, "Plan", "FLAG_", {m.name: int(m) for m in Flag}),
     (Event, "PowertrainState", "EVENT_", {m.name: int(m) for m in Event}),
     (PlanStatus, "Plan", "STATUS_", {m.name: m.code for m in PlanStatus}),
@@ -56,7 +57,7 @@ def test_string_enums_print_their_value():
 
 
 def test_topics_are_relative_and_setpoint_frozen():
-    for t in (TOPIC_ROUTE, TOPIC_BATTERY, TOPIC_SETPOINT, TOPIC_PLAN, TOPIC_STATE):
+    for t in (TOPIC_ROUTE, TOPIC_BATTERY, TOPIC_SETPOINT, TOPIC_PLAN, TOPIC_STATE, TOPIC_DEMAND):
         assert not t.startswith("/"), t
     sp = SetPoint(step=3, gear=2, mode=Mode.HYBRID, t_ice=50.0, t_em=-5.0)
     assert sp.engine_on and not SetPoint(step=3, gear=2, mode=Mode.ELECTRIC, t_ice=0.0, t_em=5.0).engine_on

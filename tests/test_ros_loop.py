@@ -71,6 +71,7 @@ def test_bag_is_read_by_independent_readers(loop_run):
     assert types == {"/ems/route": "ems_dp_msgs/msg/RoutePrediction",
                      "/ems/battery_state": "sensor_msgs/msg/BatteryState",
                      "/ems/setpoint": "ems_dp_msgs/msg/SetPoint", "/ems/plan": "ems_dp_msgs/msg/Plan",
+                     "/ems/driver_demand": "ems_dp_msgs/msg/DriverDemand",
                      "/ems/powertrain_state": "ems_dp_msgs/msg/PowertrainState", "/clock": "rosgraph_msgs/msg/Clock",
                      "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray"}
     # nothing lost between the simulator's publishers and the bag once the drive runs (the first copies of
@@ -85,6 +86,13 @@ def test_bag_is_read_by_independent_readers(loop_run):
     assert counts["/ems/route"] == 1 and counts["/ems/plan"] == 1
     steps = {m.step for m in decoded["/ems/setpoint"]}
     assert steps == set(range(int(DURATION)))
+    assert {m.step for m in decoded["/ems/driver_demand"]} == steps
+    # every set-point was decided at the driver's demand of its step, and says at what energy price
+    demand = {m.step: m.wheel_power for m in decoded["/ems/driver_demand"]}
+    assert all(m.decision == 1 and m.demand_power == demand[m.step] and np.isfinite(m.equivalence_factor)
+               for m in decoded["/ems/setpoint"])
+    plan = decoded["/ems/plan"][0]
+    assert len(plan.equivalence_factor) == len(plan.gear) and 1.0 < np.median(plan.equivalence_factor) < 4.0
     assert decoded["/ems/powertrain_state"][-1].finished
     soc = [m.percentage for m in decoded["/ems/battery_state"]]
     assert 0.84 < soc[-1] < 0.86
@@ -186,7 +194,7 @@ def test_bad_and_stale_inputs_are_rejected_with_diagnostics(tmp_path):
     """Every bad input is rejected at the callback, named in /diagnostics; the planner keeps going."""
     with Session(tmp_path / "logs") as s:
         s.start("planner", {"soc_target": 0.3, "use_sim_time": True, "diagnostics_period": 0.2,
-                            "replan_period_steps": 0})
+                            "replan_period_steps": 0, "deterministic": False})
         r = subprocess.run([sys.executable, str(Path(__file__).parent / "ros_probe.py"), str(VAIL)], env=s.env,
                            capture_output=True, text=True, timeout=180)
         assert r.returncode == 0, r.stderr[-3000:]
@@ -445,3 +453,31 @@ def test_planner_runs_every_strategy(tmp_path, strategy, vail, tables, params, s
         assert res["soc_final"] == pytest.approx(ref["soc_final"], abs=1e-9)
         assert res["fuel_g"] == pytest.approx(ref["fuel_g"], rel=1e-9)
     print(f"\n{strategy}: SOC {res['soc_final']:.4f} (in process {ref['soc_final']:.4f}), fuel {res['fuel_g']:.1f} g")
+
+
+def test_noisy_predictions_over_dds_decide_as_in_process(tmp_path, vail, tables, params, solver_cfg):
+    """A noisy route provider renewing its prediction every 10 steps, the planner deciding every step at
+    the simulator's driver demand, replanning on each prediction: the lockstep DDS loop makes exactly the
+    in-process loop's decisions (the planner waits for each replan and each announced prediction), and
+    the bag replays to the same plans and set-points."""
+    from ems_dp.closed_loop import run_inprocess
+    from ems_dp.planner_core import PlannerSettings
+    from ems_dp.prediction import PredictionError
+    from ems_dp.prediction_trust import TrustSettings
+    from ems_dp.replay import replay
+    route = {"noise_std": 2.0, "update_period": 10, "seed": 3}
+    res = run_closed_loop(tmp_path / "bag", tmp_path / "logs", start=START, duration=DURATION, soc_initial=0.9,
+                          soc_target=0.85, drive_file=str(VAIL), timeout=300, route_params=route,
+                          sim_params={"max_rate": 100.0})
+    lookup = LookupDP.from_config(tables, params, solver_cfg)
+    trust = TrustSettings.from_config(solver_cfg)
+    ref = run_inprocess(lookup, vail.segment(START, DURATION), 0.9, PlannerSettings(soc_target=0.85),
+                        prediction=PredictionError(**route), trust=trust)
+    assert res["steps"] == DURATION and res["fallback_steps"] == 0, res
+    assert ref["triggers"].get("route", 0) >= DURATION // 10 - 2, ref["triggers"]
+    assert res["fuel_g"] == ref["fuel_g"] and res["soc_final"] == ref["soc_final"], (res, ref)
+    assert res["unmet_traction_steps"] == ref["unmet_traction_steps"] == 0
+    rec = load_recording(tmp_path / "bag")
+    assert len(rec.plans) == ref["replans"]
+    out = replay(rec, lookup, trust=trust)
+    assert out["identical"] and out["setpoints_compared"] == DURATION and out["execution"] == "demand", out

@@ -17,6 +17,7 @@ from .app.loop import LoopOptions
 from .config import PRESETS, describe_physics
 from .errors import EmsDpError
 from .metrics import METRICS, relative_error_pct
+from .prediction import PROFILES
 from .route import shipped_drive
 from .setpoints import Plan
 from .strategies import DEFAULT_STRATEGIES, LABELS, STRATEGIES, parse_strategies
@@ -169,8 +170,12 @@ def _print_paper_tables(res) -> None:
 
 def cmd_loop(args) -> int:
     setup = _setup(args)
+    route = {k: v for k, v in (("profile", args.profile), ("segment_length", args.segment_length),
+                               ("speed_bias", args.speed_bias), ("grade_bias", args.grade_bias),
+                               ("update_period", args.update_period)) if v is not None}
     opts = LoopOptions(mode=args.mode, max_rate=args.max_rate, speed_factor=args.speed_factor,
-                       horizon=args.horizon, noise_std=args.noise_std, timeout=args.timeout)
+                       horizon=args.horizon, noise_std=args.noise_std, timeout=args.timeout,
+                       planner={"execution": args.execution}, route=route)
     res = run_loop(setup, args.cycle, args.start, args.duration, args.soc_initial, args.soc_final, opts,
                    bag=args.bag, log_dir=args.log_dir, offline=not args.no_offline)
     if args.json:
@@ -318,6 +323,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--speed-factor", type=float, default=1.0, help="realtime: drive seconds per wall second")
     p.add_argument("--horizon", type=float, default=0.0, help="route prediction horizon, s (0 = whole trip)")
     p.add_argument("--noise-std", type=float, default=0.0, help="speed prediction noise, m/s")
+    p.add_argument("--profile", choices=PROFILES, default=None,
+                   help="predicted speed profile: the trace (default) or navigation-grade road segments")
+    p.add_argument("--segment-length", type=float, default=None, help="m, road segment of --profile (500)")
+    p.add_argument("--speed-bias", type=float, default=None, help="relative speed error of the prediction")
+    p.add_argument("--grade-bias", type=float, default=None, help="grade added to the predicted road's")
+    p.add_argument("--update-period", type=int, default=None, help="steps between predictions (10)")
+    p.add_argument("--execution", choices=("demand", "plan"), default="demand",
+                   help="set-points decided at the driver's demand (default) or the planned ones")
     p.add_argument("--bag", default=None, help="bag directory to write (default bags/run_<time>)")
     p.add_argument("--log-dir", default=None, help="node logs (default: beside the bag)")
     p.add_argument("--timeout", type=float, default=900.0, help="wall s before giving up")

@@ -12,6 +12,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/SetPoint.msg"
   "msg/Plan.msg"
   "msg/PowertrainState.msg"
+  "msg/DriverDemand.msg"
   DEPENDENCIES std_msgs builtin_interfaces
 )
 

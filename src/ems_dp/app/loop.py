@@ -28,6 +28,8 @@ class LoopOptions:
     noise_std: float = 0.0         # m/s, speed prediction noise
     timeout: float = 900.0         # wall s before giving up
     planner: dict = field(default_factory=dict)   # extra planner node parameters
+    route: dict = field(default_factory=dict)     # extra route provider parameters (profile, segment_length,
+                                                  # speed_bias, grade_bias, update_period, noise_correlation)
 
 
 @dataclass(frozen=True)
@@ -72,7 +74,7 @@ def run_loop(setup: Setup, drive_file=None, start: float = 0.0, duration: float 
                               soc_target=soc_final, mode=o.mode, drive_file=str(drive_path), timeout=o.timeout,
                               planner_params={**physics, **cache, **o.planner},
                               sim_params={"max_rate": o.max_rate, "speed_factor": o.speed_factor, **physics},
-                              route_params={"horizon": o.horizon, "noise_std": o.noise_std, **physics},
+                              route_params={"horizon": o.horizon, "noise_std": o.noise_std, **o.route, **physics},
                               progress=setup.log)
     except (FileNotFoundError, FileExistsError, TimeoutError, RuntimeError) as exc:
         raise EmsDpError(str(exc).splitlines()[0]) from None

@@ -7,13 +7,14 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from ems_dp_msgs.msg import Plan as PlanMsg
-from ems_dp_msgs.msg import PowertrainState, RoutePrediction, SetPoint
+from ems_dp_msgs.msg import DriverDemand, PowertrainState, RoutePrediction, SetPoint
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import BatteryState
 
-from ..contract import (TOPIC_BATTERY, TOPIC_CLOCK, TOPIC_DIAGNOSTICS, TOPIC_PLAN, TOPIC_ROUTE, TOPIC_SETPOINT,
-                        TOPIC_STATE, Mode, PlanStatus, SetPoint as SetPointData)
+from ..contract import (TOPIC_BATTERY, TOPIC_CLOCK, TOPIC_DEMAND, TOPIC_DIAGNOSTICS, TOPIC_PLAN, TOPIC_ROUTE,
+                        TOPIC_SETPOINT, TOPIC_STATE, DriverDemand as DriverDemandData, Mode, PlanStatus,
+                        SetPoint as SetPointData)
 from ..setpoints import Plan
 
 # topic -> (ROS type name, message class); what the recorder logs by default
@@ -21,6 +22,7 @@ TOPIC_TYPES = {
     TOPIC_ROUTE: ("ems_dp_msgs/msg/RoutePrediction", RoutePrediction),
     TOPIC_BATTERY: ("sensor_msgs/msg/BatteryState", BatteryState),
     TOPIC_SETPOINT: ("ems_dp_msgs/msg/SetPoint", SetPoint),
+    TOPIC_DEMAND: ("ems_dp_msgs/msg/DriverDemand", DriverDemand),
     TOPIC_PLAN: ("ems_dp_msgs/msg/Plan", PlanMsg),
     TOPIC_STATE: ("ems_dp_msgs/msg/PowertrainState", PowertrainState),
     TOPIC_CLOCK: ("rosgraph_msgs/msg/Clock", Clock),
@@ -76,7 +78,9 @@ def view(a) -> np.ndarray:
     return np.asarray(a)
 
 
-def plan_to_msg(plan: Plan, plan_id: int, route_id: int, trigger: str, stamp: float, route_stamp: float) -> PlanMsg:
+def plan_to_msg(plan: Plan, plan_id: int, route_id: int, trigger: str, stamp: float, route_stamp: float,
+                prices=None) -> PlanMsg:
+    """prices: the equivalence factor along the plan (per step; None: left empty)."""
     m = PlanMsg()
     m.header.stamp = to_time(stamp)
     m.route_id = int(route_id)
@@ -99,6 +103,8 @@ def plan_to_msg(plan: Plan, plan_id: int, route_id: int, trigger: str, stamp: fl
     m.soc = f64(plan.soc)
     m.fuel = f64(plan.fuel)
     m.flags = u8(plan.flags)
+    if prices is not None:
+        m.equivalence_factor = f64(prices)
     return m
 
 
@@ -115,6 +121,9 @@ def setpoint_to_msg(sp: SetPointData, stamp: float) -> SetPoint:
     m.engine_torque = float(sp.t_ice)
     m.motor_torque = float(sp.t_em)
     m.soc_predicted = float(sp.soc_predicted)
+    m.equivalence_factor = float(sp.equivalence_factor)
+    m.demand_power = float(sp.demand_power)
+    m.decision = int(sp.decision)
     return m
 
 
@@ -124,7 +133,20 @@ def setpoint_from_msg(m: SetPoint) -> SetPointData:
     known = mode in Mode._value2member_map_
     return SetPointData(step=int(m.step), gear=int(m.gear), mode=Mode(mode) if known else mode,
                         t_ice=float(m.engine_torque), t_em=float(m.motor_torque), soc_predicted=float(m.soc_predicted),
-                        plan_id=int(m.plan_id), route_id=int(m.route_id))
+                        plan_id=int(m.plan_id), route_id=int(m.route_id),
+                        equivalence_factor=float(m.equivalence_factor), demand_power=float(m.demand_power),
+                        decision=int(m.decision))
+
+
+def demand_to_msg(d: DriverDemandData, route_id: int, stamp: float) -> DriverDemand:
+    m = DriverDemand()
+    m.header.stamp = to_time(stamp)
+    m.route_id = int(route_id)
+    m.step = int(d.step)
+    m.wheel_power = float(d.power)
+    m.speed = float(d.speed)
+    m.stopped = bool(d.stopped)
+    return m
 
 
 def status(name: str, level: int, message: str, values: dict) -> DiagnosticStatus:

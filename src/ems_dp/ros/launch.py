@@ -172,7 +172,10 @@ def run_closed_loop(bag: Path, log_dir: Path, start: float = 0.0, duration: floa
         # planner and route provider follow the simulator's /clock, so that header-stamp watchdogs
         # compare like with like
         s.start("route_provider", {**drive, "use_sim_time": True, **(route_params or {})})
-        s.start("planner", {"soc_target": float(soc_target), "use_sim_time": True, **(planner_params or {})})
+        # lockstep: the planner waits for its replans and announced predictions (the in-process decisions
+        # exactly); on the clock it decides at once
+        s.start("planner", {"soc_target": float(soc_target), "use_sim_time": True,
+                            "deterministic": mode == "lockstep", **(planner_params or {})})
         t0 = time.monotonic()
         s.start("powertrain_sim", {**drive, "soc_initial": float(soc_initial), "mode": mode,
                                    "summary_file": str(summary_file), **(sim_params or {})}, nice=sim_nice)

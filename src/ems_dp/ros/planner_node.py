@@ -1,13 +1,19 @@
 """Planner node (managed / lifecycle): LT-DP replanning over the predicted route.
 
 configure: load the vehicle + solver config, load or build the cached tables, warm the JIT.
-activate:  subscribe to the route prediction and the battery state; publish a set-point for every step
-           (from the last valid plan), the plan whenever it changes, and diagnostics.
+activate:  subscribe to the route prediction, the battery state and the driver's demand; publish a
+           set-point for every step (execution `demand`: decided at the step's demand against the last
+           valid plan; `plan`: the planned one), the plan whenever it changes, and diagnostics.
 cleanup:   drop the planner and everything configure created; a solve still running finishes unseen.
-Every callback runs on the executor thread. A replan is solved on one worker thread (numba releases the
-GIL, so set-points keep flowing) from a snapshot of its inputs (planner_core.SolveRequest); its result
-comes back as a task of the node's executor (any executor: the events executor has no guard conditions)
-and is installed and published on the executor thread.
+Every callback runs on the executor thread. A step's set-point is decided once the step's SOC and demand
+are in; a replan it triggers is solved on one worker thread (numba releases the GIL, so set-points keep
+flowing) from a snapshot of its inputs (planner_core.SolveRequest), takes effect from the next step,
+and comes back as a task of the node's executor (any executor: the events executor has no guard
+conditions), installed and published on the executor thread. With `deterministic` (default) the next
+step's set-point waits for that replan, and a step's for the prediction its route announced for it
+(RoutePrediction.next_update_step), each at most `max_wait` s: the lockstep DDS loop then makes exactly
+the decisions of the in-process loop (closed_loop.run_inprocess). On a vehicle's clock (false) a
+step is decided at once with the plan in place.
 With `autostart` (default) the node configures and activates itself; a lifecycle manager can instead
 drive the transitions through the standard lifecycle services.
 """
@@ -22,19 +28,20 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from ems_dp_msgs.msg import Plan as PlanMsg
-from ems_dp_msgs.msg import RoutePrediction, SetPoint
+from ems_dp_msgs.msg import DriverDemand, RoutePrediction, SetPoint
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from sensor_msgs.msg import BatteryState
 
-from ..contract import PlanStatus
+from ..contract import Execution, PlanStatus
 from ..errors import EmsDpError
 from ..model import build_params
 from ..planner_core import PlannerCore, PlannerSettings, SolveRequest
 from ..shortest_path import LookupDP
 from ..table_cache import load_or_build
-from .interfaces import (QOS_LATCHED, QOS_STREAM, TOPIC_BATTERY, TOPIC_DIAGNOSTICS, TOPIC_PLAN,
+from ..prediction_trust import TrustSettings
+from .interfaces import (QOS_LATCHED, QOS_STREAM, TOPIC_BATTERY, TOPIC_DEMAND, TOPIC_DIAGNOSTICS, TOPIC_PLAN,
                          TOPIC_ROUTE, TOPIC_SETPOINT, plan_to_msg, setpoint_to_msg, status, to_seconds,
                          view)
 from ..strategies import CONTROLLERS, ecms_planner, make_controller
@@ -43,7 +50,8 @@ from .params import (CONFIG_PARAMS, choice, declare_config_params, declarer, flo
 from .runner import EXIT_FAILED, run_node
 
 
-CONFIGURE_PARAMS = (*CONFIG_PARAMS, "cache_dir", "preallocate_steps", "strategy")
+CONFIGURE_PARAMS = (*CONFIG_PARAMS, "cache_dir", "preallocate_steps", "strategy", "execution")
+EXECUTIONS = tuple(e.value for e in Execution)
 # the strategies an onboard planner can run (the standard DP takes seconds to minutes per solve: offline only)
 NODE_STRATEGIES = ("ltdp", "ecms", "aecms", "cdcs")
 LIVE_SETTINGS = ("soc_target", "soc_drift_threshold", "replan_period_steps", "battery_timeout", "stale_limit",
@@ -60,6 +68,8 @@ class PlannerNode(LifecycleNode):
         dp("preallocate_steps", 2000, int_range("route steps whose solver memory is reserved at configure", 0, 1000000))
         dp("strategy", "ltdp", text("energy management strategy: ltdp, ecms (plans, replanned); aecms, cdcs "
                                     "(a decision per step, no plans)", NODE_STRATEGIES))
+        dp("execution", "demand", text("set-points decided at the driver's measured demand against the plan, or "
+                                       "the planned ones (no demand input needed)", EXECUTIONS))
         # live: take effect at once (a new soc_target replans at the next step, trigger "parameter")
         dp("soc_target", 0.3, float_range("final SOC at the end of the trip", 0.0, 1.0))
         dp("soc_drift_threshold", 0.01, float_range("|measured - planned SOC| that triggers a replan", 0.0, 1.0))
@@ -69,11 +79,17 @@ class PlannerNode(LifecycleNode):
            float_range("s; battery state older than this stops set-points from the old plan", 0.0, 3600.0))
         dp("route_max_age", 0.0, float_range("s; route prediction older than this is stale (0 = never)", 0.0, 1e7))
         dp("diagnostics_period", 1.0, float_range("s between diagnostics", 0.05, 60.0))
+        dp("deterministic", True, text("wait for a triggered replan before the next step's set-point and for an "
+                                       "announced prediction before its step (a lockstep simulation); false: "
+                                       "decide at once with the plan in place (a vehicle's clock)"))
+        dp("max_wait", 2.0, float_range("s (wall) a deterministic planner waits for a replan or an announced "
+                                        "prediction before deciding without it", 0.0, 60.0))
         dp("autostart", True, text("configure + activate at start (false: a lifecycle manager does)", read_only=True))
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         self.core: PlannerCore | None = None
         self._strategy = ""
+        self._execution = ""
         self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ltdp")
         self._results: queue.SimpleQueue = queue.SimpleQueue()
         self._config_id = 0        # bumped at cleanup: results of an older configuration are dropped
@@ -84,14 +100,18 @@ class PlannerNode(LifecycleNode):
         self._reset_counters()
 
     def _reset_counters(self) -> None:
-        self._waiting_step: int | None = None
+        self._waiting_step: int | None = None      # the step whose set-point is owed
+        self._waiting_since = 0.0                  # monotonic s since it is owed
+        self._decided_step: int | None = None
+        self._soc_step: int | None = None          # the step the newest SOC was measured at
+        self._late = {"replan": 0, "route": 0}     # set-points decided after max_wait without them
         self._last_step: int | None = None
         self._solve_times: list[float] = []
         self._replans = 0
         self._band = {"used": 0, "fallback": 0}     # replans searched in a band / repeated on the lattice
         self._reused = 0                            # replans that followed the kept cost-to-go
         self._dropped = 0
-        self._rejected = {"route": 0, "battery_state": 0}
+        self._rejected = {"route": 0, "battery_state": 0, "driver_demand": 0}
         self._last_rejection = ""
         self._rejection_time = -1e18
         self._last_error = ""
@@ -99,12 +119,14 @@ class PlannerNode(LifecycleNode):
         self._last_batt_wall = None
         self._subs = []
         self._timer = None
+        self._wait_timer = None
 
     def _settings(self) -> PlannerSettings:
         gp = lambda n: self.get_parameter(n).value  # noqa: E731
         return PlannerSettings(soc_target=gp("soc_target"), soc_drift=gp("soc_drift_threshold"),
                                replan_period=gp("replan_period_steps"), battery_timeout=gp("battery_timeout"),
-                               stale_limit=gp("stale_limit"), route_max_age=gp("route_max_age"))
+                               stale_limit=gp("stale_limit"), route_max_age=gp("route_max_age"),
+                               execution=Execution(self._execution or "demand"))
 
     def _check_parameters(self, params) -> SetParametersResult:
         """Refuse a change of what configure read while configured (the ranges rclpy checks itself)."""
@@ -132,6 +154,7 @@ class PlannerNode(LifecycleNode):
         gp = lambda n: self.get_parameter(n).value  # noqa: E731
         try:
             strategy = choice(self, "strategy", NODE_STRATEGIES)
+            self._execution = choice(self, "execution", EXECUTIONS)
             vehicle, solver = load_node_config(self)
             params = build_params(vehicle)
             t0 = time.perf_counter()
@@ -139,6 +162,7 @@ class PlannerNode(LifecycleNode):
                                    log=lambda m: self.get_logger().info(m))
             lookup = LookupDP.from_config(tables, params, solver)
             lookup.warm_up(gp("preallocate_steps") if strategy == "ltdp" else 0)
+            trust = TrustSettings.from_config(solver)
             planner = controller = None
             if strategy == "ecms":
                 planner = ecms_planner(params, solver)
@@ -154,7 +178,8 @@ class PlannerNode(LifecycleNode):
         except Exception:  # noqa: BLE001 - a bug: say what it is instead of rclpy's bare "configure failed"
             self.get_logger().error(f"cannot configure:\n{traceback.format_exc()}")
             return TransitionCallbackReturn.FAILURE
-        self.core = PlannerCore(lookup, self._settings(), planner=planner, controller=controller)
+        self.core = PlannerCore(lookup, self._settings(), planner=planner, controller=controller, trust=trust)
+        self.core.executor.warm_up()
         self._strategy = strategy
         self._reset_counters()
         self._pub_sp = self.create_lifecycle_publisher(SetPoint, TOPIC_SETPOINT, QOS_STREAM)
@@ -164,8 +189,11 @@ class PlannerNode(LifecycleNode):
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         self._subs = [self.create_subscription(RoutePrediction, TOPIC_ROUTE, self._on_route, QOS_LATCHED),
-                      self.create_subscription(BatteryState, TOPIC_BATTERY, self._on_battery, QOS_STREAM)]
+                      self.create_subscription(BatteryState, TOPIC_BATTERY, self._on_battery, QOS_STREAM),
+                      self.create_subscription(DriverDemand, TOPIC_DEMAND, self._on_demand, QOS_STREAM)]
         self._timer = self._diagnostics_timer()
+        # a step owed while waiting (deterministic) is decided when max_wait runs out
+        self._wait_timer = self.create_timer(0.01, self._try_decide, clock=Clock(clock_type=ClockType.STEADY_TIME))
         rc = super().on_activate(state)
         self._active = True
         if self._plan_msg is not None:      # made while inactive
@@ -178,9 +206,10 @@ class PlannerNode(LifecycleNode):
         for s in self._subs:
             self.destroy_subscription(s)
         self._subs = []
-        if self._timer:
-            self.destroy_timer(self._timer)
-            self._timer = None
+        for t in (self._timer, self._wait_timer):
+            if t:
+                self.destroy_timer(t)
+        self._timer = self._wait_timer = None
         return super().on_deactivate(state)
 
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -215,13 +244,16 @@ class PlannerNode(LifecycleNode):
         self.get_logger().warn(f"rejected {what}: {why}", throttle_duration_sec=5.0)
 
     def _on_route(self, m: RoutePrediction) -> None:
+        if self.core.route is not None and m.route_id != self.core.route.route_id:
+            self._decided_step = self._soc_step = self._waiting_step = None     # a new trip counts from 0
         why = self.core.accept_route(m.route_id, m.start_step, m.start_time, m.time_step, view(m.speed),
                                      view(m.elevation), view(m.slope), m.ends_trip, to_seconds(m.header.stamp),
-                                     m.trip_remaining_distance)
+                                     m.trip_remaining_distance, int(m.next_update_step))
         if why:
             self._reject("route", why)
-        else:
-            self.get_logger().info(f"route {m.route_id}: {len(m.speed)} samples from step {m.start_step}")
+            return
+        self.get_logger().info(f"route {m.route_id}: {len(m.speed)} samples from step {m.start_step}")
+        self._try_decide()
 
     def _on_battery(self, m: BatteryState) -> None:
         core = self.core
@@ -242,16 +274,68 @@ class PlannerNode(LifecycleNode):
             return
         self._last_batt_wall = time.monotonic()
         self._stale = core.freshness(now)
-        step = core.step_at(stamp)
-        if step is None:
+        self._soc_step = core.step_at(stamp)
+        self._try_decide()
+
+    def _on_demand(self, m: DriverDemand) -> None:
+        core = self.core
+        if core.route is not None and m.route_id != core.route.route_id:
+            self._reject("driver_demand", f"route_id {m.route_id} is not the route's {core.route.route_id}")
             return
-        self._last_step = step
-        self._publish_setpoint(step)
-        trigger = core.replan_trigger(step)
-        if not trigger or self._solving is not None:
+        why = core.accept_demand(int(m.step), m.wheel_power, m.speed, bool(m.stopped))
+        if why:
+            self._reject("driver_demand", why)
             return
-        self._solving = core.begin_replan(step, trigger)
-        self._worker.submit(self._solve, core, self._solving, self._config_id)
+        self._try_decide()
+
+    def _owed_step(self) -> int | None:
+        """The step whose set-point is due: the newest one with its SOC (and, deciding at the measured
+        demand, its demand) in, not yet decided."""
+        core = self.core
+        k = self._soc_step
+        if k is None:
+            return None
+        needs_demand = core.settings.execution == Execution.DEMAND
+        if needs_demand and (core.demand is None or core.demand.step != k):
+            return None
+        return None if k == self._decided_step else k
+
+    def _try_decide(self) -> None:
+        """Decide the owed step if everything it waits for is in (see the module doc)."""
+        core = self.core
+        if core is None or not self._active:
+            return
+        k = self._owed_step()
+        if k is None:
+            return
+        if self._waiting_step != k:
+            self._waiting_step, self._waiting_since = k, time.monotonic()
+        late = time.monotonic() - self._waiting_since > self.get_parameter("max_wait").value
+        wait = self.get_parameter("deterministic").value and not late
+        if self._solving is not None and self._solving.step < k and (wait or core.plan is None):
+            return      # the replan an earlier step triggered takes effect here
+        if core.route_due(k):
+            if wait:
+                return
+            self._late["route"] += 1
+        if self._solving is not None and self._solving.step < k:
+            self._late["replan"] += 1
+        if core.plan is None and core.controller is None:
+            if self._solving is None:       # the trip's first plan: the step waits for it
+                self._start_replan(k)
+            return
+        self._last_step = k
+        self._decided_step = k
+        self._waiting_step = None
+        self._publish_setpoint(k)
+        if self._solving is None:
+            self._start_replan(k)
+
+    def _start_replan(self, step: int) -> None:
+        trigger = self.core.replan_trigger(step)
+        if trigger:
+            self._solving = self.core.begin_replan(step, trigger)
+            self._worker.submit(self._solve, self.core, self._solving, self._config_id)
 
     def _solve(self, core: PlannerCore, req: SolveRequest, config_id: int) -> None:
         """Worker thread: solve, then hand the result to the executor thread (never publishes)."""
@@ -290,6 +374,7 @@ class PlannerNode(LifecycleNode):
                 self._dropped += 1
                 continue      # a new trip arrived while solving: this plan belongs to the old one
             self._install(plan, req)
+        self._try_decide()
 
     def _install(self, plan, req: SolveRequest) -> None:
         core = self.core
@@ -300,12 +385,11 @@ class PlannerNode(LifecycleNode):
         if band != "off":
             self._band["used" if band == "used" else "fallback"] += 1
         self._reused += bool(plan.stats.get("reused_cost_to_go", False))
-        msg = plan_to_msg(plan, plan_id, core.route.route_id, req.trigger, time.time(), req.route.stamp)
+        msg = plan_to_msg(plan, plan_id, core.route.route_id, req.trigger, time.time(), req.route.stamp,
+                          core.executor.path_prices(plan))
         if self._active:
             self._pub_plan.publish(msg)
             self._plan_msg = None
-            if self._waiting_step is not None:
-                self._publish_setpoint(self._waiting_step)
         else:
             self._plan_msg = msg      # published at activation
         self.get_logger().info(f"plan {plan_id} ({req.trigger}) from step {plan.start_step}: "
@@ -317,13 +401,11 @@ class PlannerNode(LifecycleNode):
     def _publish_setpoint(self, step: int) -> None:
         if self._stale[0] >= 2:
             return      # inputs too old: no set-points from an outdated plan
-        sp = self.core.setpoint(step)
+        sp = self.core.decide(step)
         if sp is None:
-            self._waiting_step = step
             return
         r = self.core.route
         self._pub_sp.publish(setpoint_to_msg(sp, r.start_time + (step - r.start_step) * r.time_step))
-        self._waiting_step = None
 
     def _diagnostics(self) -> None:
         core = self.core
@@ -336,7 +418,12 @@ class PlannerNode(LifecycleNode):
         st = self._solve_times
         plan = core.plan
         age = (self._last_step - plan.start_step) if (plan is not None and self._last_step is not None) else -1
-        values = {"strategy": self._strategy, "plan_id": core.plan_id, "replans": self._replans,
+        values = {"strategy": self._strategy, "execution": self._execution, "plan_id": core.plan_id,
+                  "replans": self._replans, "best_effort_steps": core.best_effort_steps,
+                  "late_for_replan": self._late["replan"], "late_for_route": self._late["route"],
+                  "rejected_driver_demand": self._rejected["driver_demand"],
+                  "prediction_trust": (f"alpha {core.route.trust.alpha:.2f} beta {core.route.trust.beta:.2f}"
+                                       if core.route is not None and core.route.trust is not None else "none"),
                   "band_searches": self._band["used"], "band_fallbacks": self._band["fallback"],
                   "cost_to_go_reused": self._reused,
                   "solving": self._solving is not None,

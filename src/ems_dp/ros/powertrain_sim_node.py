@@ -1,8 +1,9 @@
 """Simulated powertrain node: forward model + PI driver following a drive file.
 
 Each step it publishes the battery state (sensor_msgs/BatteryState, percentage 0..1), the powertrain
-state and /clock, all stamped with the drive time at the step's start, then waits for that step's
-set-point and advances the model.
+state, /clock and the driver's demand for the step (ems_dp_msgs/DriverDemand: the trace's wheel power and
+mean speed, what the powertrain must deliver), all stamped with the drive time at the step's start, then
+waits for that step's set-point and advances the model.
 - lockstep: waits up to `setpoint_timeout` (wall s) per step: deterministic, as fast as the planner allows
   (or at most `max_rate` steps per wall second, which leaves CPU to the planner on a small machine).
 - realtime: steps at dt / speed_factor wall seconds; a set-point must arrive within the step.
@@ -18,7 +19,7 @@ import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from ems_dp_msgs.msg import PowertrainState, SetPoint
+from ems_dp_msgs.msg import DriverDemand, PowertrainState, SetPoint
 from rclpy.clock import Clock as RosClock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
@@ -30,8 +31,8 @@ from ..model import build_params
 from ..route import load_drive, shipped_drive
 from ..rule_based import ChargeDepletingSustaining
 from ..simulator_core import SimulatorCore
-from .interfaces import (QOS_STREAM, TOPIC_BATTERY, TOPIC_CLOCK, TOPIC_DIAGNOSTICS, TOPIC_SETPOINT,
-                         TOPIC_STATE, setpoint_from_msg, status, to_time)
+from .interfaces import (QOS_STREAM, TOPIC_BATTERY, TOPIC_CLOCK, TOPIC_DEMAND, TOPIC_DIAGNOSTICS, TOPIC_SETPOINT,
+                         TOPIC_STATE, demand_to_msg, setpoint_from_msg, status, to_time)
 from .params import choice, declare_config_params, declarer, float_range, int_range, load_node_config, text
 from .runner import run_node
 
@@ -75,9 +76,11 @@ class PowertrainSimNode(Node):
         self._wait_s: list[float] = []
         self.published = 0    # messages on each of /clock, powertrain state, battery state
         self.received = 0
+        self.demands_published = 0
         self.pub_batt = self.create_publisher(BatteryState, TOPIC_BATTERY, QOS_STREAM)
         self.pub_state = self.create_publisher(PowertrainState, TOPIC_STATE, QOS_STREAM)
         self.pub_clock = self.create_publisher(Clock, TOPIC_CLOCK, 10)
+        self.pub_demand = self.create_publisher(DriverDemand, TOPIC_DEMAND, QOS_STREAM)
         self.pub_diag = self.create_publisher(DiagnosticArray, TOPIC_DIAGNOSTICS, 10)
         self.create_subscription(SetPoint, TOPIC_SETPOINT, self._on_setpoint, QOS_STREAM)
         self.finished = threading.Event()
@@ -125,6 +128,9 @@ class PowertrainSimNode(Node):
         self.pub_clock.publish(Clock(clock=stamp))
         self.pub_state.publish(s)
         self.pub_batt.publish(b)
+        if not self.sim.done:
+            self.pub_demand.publish(demand_to_msg(self.sim.driver_demand(), self.route_id, t))
+            self.demands_published += 1
         self.published += 1
 
     def _wait_for(self, step: int, deadline: float) -> SetPointData | None:
@@ -222,9 +228,13 @@ class PowertrainSimNode(Node):
                    "wall_s": wall, "distance_km": self.drive.distance / 1e3,
                    "setpoint_wait_p50_s": waits[len(waits) // 2] if waits else 0.0,
                    "setpoint_wait_max_s": waits[-1] if waits else 0.0, "mode": self.mode,
-                   "published": {self.resolve_topic_name(t): self.published
-                                 for t in (TOPIC_CLOCK, TOPIC_STATE, TOPIC_BATTERY)},
-                   "setpoints_received": self.received + self._late + self._wrong_route}
+                   "published": {**{self.resolve_topic_name(t): self.published
+                                    for t in (TOPIC_CLOCK, TOPIC_STATE, TOPIC_BATTERY)},
+                                 self.resolve_topic_name(TOPIC_DEMAND): self.demands_published},
+                   "setpoints_received": self.received + self._late + self._wrong_route,
+                   "unmet_traction_steps": self.sim.unmet_traction_steps,
+                   "speed_max_error_mps": self.sim.speed_max_error, "speed_rms_error_mps": self.sim.speed_rms_error,
+                   "engine_starts": m.starts, "gear_shifts": self.sim.gear_shifts}
         self.get_logger().info("finished: " + json.dumps(summary))
         arr = DiagnosticArray()
         arr.status = [status("ems_dp: powertrain_sim", DiagnosticStatus.OK if not self.sim.fallback_steps

@@ -1,9 +1,13 @@
 """Route provider node: publishes the predicted route (speed, slope, elevation) from a drive file or a bag.
 
-Latched (transient-local), so a planner that starts or restarts later still gets it. Optional: a limited
-`horizon` (s) that slides with the vehicle (re-published every `update_period` steps, following the
-powertrain state), and prediction noise on the speed (AR(1), `noise_std` m/s, `seed`), so that the effect
-of prediction error can be studied.
+Latched (transient-local), so a planner that starts or restarts later still gets it. What it predicts
+is prediction.predict_route with the errors its parameters give: the trace itself or a
+navigation-grade profile (`profile` segment_mean / speed_limit over `segment_length` m road segments),
+a relative `speed_bias`, AR(1) speed noise (`noise_std` m/s, `seed`), a `grade_bias`, a limited
+`horizon` (s). It re-publishes every `update_period` steps, following the powertrain state, from the
+vehicle's step (all of these but the whole-trip, error-free route), and announces each next prediction's
+step in `next_update_step`, so that a deterministic planner waits for it. With the same parameters
+closed_loop.run_inprocess(prediction=PredictionError(...)) gets the same predictions.
 """
 from __future__ import annotations
 
@@ -13,11 +17,12 @@ import numpy as np
 from ems_dp_msgs.msg import PowertrainState, RoutePrediction
 from rclpy.node import Node
 
+from ..errors import EmsDpError
+from ..prediction import PROFILES, PredictionError, predict_route
 from ..replay import route_from_bag
-from ..prediction import ar1_noise
-from ..route import distance_profile, load_drive, shipped_drive
+from ..route import load_drive, shipped_drive
 from .interfaces import QOS_LATCHED, QOS_STREAM, TOPIC_ROUTE, TOPIC_STATE, f64
-from .params import declare_config_params, declarer, float_range, int_range, load_node_config, text
+from .params import choice, declare_config_params, declarer, float_range, int_range, load_node_config, text
 from .runner import run_node
 
 
@@ -32,60 +37,68 @@ class RouteProviderNode(Node):
         dp("duration", 0.0, float_range("segment duration, s (0 = to the end)", 0.0, 1e6, read_only=True))
         dp("route_id", 1, int_range("route id of the published predictions", 0, 2**31 - 1, read_only=True))
         dp("horizon", 0.0, float_range("prediction horizon, s (0 = whole trip)", 0.0, 1e6, read_only=True))
-        dp("update_period", 10, int_range("steps between horizon updates", 1, 100000))
+        dp("update_period", 10, int_range("steps between predictions (with any error or a horizon)", 1, 100000))
         dp("noise_std", 0.0, float_range("speed prediction noise, m/s (AR(1))", 0.0, 20.0))
         dp("noise_correlation", 0.95, float_range("AR(1) coefficient of the noise per step", 0.0, 0.9999))
         dp("seed", 0, int_range("noise seed", 0, 2**31 - 1, read_only=True))
+        dp("profile", "trace", text("speed profile predicted: the drive's trace, or navigation-grade road "
+                                    "segments at their mean speed or a speed-limit-like speed", PROFILES))
+        dp("segment_length", 500.0, float_range("m, road segment of the navigation-grade profiles", 10.0, 1e5))
+        dp("speed_bias", 0.0, float_range("relative speed error of the prediction (+0.15: 15 % too fast)", -0.5, 1.0))
+        dp("grade_bias", 0.0, float_range("grade (rise / run) added to the road's", -0.1, 0.1))
         gp = lambda n: self.get_parameter(n).value  # noqa: E731
         _vehicle, solver = load_node_config(self)
+        choice(self, "profile", PROFILES)
         if gp("bag"):
             d, self.route_id = route_from_bag(gp("bag"))
         else:
             d = load_drive(gp("drive_file") or shipped_drive(), dt_expected=solver["time_step"])
             d = d.segment(gp("start"), gp("duration") or None)
             self.route_id = gp("route_id")
-        self.speed, self.slope, self.dt = d.speed, d.sin_slope, d.dt
-        # the altitude too where the drive knows it (the planner's air density)
-        self.elevation = d.elevation if d.absolute_elevation else np.empty(0)
-        # distance from each sample to the trip end (what the planner needs with a short horizon)
-        dist = distance_profile(self.speed, self.dt)
-        self.to_go = dist[-1] - dist
-        self.horizon = int(round(gp("horizon") / self.dt)) if gp("horizon") > 0 else 0
+        self.drive = d
         self.rng = np.random.default_rng(gp("seed"))
+        self.max_speed = solver["tables"]["speed_max_kmh"] / 3.6
         self.pub = self.create_publisher(RoutePrediction, TOPIC_ROUTE, QOS_LATCHED)
         self.last_start = None
-        if self.horizon:
-            self.create_subscription(PowertrainState, TOPIC_STATE, self._on_state, QOS_STREAM)
+        self.create_subscription(PowertrainState, TOPIC_STATE, self._on_state, QOS_STREAM)
         self.publish_from(0)
 
-    def _noisy(self, v: np.ndarray) -> np.ndarray:
-        std = self.get_parameter("noise_std").value
-        rho = self.get_parameter("noise_correlation").value
-        return np.maximum(v + ar1_noise(len(v), std, rho, self.rng), 0.0)
+    def _error(self) -> PredictionError:
+        gp = lambda n: self.get_parameter(n).value  # noqa: E731
+        try:
+            return PredictionError(noise_std=gp("noise_std"), noise_correlation=gp("noise_correlation"),
+                                   grade_bias=gp("grade_bias"), horizon=gp("horizon"),
+                                   update_period=gp("update_period"), seed=gp("seed"), profile=gp("profile"),
+                                   segment_length=gp("segment_length"), speed_bias=gp("speed_bias"))
+        except EmsDpError as exc:
+            raise EmsDpError(f"route provider parameters: {exc}") from None
 
     def publish_from(self, step: int) -> None:
-        n = len(self.speed)
-        end = n if not self.horizon else min(n, step + self.horizon + 1)
+        err = self._error()
+        r = predict_route(self.drive, step, err, self.rng, max_speed=self.max_speed)
+        n = self.drive.n_steps
         m = RoutePrediction()
         m.header.stamp = self.get_clock().now().to_msg()
         m.route_id = self.route_id
         m.start_step = step
-        m.start_time = step * self.dt
-        m.time_step = self.dt
-        m.speed = f64(self._noisy(self.speed[step:end]))
-        m.slope = f64(self.slope[step:end])
-        if self.elevation.size:
-            m.elevation = f64(self.elevation[step:end])
-        m.ends_trip = end == n
-        m.trip_remaining_distance = float(self.to_go[step])
+        m.start_time = step * self.drive.dt
+        m.time_step = self.drive.dt
+        m.speed = f64(r.speed)
+        m.slope = f64(r.sin_slope)
+        if r.elevation.size:
+            m.elevation = f64(r.elevation)
+        m.ends_trip = r.ends_trip
+        m.trip_remaining_distance = float(r.trip_distance)
+        nxt = step + err.update_period
+        m.next_update_step = nxt if err.renews and nxt < n else 0
         self.pub.publish(m)
         self.last_start = step
-        self.get_logger().info(f"route {self.route_id}: published steps {step}..{end - 1}")
+        self.get_logger().info(f"route {self.route_id}: published steps {step}..{step + r.speed.size - 1}")
 
     def _on_state(self, s: PowertrainState) -> None:
-        if s.route_id != self.route_id or s.finished:
+        if s.route_id != self.route_id or s.finished or not self._error().renews:
             return
-        if s.step - self.last_start >= self.get_parameter("update_period").value and s.step < len(self.speed) - 1:
+        if s.step - self.last_start >= self.get_parameter("update_period").value and s.step < self.drive.n_steps:
             self.publish_from(int(s.step))
 
 
