@@ -1,8 +1,12 @@
-"""Recorded drives: read a bag's messages into arrays, summarise it, replay its plans.
+"""Recorded drives: read a bag's messages into arrays, summarise it, replay its plans and set-points.
 
-Replay feeds the recorded route predictions to a fresh PlannerCore and re-solves every recorded plan
-from its recorded start step and measured SOC, then compares the new set-points with the recorded ones
-step by step. With the configuration of the recording the plans are reproduced exactly. No ROS needed.
+Replay feeds the recorded inputs to a fresh PlannerCore step by step, as the planner got them: the route
+predictions from their first step on, the SOC measured at each step, the driver's demand; it re-solves
+every recorded plan at its recorded step (the trip's first before that step's set-point, the others
+taking effect from the next step) and decides every step again, then compares plans and set-points with
+the recorded ones. With the configuration of the recording both are reproduced exactly. A bag without
+driver demands (an older recording, or a planner with execution `plan`) is compared against the
+planned set-points. No ROS needed.
 """
 from __future__ import annotations
 
@@ -13,8 +17,10 @@ import numpy as np
 from .bag import read_messages, topic_matches
 from .closed_loop import solve_time_stats
 from .errors import EmsDpError
-from .contract import TOPIC_BATTERY, TOPIC_PLAN, TOPIC_ROUTE, TOPIC_SETPOINT, TOPIC_STATE
+from .contract import (TOPIC_BATTERY, TOPIC_DEMAND, TOPIC_PLAN, TOPIC_ROUTE, TOPIC_SETPOINT, TOPIC_STATE, Decision,
+                       Execution, Trigger)
 from .planner_core import PlannerCore, PlannerSettings
+from .prediction_trust import TrustSettings
 from .route import Drive, make_drive
 from .shortest_path import LookupDP
 
@@ -37,6 +43,7 @@ class Recording:
     setpoints: list = field(default_factory=list)    # SetPoint messages
     states: list = field(default_factory=list)       # PowertrainState messages
     battery: list = field(default_factory=list)      # (stamp, percentage)
+    demands: list = field(default_factory=list)      # DriverDemand messages
     counts: dict = field(default_factory=dict)       # topic -> messages
     log_times: dict = field(default_factory=dict)    # topic -> [log time ns] in bag order
 
@@ -57,6 +64,8 @@ def load_recording(bag, topics=None) -> Recording:
             rec.states.append(m)
         elif topic_matches(topic, TOPIC_BATTERY):
             rec.battery.append((_t(m.header.stamp), float(m.percentage)))
+        elif topic_matches(topic, TOPIC_DEMAND):
+            rec.demands.append(m)
     return rec
 
 
@@ -111,17 +120,6 @@ def setpoint_latency(rec: Recording) -> dict:
             "steps_during_replans": int(d.size)}
 
 
-def _core_with_route(lookup: LookupDP, route, settings: PlannerSettings) -> PlannerCore:
-    core = PlannerCore(lookup, settings)
-    why = core.accept_route(route.route_id, route.start_step, route.start_time, route.time_step,
-                            _arr(route.speed), _arr(route.elevation), _arr(route.slope), route.ends_trip,
-                            _t(route.header.stamp),
-                            float(getattr(route, "trip_remaining_distance", 0.0)))
-    if why:
-        raise ValueError(f"recorded route rejected: {why}")
-    return core
-
-
 def recorded_drive(rec: Recording) -> Drive:
     """The whole drive stitched from the recorded predictions: a Drive with the recorded slope, and the
     recorded elevation where every prediction gave one."""
@@ -154,60 +152,101 @@ def route_from_bag(path) -> tuple[Drive, int]:
         raise EmsDpError(f"{path}: {exc}") from None
 
 
-def replay(rec: Recording, lookup: LookupDP, progress=None) -> dict:
-    """Re-solve every recorded plan; compare plans and set-points with the recording.
+def _accept_route(core: PlannerCore, route) -> None:
+    why = core.accept_route(route.route_id, route.start_step, route.start_time, route.time_step,
+                            _arr(route.speed), _arr(route.elevation), _arr(route.slope), route.ends_trip,
+                            _t(route.header.stamp), float(getattr(route, "trip_remaining_distance", 0.0)),
+                            int(getattr(route, "next_update_step", 0)))
+    if why:
+        raise ValueError(f"recorded route rejected: {why}")
 
-    The plans of one route are solved in their order by one planner core, as the planner did: the first
-    fixes the route's lattice and each replan plans on it (a bag that misses a route's first plan replays
-    its replans on another lattice: plans then differ by a discretization's worth). progress(done, total)
-    is called after each plan.
-    """
+
+def replay(rec: Recording, lookup: LookupDP, progress=None, trust: TrustSettings | None = None) -> dict:
+    """Feed the recording's inputs to a planner core step by step, re-solve every recorded plan where it
+    was made and decide every recorded step again; compare both with the recording (see the module doc).
+    trust: the solver configuration's `prediction` settings. progress(done, total) after each plan."""
     if not rec.routes or not rec.plans:
         raise ValueError("the bag holds no route prediction or no plan to replay")
-    by_stamp = {_t(r.header.stamp): r for r in rec.routes}
-    new_plans = {}
+    execution = Execution.DEMAND if rec.demands and any(int(getattr(m, "decision", 0)) != Decision.PLANNED
+                                                        for m in rec.setpoints) else Execution.PLAN
+    route_id = int(rec.routes[0].route_id)
+    dt = float(rec.routes[0].time_step)
+    plans = sorted((p for p in rec.plans if int(p.route_id) == route_id), key=lambda p: int(p.plan_id))
+    routes = {}
+    for r in rec.routes:
+        if int(r.route_id) == route_id:
+            routes.setdefault(int(r.start_step), []).append(r)
+    soc = {}
+    for stamp, pct in rec.battery:
+        soc[int(round(stamp / dt))] = pct           # the last state of each step, as the planner took it
+    demands = {int(m.step): m for m in rec.demands if int(m.route_id) == route_id}
+    recorded = {}
+    for m in rec.setpoints:
+        recorded.setdefault(int(m.step), m)
+    at = {}
+    for p in plans:
+        at.setdefault(int(p.start_step), []).append(p)
+    core = PlannerCore(lookup, PlannerSettings(soc_target=float(plans[0].soc_target), execution=execution),
+                       trust=trust)
+    last = max([*recorded, *at, *demands]) if recorded or demands else max(at)
+    new_plans, decided = {}, {}
     plan_diff = {"gear_mismatch_steps": 0, "t_ice_max_abs": 0.0, "t_em_max_abs": 0.0, "soc_max_abs": 0.0}
-    cores = {}          # route message -> its planner core
-    for i_plan, p in enumerate(rec.plans):
+
+    def solve(p) -> None:
         if progress:
-            progress(i_plan, len(rec.plans))
-        route = by_stamp.get(_t(p.route_stamp), rec.routes[-1])
-        if id(route) not in cores:
-            cores.clear()           # (one route at a time: a core holds the route's edges)
-            cores[id(route)] = _core_with_route(lookup, route, PlannerSettings(soc_target=float(p.soc_target)))
-        core = cores[id(route)]
-        plan = core.solve(int(p.start_step), float(p.soc_initial), target=float(p.soc_target))
+            progress(len(new_plans), len(plans))
+        k = int(p.start_step)
+        core.settings.soc_target = float(p.soc_target)
+        if k not in soc:        # (no battery state of that step in the bag: the plan's own start)
+            core.accept_soc(float(p.soc_initial), core.soc_stamp if core.soc_stamp is not None else k * dt)
+        req = core.begin_replan(k, Trigger(p.trigger) if p.trigger in Trigger._value2member_map_ else Trigger.ROUTE)
+        plan = core.solve_request(req)
+        core.install(plan, req.trigger, req.route.stamp)
+        core.plan_id = int(p.plan_id)
         new_plans[int(p.plan_id)] = plan
         n = min(plan.n_steps, len(_arr(p.gear)))
         plan_diff["gear_mismatch_steps"] += int(np.count_nonzero(plan.gear[:n] != _arr(p.gear, int)[:n]))
-        for key, new, old in (("t_ice_max_abs", plan.t_ice, p.engine_torque),
-                              ("t_em_max_abs", plan.t_em, p.motor_torque),
+        for key, new, old in (("t_ice_max_abs", plan.t_ice, p.engine_torque), ("t_em_max_abs", plan.t_em, p.motor_torque),
                               ("soc_max_abs", plan.soc, p.soc)):
             old = _arr(old)
             m = min(len(new), len(old))
             if m:
                 plan_diff[key] = max(plan_diff[key], float(np.max(np.abs(new[:m] - old[:m]))))
+
+    for k in range(0, last + 1):
+        for r in routes.get(k, []):
+            _accept_route(core, r)
+        if k in soc:
+            core.accept_soc(soc[k], k * dt)
+        d = demands.get(k)
+        if d is not None:
+            core.accept_demand(k, float(d.wheel_power), float(d.speed), bool(d.stopped))
+        todo = at.get(k, [])
+        if todo and core.plan is None:          # the trip's first plan, before the step's set-point
+            solve(todo[0])
+            todo = todo[1:]
+        if core.plan is not None and core.route is not None and (k in soc or k in recorded):
+            decided[k] = core.decide(k)
+        for p in todo:                          # replans made at k: in effect from k + 1
+            solve(p)
     if progress:
-        progress(len(rec.plans), len(rec.plans))
+        progress(len(plans), len(plans))
     compared = differ = 0
     sp_max = {"gear": 0, "engine_torque": 0.0, "motor_torque": 0.0}
-    for sp in rec.setpoints:
-        plan = new_plans.get(int(sp.plan_id))
-        if plan is None:
-            continue
-        i = int(sp.step) - plan.start_step
-        if not 0 <= i < plan.n_steps:
+    for k, sp in recorded.items():
+        new = decided.get(k)
+        if new is None or int(sp.plan_id) not in new_plans:
             continue
         compared += 1
-        dg = int(plan.gear[i]) != int(sp.gear)
-        dti = abs(plan.t_ice[i] - sp.engine_torque)
-        dtm = abs(plan.t_em[i] - sp.motor_torque)
+        dg = int(new.gear) != int(sp.gear) or int(new.mode) != int(sp.mode)
+        dti = abs(new.t_ice - sp.engine_torque)
+        dtm = abs(new.t_em - sp.motor_torque)
         sp_max["gear"] += int(dg)
         sp_max["engine_torque"] = max(sp_max["engine_torque"], float(dti))
         sp_max["motor_torque"] = max(sp_max["motor_torque"], float(dtm))
-        if dg or dti > 1e-9 or dtm > 1e-9:
+        if dg or dti > 1e-9 or dtm > 1e-9 or int(new.plan_id) != int(sp.plan_id):
             differ += 1
     return {"plans": len(rec.plans), "setpoints_recorded": len(rec.setpoints), "setpoints_compared": compared,
             "setpoints_differing": differ, "gear_mismatches": sp_max["gear"],
             "engine_torque_max_abs_diff": sp_max["engine_torque"], "motor_torque_max_abs_diff": sp_max["motor_torque"],
-            "plan_diff": plan_diff, "identical": differ == 0 and compared > 0}
+            "plan_diff": plan_diff, "execution": str(execution), "identical": differ == 0 and compared > 0}

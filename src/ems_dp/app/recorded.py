@@ -8,6 +8,7 @@ from ..closed_loop import run_inprocess
 from ..errors import EmsDpError
 from ..metrics import consumption
 from ..planner_core import PlannerSettings
+from ..prediction_trust import TrustSettings
 from ..replay import Recording, load_recording, recorded_drive, replay, summarize
 from ..route import Drive
 from .setup import Setup
@@ -15,9 +16,10 @@ from .setup import Setup
 
 @dataclass(frozen=True)
 class ReplayResult:
-    """Every recorded plan re-solved from its recorded inputs, compared with the recording.
+    """Every recorded plan re-solved and every step re-decided from the recorded inputs, compared with the
+    recording.
 
-    identical: every compared set-point matches (gear equal, torques within 1e-9 N m).
+    identical: every compared set-point matches (gear, mode and plan id equal, torques within 1e-9 N m).
     """
 
     plans: int
@@ -28,6 +30,8 @@ class ReplayResult:
     engine_torque_max_abs_diff: float    # N m
     motor_torque_max_abs_diff: float     # N m
     plan_diff: dict                      # largest plan-to-plan differences (gear steps, torques, SOC)
+    execution: str                       # how the set-points were re-decided: demand (at the recorded
+                                         # driver demands) or plan (the planned ones; a bag without demands)
     identical: bool
 
     def to_dict(self) -> dict:
@@ -70,7 +74,7 @@ def replay_bag(setup: Setup, bag) -> ReplayResult:
     rec = _load(bag)
     lt = setup.lookup()
     try:
-        out = replay(rec, lt, progress=setup.progress("replay"))
+        out = replay(rec, lt, progress=setup.progress("replay"), trust=TrustSettings.from_config(setup.solver))
     except ValueError as exc:
         raise EmsDpError(f"{bag}: {exc}") from None
     return ReplayResult(**out)
@@ -94,7 +98,7 @@ def resimulate_bag(setup: Setup, bag, soc_final: float | None = None, soc_drift:
     soc0 = float(rec.battery[0][1]) if rec.battery else soc_initial
     target = soc_final if soc_final is not None else (float(rec.plans[0].soc_target) if rec.plans else 0.3)
     settings = PlannerSettings(soc_target=target, soc_drift=soc_drift, replan_period=replan_period)
-    new = run_inprocess(setup.lookup(), drive, soc0, settings)
+    new = run_inprocess(setup.lookup(), drive, soc0, settings, trust=TrustSettings.from_config(setup.solver))
     recorded.update(consumption(setup.params, drive.distance, soc0, recorded.get("soc_final", soc0),
                                 recorded.get("fuel_g", 0.0) / 1e3))
     return ResimulationResult(drive=drive, soc_initial=soc0, recorded=recorded, resimulated=new)
