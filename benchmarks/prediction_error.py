@@ -1,14 +1,17 @@
-"""LT-DP under prediction error, in the closed loop (in process, deterministic), against the
-perfect-knowledge standard DP and the strategies that need no prediction (A-ECMS, CD-CS).
+"""The prediction-error study: every strategy in the closed loop under the predictions a vehicle gets,
+on the five shipped drive cases, against the perfect-knowledge standard DP.
 
-The car drives the true drive; the planner gets a new prediction every --update-period steps (speed with
-AR(1) noise that grows with the lead time, a grade bias, or a horizon shorter than the trip) and replans
-from the measured SOC (on each new route, SOC drift and periodically, as the planner node does); between
-two predictions the car executes the plan's set-points, made for the predicted demand. A-ECMS
-and CD-CS decide from the true demand of the step and the measured SOC (what a vehicle knows), so their
-figures do not change with the prediction. Prints a table and writes JSON and a figure.
+Strategies (app.prediction_study): LT-DP deciding each step at the driver's demand against its plan
+(the product), LT-DP executing its planned torques (the old execution, for the record), ECMS with its
+factor bisected on each prediction, A-ECMS and CD-CS (no prediction). Predictions: perfect; AR(1)
+speed noise 1 / 2 / 4 m/s (--seeds seeds); navigation-grade road segments of 200 m and 1 km at their
+mean speed; a speed-limit-like profile; a speed bias of +-15 %; a grade bias of +-1 %; horizons of 5
+and 15 min; a new prediction every --update-period steps. Fuel with only a shortfall below the target
+charged. Prints the README's tables and writes JSON and a figure. Takes about two hours on this 2-core
+machine (run one drive with --cases).
 
-Usage: python benchmarks/prediction_error.py [--duration 1903] [--seeds 3] [--out reports/prediction_error]
+Usage: python benchmarks/prediction_error.py [--cases vail,vail5905,wltc,udds,hwfet] [--seeds 3]
+       [--strategies ltdp,ltdp-plan,ecms,aecms,cdcs] [--out reports/prediction_error]
 """
 import argparse
 import json
@@ -23,113 +26,142 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ems_dp.app import Setup  # noqa: E402
-from ems_dp.closed_loop import run_controller, run_inprocess  # noqa: E402
+from ems_dp.app.prediction_study import (STUDY_STRATEGIES, optimum, parse_prediction,  # noqa: E402
+                                         run_prediction_case)
 from ems_dp.config import PACKAGE_ROOT  # noqa: E402
-from ems_dp.planner_core import PlannerSettings  # noqa: E402
-from ems_dp.power_demand import drive_demand  # noqa: E402
-from ems_dp.prediction import PredictionError  # noqa: E402
-from ems_dp.strategies import make_controller, soc_corrected_fuel  # noqa: E402
 
-CASES = (  # label, PredictionError fields (update_period from the command line), seeded
-    ("perfect", {}, False),
-    ("speed noise 1 m/s", {"noise_std": 1.0}, True),
-    ("speed noise 2 m/s", {"noise_std": 2.0}, True),
-    ("speed noise 4 m/s", {"noise_std": 4.0}, True),
-    # the same noise, but a new prediction (and replan) every step: the step driven now is always known
-    ("speed noise 2 m/s, every step", {"noise_std": 2.0, "update_period": 1}, False),
-    ("grade bias +1 %", {"grade_bias": 0.01}, False),
-    ("grade bias -1 %", {"grade_bias": -0.01}, False),
-    ("horizon 15 min", {"horizon": 900.0}, False),
-    ("horizon 5 min", {"horizon": 300.0}, False),
-)
+CASES = {  # name -> (title, cycle ('' = the shipped Vail drive), duration (None = whole), SOC initial, final)
+    "vail": ("Vail 1903 s", "", 1903.0, 0.9, 0.3),
+    "vail5905": ("Vail 5905 s", "", None, 0.9, 0.3),
+    "wltc": ("WLTC 3b", "data/cycles/wltc_class3b.csv", None, 0.9, 0.6),
+    "udds": ("UDDS", "data/cycles/udds.csv", None, 0.6, 0.5),
+    "hwfet": ("HWFET", "data/cycles/hwfet.csv", None, 0.9, 0.5),
+}
+ROWS = ("perfect", "noise:1", "noise:2", "noise:4", "nav:200", "nav:1000", "limit:500", "speed-bias:+0.15",
+        "speed-bias:-0.15", "grade-bias:+0.01", "grade-bias:-0.01", "horizon:300", "horizon:900")
+SEEDED = ("noise:1", "noise:2", "noise:4")
+# ECMS re-bisects its factor over the whole remaining trip at every prediction: on the 2 h drive that is
+# ~1 h per run, so there it runs on these rows only
+ECMS_LONG_ROWS = ("perfect", "nav:200")
 
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--cycle", default=None, help="drive CSV (default the shipped Vail drive)")
-    ap.add_argument("--duration", type=float, default=1903.0)
-    ap.add_argument("--soc-initial", type=float, default=0.9)
-    ap.add_argument("--soc-final", type=float, default=0.3)
+    ap.add_argument("--cases", default=",".join(CASES))
+    ap.add_argument("--rows", default=",".join(ROWS))
+    ap.add_argument("--strategies", default=",".join(STUDY_STRATEGIES))
     ap.add_argument("--seeds", type=int, default=3)
-    ap.add_argument("--update-period", type=int, default=10,
-                    help="steps between predictions (default 10, the route provider's)")
+    ap.add_argument("--update-period", type=int, default=10)
     ap.add_argument("--out", default=str(PACKAGE_ROOT / "reports" / "prediction_error"))
     a = ap.parse_args()
     setup = Setup.load()
-    p = setup.params
-    drive = setup.drive(a.cycle, 0.0, a.duration)
-    s0, s1 = a.soc_initial, a.soc_final
-    factor = setup.solver["strategies"]["soc_correction_factor"]
-    log = lambda m: print(m, file=sys.stderr, flush=True)  # noqa: E731
-    log(f"{drive.name} {drive.duration:g} s, SOC {s0} -> {s1}: standard DP with perfect knowledge ...")
-    sd = setup.standard()
-    plan = sd.solve(drive_demand(drive, p), s0, s1)
-    from ems_dp.forward_model import simulate
-    ref = simulate(p, drive, plan, s0)
-    ref_fuel = soc_corrected_fuel(p, ref.fuel_total, ref.soc_final, s1, factor)
-
-    def row(fuel_kg, soc):
-        corr = soc_corrected_fuel(p, fuel_kg, soc, s1, factor)
-        return {"fuel_g": fuel_kg * 1e3, "soc_final": soc, "fuel_at_target_soc_g": corr * 1e3,
-                "vs_dp_pct": (corr - ref_fuel) / ref_fuel * 100.0}
-
-    out = {"drive": drive.name, "duration_s": drive.duration, "soc": [s0, s1], "update_period": a.update_period,
-           "soc_correction_factor": factor, "dp": row(ref.fuel_total, ref.soc_final), "ltdp": {}, "baselines": {}}
-    for name in ("aecms", "cdcs"):
-        sim, _, _ = run_controller(p, drive, make_controller(name, p, setup.solver), s0, s1)
-        out["baselines"][name] = row(sim.fuel_total, sim.soc_final)
     lookup = setup.lookup()
     lookup.warm_up()
-    settings = PlannerSettings(soc_target=s1)
-    for label, fields, seeded in CASES:
-        runs = []
-        for seed in range(a.seeds if seeded else 1):
-            t0 = time.perf_counter()
-            err = PredictionError(**{"update_period": a.update_period, "seed": seed, **fields})
-            r = run_inprocess(lookup, drive, s0, settings, prediction=err)
-            runs.append({**row(r["fuel_g"] / 1e3, r["soc_final"]), "replans": r["replans"],
-                         "replans_failed": len(r["replans_failed"]), "fallback_steps": r["fallback_steps"],
-                         "speed_rms_error_mps": r.get("speed_rms_error_mps")})
-            log(f"  LT-DP, {label}, seed {seed}: {runs[-1]['fuel_g']:.1f} g, SOC {r['soc_final']:.4f}, "
-                f"{r['replans']} replans ({len(r['replans_failed'])} failed), {time.perf_counter() - t0:.1f} s")
-        out["ltdp"][label] = runs
+    log = lambda m: print(m, file=sys.stderr, flush=True)  # noqa: E731
+    strategies = tuple(a.strategies.split(","))
+    out = {"update_period": a.update_period, "cases": {}}
     path = Path(a.out)
     path.mkdir(parents=True, exist_ok=True)
-    (path / "prediction_error.json").write_text(json.dumps(out, indent=1))
-    print(f"{drive.name}, {drive.duration:g} s, SOC {s0} -> {s1}; fuel at the target SOC (equivalence factor "
-          f"{factor:g}) vs the standard DP with perfect knowledge ({out['dp']['fuel_at_target_soc_g']:.1f} g)\n")
-    print("| prediction | LT-DP fuel / g | vs DP / % | final SOC | replans (failed) |")
-    print("|---|---|---|---|---|")
-    for label, runs in out["ltdp"].items():
-        f = [x["fuel_g"] for x in runs]
-        v = [x["vs_dp_pct"] for x in runs]
-        s = [x["soc_final"] for x in runs]
-
-        def span(xs, fmt):
-            return fmt.format(np.mean(xs)) + (f" ({fmt.format(min(xs))}..{fmt.format(max(xs))})" if len(xs) > 1
-                                              else "")
-        print(f"| {label} | {span(f, '{:.1f}')} | {span(v, '{:+.2f}')} | {span(s, '{:.4f}')} | "
-              f"{int(np.mean([x['replans'] for x in runs]))} ({sum(x['replans_failed'] for x in runs)}) |")
-    for name, label in (("aecms", "A-ECMS (no prediction)"), ("cdcs", "CD-CS (no prediction)")):
-        b = out["baselines"][name]
-        print(f"| {label} | {b['fuel_g']:.1f} | {b['vs_dp_pct']:+.2f} | {b['soc_final']:.4f} | - |")
-    fig, ax = plt.subplots(figsize=(9, 4.2))
-    labels = list(out["ltdp"])
-    x = np.arange(len(labels))
-    mean = [np.mean([r["vs_dp_pct"] for r in out["ltdp"][k]]) for k in labels]
-    lo = [mean[i] - min(r["vs_dp_pct"] for r in out["ltdp"][k]) for i, k in enumerate(labels)]
-    hi = [max(r["vs_dp_pct"] for r in out["ltdp"][k]) - mean[i] for i, k in enumerate(labels)]
-    ax.bar(x, mean, 0.6, yerr=[lo, hi], capsize=3, color="black", label="LT-DP, replanning")
-    for name, color in (("aecms", "tab:orange"), ("cdcs", "tab:green")):
-        ax.axhline(out["baselines"][name]["vs_dp_pct"], color=color, ls="--",
-                   label=f"{'A-ECMS' if name == 'aecms' else 'CD-CS'} (needs no prediction)")
-    ax.set_xticks(x, labels, rotation=20, fontsize=8)
-    ax.set_ylabel("fuel at the target SOC vs DP / %")
-    ax.set_title(f"Prediction error, closed loop, {drive.name} {drive.duration:g} s", fontsize=10)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path / "prediction_error.png", dpi=110)
+    for case in a.cases.split(","):
+        title, cycle, duration, s0, s1 = CASES[case]
+        drive = setup.drive(PACKAGE_ROOT / cycle if cycle else None, 0.0, duration)
+        t0 = time.perf_counter()
+        ref = optimum(setup, drive, s0, s1)
+        log(f"{title}: standard DP {ref[0] * 1e3:.1f} g in {time.perf_counter() - t0:.0f} s")
+        rows = {}
+        controllers = None
+        for row in a.rows.split(","):
+            runs = []
+            for seed in range(a.seeds if row in SEEDED else 1):
+                names = [s for s in strategies if s not in ("aecms", "cdcs")
+                         and not (s == "ecms" and case == "vail5905" and row not in ECMS_LONG_ROWS)
+                         and not (s in ("ecms", "ltdp-plan") and seed > 0)]
+                if controllers is None:       # they need no prediction: once per case
+                    names += [s for s in strategies if s in ("aecms", "cdcs")]
+                t1 = time.perf_counter()
+                res = run_prediction_case(setup, drive, s0, s1, parse_prediction(row, a.update_period, seed), names,
+                                          reference=ref, lookup=lookup)
+                if controllers is None:
+                    controllers = {k: v.to_dict() for k, v in res.runs.items() if k in ("aecms", "cdcs")}
+                runs.append({k: v.to_dict() for k, v in res.runs.items() if k not in ("aecms", "cdcs")})
+                log(f"  {row} seed {seed}: " + ", ".join(f"{k} {v.vs_optimum_pct:+.2f} %" for k, v in res.runs.items())
+                    + f" ({time.perf_counter() - t1:.0f} s)")
+            rows[row] = runs
+        out["cases"][case] = {"title": title, "soc": [s0, s1], "optimum_g": ref[0] * 1e3, "rows": rows,
+                              "controllers": controllers}
+        (path / "prediction_error.json").write_text(json.dumps(out, indent=1))
+    print_tables(out, strategies)
+    figure(out, path / "prediction_error.png")
     print(f"\n{path / 'prediction_error.json'}, {path / 'prediction_error.png'}")
+
+
+def _mean(runs, strategy, key):
+    xs = [r[strategy][key] for r in runs if strategy in r]
+    return float(np.mean(xs)) if xs else float("nan")
+
+
+def print_tables(out, strategies):
+    cases = out["cases"]
+    print(f"Fuel with a shortfall below the target charged, closed loop, vs the perfect-knowledge standard DP "
+          f"(%; a new prediction every {out['update_period']} steps; AR(1) rows: mean of the seeds; "
+          f"* = the car fell behind its driver, no result)\n")
+    for s in [s for s in strategies if s not in ("aecms", "cdcs")]:
+        print(f"{STUDY_STRATEGIES[s]}:\n")
+        print("| prediction | " + " | ".join(c["title"] for c in cases.values()) + " |")
+        print("|---" * (len(cases) + 1) + "|")
+        rows = next(iter(cases.values()))["rows"]
+        for row in rows:
+            cells = []
+            for c in cases.values():
+                runs = c["rows"].get(row, [])
+                v = _mean(runs, s, "vs_optimum_pct")
+                behind = any(r[s]["fell_behind"] for r in runs if s in r)
+                cells.append("-" if v != v else f"{v:+.2f}{'*' if behind else ''}")
+            print(f"| {row} | " + " | ".join(cells) + " |")
+        print()
+    print("| no prediction | " + " | ".join(c["title"] for c in cases.values()) + " |")
+    print("|---" * (len(cases) + 1) + "|")
+    for s in ("aecms", "cdcs"):
+        if s in strategies:
+            print(f"| {STUDY_STRATEGIES[s]} | " + " | ".join(
+                f"{c['controllers'][s]['vs_optimum_pct']:+.2f}" for c in cases.values()) + " |")
+    print("\nLT-DP (at the demand): final SOC, engine starts, gear shifts, unmet-traction steps, largest speed "
+          "error, failed replans, decision p99 (ms), per case over all predictions:")
+    for c in cases.values():
+        runs = [r["ltdp"] for rs in c["rows"].values() for r in rs if "ltdp" in r]
+        if not runs:
+            continue
+        socs = [r["soc_final"] for r in runs]
+        print(f"  {c['title']}: SOC {min(socs):.4f}..{max(socs):.4f} (target {c['soc'][1]}), starts "
+              f"{min(r['engine_starts'] for r in runs)}..{max(r['engine_starts'] for r in runs)}, shifts "
+              f"{min(r['gear_shifts'] for r in runs)}..{max(r['gear_shifts'] for r in runs)}, unmet "
+              f"{max(r['unmet_traction_steps'] for r in runs)}, speed error max "
+              f"{max(r['speed_max_error_mps'] for r in runs):.2f} m/s, failed replans "
+              f"{sum(r['replans_failed'] for r in runs)}, decision p99 max "
+              f"{max(r['decision_p99_ms'] for r in runs):.3f}")
+
+
+def figure(out, file):
+    cases = out["cases"]
+    rows = list(next(iter(cases.values()))["rows"])
+    fig, axes = plt.subplots(1, len(cases), figsize=(3.2 * len(cases), 4.4), sharey=False, squeeze=False)
+    colors = {"ltdp": "black", "ltdp-plan": "0.7", "ecms": "tab:blue"}
+    for ax, c in zip(axes[0], cases.values()):
+        y = np.arange(len(rows))
+        for j, s in enumerate(colors):
+            vals = [_mean(c["rows"][r], s, "vs_optimum_pct") for r in rows]
+            ax.barh(y + (j - 1) * 0.27, np.clip(vals, -5, 30), 0.27, color=colors[s], label=STUDY_STRATEGIES[s])
+        for s, col in (("aecms", "tab:orange"), ("cdcs", "tab:green")):
+            if c["controllers"] and s in c["controllers"]:
+                ax.axvline(c["controllers"][s]["vs_optimum_pct"], color=col, ls="--", label=STUDY_STRATEGIES[s])
+        ax.set_yticks(y, rows, fontsize=7)
+        ax.invert_yaxis()
+        ax.set_xlim(-2, 30)
+        ax.set_title(c["title"], fontsize=9)
+        ax.set_xlabel("fuel vs optimum / % (clipped at 30)", fontsize=7)
+    axes[0][0].legend(fontsize=6, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(file, dpi=110)
 
 
 if __name__ == "__main__":

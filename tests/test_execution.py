@@ -15,6 +15,8 @@ from ems_dp.power_demand import drive_demand
 from ems_dp.shortest_path import LookupDP
 from ems_dp.validation import check_setpoint
 
+from conftest import ROOT
+
 
 @pytest.fixture(scope="module")
 def lookup(tables, params, solver_cfg):
@@ -79,7 +81,7 @@ def test_each_decision_is_the_best_point_at_the_measured_demand(params, plan_and
     brute-force search over the same operating points finds, and is a valid set-point."""
     plan, d = plan_and_drive
     ex = Executor(params, d.dt)
-    pts = StepPoints(params, braking_engine=True)
+    pts = StepPoints(params)
     rng = np.random.default_rng(3)
     w = plan.value
     checked = 0
@@ -92,7 +94,8 @@ def test_each_decision_is_the_best_point_at_the_measured_demand(params, plan_and
         if out is None:
             continue
         sp = out.setpoint
-        assert sp.decision == Decision.VALUE and check_setpoint(sp.gear, int(sp.mode), sp.t_ice, sp.t_em, params) is None
+        assert sp.decision == Decision.VALUE
+        assert check_setpoint(sp.gear, int(sp.mode), sp.t_ice, sp.t_em, params) is None
         n = pts.fill(power, speed, False, d.dt)
         k = i + 1
         best, ib = _brute_force(pts, n, e, params, w.on[k], w.on[k], w.base[k], w.offsets, bool(i % 2))
@@ -116,15 +119,20 @@ def test_a_demand_beyond_the_drivetrain_is_met_as_far_as_it_goes(params, plan_an
     assert late.setpoint.decision == Decision.PRICE and late.setpoint.equivalence_factor == ex.last_price
 
 
-@pytest.mark.parametrize("segment, soc", [((300, 600), (0.8, 0.7)), ((1200, 700), (0.6, 0.35))])
-def test_perfect_prediction_executes_the_plan(lookup, params, vail, segment, soc):
+@pytest.mark.parametrize("cycle, segment, soc", [(None, (1200, 700), (0.6, 0.35)), (None, (0, 1903), (0.9, 0.3)),
+                                                 ("udds.csv", (0, None), (0.6, 0.5))])
+def test_perfect_prediction_executes_the_plan(lookup, params, vail, solver_cfg, cycle, segment, soc):
     """The true route: deciding each step at its (exact) demand against the plan gives the offline plan's
-    fuel within 0.03 %, lands on the target, and the car follows its driver."""
-    d = vail.segment(*segment)
+    fuel within 0.03 % at equal final SOC, lands on the target, and the car follows its driver."""
+    from ems_dp.route import load_drive
+    from ems_dp.strategies import soc_corrected_fuel
+    d = (vail if cycle is None else load_drive(ROOT / "data" / "cycles" / cycle)).segment(*segment)
     plan = lookup.solve(drive_demand(d, params), *soc)
     ref = simulate(params, d, plan)
     r = run_inprocess(lookup, d, soc[0], PlannerSettings(soc_target=soc[1]))
-    assert r["fuel_g"] == pytest.approx(ref.fuel_total * 1e3, rel=3e-4)
+    f = solver_cfg["strategies"]["soc_correction_factor"]
+    at_target = soc_corrected_fuel(params, r["fuel_g"] / 1e3, r["soc_final"], soc[1], f)
+    assert at_target == pytest.approx(soc_corrected_fuel(params, ref.fuel_total, ref.soc_final, soc[1], f), rel=3e-4)
     assert r["soc_final"] == pytest.approx(soc[1], abs=1e-3)
     assert r["unmet_traction_steps"] == 0 and r["speed_max_error_mps"] < 0.3 and r["fallback_steps"] == 0
     old = run_inprocess(lookup, d, soc[0], PlannerSettings(soc_target=soc[1], execution="plan"))

@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 11873221163
+    nanoseconds: 12696135390
   starting_time:
-    nanoseconds_since_epoch: 1797324150104124581
-  message_count: 7685
+    nanoseconds_since_epoch: 1797466749843148557
+  message_count: 9590
   topics_with_message_count:
   - topic_metadata:
       name: /ems/route
@@ -40,6 +40,17 @@ rosbag2_bagfile_information:
         \ false\n"
       type_description_hash: ''
     message_count: 1903
+  - topic_metadata:
+      name: /ems/driver_demand
+      type: ems_dp_msgs/msg/DriverDemand
+      serialization_format: cdr
+      offered_qos_profiles: "- history: 1\n  depth: 50\n  reliability: 1\n  durability:\
+        \ 2\n  deadline:\n    sec: 2147483647\n    nsec: 4294967295\n  lifespan:\n\
+        \    sec: 2147483647\n    nsec: 4294967295\n  liveliness: 1\n  liveliness_lease_duration:\n\
+        \    sec: 2147483647\n    nsec: 4294967295\n  avoid_ros_namespace_conventions:\
+        \ false\n"
+      type_description_hash: ''
+    message_count: 1904
   - topic_metadata:
       name: /ems/plan
       type: ems_dp_msgs/msg/Plan
@@ -83,7 +94,7 @@ rosbag2_bagfile_information:
         \    sec: 2147483647\n    nsec: 4294967295\n  avoid_ros_namespace_conventions:\
         \ false\n"
       type_description_hash: ''
-    message_count: 34
+    message_count: 35
   compression_format: ''
   compression_mode: ''
   relative_file_paths:
@@ -91,16 +102,16 @@ rosbag2_bagfile_information:
   files:
   - path: vail_to_golden_1903s_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797324150104124581
+      nanoseconds_since_epoch: 1797466749843148557
     duration:
-      nanoseconds: 11873221163
-    message_count: 7685
+      nanoseconds: 12696135390
+    message_count: 9590
   custom_data:
     mcap_compression: zstd
     writer: ems_dp
     messages_lost: '0'
     messages_lost_by_topic: '{"/ems/route": 0, "/ems/battery_state": 0, "/ems/setpoint":
-      0, "/ems/plan": 0, "/ems/powertrain_state": 0, "/clock": 0, "/diagnostics":
-      0}'
+      0, "/ems/driver_demand": 0, "/ems/plan": 0, "/ems/powertrain_state": 0, "/clock":
+      0, "/diagnostics": 0}'
     lost_detection: 'True'
   ros_distro: jazzy

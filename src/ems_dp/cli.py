@@ -113,6 +113,8 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_compare(args) -> int:
+    if args.prediction is not None:
+        return _compare_prediction(args)
     strategies = parse_strategies(args.strategies)
     setup = _setup(args)
     res = compare(setup, _drive(setup, args), args.soc_initial, args.soc_final, strategies)
@@ -129,6 +131,34 @@ def cmd_compare(args) -> int:
         _print_paper_tables(res)
     if strategies != ("dp", "ltdp"):
         _print_strategies(res)
+    return 0
+
+
+def _compare_prediction(args) -> int:
+    """`compare --prediction`: the strategies in the closed loop under one prediction (app.prediction_study)."""
+    from .app.prediction_study import STUDY_STRATEGIES, parse_prediction, run_prediction_case
+    names = tuple(dict.fromkeys(x.strip() for x in args.strategies.split(",") if x.strip()))
+    if args.strategies == ",".join(DEFAULT_STRATEGIES):
+        names = tuple(STUDY_STRATEGIES)
+    err = parse_prediction(args.prediction, args.update_period, args.seed)
+    setup = _setup(args)
+    drive = _drive(setup, args)
+    setup.log("standard DP of the true drive (the optimum) ...")
+    case = run_prediction_case(setup, drive, args.soc_initial, args.soc_final, err, names)
+    if args.json:
+        print(json.dumps(case.to_dict()))
+        return 0
+    print(f"Drive {drive.name}: {drive.duration:g} s, {drive.distance / 1e3:.2f} km, SOC {args.soc_initial:g} -> "
+          f"{args.soc_final:g}; prediction {args.prediction} (a new one every {err.update_period} steps)")
+    print(f"Closed loop; fuel with a shortfall below the target charged, against the perfect-knowledge "
+          f"standard DP ({case.optimum_g:.1f} g)")
+    print(f"  {'':28s}{'fuel / g':>10s}{'vs opt. %':>11s}{'SOC end':>9s}{'starts':>8s}{'shifts':>8s}"
+          f"{'unmet':>7s}{'v err':>7s}{'replans':>9s}{'decide p99 ms':>15s}")
+    for name, r in case.runs.items():
+        mark = "  (fell behind: no result)" if r.fell_behind else ""
+        print(f"  {STUDY_STRATEGIES[name]:28s}{r.fuel_g:10.1f}{r.vs_optimum_pct:+11.2f}{r.soc_final:9.4f}"
+              f"{r.engine_starts:8d}{r.gear_shifts:8d}{r.unmet_traction_steps:7d}{r.speed_max_error_mps:7.2f}"
+              f"{r.replans:6d} ({r.replans_failed}){r.decision_p99_ms:12.3f}{mark}")
     return 0
 
 
@@ -188,6 +218,9 @@ def cmd_loop(args) -> int:
           f"{args.mode}, ROS_DOMAIN_ID={res.domain_id}")
     if res.offline:
         print(_side_by_side("closed loop", r, "offline LT-DP", res.offline))
+    print(f"  the car followed its driver: {r.get('unmet_traction_steps', 0)} steps of unmet traction, largest "
+          f"speed error {r.get('speed_max_error_mps', nan):.2f} m/s; {r.get('engine_starts', 0)} engine starts, "
+          f"{r.get('gear_shifts', 0)} gear shifts")
     print(f"  fallback steps {r['fallback_steps']}, replans {r['replans']} {r['triggers']}, "
           f"solve time p50 {r['solve_p50_ms']:.0f} ms, p99 {r['solve_p99_ms']:.0f} ms, "
           f"max {r['solve_max_ms']:.0f} ms")
@@ -313,6 +346,12 @@ def build_parser() -> argparse.ArgumentParser:
     _add_common(p)
     p.add_argument("--strategies", default=",".join(DEFAULT_STRATEGIES),
                    help=f"comma-separated, of {','.join(STRATEGIES)} (default {','.join(DEFAULT_STRATEGIES)})")
+    p.add_argument("--prediction", default=None, metavar="SPEC",
+                   help="run the strategies (ltdp, ltdp-plan, ecms, aecms, cdcs) in the closed loop under this "
+                        "prediction instead: perfect, noise:M_S, nav:M, limit:M, speed-bias:X, grade-bias:X, "
+                        "horizon:S or key=value of PredictionError, comma-separated")
+    p.add_argument("--update-period", type=int, default=10, help="with --prediction: steps between predictions")
+    p.add_argument("--seed", type=int, default=0, help="with --prediction: noise seed")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_compare)
     p = sub.add_parser("loop", help="closed loop over DDS (planner, simulator, route provider, recorder)")

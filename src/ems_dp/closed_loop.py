@@ -84,7 +84,7 @@ def run_inprocess(lookup: LookupDP, drive: Drive, soc_initial: float, settings: 
         if why:
             raise ValueError(f"route rejected: {why}")
 
-    times, triggers, failed, bands = [], [], [], []
+    times, triggers, failed, bands, decide_s = [], [], [], [], []
     reused = 0
 
     def replan(k: int) -> None:
@@ -120,7 +120,10 @@ def run_inprocess(lookup: LookupDP, drive: Drive, soc_initial: float, settings: 
         first = core.plan is None and core.controller is None
         if first:                   # the trip's first plan is waited for
             replan(k)
-        sim.run_step(core.decide(k))
+        t0 = time.perf_counter()
+        sp = core.decide(k)
+        decide_s.append(time.perf_counter() - t0)
+        sim.run_step(sp)
         if not first:               # a replan this step triggers takes effect from the next
             replan(k)
     m = sim.model
@@ -131,7 +134,10 @@ def run_inprocess(lookup: LookupDP, drive: Drive, soc_initial: float, settings: 
                 "band_fallbacks": sum(b.startswith("fallback") for b in bands), "cost_to_go_reused": reused,
                 "unmet_traction_steps": sim.unmet_traction_steps, "speed_max_error_mps": sim.speed_max_error,
                 "speed_rms_error_mps": sim.speed_rms_error, "engine_starts": m.starts,
-                "gear_shifts": sim.gear_shifts, "best_effort_steps": core.best_effort_steps})
+                "gear_shifts": sim.gear_shifts, "best_effort_steps": core.best_effort_steps,
+                "decision_p50_ms": float(np.percentile(decide_s, 50) * 1e3),
+                "decision_p99_ms": float(np.percentile(decide_s, 99) * 1e3),
+                "decision_max_ms": float(np.max(decide_s) * 1e3)})
     out.update(solve_time_stats(times))
     return out
 

@@ -132,7 +132,7 @@ class Executor:
         self.dt = float(dt)
         self.price_max = float(price_max)
         self._cap = self.price_max / params.lhv
-        self.points = StepPoints(params, braking_engine=True)     # the plans' own points, engine braking too
+        self.points = StepPoints(params)
         self.last_price = float("nan")
 
     def reset(self) -> None:

@@ -32,14 +32,11 @@ def max_points(params: Params) -> int:
 
 
 @njit(cache=True, nogil=True)
-def step_points(P, v, stopped, dt, p, n_sub, gear, mode, t_ice, t_em, fuel, de, braking_engine=False):
+def step_points(P, v, stopped, dt, p, n_sub, gear, mode, t_ice, t_em, fuel, de):
     """Fill the arrays with the feasible operating points of one step; returns how many.
 
     P: W wheel power, v: m/s mean speed, dt: s. Arrays of length `max_points`. A standstill step has
     one point (neutral, nothing drawn); a moving step no point if the drivetrain cannot meet it.
-    braking_engine: also the engine-on points of a braking step (the engine charging the battery
-    through the motor, which takes the braking too; the DP plans use them), else the engine stays off
-    when braking (the instantaneous strategies, as they were tuned).
     """
     if stopped or v <= 0.0:
         gear[0] = 0
@@ -69,7 +66,7 @@ def step_points(P, v, stopped, dt, p, n_sub, gear, mode, t_ice, t_em, fuel, de, 
                 fuel[n] = 0.0
                 de[n] = lo
                 n += 1
-        if P <= 0.0 and not braking_engine:
+        if P <= 0.0:
             continue      # braking: the engine stays off
         te_max = engine_torque_max(w, p)
         if te_max < 0.0 or tm_max < 0.0:
@@ -118,10 +115,8 @@ def efficient_engine_torque(w, p):
 class StepPoints:
     """Reusable buffers for `step_points` (one per strategy instance)."""
 
-    def __init__(self, params: Params, braking_engine: bool = False):
-        """braking_engine: list the engine-on points of braking steps too (see step_points)."""
+    def __init__(self, params: Params):
         self.params = params
-        self.braking_engine = bool(braking_engine)
         m = max_points(params)
         self.gear = np.empty(m, np.int64)
         self.mode = np.empty(m, np.int64)
@@ -135,7 +130,7 @@ class StepPoints:
         """The points of a step (see `step_points`). A traction demand beyond the drivetrain gets the
         points of the highest power it meets at that speed (best effort, `self.best_effort` True)."""
         args = (float(speed), bool(stopped), float(dt), self.params, ENGINE_SUBDIVISIONS,
-                self.gear, self.mode, self.t_ice, self.t_em, self.fuel, self.de, self.braking_engine)
+                self.gear, self.mode, self.t_ice, self.t_em, self.fuel, self.de)
         self.n = step_points(float(power), *args)
         self.best_effort = False
         if self.n == 0 and power > 0.0:

@@ -206,8 +206,8 @@ def replay(rec: Recording, lookup: LookupDP, progress=None, trust: TrustSettings
         new_plans[int(p.plan_id)] = plan
         n = min(plan.n_steps, len(_arr(p.gear)))
         plan_diff["gear_mismatch_steps"] += int(np.count_nonzero(plan.gear[:n] != _arr(p.gear, int)[:n]))
-        for key, new, old in (("t_ice_max_abs", plan.t_ice, p.engine_torque), ("t_em_max_abs", plan.t_em, p.motor_torque),
-                              ("soc_max_abs", plan.soc, p.soc)):
+        for key, new, old in (("t_ice_max_abs", plan.t_ice, p.engine_torque),
+                              ("t_em_max_abs", plan.t_em, p.motor_torque), ("soc_max_abs", plan.soc, p.soc)):
             old = _arr(old)
             m = min(len(new), len(old))
             if m:

@@ -5,9 +5,10 @@
     res.lookup.metrics["fuel_g"], res.speedup, res.to_dict()
 
 Jobs: `build_tables`, `plan_drive`, `simulate_plan`, `compare`, `run_loop`, `replay_bag`, `resimulate_bag`,
-`make_report`, `bag_info`, `repair_bag`, `load_manifest` + `run_batch` (many cases on Dask) and
-`make_batch_report`. They use the core (model, tables, solvers, forward simulation,
-metrics, recordings) and print nothing; `ems-dp` (cli.py) parses arguments, calls one job and prints its
+`make_report`, `bag_info`, `repair_bag`, `load_manifest` + `run_batch` (many cases on Dask),
+`make_batch_report` and `run_prediction_case` (strategies in the closed loop under a prediction
+error). They use the core (model, tables, solvers, forward simulation, metrics, recordings) and print
+nothing; `ems-dp` (cli.py) parses arguments, calls one job and prints its
 result. Bad input raises EmsDpError with a message naming what was wrong.
 """
 from .batch import BatchResult, Manifest, load_manifest, run_batch
@@ -15,6 +16,7 @@ from .batch_report import BatchReportResult, make_batch_report
 from .compare import CompareResult, SolverRun, compare
 from .loop import LoopResult, run_loop
 from .plan import PlanResult, SimulationResult, plan_drive, simulate_plan
+from .prediction_study import StudyCase, StudyRun, parse_prediction, run_prediction_case
 from .recorded import BagResult, ReplayResult, ResimulationResult, bag_info, repair_bag, replay_bag, resimulate_bag
 from .report import ReportResult, make_report
 from .setup import Setup
@@ -24,4 +26,4 @@ __all__ = ["Setup", "TablesResult", "build_tables", "PlanResult", "plan_drive", 
            "SolverRun", "CompareResult", "compare", "LoopResult", "run_loop", "ReplayResult", "replay_bag",
            "ResimulationResult", "resimulate_bag", "ReportResult", "make_report", "BagResult", "bag_info",
            "repair_bag", "Manifest", "load_manifest", "BatchResult", "run_batch", "BatchReportResult",
-           "make_batch_report"]
+           "make_batch_report", "StudyCase", "StudyRun", "parse_prediction", "run_prediction_case"]
