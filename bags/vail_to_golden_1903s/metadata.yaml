@@ -2,9 +2,9 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 12696135390
+    nanoseconds: 12841534005
   starting_time:
-    nanoseconds_since_epoch: 1797466749843148557
+    nanoseconds_since_epoch: 1797466945149011102
   message_count: 9590
   topics_with_message_count:
   - topic_metadata:
@@ -102,9 +102,9 @@ rosbag2_bagfile_information:
   files:
   - path: vail_to_golden_1903s_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797466749843148557
+      nanoseconds_since_epoch: 1797466945149011102
     duration:
-      nanoseconds: 12696135390
+      nanoseconds: 12841534005
     message_count: 9590
   custom_data:
     mcap_compression: zstd
