@@ -10,6 +10,7 @@
     cache_dir: ""               # '' = $EMS_DP_CACHE_DIR or ~/.cache/ems_dp/tables
     preallocate_steps: 2000     # route steps whose solver memory is reserved at configure (<= cost_to_go_mb)
     strategy: ltdp              # ltdp | ecms (plans) | aecms | cdcs (a decision per step, no plans)
+    execution: demand           # demand: each step decided at ems/driver_demand against the plan | plan
     # live (ros2 param set takes effect at once; a new soc_target replans with trigger "parameter")
     soc_target: 0.3             # -, final SOC at the end of the trip (charge-depleting)
     soc_drift_threshold: 0.01   # -, replan when the measured SOC leaves the plan by more
@@ -18,6 +19,8 @@
     battery_timeout: 3.0        # s, battery-state stamp older than this: diagnostics warn
     stale_limit: 10.0           # s, older than this: rejected, and no set-points from the old plan
     route_max_age: 0.0          # s, route prediction older than this is stale (0 = never; use with a horizon)
+    deterministic: true         # lockstep: wait for replans and announced predictions (false on a vehicle)
+    max_wait: 2.0               # s (wall), the longest such a wait
     # read-only
     autostart: true             # configure + activate without a lifecycle manager
     # rclpy's own (live)

@@ -13,8 +13,12 @@
     horizon: 0.0                # s of prediction ahead (0 = whole trip)
     seed: 0
     # live
-    update_period: 10           # steps between horizon updates
+    update_period: 10           # steps between predictions (with any error or a horizon)
     noise_std: 0.0              # m/s, AR(1) speed prediction noise
     noise_correlation: 0.95
+    profile: trace              # trace | segment_mean | speed_limit (navigation-grade road segments)
+    segment_length: 500.0       # m
+    speed_bias: 0.0             # -, relative (+0.15: predicted 15 % too fast)
+    grade_bias: 0.0             # -, added to the road's grade
     # rclpy's own (live)
     use_sim_time: true          # stamps on the simulated powertrain's /clock

@@ -24,7 +24,12 @@ ARGS = (  # name, default, description
     ("soc_initial", "0.9", "initial SOC"),
     ("soc_final", "0.3", "final-SOC target at the end of the drive"),
     ("strategy", "ltdp", "planner strategy: ltdp | ecms | aecms | cdcs"),
-    ("mode", "lockstep", "lockstep | realtime"),
+    ("execution", "demand", "set-points decided at the driver's demand | the planned ones (plan)"),
+    ("mode", "lockstep", "lockstep | realtime (the planner is deterministic in lockstep only)"),
+    ("profile", "trace", "predicted speed: trace | segment_mean | speed_limit (navigation-grade)"),
+    ("segment_length", "500.0", "m, road segment of the navigation-grade profiles"),
+    ("noise_std", "0.0", "m/s, AR(1) speed prediction noise"),
+    ("speed_bias", "0.0", "relative speed error of the prediction"),
     ("max_rate", "200.0", "lockstep: at most this many steps per wall second (0 = unlimited)"),
     ("speed_factor", "1.0", "realtime: drive seconds per wall second"),
     ("physics_preset", "physical", "physical | paper"),
@@ -42,7 +47,8 @@ def _param_file(node):
 
 def _nodes(context):
     arg = {name: LaunchConfiguration(name).perform(context) for name, _, _ in ARGS}
-    num = {k: float(arg[k]) for k in ("start", "duration", "soc_initial", "soc_final", "max_rate", "speed_factor")}
+    num = {k: float(arg[k]) for k in ("start", "duration", "soc_initial", "soc_final", "max_rate", "speed_factor",
+                                      "segment_length", "noise_std", "speed_bias")}
     sim_time = arg["use_sim_time"].lower() in ("true", "1", "yes")
     ns = arg["namespace"].strip("/")
     remaps = [("/clock", f"/{ns}/clock"), ("/diagnostics", f"/{ns}/diagnostics")] if ns else []
@@ -54,8 +60,10 @@ def _nodes(context):
                     parameters=[_param_file(executable), params], remappings=remaps, output="screen")
 
     recorder = node("recorder", {"bag": arg["bag"]} if arg["bag"] else {})
-    route = node("route_provider", {**config, **drive, "use_sim_time": sim_time})
+    route = node("route_provider", {**config, **drive, "use_sim_time": sim_time, "profile": arg["profile"],
+                                    **{k: num[k] for k in ("segment_length", "noise_std", "speed_bias")}})
     planner = node("planner", {**config, "soc_target": num["soc_final"], "strategy": arg["strategy"],
+                               "execution": arg["execution"], "deterministic": arg["mode"] == "lockstep",
                                "use_sim_time": sim_time})
     sim = node("powertrain_sim", {**config, **drive, "soc_initial": num["soc_initial"], "mode": arg["mode"],
                                   "max_rate": num["max_rate"], "speed_factor": num["speed_factor"]})

@@ -24,6 +24,9 @@ ARGS = (  # name, default, description
     ("params_file", "", "planner parameter file ('' = the shipped config/planner.param.yaml)"),
     ("soc_final", "0.3", "final-SOC target at the end of the trip"),
     ("strategy", "ltdp", "ltdp | ecms | aecms | cdcs"),
+    ("execution", "demand", "set-points decided at the driver's demand (ems/driver_demand) | the planned ones (plan)"),
+    ("deterministic", "false", "wait for replans and announced predictions (a lockstep simulation); false on a "
+                               "vehicle's clock"),
     ("physics_preset", "physical", "physical | paper"),
     ("vehicle_config", "", "vehicle YAML ('' = shipped)"),
     ("solver_config", "", "solver YAML ('' = shipped)"),
@@ -40,6 +43,8 @@ def _planner(context):
         package="ems_dp", executable="planner", name="ems_planner", namespace=arg["namespace"].strip("/"),
         parameters=[params_file, {"autostart": False, "soc_target": float(arg["soc_final"]),
                                   "use_sim_time": arg["use_sim_time"].lower() in ("true", "1", "yes"),
+                                  "deterministic": arg["deterministic"].lower() in ("true", "1", "yes"),
+                                  "execution": arg["execution"],
                                   **{k: arg[k] for k in ("physics_preset", "vehicle_config", "solver_config",
                                                          "strategy")}}],
         output="screen")

@@ -15,7 +15,12 @@ shipped drives, where the plan's own set-points replanned from the measured SOC 
 wrong one it spends the energy at the demand the car has, at the price the plan puts on it. The
 price of the decision, s = -dV/dE * LHV (an ECMS equivalence factor), goes out with the set-point, so
 that a vehicle stack that keeps its own torque split can use it. A plan without a value window (ECMS)
-prices energy at its constant factor; past a plan's end the last price is held. Every point comes from
+prices energy at its constant factor; past a plan's end the last price is held. Where the prediction
+has not matched what was driven (prediction_trust: its fast part not trusted), only the window's slope
+at the measured state is used, as a price: the local shape of a plan made for a demand that does not
+come (when it planned the engine on, how it rode the next stop) does not hold either, and deciding
+against it cost 0.1-0.9 % more than its price alone under navigation-grade predictions (UDDS, HWFET,
+WLTC), while with a perfect prediction the shape is worth 0.7 % (HWFET). Every point comes from
 operating_points.step_points (the model's limits, never clamped); a demand beyond the drivetrain gets
 the points of the most it can do (best effort).
 """
@@ -148,10 +153,12 @@ class Executor:
                self.params.e_max, 0.0, np.array([-1.0, 0.0, 1.0]), row, row, False, 0.0, -1.0, self._cap)
 
     def decide(self, plan: Plan, demand: DriverDemand, soc: float, engine_on: bool, plan_id: int = 0,
-               route_id: int = 0) -> Executed | None:
+               route_id: int = 0, trusted: bool = True) -> Executed | None:
         """The set-point for `demand` from battery SOC `soc` (-), the engine running before the step or not
-        (its start costs `engine.start_fuel`). None if the drivetrain has no operating point at all (a
-        standstill always has one)."""
+        (its start costs `engine.start_fuel`). trusted: the plan's prediction has matched what was driven
+        (prediction_trust): its whole local cost-to-go is used; otherwise only its slope at the measured
+        state, the price (a plan made for a demand that does not come has a local shape that does not
+        hold either). None if the drivetrain has no operating point at all (a standstill always has one)."""
         p = self.params
         i = demand.step - plan.start_step
         inside = 0 <= i < plan.n_steps
@@ -161,13 +168,13 @@ class Executor:
         n = pts.fill(demand.power, demand.speed, demand.stopped, self.dt)
         if n == 0:
             return None
-        if inside and w is not None:
+        if inside and w is not None and trusted:
             k = i + 1
             off = w.off if w.off is not None else w.on
             j = choose(pts.fuel, pts.de, pts.mode, n, e, p.e_min, p.e_max, float(w.base[k]), w.offsets, w.on[k],
                        off[k], bool(engine_on), p.eng_start, -1.0, self._cap)
             price, code = self.price(plan, i, e), Decision.VALUE
-        else:       # a constant price: the plan's factor, or past the plan's end the last price held
+        else:       # a constant price: the window's slope here, the plan's factor, or past the end the last price
             price = self.price(plan, i, e) if inside else self.last_price
             if not price == price:
                 price = float(plan.stats.get("equivalence_factor", 0.0))

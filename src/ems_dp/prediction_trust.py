@@ -73,6 +73,11 @@ class Trust:
     beta: float           # -, weight of the replayed driven fast part
     evidence: int         # steps compared so far
 
+    @property
+    def exact(self) -> bool:
+        """The prediction is planned on as it is (it has matched what was driven, or nothing says not)."""
+        return self.alpha > TRUSTED and self.beta < 1.0 - TRUSTED
+
 
 class PredictionTrust:
     """Keeps the speeds driven and the predictions made; blends and conditions new predictions."""
@@ -172,7 +177,7 @@ class PredictionTrust:
         doc), and the trust they were made with."""
         v = np.asarray(speed, float)
         tr = self.trust(start_step)
-        if (tr.alpha > TRUSTED and tr.beta < 1.0 - TRUSTED) or v.size < 3:
+        if tr.exact or v.size < 3:
             return v, tr
         slow = slow_part(v, self.width)
         cond = slow + tr.alpha * (v - slow)
