@@ -12,6 +12,7 @@ machine (run one drive with --cases).
 
 Usage: python benchmarks/prediction_error.py [--cases vail,vail5905,wltc,udds,hwfet] [--seeds 3]
        [--strategies ltdp,ltdp-plan,ecms,aecms,cdcs] [--out reports/prediction_error]
+       python benchmarks/prediction_error.py --merge A/prediction_error.json B/prediction_error.json
 """
 import argparse
 import json
@@ -53,7 +54,20 @@ def main():
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--update-period", type=int, default=10)
     ap.add_argument("--out", default=str(PACKAGE_ROOT / "reports" / "prediction_error"))
+    ap.add_argument("--merge", nargs="+", default=None, metavar="JSON",
+                    help="only print the tables and draw the figure of these results (e.g. two runs of --cases "
+                         "side by side on two cores), into --out")
     a = ap.parse_args()
+    if a.merge:
+        parts = [json.loads(Path(f).read_text()) for f in a.merge]
+        out = {"update_period": parts[0]["update_period"],
+               "cases": {k: v for d in parts for k, v in d["cases"].items()}}
+        path = Path(a.out)
+        path.mkdir(parents=True, exist_ok=True)
+        (path / "prediction_error.json").write_text(json.dumps(out, indent=1))
+        print_tables(out, tuple(a.strategies.split(",")))
+        figure(out, path / "prediction_error.png")
+        return
     setup = Setup.load()
     lookup = setup.lookup()
     lookup.warm_up()

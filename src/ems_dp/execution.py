@@ -126,6 +126,17 @@ def choose(fuel, de, mode, n, e, e_min, e_max, base, offsets, v_on, v_off, engin
     return ib
 
 
+@njit(cache=True, nogil=True)
+def _path_prices(e, base, offsets, on, off, h, cap, lhv, out):
+    """out[i]: the price at the end of step i at energy e[i + 1] (Executor.price, for every step)."""
+    for i in range(out.shape[0]):
+        k = min(i + 1, base.shape[0] - 1)
+        x = e[i + 1] - base[k]
+        a = min(value_at(x - h, offsets, on[k], cap), value_at(x - h, offsets, off[k], cap))
+        b = min(value_at(x + h, offsets, on[k], cap), value_at(x + h, offsets, off[k], cap))
+        out[i] = (a - b) / (2 * h) * lhv if (a < INF and b < INF) else np.nan
+
+
 class Executor:
     """Decides the set-point of each step at the measured demand from the current plan (see the module
     doc). One per planner; remembers the price of its last decision (held past a plan's end)."""
@@ -209,6 +220,13 @@ class Executor:
         return (a - b) / (2 * PRICE_DE) * self.params.lhv
 
     def path_prices(self, plan: Plan) -> np.ndarray:
-        """The price (equivalence factor, -) at the end of each planned step along the plan's trajectory."""
-        e = plan.soc * self.params.e_cap
-        return np.array([self.price(plan, i, float(e[i + 1])) for i in range(plan.n_steps)])
+        """The price (equivalence factor, -) at the end of each planned step along the plan's trajectory
+        (nan where the window holds none); a plan without a window: its constant factor."""
+        w = plan.value
+        if w is None:
+            return np.full(plan.n_steps, float(plan.stats.get("equivalence_factor", float("nan"))))
+        off = w.off if w.off is not None else w.on
+        out = np.empty(plan.n_steps)
+        _path_prices(plan.soc * self.params.e_cap, w.base, w.offsets, w.on, off, PRICE_DE, self._cap,
+                     self.params.lhv, out)
+        return out
