@@ -137,3 +137,27 @@ def test_console_script_runs():
     exe = Path(sys.executable).parent / "ems-dp"
     r = subprocess.run([str(exe), "--version"], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and r.stdout.startswith("ems-dp")
+
+
+def test_compare_under_a_prediction(capsys):
+    """`compare --prediction`: the strategies in the closed loop under a navigation-grade prediction,
+    against the perfect-knowledge optimum; the car drove the trip in every run."""
+    code, out, err = _run(capsys, "compare", "--cycle", str(VAIL), "--start", "200", "--duration", "180",
+                          "--soc-initial", "0.9", "--soc-final", "0.85", "--prediction", "nav:300",
+                          "--strategies", "ltdp,ltdp-plan,aecms", "--json", "--quiet")
+    assert code == 0, err
+    d = json.loads(out)
+    assert d["prediction"]["profile"] == "segment_mean" and d["prediction"]["segment_length"] == 300.0
+    assert set(d["runs"]) == {"ltdp", "ltdp-plan", "aecms"} and d["optimum_g"] > 0
+    lt = d["runs"]["ltdp"]
+    assert lt["replans_failed"] == 0 and not lt["fell_behind"] and lt["unmet_traction_steps"] == 0
+    assert lt["soc_final"] == pytest.approx(0.85, abs=0.01) and lt["decision_p99_ms"] < 5.0
+    assert lt["vs_optimum_pct"] < d["runs"]["ltdp-plan"]["vs_optimum_pct"]
+
+
+@pytest.mark.parametrize("spec, needle", [("psychic:3", "is none of perfect"), ("noise:abc", "needs a number"),
+                                          ("flavour=3", "unknown field 'flavour'"),
+                                          ("nav:-5", "segment_length")])
+def test_compare_rejects_a_bad_prediction(capsys, spec, needle):
+    code, out, err = _run(capsys, "compare", "--duration", "60", "--prediction", spec, "--quiet")
+    assert code == 2 and out == "" and needle in err, err
