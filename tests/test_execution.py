@@ -53,12 +53,21 @@ def test_value_window_is_the_cost_to_go(lookup, params, plan_and_drive):
     assert 1.5 < s_here < 3.5 and s_rich <= s_here + 1e-6
 
 
-def _brute_force(pts, n, e, params, row_on, row_off, base, offsets, engine_on):
+def _brute_force(pts, n, e, params, row_on, row_off, base, offsets, engine_on, speed):
+    """The least fuel + cost-to-go among the points in the SOC window, those that keep the motor's torque
+    reserve (>= 10 N m and 15 % of its limit) first."""
+    from ems_dp.model import motor_torque_max, shaft_speed
+    inside = [i for i in range(n) if params.e_min - 1e-6 <= e - pts.de[i] <= params.e_max + 1e-6]
+
+    def reserve(i):
+        if pts.gear[i] < 1:
+            return True
+        tmax = motor_torque_max(shaft_speed(speed, params.ratios[pts.gear[i] - 1], params.r_wheel), params)
+        return tmax - abs(pts.t_em[i]) >= max(10.0, 0.15 * tmax)
+    ok = [i for i in inside if reserve(i)]
     best, ib = np.inf, -1
-    for i in range(n):
+    for i in (ok or inside):
         e1 = e - pts.de[i]
-        if not params.e_min - 1e-6 <= e1 <= params.e_max + 1e-6:
-            continue
         on = pts.mode[i] == MODE_HYBRID
         c = pts.fuel[i] + (params.eng_start if on and not engine_on else 0.0)
         # linear interpolation of the finite samples, extended with the end slopes
@@ -78,7 +87,8 @@ def _brute_force(pts, n, e, params, row_on, row_off, base, offsets, engine_on):
 
 def test_each_decision_is_the_best_point_at_the_measured_demand(params, plan_and_drive):
     """Random demands and states: the executor's choice costs (fuel + cost-to-go after it) what a
-    brute-force search over the same operating points finds, and is a valid set-point."""
+    brute-force search over the same operating points finds (a torque reserve kept where it can be),
+    and is a valid set-point."""
     plan, d = plan_and_drive
     ex = Executor(params, d.dt)
     pts = StepPoints(params)
@@ -98,7 +108,7 @@ def test_each_decision_is_the_best_point_at_the_measured_demand(params, plan_and
         assert check_setpoint(sp.gear, int(sp.mode), sp.t_ice, sp.t_em, params) is None
         n = pts.fill(power, speed, False, d.dt)
         k = i + 1
-        best, ib = _brute_force(pts, n, e, params, w.on[k], w.on[k], w.base[k], w.offsets, bool(i % 2))
+        best, ib = _brute_force(pts, n, e, params, w.on[k], w.on[k], w.base[k], w.offsets, bool(i % 2), speed)
         j = next(j for j in range(n) if (pts.gear[j], pts.mode[j], pts.t_ice[j], pts.t_em[j])
                  == (sp.gear, int(sp.mode), sp.t_ice, sp.t_em))
         got = pts.fuel[j] + np.interp(e - pts.de[j] - w.base[k], w.offsets, w.on[k])

@@ -10,9 +10,10 @@ the driver's actual demand of the step (wheel power and speed), against the plan
 with V the least fuel from the step's end to the trip's end (the plan's `ValueWindow`, interpolated
 between its samples around the planned trajectory; engine on / off layers with a cost per start) and E
 the measured battery energy. This is the DP's own Bellman step, taken at the demand actually met and the
-state actually reached: with a perfect prediction it gives the plan's fuel (within 0.02 % on the
-shipped drives, where the plan's own set-points replanned from the measured SOC give +0.05 %), with a
-wrong one it spends the energy at the demand the car has, at the price the plan puts on it. The
+state actually reached: with a perfect prediction it gives the optimum (+0.00 .. +0.03 % against the
+standard DP on the five shipped cases, where the plan's own set-points, replanned from the measured SOC,
+give +0.00 .. +0.07 %), with a wrong one it spends the energy at the demand the car has, at the price
+the plan puts on it. The
 price of the decision, s = -dV/dE * LHV (an ECMS equivalence factor), goes out with the set-point, so
 that a vehicle stack that keeps its own torque split can use it. A plan without a value window (ECMS)
 prices energy at its constant factor; past a plan's end the last price is held. Where the prediction
@@ -33,7 +34,7 @@ import numpy as np
 from numba import njit
 
 from .contract import Decision, DriverDemand, Mode, SetPoint
-from .model import INF, MODE_HYBRID, Params
+from .model import INF, MODE_HYBRID, Params, motor_torque_max, shaft_speed
 from .operating_points import StepPoints
 from .setpoints import Plan
 
@@ -42,6 +43,11 @@ PRICE_DE = 5e3             # J, half-width of the difference that reports the pr
 # the most a decision pays for battery energy (an equivalence factor; plans price it at ~2-3): the plan's
 # final-SOC target is a steep penalty, and a state a few joules short of it is not worth an engine start
 PRICE_MAX = 10.0
+# torque the motor keeps in reserve where it can (the set-point is for the step's mean demand; within the
+# step the driver corrects the speed error and the demand changes): without it, points at the motor's
+# limit (a low gear near its top speed) left 1-4 steps of traction unmet on the 2 h drive
+RESERVE_NM = 10.0          # N m
+RESERVE_SHARE = 0.15       # of the limit at the step's speed
 
 
 @dataclass(frozen=True)
@@ -96,16 +102,35 @@ def value_at(x, offsets, row, cap=INF):
 
 
 @njit(cache=True, nogil=True)
-def choose(fuel, de, mode, n, e, e_min, e_max, base, offsets, v_on, v_off, engine_on, start, lam, cap):
+def torque_reserve(gear, t_em, n, speed, p, out):
+    """out[i]: point i leaves the motor a reserve for the driver's correction within the step (at least
+    RESERVE_NM and RESERVE_SHARE of its torque limit at the step's speed, either direction)."""
+    for i in range(n):
+        g = gear[i]
+        if g < 1:
+            out[i] = True
+            continue
+        tmax = motor_torque_max(shaft_speed(speed, p.ratios[g - 1], p.r_wheel), p)
+        out[i] = tmax - abs(t_em[i]) >= max(RESERVE_NM, RESERVE_SHARE * tmax)
+
+
+@njit(cache=True, nogil=True)
+def choose(fuel, de, mode, n, e, e_min, e_max, base, offsets, v_on, v_off, engine_on, start, lam, cap, ok):
     """Index of the point minimising fuel + V(e - de) (against the value row v_on / v_off by the point's
     engine state, its slope capped at `cap` kg/J, plus `start` kg for an engine start) or, with lam >= 0,
-    fuel + lam * de (kg/J), among
-    the points that keep e - de inside [e_min, e_max] (J); if none does, the one that leaves it least;
+    fuel + lam * de (kg/J), among the points that keep e - de inside [e_min, e_max] (J) and have ok[i]
+    (a torque reserve; if none has, among all); if none keeps the window, the one that leaves it least;
     -1 if n == 0."""
     best, ib = INF, -1
+    any_ok = False
     for i in range(n):
         e1 = e - de[i]
-        if e1 < e_min - WINDOW_TOL or e1 > e_max + WINDOW_TOL:
+        if ok[i] and e_min - WINDOW_TOL <= e1 <= e_max + WINDOW_TOL:
+            any_ok = True
+            break
+    for i in range(n):
+        e1 = e - de[i]
+        if e1 < e_min - WINDOW_TOL or e1 > e_max + WINDOW_TOL or (any_ok and not ok[i]):
             continue
         on = mode[i] == MODE_HYBRID
         c = fuel[i] + (start if on and not engine_on else 0.0)
@@ -149,6 +174,7 @@ class Executor:
         self.price_max = float(price_max)
         self._cap = self.price_max / params.lhv
         self.points = StepPoints(params)
+        self._ok = np.ones(self.points.gear.size, np.bool_)
         self.last_price = float("nan")
 
     def reset(self) -> None:
@@ -161,7 +187,8 @@ class Executor:
         n = pts.fill(1e4, 10.0, False, self.dt)
         row = np.zeros(3)
         choose(pts.fuel, pts.de, pts.mode, n, 0.5 * (self.params.e_min + self.params.e_max), self.params.e_min,
-               self.params.e_max, 0.0, np.array([-1.0, 0.0, 1.0]), row, row, False, 0.0, -1.0, self._cap)
+               self.params.e_max, 0.0, np.array([-1.0, 0.0, 1.0]), row, row, False, 0.0, -1.0, self._cap, self._ok)
+        torque_reserve(pts.gear, pts.t_em, n, 10.0, self.params, self._ok)
 
     def decide(self, plan: Plan, demand: DriverDemand, soc: float, engine_on: bool, plan_id: int = 0,
                route_id: int = 0, trusted: bool = True) -> Executed | None:
@@ -179,11 +206,13 @@ class Executor:
         n = pts.fill(demand.power, demand.speed, demand.stopped, self.dt)
         if n == 0:
             return None
+        ok = self._ok
+        torque_reserve(pts.gear, pts.t_em, n, float(demand.speed), p, ok)
         if inside and w is not None and trusted:
             k = i + 1
             off = w.off if w.off is not None else w.on
             j = choose(pts.fuel, pts.de, pts.mode, n, e, p.e_min, p.e_max, float(w.base[k]), w.offsets, w.on[k],
-                       off[k], bool(engine_on), p.eng_start, -1.0, self._cap)
+                       off[k], bool(engine_on), p.eng_start, -1.0, self._cap, ok)
             price, code = self.price(plan, i, e), Decision.VALUE
         else:       # a constant price: the window's slope here, the plan's factor, or past the end the last price
             price = self.price(plan, i, e) if inside else self.last_price
@@ -191,7 +220,7 @@ class Executor:
                 price = float(plan.stats.get("equivalence_factor", 0.0))
             none = np.zeros(1)
             j = choose(pts.fuel, pts.de, pts.mode, n, e, p.e_min, p.e_max, 0.0, none, none, none, bool(engine_on),
-                       p.eng_start, min(max(price, 0.0), self.price_max) / p.lhv, self._cap)
+                       p.eng_start, min(max(price, 0.0), self.price_max) / p.lhv, self._cap, ok)
             code = Decision.PRICE
         if price == price:
             self.last_price = price
