@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 12841534005
+    nanoseconds: 15523935356
   starting_time:
-    nanoseconds_since_epoch: 1797466945149011102
-  message_count: 9590
+    nanoseconds_since_epoch: 1797475286792352587
+  message_count: 9595
   topics_with_message_count:
   - topic_metadata:
       name: /ems/route
@@ -22,7 +22,7 @@ rosbag2_bagfile_information:
       name: /ems/battery_state
       type: sensor_msgs/msg/BatteryState
       serialization_format: cdr
-      offered_qos_profiles: "- history: 1\n  depth: 50\n  reliability: 1\n  durability:\
+      offered_qos_profiles: "- history: 2\n  depth: 10\n  reliability: 1\n  durability:\
         \ 2\n  deadline:\n    sec: 2147483647\n    nsec: 4294967295\n  lifespan:\n\
         \    sec: 2147483647\n    nsec: 4294967295\n  liveliness: 1\n  liveliness_lease_duration:\n\
         \    sec: 2147483647\n    nsec: 4294967295\n  avoid_ros_namespace_conventions:\
@@ -33,7 +33,7 @@ rosbag2_bagfile_information:
       name: /ems/setpoint
       type: ems_dp_msgs/msg/SetPoint
       serialization_format: cdr
-      offered_qos_profiles: "- history: 1\n  depth: 50\n  reliability: 1\n  durability:\
+      offered_qos_profiles: "- history: 2\n  depth: 10\n  reliability: 1\n  durability:\
         \ 2\n  deadline:\n    sec: 2147483647\n    nsec: 4294967295\n  lifespan:\n\
         \    sec: 2147483647\n    nsec: 4294967295\n  liveliness: 1\n  liveliness_lease_duration:\n\
         \    sec: 2147483647\n    nsec: 4294967295\n  avoid_ros_namespace_conventions:\
@@ -44,7 +44,7 @@ rosbag2_bagfile_information:
       name: /ems/driver_demand
       type: ems_dp_msgs/msg/DriverDemand
       serialization_format: cdr
-      offered_qos_profiles: "- history: 1\n  depth: 50\n  reliability: 1\n  durability:\
+      offered_qos_profiles: "- history: 2\n  depth: 10\n  reliability: 1\n  durability:\
         \ 2\n  deadline:\n    sec: 2147483647\n    nsec: 4294967295\n  lifespan:\n\
         \    sec: 2147483647\n    nsec: 4294967295\n  liveliness: 1\n  liveliness_lease_duration:\n\
         \    sec: 2147483647\n    nsec: 4294967295\n  avoid_ros_namespace_conventions:\
@@ -66,7 +66,7 @@ rosbag2_bagfile_information:
       name: /ems/powertrain_state
       type: ems_dp_msgs/msg/PowertrainState
       serialization_format: cdr
-      offered_qos_profiles: "- history: 1\n  depth: 50\n  reliability: 1\n  durability:\
+      offered_qos_profiles: "- history: 2\n  depth: 10\n  reliability: 1\n  durability:\
         \ 2\n  deadline:\n    sec: 2147483647\n    nsec: 4294967295\n  lifespan:\n\
         \    sec: 2147483647\n    nsec: 4294967295\n  liveliness: 1\n  liveliness_lease_duration:\n\
         \    sec: 2147483647\n    nsec: 4294967295\n  avoid_ros_namespace_conventions:\
@@ -77,7 +77,7 @@ rosbag2_bagfile_information:
       name: /clock
       type: rosgraph_msgs/msg/Clock
       serialization_format: cdr
-      offered_qos_profiles: "- history: 1\n  depth: 50\n  reliability: 1\n  durability:\
+      offered_qos_profiles: "- history: 2\n  depth: 10\n  reliability: 1\n  durability:\
         \ 2\n  deadline:\n    sec: 2147483647\n    nsec: 4294967295\n  lifespan:\n\
         \    sec: 2147483647\n    nsec: 4294967295\n  liveliness: 1\n  liveliness_lease_duration:\n\
         \    sec: 2147483647\n    nsec: 4294967295\n  avoid_ros_namespace_conventions:\
@@ -88,13 +88,13 @@ rosbag2_bagfile_information:
       name: /diagnostics
       type: diagnostic_msgs/msg/DiagnosticArray
       serialization_format: cdr
-      offered_qos_profiles: "- history: 1\n  depth: 50\n  reliability: 1\n  durability:\
+      offered_qos_profiles: "- history: 2\n  depth: 10\n  reliability: 1\n  durability:\
         \ 2\n  deadline:\n    sec: 2147483647\n    nsec: 4294967295\n  lifespan:\n\
         \    sec: 2147483647\n    nsec: 4294967295\n  liveliness: 1\n  liveliness_lease_duration:\n\
         \    sec: 2147483647\n    nsec: 4294967295\n  avoid_ros_namespace_conventions:\
         \ false\n"
       type_description_hash: ''
-    message_count: 35
+    message_count: 40
   compression_format: ''
   compression_mode: ''
   relative_file_paths:
@@ -102,10 +102,10 @@ rosbag2_bagfile_information:
   files:
   - path: vail_to_golden_1903s_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797466945149011102
+      nanoseconds_since_epoch: 1797475286792352587
     duration:
-      nanoseconds: 12841534005
-    message_count: 9590
+      nanoseconds: 15523935356
+    message_count: 9595
   custom_data:
     mcap_compression: zstd
     writer: ems_dp

@@ -78,9 +78,9 @@ def full_definition(type_name: str, share_dirs: list[Path] | None = None) -> str
     return text
 
 
-def qos_yaml(reliable: bool, transient_local: bool, depth: int) -> str:
-    """rosbag2's offered_qos_profiles string for one publisher."""
-    prof = [{"history": 1, "depth": depth, "reliability": 1 if reliable else 2,
+def qos_yaml(reliable: bool, transient_local: bool, depth: int, keep_all: bool = False) -> str:
+    """rosbag2's offered_qos_profiles string for one publisher (rmw enums: history 1 keep-last, 2 keep-all)."""
+    prof = [{"history": 2 if keep_all else 1, "depth": depth, "reliability": 1 if reliable else 2,
              "durability": 1 if transient_local else 2,
              "deadline": {"sec": 2147483647, "nsec": 4294967295},
              "lifespan": {"sec": 2147483647, "nsec": 4294967295}, "liveliness": 1,

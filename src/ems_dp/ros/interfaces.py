@@ -32,8 +32,12 @@ TOPIC_TYPES = {
 # Latched: late joiners (a restarted planner, the recorder) get the last route / plan.
 QOS_LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL, history=HistoryPolicy.KEEP_LAST)
-QOS_STREAM = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
+# Streams (battery state, demand, set-points, powertrain state): every message matters (a step's demand,
+# its set-point, the bag), so nothing is overwritten: a subscriber that falls behind (a starved recorder)
+# holds the publisher back instead. With KEEP_LAST 50 a recorder starved by other processes lost 60 of
+# 300 battery states in the middle of a drive.
+QOS_STREAM = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
+                        history=HistoryPolicy.KEEP_ALL)
 TOPIC_QOS = {TOPIC_ROUTE: QOS_LATCHED, TOPIC_PLAN: QOS_LATCHED}
 
 

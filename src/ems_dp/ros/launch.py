@@ -115,7 +115,9 @@ class Session:
         self.procs[name] = Launched(name, proc, log)
         return self.procs[name]
 
-    def stop(self, name: str, sig=signal.SIGINT, timeout: float = 10.0) -> int | None:
+    def stop(self, name: str, sig=signal.SIGINT, timeout: float = 30.0) -> int | None:
+        """Signal a node and wait for it (it drains first: runner.ACK_TIMEOUT, DRAIN_MAX); killed after
+        `timeout` s."""
         lp = self.procs.get(name)
         if lp is None or lp.proc.poll() is not None:
             return lp.proc.returncode if lp else None
@@ -183,7 +185,8 @@ def run_closed_loop(bag: Path, log_dir: Path, start: float = 0.0, duration: floa
             progress(f"closed loop running (ROS_DOMAIN_ID={s.domain_id}, logs in {log_dir})")
         rc = s.wait("powertrain_sim", timeout)
         wall = time.monotonic() - t0
-        time.sleep(0.5)   # let the recorder take the last messages
+        # the simulator exits once every subscriber (the recorder) has acknowledged its messages, the
+        # planner and the route provider on SIGINT once theirs are; the recorder then drains its queue
         s.stop("route_provider")
         s.stop("planner")
         rc_rec = s.stop("recorder")

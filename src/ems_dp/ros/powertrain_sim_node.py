@@ -79,7 +79,7 @@ class PowertrainSimNode(Node):
         self.demands_published = 0
         self.pub_batt = self.create_publisher(BatteryState, TOPIC_BATTERY, QOS_STREAM)
         self.pub_state = self.create_publisher(PowertrainState, TOPIC_STATE, QOS_STREAM)
-        self.pub_clock = self.create_publisher(Clock, TOPIC_CLOCK, 10)
+        self.pub_clock = self.create_publisher(Clock, TOPIC_CLOCK, QOS_STREAM)   # (recorded: none overwritten)
         self.pub_demand = self.create_publisher(DriverDemand, TOPIC_DEMAND, QOS_STREAM)
         self.pub_diag = self.create_publisher(DiagnosticArray, TOPIC_DIAGNOSTICS, 10)
         self.create_subscription(SetPoint, TOPIC_SETPOINT, self._on_setpoint, QOS_STREAM)
@@ -262,7 +262,7 @@ class PowertrainSimNode(Node):
 
 def main(args=None) -> int:
     return run_node(PowertrainSimNode, "ems_powertrain_sim", args, start=PowertrainSimNode.start,
-                    done=lambda node: node.finished.is_set(), linger=0.5)
+                    done=lambda node: node.finished.is_set())
 
 
 if __name__ == "__main__":

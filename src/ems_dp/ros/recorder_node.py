@@ -15,7 +15,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.clock import Clock as RosClock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks, UnsupportedEventTypeError
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
 
 from ..bag import COMPRESSION, BagWriter, full_definition, qos_yaml
 from ..contract import TOPIC_DIAGNOSTICS
@@ -55,7 +55,8 @@ class RecorderNode(Node):
             name = self.resolve_topic_name(topic)      # the bag holds the resolved (namespaced) name
             self.writer.add_topic(name, type_name, full_definition(type_name),
                                   qos_yaml(q.reliability == ReliabilityPolicy.RELIABLE,
-                                           q.durability == DurabilityPolicy.TRANSIENT_LOCAL, q.depth))
+                                           q.durability == DurabilityPolicy.TRANSIENT_LOCAL, q.depth,
+                                           q.history == HistoryPolicy.KEEP_ALL))
             self.counts[name] = 0
             self.lost[name] = 0
             self._subscribe(cls, topic, name)
@@ -96,6 +97,10 @@ class RecorderNode(Node):
             self.writer.flush()
             self._last_flush = time.monotonic()
 
+    def received_count(self) -> int:
+        """Messages taken so far (run_node drains until this stops changing before the bag is closed)."""
+        return sum(self.counts.values())
+
     def close(self) -> None:
         """Close the bag (index, summary, metadata.yaml with the lost-message counts); called at exit."""
         lost = sum(self.lost.values())
@@ -107,7 +112,7 @@ class RecorderNode(Node):
 
 def main(args=None) -> int:
     # drain what is already queued before the bag is closed
-    return run_node(RecorderNode, "ems_recorder", args, linger=0.3)
+    return run_node(RecorderNode, "ems_recorder", args)
 
 
 if __name__ == "__main__":

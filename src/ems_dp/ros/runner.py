@@ -1,7 +1,11 @@
 """One way to run every ems_dp node process: init, construct, spin, shut down cleanly.
 
-SIGINT and SIGTERM end the spin loop (a launcher stops nodes with either); the node's optional close()
-then runs (the recorder closes its bag, the simulator stops its drive thread) before it is destroyed.
+SIGINT and SIGTERM end the spin loop (a launcher stops nodes with either). Then the node drains: its
+publishers wait until every subscriber has acknowledged what they sent (Fast DDS publishes
+asynchronously: a process that exits at once takes its last messages with it), and a node that counts
+what it takes in (the recorder's `received()`) spins until that count has been still for QUIET s. Its
+optional close() then runs (the recorder closes its bag, the simulator stops its drive thread) before it
+is destroyed.
 Bad configuration, whether the node's own check (EmsDpError) or rclpy's range and type checks of a
 parameter, ends the process with one line on stderr and exit status 2, never a traceback.
 
@@ -31,6 +35,9 @@ from rclpy.signals import SignalHandlerOptions
 from ..errors import EmsDpError
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_CONFIG = 0, 1, 2
+ACK_TIMEOUT = 5.0       # s, the most a stopping node waits for its subscribers to acknowledge
+QUIET = 0.3             # s without a new message: a draining node has taken what was sent to it
+DRAIN_MAX = 10.0        # s, the most a node drains
 MMAP_THRESHOLD = 256 * 1024     # bytes: larger blocks are mapped on their own and go back to the OS when freed
 EXECUTORS = ("events", "single")
 
@@ -62,13 +69,35 @@ def fix_mmap_threshold(nbytes: int = MMAP_THRESHOLD) -> bool:
         return False
 
 
+def wait_acked(node, timeout: float = ACK_TIMEOUT) -> bool:
+    """Wait (spinning nothing) until every reliable publisher of `node` has its messages acknowledged by
+    all matched subscribers, at most `timeout` s in all; whether they all were."""
+    from rclpy.duration import Duration
+    end = time.monotonic() + timeout
+    ok = True
+    for pub in list(node.publishers):
+        left = max(end - time.monotonic(), 0.0)
+        ok = pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))) and ok
+    return ok
+
+
+def drain(executor, received: Callable[[], int], quiet: float = QUIET, longest: float = DRAIN_MAX) -> None:
+    """Spin until `received()` has not changed for `quiet` s (at most `longest` s)."""
+    end = time.monotonic() + longest
+    last, still = received(), time.monotonic()
+    while rclpy.ok() and time.monotonic() < end and time.monotonic() - still < quiet:
+        executor.spin_once(timeout_sec=0.05)
+        n = received()
+        if n != last:
+            last, still = n, time.monotonic()
+
+
 def run_node(factory: Callable, name: str, args=None, *, start: Callable | None = None,
-             done: Callable | None = None, linger: float = 0.0) -> int:
+             done: Callable | None = None) -> int:
     """Run the node `factory()` until `done(node)`, a signal or an external shutdown; returns the exit status.
 
     start(node): called once the node exists (e.g. a lifecycle autostart); a non-zero int it returns
-    becomes the exit status without spinning. linger (s): spin this much longer at the end, so that the
-    last messages leave (or, for the recorder, arrive).
+    becomes the exit status without spinning. At the end the node drains (see the module doc).
     """
     fix_mmap_threshold()
     rclpy.init(args=args if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
@@ -89,9 +118,12 @@ def run_node(factory: Callable, name: str, args=None, *, start: Callable | None 
         executor.add_node(node)
         while not stop and rclpy.ok() and not (done and done(node)):
             executor.spin_once(timeout_sec=0.1)
-        end = time.monotonic() + linger
-        while rclpy.ok() and time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.05)
+        received = getattr(node, "received_count", None)
+        if received is not None:
+            drain(executor, received)
+        if not wait_acked(node):
+            print(f"{name}: some subscriber did not acknowledge the last messages within {ACK_TIMEOUT} s",
+                  file=sys.stderr, flush=True)
         return EXIT_OK
     except (EmsDpError, ParameterException) as exc:
         print(f"{name}: error: {exc}", file=sys.stderr, flush=True)
