@@ -12,8 +12,8 @@ from pathlib import Path
 
 from ems_dp.app import Setup, compare
 from ems_dp.config import PACKAGE_ROOT
-from ems_dp.report import fig_strategy_fuel
-from ems_dp.strategies import LABELS, STRATEGIES, parse_strategies
+from ems_dp.reporting.figures import fig_strategy_fuel
+from ems_dp.solvers.strategies import LABELS, STRATEGIES, parse_strategies
 
 CASES = (  # name, cycle ('' = the shipped Vail drive), duration (None = whole), SOC initial, final
     ("Vail 1903 s", "", 1903.0, 0.9, 0.3),

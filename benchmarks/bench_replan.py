@@ -23,9 +23,10 @@ import numpy as np
 
 from ems_dp.app import Setup
 from ems_dp.config import PACKAGE_ROOT
-from ems_dp.planner_core import PlannerCore, PlannerSettings
-from ems_dp.power_demand import drive_demand
-from ems_dp.shortest_path import LookupDP
+from ems_dp.plan import Band
+from ems_dp.runtime.planner_core import PlannerCore, PlannerSettings
+from ems_dp.solvers.ltdp.solver import LookupDP
+from ems_dp.vehicle.demand import drive_demand
 
 CASES = (("Vail 1903 s", None, 1903.0, 0.9, 0.3), ("Vail 5905 s", None, None, 0.9, 0.3),
          ("WLTC 3b", "data/cycles/wltc_class3b.csv", None, 0.9, 0.6), ("UDDS", "data/cycles/udds.csv", None, 0.6, 0.5),
@@ -61,7 +62,7 @@ def replans(setup, lt, ref, drive, s0, s1, n, rng):
         b, ms = timed(lambda: core.solve_request(req))
         out["fast"].append(ms)
         out["reused"] += bool(b.stats["reused_cost_to_go"])
-        out["fallbacks"] += b.stats["band"] != "used"
+        out["fallbacks"] += b.stats["band"] is not Band.USED
         offsets = core.lattice_offsets(k)
         ref.forget()
         _, ms = timed(lambda: ref.solve(demand.slice(k), req.soc, req.target, start_step=k, on_unreachable="nearest",

@@ -7,13 +7,13 @@ import statistics
 import time
 
 from ems_dp.config import load_solver_config, load_vehicle_config
-from ems_dp.model import build_params
-from ems_dp.power_demand import drive_demand
-from ems_dp.route import load_drive, shipped_drive
-from ems_dp.shortest_path import LookupDP
-from ems_dp.standard_dp import StandardDP
-from ems_dp.table_cache import load_or_build
-from ems_dp.tables import build_tables
+from ems_dp.solvers.ltdp.solver import LookupDP
+from ems_dp.solvers.ltdp.table_cache import load_or_build
+from ems_dp.solvers.ltdp.tables import build_tables
+from ems_dp.solvers.standard_dp import StandardDP
+from ems_dp.vehicle.demand import drive_demand
+from ems_dp.vehicle.model import build_params
+from ems_dp.vehicle.route import load_drive, shipped_drive
 
 
 def main():

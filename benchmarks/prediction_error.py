@@ -27,8 +27,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ems_dp.app import Setup  # noqa: E402
-from ems_dp.app.prediction_study import (STUDY_STRATEGIES, optimum, parse_prediction,  # noqa: E402
-                                         run_prediction_case)
+from ems_dp.app.prediction_study import STUDY_STRATEGIES, optimum, parse_prediction, run_prediction_case  # noqa: E402
 from ems_dp.config import PACKAGE_ROOT  # noqa: E402
 
 CASES = {  # name -> (title, cycle ('' = the shipped Vail drive), duration (None = whole), SOC initial, final)

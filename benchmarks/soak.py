@@ -14,10 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ems_dp.bag import read_messages
-from ems_dp.route import shipped_drive
-from ems_dp.replay import load_recording, summarize
+from ems_dp.recording.bag import read_messages
+from ems_dp.recording.replay import load_recording, summarize
 from ems_dp.ros.launch import Session
+from ems_dp.vehicle.route import shipped_drive
 
 
 def rss_mb(pid: int, field: str = "VmRSS") -> float:

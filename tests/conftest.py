@@ -38,17 +38,17 @@ def solver_cfg():
 
 @pytest.fixture(scope="session")
 def params(vehicle):
-    from ems_dp.model import build_params
+    from ems_dp.vehicle.model import build_params
     return build_params(vehicle)
 
 
 @pytest.fixture(scope="session")
 def tables(vehicle, solver_cfg, params, _cache_dir):
-    from ems_dp.table_cache import load_or_build
+    from ems_dp.solvers.ltdp.table_cache import load_or_build
     return load_or_build(vehicle, solver_cfg, params, cache_dir=_cache_dir, log=lambda m: None)
 
 
 @pytest.fixture(scope="session")
 def vail():
-    from ems_dp.route import load_drive
+    from ems_dp.vehicle.route import load_drive
     return load_drive(VAIL)

@@ -20,7 +20,7 @@ from ems_dp.contract import TOPIC_DIAGNOSTICS, TOPIC_PLAN, TOPIC_SETPOINT
 from ems_dp.ros.interfaces import QOS_LATCHED, QOS_STREAM, f64
 from ems_dp.ros.planner_node import PlannerNode
 from ems_dp.ros.runner import make_executor
-from ems_dp.route import load_drive
+from ems_dp.vehicle.route import load_drive
 
 
 def route_msg(drive, route_id):

@@ -13,10 +13,17 @@ from ems_dp_msgs.msg import DriverDemand, Plan, RoutePrediction, SetPoint
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import BatteryState
 
-from ems_dp.contract import (TOPIC_BATTERY, TOPIC_CLOCK, TOPIC_DEMAND, TOPIC_DIAGNOSTICS, TOPIC_PLAN,
-                             TOPIC_ROUTE, TOPIC_SETPOINT)
+from ems_dp.contract import (
+    TOPIC_BATTERY,
+    TOPIC_CLOCK,
+    TOPIC_DEMAND,
+    TOPIC_DIAGNOSTICS,
+    TOPIC_PLAN,
+    TOPIC_ROUTE,
+    TOPIC_SETPOINT,
+)
 from ems_dp.ros.interfaces import QOS_LATCHED, QOS_STREAM, f64
-from ems_dp.route import load_drive
+from ems_dp.vehicle.route import load_drive
 
 
 def stamp(t):

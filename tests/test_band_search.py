@@ -3,15 +3,15 @@ exact solve on the whole lattice: the same plan on random drives, SOCs and drift
 whole lattice where the band cannot hold the optimum."""
 import numpy as np
 import pytest
+from conftest import CYCLES, VAIL
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ems_dp.planner_core import PlannerCore
-from ems_dp.power_demand import drive_demand
-from ems_dp.route import load_drive
-from ems_dp.shortest_path import BAND_HALF_WIDTH, LookupDP
-
-from conftest import CYCLES, VAIL
+from ems_dp.plan import Band
+from ems_dp.runtime.planner_core import PlannerCore
+from ems_dp.solvers.ltdp.solver import BAND_HALF_WIDTH, LookupDP
+from ems_dp.vehicle.demand import drive_demand
+from ems_dp.vehicle.route import load_drive
 
 DRIVES = {"vail": VAIL, "wltc": CYCLES / "wltc_class3b.csv", "udds": CYCLES / "udds.csv"}
 
@@ -61,9 +61,9 @@ def test_band_replan_equals_the_exact_solve(lookup, demands, params, drive, star
                         edges=edges.slice(k))
     exact = lookup.solve(dem.slice(k), soc, target, start_step=k, on_unreachable="nearest")
     if near is None:        # the plan did not end at its target: no band (the planner's rule)
-        assert fast.stats["band"] == "off"
+        assert fast.stats["band"] is Band.OFF
     else:
-        assert fast.stats["band"] == "used" or fast.stats["band"].startswith("fallback")
+        assert fast.stats["band"] in (Band.USED, Band.FALLBACK)
     assert fast.fuel_total == pytest.approx(exact.fuel_total, rel=5e-5, abs=1e-6)     # 0.005 %
     assert fast.soc_final == pytest.approx(exact.soc_final, abs=1e-6) and fast.status == exact.status
 
@@ -78,7 +78,7 @@ def test_band_far_from_the_optimum_falls_back(lookup, demands, params):
     high[0] = plan.soc[0] * params.e_cap                     # the start inside, the rest far off
     for near in (high, plan.soc * params.e_cap + 2 * BAND_HALF_WIDTH):
         fast = lookup.solve(dem, 0.9, 0.7, near=near)
-        assert fast.stats["band"].startswith("fallback"), fast.stats["band"]
+        assert fast.stats["band"] is Band.FALLBACK and fast.stats["band_reason"], fast.stats["band"]
         assert fast.fuel_total == pytest.approx(exact.fuel_total, rel=1e-9) and np.array_equal(fast.gear, exact.gear)
     ok = lookup.solve(dem, 0.9, 0.7, near=plan.soc * params.e_cap)
-    assert ok.stats["band"] == "used" and ok.fuel_total == pytest.approx(exact.fuel_total, rel=1e-9)
+    assert ok.stats["band"] is Band.USED and ok.fuel_total == pytest.approx(exact.fuel_total, rel=1e-9)

@@ -10,12 +10,19 @@ from pathlib import Path
 
 import pytest
 import yaml
-
-from ems_dp.app.batch import (ManifestError, STATUS_FAILED, STATUS_OK, finished_ids, load_manifest, read_rows,
-                              run_batch, vs_dp_pct)
-from ems_dp.app.batch_report import make_batch_report
-
 from conftest import CYCLES
+
+from ems_dp.app.batch import (
+    STATUS_FAILED,
+    STATUS_OK,
+    ManifestError,
+    finished_ids,
+    load_manifest,
+    read_rows,
+    run_batch,
+    vs_dp_pct,
+)
+from ems_dp.app.batch_report import make_batch_report
 
 TIMING = {"solve_s", "solve_s_per_step", "case_s", "worker"}    # the only columns that may differ by run
 EMS_DP = str(Path(sys.executable).with_name("ems-dp"))

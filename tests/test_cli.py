@@ -8,10 +8,9 @@ from pathlib import Path
 
 import pytest
 import yaml
+from conftest import CONFIG, VAIL
 
 from ems_dp.cli import main
-
-from conftest import CONFIG, VAIL
 
 
 def _run(capsys, *argv):
@@ -120,7 +119,7 @@ def test_bad_inputs_one_line_error(tmp_path, capsys, args, needle):
 
 def test_corrupt_cache_is_rebuilt_not_used(tmp_path, capsys):
     from ems_dp.config import load_solver_config, load_vehicle_config
-    from ems_dp.table_cache import cache_path, table_key
+    from ems_dp.solvers.ltdp.table_cache import cache_path, table_key
     _run(capsys, "tables", "--quiet")                       # the default configuration's cache exists
     valid = cache_path(table_key(load_vehicle_config(), load_solver_config()), Path(os.environ["EMS_DP_CACHE_DIR"]))
     cache = tmp_path / "c"

@@ -3,12 +3,11 @@ import shutil
 
 import pytest
 import yaml
+from conftest import CONFIG
 
 from ems_dp.config import load_solver_config, load_vehicle_config
 from ems_dp.errors import ConfigError
 from ems_dp.maps import load_engine_map, load_motor_map, read_map_csv
-
-from conftest import CONFIG
 
 
 def _write_vehicle(tmp_path, mutate):
@@ -81,7 +80,7 @@ def test_bad_solver_config(tmp_path):
 
 
 def test_cost_to_go_budget_from_the_solver_config(tables, params, solver_cfg):
-    from ems_dp.shortest_path import LookupDP
+    from ems_dp.solvers.ltdp.solver import LookupDP
     assert LookupDP.from_config(tables, params, solver_cfg).cost_to_go_bytes == \
         solver_cfg["lookup_dp"]["cost_to_go_mb"] * 1e6 == 16e6
 

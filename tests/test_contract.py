@@ -5,8 +5,21 @@ from pathlib import Path
 
 import pytest
 
-from ems_dp.contract import (TOPIC_BATTERY, TOPIC_DEMAND, TOPIC_PLAN, TOPIC_ROUTE, TOPIC_SETPOINT, TOPIC_STATE,
-                             Decision, Event, Flag, Mode, PlanStatus, SetPoint, Trigger)
+from ems_dp.contract import (
+    TOPIC_BATTERY,
+    TOPIC_DEMAND,
+    TOPIC_PLAN,
+    TOPIC_ROUTE,
+    TOPIC_SETPOINT,
+    TOPIC_STATE,
+    Decision,
+    Event,
+    Flag,
+    Mode,
+    PlanStatus,
+    SetPoint,
+    Trigger,
+)
 
 MSG = Path(__file__).resolve().parents[1] / "msg"
 

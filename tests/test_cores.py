@@ -2,14 +2,23 @@
 import numpy as np
 import pytest
 
-from ems_dp.closed_loop import run_inprocess
 from ems_dp.contract import SetPoint
 from ems_dp.errors import EmsDpError
-from ems_dp.model import MODE_ELECTRIC, MODE_HYBRID
-from ems_dp.planner_core import (FRESH, STALE_STOP, STALE_WARN, TRIGGER_INITIAL, TRIGGER_PARAMETER,
-                                 TRIGGER_PERIODIC, TRIGGER_SOC_DRIFT, PlannerCore, PlannerSettings)
-from ems_dp.shortest_path import LookupDP
-from ems_dp.simulator_core import SimulatorCore
+from ems_dp.runtime.closed_loop import run_inprocess
+from ems_dp.runtime.planner_core import (
+    FRESH,
+    STALE_STOP,
+    STALE_WARN,
+    TRIGGER_INITIAL,
+    TRIGGER_PARAMETER,
+    TRIGGER_PERIODIC,
+    TRIGGER_SOC_DRIFT,
+    PlannerCore,
+    PlannerSettings,
+)
+from ems_dp.runtime.simulator_core import SimulatorCore
+from ems_dp.solvers.ltdp.solver import LookupDP
+from ems_dp.vehicle.model import MODE_ELECTRIC, MODE_HYBRID
 
 
 @pytest.fixture
@@ -142,7 +151,7 @@ def test_inprocess_loop_tracks_the_target(lookup, seg):
 def test_one_slope_limit_for_files_and_routes(tables, params, solver_cfg, seg):
     """check_route and make_drive share one limit (a 50 % grade): a route slope just inside it is planned,
     one just outside is refused by the validator with a message naming the slope sample."""
-    from ems_dp.route import MAX_GRADE, MAX_SIN_SLOPE, make_drive, sin_from_grade
+    from ems_dp.vehicle.route import MAX_GRADE, MAX_SIN_SLOPE, make_drive, sin_from_grade
     assert MAX_SIN_SLOPE == pytest.approx(MAX_GRADE / np.sqrt(1 + MAX_GRADE ** 2))
     core = PlannerCore(LookupDP.from_config(tables, params, solver_cfg))
     slope = np.full(seg.speed.size, 0.0)
@@ -159,7 +168,7 @@ def test_one_slope_limit_for_files_and_routes(tables, params, solver_cfg, seg):
 
 
 def test_unknown_option_strings_are_refused(tables, params, solver_cfg, seg):
-    from ems_dp.power_demand import drive_demand
+    from ems_dp.vehicle.demand import drive_demand
     lt = LookupDP.from_config(tables, params, solver_cfg)
     with pytest.raises(EmsDpError, match="on_unreachable must be one of raise, nearest, got 'naerest'"):
         lt.solve(drive_demand(seg, params), 0.9, 0.85, on_unreachable="naerest")

@@ -3,19 +3,18 @@ decision against a brute-force search over the step's operating points, the clos
 offline plan with a perfect prediction."""
 import numpy as np
 import pytest
-
-from ems_dp.closed_loop import run_inprocess
-from ems_dp.contract import Decision, DriverDemand
-from ems_dp.execution import Executor, value_at
-from ems_dp.forward_model import simulate
-from ems_dp.model import MODE_HYBRID
-from ems_dp.operating_points import StepPoints
-from ems_dp.planner_core import PlannerSettings
-from ems_dp.power_demand import drive_demand
-from ems_dp.shortest_path import LookupDP
-from ems_dp.validation import check_setpoint
-
 from conftest import ROOT
+
+from ems_dp.contract import Decision, DriverDemand
+from ems_dp.runtime.closed_loop import run_inprocess
+from ems_dp.runtime.execution import Executor, value_at
+from ems_dp.runtime.planner_core import PlannerSettings
+from ems_dp.solvers.ltdp.solver import LookupDP
+from ems_dp.solvers.step_points import StepPoints
+from ems_dp.vehicle.demand import drive_demand
+from ems_dp.vehicle.forward_model import simulate
+from ems_dp.vehicle.model import MODE_HYBRID
+from ems_dp.vehicle.validation import check_setpoint
 
 
 @pytest.fixture(scope="module")
@@ -56,7 +55,7 @@ def test_value_window_is_the_cost_to_go(lookup, params, plan_and_drive):
 def _brute_force(pts, n, e, params, row_on, row_off, base, offsets, engine_on, speed):
     """The least fuel + cost-to-go among the points in the SOC window, those that keep the motor's torque
     reserve (>= 10 N m and 15 % of its limit) first."""
-    from ems_dp.model import motor_torque_max, shaft_speed
+    from ems_dp.vehicle.model import motor_torque_max, shaft_speed
     inside = [i for i in range(n) if params.e_min - 1e-6 <= e - pts.de[i] <= params.e_max + 1e-6]
 
     def reserve(i):
@@ -134,8 +133,8 @@ def test_a_demand_beyond_the_drivetrain_is_met_as_far_as_it_goes(params, plan_an
 def test_perfect_prediction_executes_the_plan(lookup, params, vail, solver_cfg, cycle, segment, soc):
     """The true route: deciding each step at its (exact) demand against the plan gives the offline plan's
     fuel within 0.03 % at equal final SOC, lands on the target, and the car follows its driver."""
-    from ems_dp.route import load_drive
-    from ems_dp.strategies import soc_corrected_fuel
+    from ems_dp.solvers.strategies import soc_corrected_fuel
+    from ems_dp.vehicle.route import load_drive
     d = (vail if cycle is None else load_drive(ROOT / "data" / "cycles" / cycle)).segment(*segment)
     plan = lookup.solve(drive_demand(d, params), *soc)
     ref = simulate(params, d, plan)

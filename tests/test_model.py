@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from ems_dp import model as M
+from ems_dp.vehicle import model as M
 
 
 def test_road_force_terms(params):
@@ -37,10 +37,12 @@ def test_isa_air_density(params):
 
 
 def test_air_density_configurable(tmp_path):
-    from ems_dp.config import load_vehicle_config
-    from conftest import CONFIG
     import shutil
+
     import yaml
+    from conftest import CONFIG
+
+    from ems_dp.config import load_vehicle_config
     shutil.copytree(CONFIG / "maps", tmp_path / "maps")
     data = yaml.safe_load((CONFIG / "vehicle.yaml").read_text())
     data["ambient"]["sea_level_temperature"] = 303.15   # a hot day: thinner air

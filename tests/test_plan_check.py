@@ -2,16 +2,15 @@
 forward model's agreement with the plans it executes."""
 import numpy as np
 import pytest
-
-from ems_dp.forward_model import simulate
-from ems_dp.model import MODE_HYBRID, electric_range
-from ems_dp.plan_check import V_ENGINE_SPEED, V_BALANCE, check_plan
-from ems_dp.power_demand import drive_demand
-from ems_dp.route import load_drive, make_drive
-from ems_dp.shortest_path import LookupDP
-from ems_dp.standard_dp import StandardDP
-
 from conftest import CYCLES
+
+from ems_dp.solvers.ltdp.solver import LookupDP
+from ems_dp.solvers.plan_check import V_BALANCE, V_ENGINE_SPEED, check_plan
+from ems_dp.solvers.standard_dp import StandardDP
+from ems_dp.vehicle.demand import drive_demand
+from ems_dp.vehicle.forward_model import simulate
+from ems_dp.vehicle.model import MODE_HYBRID, electric_range
+from ems_dp.vehicle.route import load_drive, make_drive
 
 DRIVES = [("vail_to_golden_i70", 0.0, 1903.0, 0.9, 0.3), ("vail_to_golden_i70", 3800.0, 900.0, 0.5, 0.35),
           ("udds", 0.0, None, 0.6, 0.5), ("hwfet", 0.0, None, 0.9, 0.5), ("wltc_class3b", 0.0, None, 0.9, 0.6)]
@@ -110,11 +109,13 @@ def test_forward_model_follows_the_plans(lookup, params):
 def with_start_cost(tmp_path_factory, solver_cfg):
     """Params and LT-DP with a fuel cost of 0.5 g per engine start."""
     import shutil
+
     import yaml
-    from ems_dp.config import load_vehicle_config
-    from ems_dp.model import build_params
-    from ems_dp.table_cache import load_or_build
     from conftest import CONFIG
+
+    from ems_dp.config import load_vehicle_config
+    from ems_dp.solvers.ltdp.table_cache import load_or_build
+    from ems_dp.vehicle.model import build_params
     d = tmp_path_factory.mktemp("start_cost")
     shutil.copytree(CONFIG / "maps", d / "maps")
     data = yaml.safe_load((CONFIG / "vehicle.yaml").read_text())
@@ -128,7 +129,7 @@ def with_start_cost(tmp_path_factory, solver_cfg):
 def test_engine_start_cost(with_start_cost, lookup, params, solver_cfg):
     """With a cost per start both solvers carry the engine state: the plans start the engine less, match
     each other, and their fuel holds every start, as the forward model burns it."""
-    from ems_dp.shortest_path import engine_starts
+    from ems_dp.solvers.ltdp.solver import engine_starts
     p, lt = with_start_cost
     d = load_drive(CYCLES / "udds.csv").segment(0, 600)
     dem = drive_demand(d, p)
@@ -150,11 +151,13 @@ def test_engine_start_cost(with_start_cost, lookup, params, solver_cfg):
 def test_tiny_start_cost_changes_nothing(tmp_path, solver_cfg, lookup, params):
     """The two-state solve with a negligible start cost gives the one-state solve's fuel."""
     import shutil
+
     import yaml
-    from ems_dp.config import load_vehicle_config
-    from ems_dp.model import build_params
-    from ems_dp.table_cache import load_or_build
     from conftest import CONFIG
+
+    from ems_dp.config import load_vehicle_config
+    from ems_dp.solvers.ltdp.table_cache import load_or_build
+    from ems_dp.vehicle.model import build_params
     shutil.copytree(CONFIG / "maps", tmp_path / "maps")
     data = yaml.safe_load((CONFIG / "vehicle.yaml").read_text())
     data["engine"]["start_fuel"] = 1e-9

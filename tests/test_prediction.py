@@ -2,11 +2,11 @@
 import numpy as np
 import pytest
 
-from ems_dp.closed_loop import run_inprocess
-from ems_dp.planner_core import PlannerSettings
-from ems_dp.prediction import PredictionError, ar1_noise, predict_route
-from ems_dp.route import distance_profile
-from ems_dp.shortest_path import LookupDP
+from ems_dp.runtime.closed_loop import run_inprocess
+from ems_dp.runtime.planner_core import PlannerSettings
+from ems_dp.solvers.ltdp.solver import LookupDP
+from ems_dp.vehicle.prediction import PredictionError, ar1_noise, predict_route
+from ems_dp.vehicle.route import distance_profile
 
 
 def test_ar1_noise_starts_known_and_grows_to_its_std():

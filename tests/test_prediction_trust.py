@@ -4,8 +4,8 @@ removes noise that is new at every update and nothing else."""
 import numpy as np
 import pytest
 
-from ems_dp.prediction import PredictionError, predict_route
-from ems_dp.prediction_trust import PredictionTrust, TrustSettings, slow_part
+from ems_dp.runtime.prediction_trust import PredictionTrust, TrustSettings, slow_part
+from ems_dp.vehicle.prediction import PredictionError, predict_route
 
 
 def _drive_through(trust, d, err, every=10, rng=None, until=None):

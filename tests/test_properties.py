@@ -7,11 +7,11 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from ems_dp.errors import InfeasibleError
-from ems_dp.model import MODE_HYBRID, request_torque
-from ems_dp.power_demand import step_demand
-from ems_dp.setpoints import STATUS_TARGET_ADJUSTED
-from ems_dp.shortest_path import LookupDP
-from ems_dp.validation import check_percentage, check_route, check_setpoint
+from ems_dp.plan import STATUS_TARGET_ADJUSTED
+from ems_dp.solvers.ltdp.solver import LookupDP
+from ems_dp.vehicle.demand import step_demand
+from ems_dp.vehicle.model import MODE_HYBRID, request_torque
+from ems_dp.vehicle.validation import check_percentage, check_route, check_setpoint
 
 floats = st.floats(allow_nan=True, allow_infinity=True, width=64)
 speeds = st.lists(st.floats(0.0, 40.0), min_size=2, max_size=50)

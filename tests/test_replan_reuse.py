@@ -4,16 +4,15 @@ on the same lattice: the same plan along random trips, SOCs and drifts; the kept
 it cannot stand for a new sweep; and a route's first plan on its lattice is the plan through its start."""
 import numpy as np
 import pytest
+from conftest import CYCLES, VAIL
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ems_dp.model import Params
-from ems_dp.planner_core import PlannerCore, PlannerSettings
-from ems_dp.power_demand import drive_demand
-from ems_dp.route import load_drive
-from ems_dp.shortest_path import LookupDP, lattice_offsets
-
-from conftest import CYCLES, VAIL
+from ems_dp.runtime.planner_core import PlannerCore, PlannerSettings
+from ems_dp.solvers.ltdp.solver import LookupDP, lattice_offsets
+from ems_dp.vehicle.demand import drive_demand
+from ems_dp.vehicle.model import Params
+from ems_dp.vehicle.route import load_drive
 
 DRIVES = {"vail": VAIL, "wltc": CYCLES / "wltc_class3b.csv", "udds": CYCLES / "udds.csv"}
 

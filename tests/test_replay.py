@@ -1,12 +1,11 @@
 """The shipped sample bag: readable, summarised, and replayed to identical set-points."""
 
 import pytest
+from conftest import ROOT
 
 from ems_dp.cli import main
-from ems_dp.replay import load_recording, replay, summarize
-from ems_dp.shortest_path import LookupDP
-
-from conftest import ROOT
+from ems_dp.recording.replay import load_recording, replay, summarize
+from ems_dp.solvers.ltdp.solver import LookupDP
 
 SAMPLE = ROOT / "bags" / "vail_to_golden_1903s"
 

@@ -3,11 +3,10 @@ import json
 
 import pytest
 import yaml
+from conftest import CONFIG, ROOT, VAIL
 
 from ems_dp.cli import main
-from ems_dp.replay import load_recording
-
-from conftest import CONFIG, ROOT, VAIL
+from ems_dp.recording.replay import load_recording
 
 SAMPLE = ROOT / "bags" / "vail_to_golden_1903s"
 

@@ -7,15 +7,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from ems_dp.bag import read_messages
-from ems_dp.forward_model import simulate
-from ems_dp.power_demand import drive_demand
-from ems_dp.replay import load_recording
-from ems_dp.ros.launch import Session, install_dir, ros_env, run_closed_loop
-from ems_dp.shortest_path import LookupDP
-
 from conftest import VAIL
+
+from ems_dp.recording.bag import read_messages
+from ems_dp.recording.replay import load_recording
+from ems_dp.ros.launch import Session, install_dir, ros_env, run_closed_loop
+from ems_dp.solvers.ltdp.solver import LookupDP
+from ems_dp.vehicle.demand import drive_demand
+from ems_dp.vehicle.forward_model import simulate
 
 pytestmark = pytest.mark.ros
 
@@ -104,7 +103,7 @@ def test_bag_is_read_by_independent_readers(loop_run):
 
 
 def test_replay_of_this_run_is_identical(loop_run, tables, params, solver_cfg):
-    from ems_dp.replay import replay
+    from ems_dp.recording.replay import replay
     d, _ = loop_run
     out = replay(load_recording(d / "bag"), LookupDP.from_config(tables, params, solver_cfg))
     assert out["identical"] and out["setpoints_compared"] >= DURATION
@@ -212,6 +211,7 @@ def test_bad_and_stale_inputs_are_rejected_with_diagnostics(tmp_path):
 ])
 def test_planner_refuses_bad_configuration(tmp_path, params, needle):
     import shutil
+
     import yaml
     from conftest import CONFIG
     if params.get("vehicle_config") == "@bad":
@@ -423,9 +423,9 @@ def test_planner_runs_every_strategy(tmp_path, strategy, vail, tables, params, s
     """The planner node's `strategy`: ECMS plans (and replans) like LT-DP; A-ECMS and CD-CS serve a
     set-point per step from the measured SOC without a plan. The loop never falls back and drives exactly
     as the same strategy in the in-process loop."""
-    from ems_dp.closed_loop import run_inprocess
-    from ems_dp.planner_core import PlannerSettings
-    from ems_dp.strategies import ecms_planner, make_controller
+    from ems_dp.runtime.closed_loop import run_inprocess
+    from ems_dp.runtime.planner_core import PlannerSettings
+    from ems_dp.solvers.strategies import ecms_planner, make_controller
     res = run_closed_loop(tmp_path / "bag", tmp_path / "logs", start=START, duration=DURATION, soc_initial=0.9,
                           soc_target=0.85, drive_file=str(VAIL), timeout=240,
                           planner_params={"strategy": strategy}, sim_params={"max_rate": 100.0})
@@ -460,11 +460,11 @@ def test_noisy_predictions_over_dds_decide_as_in_process(tmp_path, vail, tables,
     the simulator's driver demand, replanning on each prediction: the lockstep DDS loop makes exactly the
     in-process loop's decisions (the planner waits for each replan and each announced prediction), and
     the bag replays to the same plans and set-points."""
-    from ems_dp.closed_loop import run_inprocess
-    from ems_dp.planner_core import PlannerSettings
-    from ems_dp.prediction import PredictionError
-    from ems_dp.prediction_trust import TrustSettings
-    from ems_dp.replay import replay
+    from ems_dp.recording.replay import replay
+    from ems_dp.runtime.closed_loop import run_inprocess
+    from ems_dp.runtime.planner_core import PlannerSettings
+    from ems_dp.runtime.prediction_trust import TrustSettings
+    from ems_dp.vehicle.prediction import PredictionError
     route = {"noise_std": 2.0, "update_period": 10, "seed": 3}
     res = run_closed_loop(tmp_path / "bag", tmp_path / "logs", start=START, duration=DURATION, soc_initial=0.9,
                           soc_target=0.85, drive_file=str(VAIL), timeout=300, route_params=route,

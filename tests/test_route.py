@@ -1,11 +1,10 @@
 """Drives: loading, validation of bad input, slope derivation over distance, segments."""
 import numpy as np
 import pytest
+from conftest import CYCLES
 
 from ems_dp.errors import DriveError
-from ems_dp.route import cut_segment, load_drive, make_drive
-
-from conftest import CYCLES
+from ems_dp.vehicle.route import cut_segment, load_drive, make_drive
 
 
 def _csv(tmp_path, text, name="d.csv"):

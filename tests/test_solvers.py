@@ -5,13 +5,13 @@ import numpy as np
 import pytest
 
 from ems_dp.errors import InfeasibleError
-from ems_dp.forward_model import simulate
-from ems_dp.model import MODE_HYBRID
-from ems_dp.power_demand import drive_demand, step_demand
-from ems_dp.setpoints import FLAG_BEYOND_DRIVETRAIN, STATUS_BEST_EFFORT, STATUS_TARGET_ADJUSTED
-from ems_dp.lattice import Lattice, edge_span, finite_columns
-from ems_dp.shortest_path import LookupDP
-from ems_dp.standard_dp import StandardDP, max_controls, step_controls
+from ems_dp.plan import FLAG_BEYOND_DRIVETRAIN, STATUS_BEST_EFFORT, STATUS_TARGET_ADJUSTED, Band
+from ems_dp.solvers.ltdp.lattice import Lattice, edge_span, finite_columns
+from ems_dp.solvers.ltdp.solver import LookupDP
+from ems_dp.solvers.standard_dp import StandardDP, max_controls, step_controls
+from ems_dp.vehicle.demand import drive_demand, step_demand
+from ems_dp.vehicle.forward_model import simulate
+from ems_dp.vehicle.model import MODE_HYBRID
 
 
 @pytest.mark.parametrize("seed", range(6))
@@ -124,8 +124,9 @@ def short(vail, params):
 def test_lookup_vs_standard_on_short_drives(tables, params, solver_cfg, cycle, start, duration, soc0, soc1):
     """LT-DP within 0.03 % of the reference DP (relative to max(reference, 100 g)), both as planned and
     forward-simulated, and both ending at the target."""
-    from ems_dp.route import load_drive
     from conftest import CYCLES
+
+    from ems_dp.vehicle.route import load_drive
     d = load_drive(CYCLES / f"{cycle}.csv").segment(start, duration)
     dem = drive_demand(d, params)
     pl = LookupDP.from_config(tables, params, solver_cfg).solve(dem, soc0, soc1)
@@ -192,7 +193,7 @@ def test_checkpointed_cost_to_go_gives_the_same_plan(tables, params, vail, start
     """With a memory budget far below the trip's cost-to-go, the lattice keeps checkpoint rows only and
     sweeps the rows between them again on the way forward: the very same plan (one and two layers, a
     cold plan and a band replan)."""
-    from ems_dp.model import Params
+    from ems_dp.vehicle.model import Params
     p = Params(**params._values._replace(eng_start=start_fuel)._asdict())
     full, small = LookupDP(tables, p, cost_to_go_bytes=1e10), LookupDP(tables, p, cost_to_go_bytes=2e5)
     dem = drive_demand(vail, p).slice(0, 1500)
@@ -207,4 +208,4 @@ def test_checkpointed_cost_to_go_gives_the_same_plan(tables, params, vail, start
         for f in ("gear", "mode", "t_ice", "t_em", "soc", "fuel"):
             assert np.array_equal(getattr(x, f), getattr(y, f)), f
     assert plans[0][0].stats["stored_rows"] == 1500
-    assert plans[1][0].stats["stored_rows"] < 150 and plans[1][1].stats["band"] == "used"
+    assert plans[1][0].stats["stored_rows"] < 150 and plans[1][1].stats["band"] is Band.USED

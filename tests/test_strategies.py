@@ -4,17 +4,16 @@ import json
 
 import numpy as np
 import pytest
-
-from ems_dp.closed_loop import run_controller
-from ems_dp.errors import EmsDpError
-from ems_dp.forward_model import simulate
-from ems_dp.model import MODE_HYBRID, hybrid_split, engine_torque_max, motor_nodes, request_torque, shaft_speed
-from ems_dp.operating_points import StepPoints
-from ems_dp.power_demand import drive_demand
-from ems_dp.route import load_drive
-from ems_dp.strategies import ecms_planner, make_controller, parse_strategies
-
 from conftest import CYCLES
+
+from ems_dp.errors import EmsDpError
+from ems_dp.runtime.closed_loop import run_controller
+from ems_dp.solvers.step_points import StepPoints
+from ems_dp.solvers.strategies import ecms_planner, make_controller, parse_strategies
+from ems_dp.vehicle.demand import drive_demand
+from ems_dp.vehicle.forward_model import simulate
+from ems_dp.vehicle.model import MODE_HYBRID, engine_torque_max, hybrid_split, motor_nodes, request_torque, shaft_speed
+from ems_dp.vehicle.route import load_drive
 
 
 @pytest.fixture(scope="module")
@@ -81,7 +80,7 @@ def test_cdcs_depletes_electric_first(params, solver_cfg):
     """While depleting (SOC above target + band) the engine runs only at steps no fuel-free point meets
     (WLTC and then hard accelerations to 130 km/h, more than the motor gives); sustaining, it holds the SOC
     in its band."""
-    from ems_dp.route import make_drive
+    from ems_dp.vehicle.route import make_drive
     w = load_drive(CYCLES / "wltc_class3b.csv")
     burst = np.concatenate([np.linspace(0, 36.0, 9), np.full(30, 36.0), np.linspace(36.0, 0, 13), np.zeros(5)])
     v = np.concatenate([np.tile(burst, 4), w.speed])

@@ -2,15 +2,14 @@
 import numpy as np
 import pytest
 import yaml
+from conftest import CONFIG
 from numba import njit
 
-from ems_dp import model as M
 from ems_dp.config import load_solver_config
 from ems_dp.errors import CacheError
-from ems_dp.table_cache import cache_path, load_or_build, load_tables_file, save_tables, table_key
-from ems_dp.tables import build_tables
-
-from conftest import CONFIG
+from ems_dp.solvers.ltdp.table_cache import cache_path, load_or_build, load_tables_file, save_tables, table_key
+from ems_dp.solvers.ltdp.tables import build_tables
+from ems_dp.vehicle import model as M
 
 
 def _cell_fuel(tables, params, ip, iv, im, g):
@@ -133,8 +132,9 @@ def test_cache_round_trip_and_integrity(tmp_path, vehicle, params):
 
 
 def test_key_changes_with_config(tmp_path, vehicle, solver_cfg):
-    from ems_dp.config import load_vehicle_config
     import shutil
+
+    from ems_dp.config import load_vehicle_config
     shutil.copytree(CONFIG / "maps", tmp_path / "maps")
     data = yaml.safe_load((CONFIG / "vehicle.yaml").read_text())
     data["body"]["mass"] = 1500.0

@@ -1,8 +1,69 @@
 """ems_dp: predictive energy management of plug-in hybrids with lookup-table-based dynamic programming.
 
-The numerical core (this package minus `ems_dp.ros`) imports no rclpy. Data flow and modules:
-route -> power_demand -> tables -> shortest_path (LT-DP) / standard_dp -> setpoints -> forward_model
--> metrics.
+Layers, each importing only those before it (tests/test_layers.py holds this):
+
+    foundation   errors, contract (messages, enums, topic names), config, maps, plan (Plan), progress
+    vehicle/     model, demand, route, prediction, forward_model, metrics, validation
+    solvers/     ltdp/ (tables, table_cache, lattice, solver: LookupDP), standard_dp, ecms, rule_based,
+                 step_points, strategies, plan_check
+    runtime/     planner_core, execution, prediction_trust, simulator_core, closed_loop
+    recording/   bag, replay;  reporting/  figures
+    app/         one function per job, typed results (no rclpy)
+    cli.py, ros/ the command line and the ROS 2 nodes: thin, on top of app / the core
+
+Data flow: route -> demand -> tables -> solver (LT-DP) / standard_dp -> plan -> execution ->
+forward_model -> metrics.
+
+The modules' former flat names (`ems_dp.closed_loop`, `ems_dp.shortest_path`, ...) still import, as the
+same module objects, with a DeprecationWarning; they go in 0.3.
 """
+from __future__ import annotations
+
+import importlib
+import importlib.abc
+import importlib.util
+import sys
+import warnings
 
 __version__ = "0.1.0"
+
+# former name -> module (0.1 layout -> 0.2)
+MOVED = {
+    "setpoints": "plan",
+    "model": "vehicle.model", "power_demand": "vehicle.demand", "route": "vehicle.route",
+    "prediction": "vehicle.prediction", "forward_model": "vehicle.forward_model", "metrics": "vehicle.metrics",
+    "validation": "vehicle.validation",
+    "tables": "solvers.ltdp.tables", "table_cache": "solvers.ltdp.table_cache", "lattice": "solvers.ltdp.lattice",
+    "shortest_path": "solvers.ltdp.solver", "standard_dp": "solvers.standard_dp", "ecms": "solvers.ecms",
+    "rule_based": "solvers.rule_based", "operating_points": "solvers.step_points",
+    "strategies": "solvers.strategies", "plan_check": "solvers.plan_check",
+    "planner_core": "runtime.planner_core", "simulator_core": "runtime.simulator_core",
+    "closed_loop": "runtime.closed_loop", "execution": "runtime.execution",
+    "prediction_trust": "runtime.prediction_trust",
+    "bag": "recording.bag", "replay": "recording.replay", "report": "reporting.figures",
+    "app.tables": "app.build_tables", "app.report": "app.make_report", "app.plan": "app.plan_drive",
+}
+
+
+class _Alias(importlib.abc.MetaPathFinder, importlib.abc.Loader):
+    """Imports a former module name as the module it moved to (the same object, so a patch through
+    either name is seen by both)."""
+
+    def find_spec(self, fullname, path=None, target=None):
+        if not fullname.startswith(__name__ + "."):
+            return None
+        new = MOVED.get(fullname[len(__name__) + 1:])
+        if new is None:
+            return None
+        return importlib.util.spec_from_loader(fullname, self)
+
+    def create_module(self, spec):
+        new = f"{__name__}.{MOVED[spec.name[len(__name__) + 1:]]}"
+        warnings.warn(f"{spec.name} is now {new}", DeprecationWarning, stacklevel=3)
+        return importlib.import_module(new)
+
+    def exec_module(self, module):
+        pass        # the target module is already executed
+
+
+sys.meta_path.append(_Alias())

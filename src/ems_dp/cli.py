@@ -10,17 +10,31 @@ import argparse
 import json
 import sys
 
-from . import __version__
-from .app import (Setup, bag_info, build_tables, compare, load_manifest, make_batch_report, make_report, plan_drive,
-                  repair_bag, replay_bag, resimulate_bag, run_batch, run_loop, simulate_plan)
-from .app.loop import LoopOptions
-from .config import PRESETS, describe_physics
-from .errors import EmsDpError
-from .metrics import METRICS, relative_error_pct
-from .prediction import PROFILES
-from .route import shipped_drive
-from .setpoints import Plan
-from .strategies import DEFAULT_STRATEGIES, LABELS, STRATEGIES, parse_strategies
+from ems_dp import __version__
+from ems_dp.app import (
+    Setup,
+    bag_info,
+    build_tables,
+    compare,
+    load_manifest,
+    make_batch_report,
+    make_report,
+    plan_drive,
+    repair_bag,
+    replay_bag,
+    resimulate_bag,
+    run_batch,
+    run_loop,
+    simulate_plan,
+)
+from ems_dp.app.loop import LoopOptions
+from ems_dp.config import PRESETS, describe_physics
+from ems_dp.errors import EmsDpError
+from ems_dp.plan import Plan
+from ems_dp.solvers.strategies import DEFAULT_STRATEGIES, LABELS, STRATEGIES, parse_strategies
+from ems_dp.vehicle.metrics import METRICS, relative_error_pct
+from ems_dp.vehicle.prediction import PROFILES
+from ems_dp.vehicle.route import shipped_drive
 
 EXIT_DIFFERENT = 3     # replay: the re-solved set-points differ from the recording
 
@@ -136,7 +150,7 @@ def cmd_compare(args) -> int:
 
 def _compare_prediction(args) -> int:
     """`compare --prediction`: the strategies in the closed loop under one prediction (app.prediction_study)."""
-    from .app.prediction_study import STUDY_STRATEGIES, parse_prediction, run_prediction_case
+    from ems_dp.app.prediction_study import STUDY_STRATEGIES, parse_prediction, run_prediction_case
     names = tuple(dict.fromkeys(x.strip() for x in args.strategies.split(",") if x.strip()))
     if args.strategies == ",".join(DEFAULT_STRATEGIES):
         names = tuple(STUDY_STRATEGIES)

@@ -15,7 +15,7 @@ from typing import Any
 
 import yaml
 
-from .errors import ConfigError
+from ems_dp.errors import ConfigError
 
 PACKAGE_ROOT = Path(__file__).resolve().parents[2]
 

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ConfigError
+from ems_dp.errors import ConfigError
 
 _COL = re.compile(r"^(?P<q>[a-z_]+)@(?P<t>[-+0-9.eE]+)nm$")
 

@@ -11,16 +11,24 @@ error). They use the core (model, tables, solvers, forward simulation, metrics, 
 nothing; `ems-dp` (cli.py) parses arguments, calls one job and prints its
 result. Bad input raises EmsDpError with a message naming what was wrong.
 """
-from .batch import BatchResult, Manifest, load_manifest, run_batch
-from .batch_report import BatchReportResult, make_batch_report
-from .compare import CompareResult, SolverRun, compare
-from .loop import LoopResult, run_loop
-from .plan import PlanResult, SimulationResult, plan_drive, simulate_plan
-from .prediction_study import StudyCase, StudyRun, parse_prediction, run_prediction_case
-from .recorded import BagResult, ReplayResult, ResimulationResult, bag_info, repair_bag, replay_bag, resimulate_bag
-from .report import ReportResult, make_report
-from .setup import Setup
-from .tables import TablesResult, build_tables
+from ems_dp.app.batch import BatchResult, Manifest, load_manifest, run_batch
+from ems_dp.app.batch_report import BatchReportResult, make_batch_report
+from ems_dp.app.build_tables import TablesResult, build_tables
+from ems_dp.app.compare import CompareResult, SolverRun, compare
+from ems_dp.app.loop import LoopResult, run_loop
+from ems_dp.app.make_report import ReportResult, make_report
+from ems_dp.app.plan_drive import PlanResult, SimulationResult, plan_drive, simulate_plan
+from ems_dp.app.prediction_study import StudyCase, StudyRun, parse_prediction, run_prediction_case
+from ems_dp.app.recorded import (
+                                 BagResult,
+                                 ReplayResult,
+                                 ResimulationResult,
+                                 bag_info,
+                                 repair_bag,
+                                 replay_bag,
+                                 resimulate_bag,
+)
+from ems_dp.app.setup import Setup
 
 __all__ = ["Setup", "TablesResult", "build_tables", "PlanResult", "plan_drive", "SimulationResult", "simulate_plan",
            "SolverRun", "CompareResult", "compare", "LoopResult", "run_loop", "ReplayResult", "replay_bag",

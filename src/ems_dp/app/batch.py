@@ -28,17 +28,23 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-from ..config import (ConfigError, SolverConfig, VehicleConfig, load_solver_config, load_vehicle_config,
-                      read_yaml_mapping)
-from ..errors import EmsDpError
-from ..metrics import METRICS, vs_optimum_pct
-from ..model import build_params
-from ..route import load_drive
-from ..strategies import STRATEGIES, shortfall_charged_fuel
-from ..table_cache import table_key
-from ..validation import check_soc_window
-from .compare import compare
-from .setup import Setup
+from ems_dp.app.compare import compare
+from ems_dp.app.setup import Setup
+from ems_dp.config import (
+    ConfigError,
+    SolverConfig,
+    VehicleConfig,
+    load_solver_config,
+    load_vehicle_config,
+    read_yaml_mapping,
+)
+from ems_dp.errors import EmsDpError
+from ems_dp.solvers.ltdp.table_cache import table_key
+from ems_dp.solvers.strategies import STRATEGIES, shortfall_charged_fuel
+from ems_dp.vehicle.metrics import METRICS, vs_optimum_pct
+from ems_dp.vehicle.model import build_params
+from ems_dp.vehicle.route import load_drive
+from ems_dp.vehicle.validation import check_soc_window
 
 MANIFEST_FIELDS = ("drives", "soc_pairs", "variants", "strategies", "vehicle_config", "preset", "solver_config")
 DRIVE_FIELDS = ("path", "window_s", "stride_s", "min_window_s")

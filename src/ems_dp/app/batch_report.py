@@ -19,9 +19,9 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from ..errors import EmsDpError  # noqa: E402
-from ..strategies import LABELS, STRATEGIES  # noqa: E402
-from .batch import STATUS_OK, read_rows, summarize_rows, vs_dp_pct  # noqa: E402
+from ems_dp.app.batch import STATUS_OK, read_rows, summarize_rows, vs_dp_pct  # noqa: E402
+from ems_dp.errors import EmsDpError  # noqa: E402
+from ems_dp.solvers.strategies import LABELS, STRATEGIES  # noqa: E402
 
 DPI = 110
 WORST = 10      # cases listed where LT-DP is furthest from DP

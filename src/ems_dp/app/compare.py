@@ -11,16 +11,23 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..closed_loop import run_controller
-from ..config import physics_summary
-from ..metrics import METRICS, differences_pct, vs_optimum_pct
-from ..power_demand import drive_demand
-from ..route import Drive
-from ..setpoints import Plan
-from ..strategies import CONTROLLERS, DEFAULT_STRATEGIES, LABELS, ecms_planner, make_controller, soc_corrected_fuel
-from ..tables import Tables
-from .plan import SimulationResult, simulate_plan, simulation_result
-from .setup import Setup
+from ems_dp.app.plan_drive import SimulationResult, simulate_plan, simulation_result
+from ems_dp.app.setup import Setup
+from ems_dp.config import physics_summary
+from ems_dp.plan import Plan
+from ems_dp.runtime.closed_loop import run_controller
+from ems_dp.solvers.ltdp.tables import Tables
+from ems_dp.solvers.strategies import (
+    CONTROLLERS,
+    DEFAULT_STRATEGIES,
+    LABELS,
+    ecms_planner,
+    make_controller,
+    soc_corrected_fuel,
+)
+from ems_dp.vehicle.demand import drive_demand
+from ems_dp.vehicle.metrics import METRICS, differences_pct, vs_optimum_pct
+from ems_dp.vehicle.route import Drive
 
 LOOKUP_REPEATS = 3     # LT-DP solves per comparison; its time is their median
 

@@ -5,12 +5,12 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..config import PACKAGE_ROOT
-from ..errors import EmsDpError
-from ..replay import load_recording, summarize
-from ..route import shipped_drive
-from .plan import plan_drive, simulate_plan
-from .setup import Setup
+from ems_dp.app.plan_drive import plan_drive, simulate_plan
+from ems_dp.app.setup import Setup
+from ems_dp.config import PACKAGE_ROOT
+from ems_dp.errors import EmsDpError
+from ems_dp.recording.replay import load_recording, summarize
+from ems_dp.vehicle.route import shipped_drive
 
 # recording statistics a loop result carries (replay.summarize keys)
 _RECORDED = ("replans", "solve_p50_ms", "solve_p99_ms", "solve_max_ms", "triggers", "setpoint_latency_p50_ms",
@@ -59,7 +59,7 @@ def run_loop(setup: Setup, drive_file=None, start: float = 0.0, duration: float 
     Every node gets the configuration of `setup` (Setup.node_params). bag: directory to write (default
     bags/run_<time>); log_dir: node logs (default beside the bag). offline: also plan the drive offline.
     """
-    from ..ros.launch import run_closed_loop
+    from ems_dp.ros.launch import run_closed_loop
     o = options or LoopOptions()
     drive_path = Path(drive_file or shipped_drive()).resolve()
     drive = setup.drive(drive_path, start, duration)       # validates the segment before any process starts

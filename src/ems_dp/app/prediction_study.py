@@ -14,17 +14,17 @@ import math
 import time
 from dataclasses import asdict, dataclass
 
-from ..closed_loop import run_inprocess
-from ..contract import Execution
-from ..errors import EmsDpError
-from ..forward_model import simulate
-from ..planner_core import PlannerSettings
-from ..power_demand import drive_demand
-from ..prediction import PredictionError
-from ..prediction_trust import TrustSettings
-from ..route import Drive
-from ..strategies import ecms_planner, make_controller, shortfall_charged_fuel
-from .setup import Setup
+from ems_dp.app.setup import Setup
+from ems_dp.contract import Execution
+from ems_dp.errors import EmsDpError
+from ems_dp.runtime.closed_loop import run_inprocess
+from ems_dp.runtime.planner_core import PlannerSettings
+from ems_dp.runtime.prediction_trust import TrustSettings
+from ems_dp.solvers.strategies import ecms_planner, make_controller, shortfall_charged_fuel
+from ems_dp.vehicle.demand import drive_demand
+from ems_dp.vehicle.forward_model import simulate
+from ems_dp.vehicle.prediction import PredictionError
+from ems_dp.vehicle.route import Drive
 
 # strategy -> (label, how it runs): ltdp decides at the driver's demand against the plan, ltdp-plan executes
 # the planned torques (for the record), ecms has its factor bisected on each prediction
@@ -117,7 +117,7 @@ def optimum(setup: Setup, drive: Drive, soc_initial: float, soc_final: float) ->
     plan = setup.standard().solve(drive_demand(drive, setup.params), soc_initial, soc_final)
     sim = simulate(setup.params, drive, plan, soc_initial)
     factor = setup.solver["strategies"]["soc_correction_factor"]
-    from ..contract import Event
+    from ems_dp.contract import Event
     unmet = int(sum(bool(e & Event.UNMET_TRACTION) for e in sim.events))
     return shortfall_charged_fuel(setup.params, sim.fuel_total, sim.soc_final, soc_final, factor), unmet
 

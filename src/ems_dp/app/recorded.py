@@ -3,15 +3,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ..bag import repair
-from ..closed_loop import run_inprocess
-from ..errors import EmsDpError
-from ..metrics import consumption
-from ..planner_core import PlannerSettings
-from ..prediction_trust import TrustSettings
-from ..replay import Recording, load_recording, recorded_drive, replay, summarize
-from ..route import Drive
-from .setup import Setup
+from ems_dp.app.setup import Setup
+from ems_dp.errors import EmsDpError
+from ems_dp.recording.bag import repair
+from ems_dp.recording.replay import Recording, load_recording, recorded_drive, replay, summarize
+from ems_dp.runtime.closed_loop import run_inprocess
+from ems_dp.runtime.planner_core import PlannerSettings
+from ems_dp.runtime.prediction_trust import TrustSettings
+from ems_dp.vehicle.metrics import consumption
+from ems_dp.vehicle.route import Drive
 
 
 @dataclass(frozen=True)

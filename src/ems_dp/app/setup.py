@@ -6,15 +6,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-from ..config import SolverConfig, VehicleConfig, load_solver_config, load_vehicle_config
-from ..model import Params, build_params
-from ..route import Drive, load_drive, shipped_drive
-from ..errors import EmsDpError
-from ..shortest_path import LookupDP
-from ..standard_dp import StandardDP
-from ..table_cache import load_or_build
-from ..tables import Tables
-from ..validation import check_soc_window
+from ems_dp.config import SolverConfig, VehicleConfig, load_solver_config, load_vehicle_config
+from ems_dp.errors import EmsDpError
+from ems_dp.solvers.ltdp.solver import LookupDP
+from ems_dp.solvers.ltdp.table_cache import load_or_build
+from ems_dp.solvers.ltdp.tables import Tables
+from ems_dp.solvers.standard_dp import StandardDP
+from ems_dp.vehicle.model import Params, build_params
+from ems_dp.vehicle.route import Drive, load_drive, shipped_drive
+from ems_dp.vehicle.validation import check_soc_window
 
 
 def _silent(msg: str) -> None:
@@ -83,5 +83,5 @@ class Setup:
         """A progress(done, total) callback for a long step, or None."""
         if not self.show_progress:
             return None
-        from ..progress import Progress
+        from ems_dp.progress import Progress
         return Progress(label, stream=sys.stderr)

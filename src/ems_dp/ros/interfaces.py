@@ -6,16 +6,27 @@ import array
 import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from ems_dp_msgs.msg import Plan as PlanMsg
 from ems_dp_msgs.msg import DriverDemand, PowertrainState, RoutePrediction, SetPoint
+from ems_dp_msgs.msg import Plan as PlanMsg
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import BatteryState
 
-from ..contract import (TOPIC_BATTERY, TOPIC_CLOCK, TOPIC_DEMAND, TOPIC_DIAGNOSTICS, TOPIC_PLAN, TOPIC_ROUTE,
-                        TOPIC_SETPOINT, TOPIC_STATE, DriverDemand as DriverDemandData, Mode, PlanStatus,
-                        SetPoint as SetPointData)
-from ..setpoints import Plan
+from ems_dp.contract import (
+    TOPIC_BATTERY,
+    TOPIC_CLOCK,
+    TOPIC_DEMAND,
+    TOPIC_DIAGNOSTICS,
+    TOPIC_PLAN,
+    TOPIC_ROUTE,
+    TOPIC_SETPOINT,
+    TOPIC_STATE,
+    Mode,
+    PlanStatus,
+)
+from ems_dp.contract import DriverDemand as DriverDemandData
+from ems_dp.contract import SetPoint as SetPointData
+from ems_dp.plan import Plan
 
 # topic -> (ROS type name, message class); what the recorder logs by default
 TOPIC_TYPES = {

@@ -16,7 +16,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..config import PACKAGE_ROOT, default_config_dir
+from ems_dp.config import PACKAGE_ROOT, default_config_dir
 
 NODES = {
     "planner": "ems_dp.ros.planner_node",

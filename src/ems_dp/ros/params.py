@@ -5,8 +5,8 @@ from __future__ import annotations
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.parameter import Parameter
 
-from ..config import PRESETS, SolverConfig, VehicleConfig, load_solver_config, load_vehicle_config
-from ..errors import EmsDpError
+from ems_dp.config import PRESETS, SolverConfig, VehicleConfig, load_solver_config, load_vehicle_config
+from ems_dp.errors import EmsDpError
 
 
 def float_range(description: str, lo: float, hi: float, read_only: bool = False) -> ParameterDescriptor:

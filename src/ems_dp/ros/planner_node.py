@@ -27,28 +27,48 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from ems_dp_msgs.msg import Plan as PlanMsg
 from ems_dp_msgs.msg import DriverDemand, RoutePrediction, SetPoint
+from ems_dp_msgs.msg import Plan as PlanMsg
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from sensor_msgs.msg import BatteryState
 
-from ..contract import Execution, PlanStatus
-from ..errors import EmsDpError
-from ..model import build_params
-from ..planner_core import PlannerCore, PlannerSettings, SolveRequest
-from ..shortest_path import LookupDP
-from ..table_cache import load_or_build
-from ..prediction_trust import TrustSettings
-from .interfaces import (QOS_LATCHED, QOS_STREAM, TOPIC_BATTERY, TOPIC_DEMAND, TOPIC_DIAGNOSTICS, TOPIC_PLAN,
-                         TOPIC_ROUTE, TOPIC_SETPOINT, plan_to_msg, setpoint_to_msg, status, to_seconds,
-                         view)
-from ..strategies import CONTROLLERS, ecms_planner, make_controller
-from .params import (CONFIG_PARAMS, choice, declare_config_params, declarer, float_range, int_range,
-                     load_node_config, text)
-from .runner import EXIT_FAILED, run_node
-
+from ems_dp.contract import Execution, PlanStatus
+from ems_dp.errors import EmsDpError
+from ems_dp.plan import Band
+from ems_dp.ros.interfaces import (
+    QOS_LATCHED,
+    QOS_STREAM,
+    TOPIC_BATTERY,
+    TOPIC_DEMAND,
+    TOPIC_DIAGNOSTICS,
+    TOPIC_PLAN,
+    TOPIC_ROUTE,
+    TOPIC_SETPOINT,
+    plan_to_msg,
+    setpoint_to_msg,
+    status,
+    to_seconds,
+    view,
+)
+from ems_dp.ros.params import (
+    CONFIG_PARAMS,
+    choice,
+    declare_config_params,
+    declarer,
+    float_range,
+    int_range,
+    load_node_config,
+    text,
+)
+from ems_dp.ros.runner import EXIT_FAILED, run_node
+from ems_dp.runtime.planner_core import PlannerCore, PlannerSettings, SolveRequest
+from ems_dp.runtime.prediction_trust import TrustSettings
+from ems_dp.solvers.ltdp.solver import LookupDP
+from ems_dp.solvers.ltdp.table_cache import load_or_build
+from ems_dp.solvers.strategies import CONTROLLERS, ecms_planner, make_controller
+from ems_dp.vehicle.model import build_params
 
 CONFIGURE_PARAMS = (*CONFIG_PARAMS, "cache_dir", "preallocate_steps", "strategy", "execution")
 EXECUTIONS = tuple(e.value for e in Execution)
@@ -108,7 +128,7 @@ class PlannerNode(LifecycleNode):
         self._last_step: int | None = None
         self._solve_times: list[float] = []
         self._replans = 0
-        self._band = {"used": 0, "fallback": 0}     # replans searched in a band / repeated on the lattice
+        self._band = {Band.USED: 0, Band.FALLBACK: 0}     # replans searched in a band / repeated on the lattice
         self._reused = 0                            # replans that followed the kept cost-to-go
         self._dropped = 0
         self._rejected = {"route": 0, "battery_state": 0, "driver_demand": 0}
@@ -381,9 +401,9 @@ class PlannerNode(LifecycleNode):
         plan_id = core.install(plan, req.trigger, req.route.stamp)
         self._solve_times.append(plan.solve_seconds)
         self._replans += 1
-        band = str(plan.stats.get("band", "off"))
-        if band != "off":
-            self._band["used" if band == "used" else "fallback"] += 1
+        band = plan.stats.get("band", Band.OFF)
+        if band != Band.OFF:
+            self._band[band] += 1
         self._reused += bool(plan.stats.get("reused_cost_to_go", False))
         msg = plan_to_msg(plan, plan_id, core.route.route_id, req.trigger, time.time(), req.route.stamp,
                           core.executor.path_prices(plan))
@@ -424,7 +444,7 @@ class PlannerNode(LifecycleNode):
                   "rejected_driver_demand": self._rejected["driver_demand"],
                   "prediction_trust": (f"alpha {core.route.trust.alpha:.2f} beta {core.route.trust.beta:.2f}"
                                        if core.route is not None and core.route.trust is not None else "none"),
-                  "band_searches": self._band["used"], "band_fallbacks": self._band["fallback"],
+                  "band_searches": self._band[Band.USED], "band_fallbacks": self._band[Band.FALLBACK],
                   "cost_to_go_reused": self._reused,
                   "solving": self._solving is not None,
                   "solve_time_last": f"{st[-1]:.4f}" if st else "nan",

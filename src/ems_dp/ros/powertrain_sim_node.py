@@ -20,21 +20,33 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from ems_dp_msgs.msg import DriverDemand, PowertrainState, SetPoint
-from rclpy.clock import Clock as RosClock, ClockType
+from rclpy.clock import Clock as RosClock
+from rclpy.clock import ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import BatteryState
 
-from ..contract import SetPoint as SetPointData
-from ..metrics import consumption
-from ..model import build_params
-from ..route import load_drive, shipped_drive
-from ..rule_based import ChargeDepletingSustaining
-from ..simulator_core import SimulatorCore
-from .interfaces import (QOS_STREAM, TOPIC_BATTERY, TOPIC_CLOCK, TOPIC_DEMAND, TOPIC_DIAGNOSTICS, TOPIC_SETPOINT,
-                         TOPIC_STATE, demand_to_msg, setpoint_from_msg, status, to_time)
-from .params import choice, declare_config_params, declarer, float_range, int_range, load_node_config, text
-from .runner import run_node
+from ems_dp.contract import SetPoint as SetPointData
+from ems_dp.ros.interfaces import (
+    QOS_STREAM,
+    TOPIC_BATTERY,
+    TOPIC_CLOCK,
+    TOPIC_DEMAND,
+    TOPIC_DIAGNOSTICS,
+    TOPIC_SETPOINT,
+    TOPIC_STATE,
+    demand_to_msg,
+    setpoint_from_msg,
+    status,
+    to_time,
+)
+from ems_dp.ros.params import choice, declare_config_params, declarer, float_range, int_range, load_node_config, text
+from ems_dp.ros.runner import run_node
+from ems_dp.runtime.simulator_core import SimulatorCore
+from ems_dp.solvers.rule_based import ChargeDepletingSustaining
+from ems_dp.vehicle.metrics import consumption
+from ems_dp.vehicle.model import build_params
+from ems_dp.vehicle.route import load_drive, shipped_drive
 
 MODES = ("lockstep", "realtime")
 
@@ -151,8 +163,8 @@ class PowertrainSimNode(Node):
         dt = self.drive.dt
         log = self.get_logger()
         t_wall0 = time.monotonic()
-        # wait for the planner: re-publish the initial state until the first set-point comes
         first_deadline = time.monotonic() + gp("startup_timeout")
+        # wait for the planner: re-publish the initial state until the first set-point comes
         sp0 = None
         while not self._stop.is_set() and time.monotonic() < first_deadline:
             self._publish(0.0)

@@ -12,17 +12,18 @@ import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from rclpy.clock import Clock as RosClock, ClockType
+from rclpy.clock import Clock as RosClock
+from rclpy.clock import ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks, UnsupportedEventTypeError
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
 
-from ..bag import COMPRESSION, BagWriter, full_definition, qos_yaml
-from ..contract import TOPIC_DIAGNOSTICS
-from ..errors import EmsDpError
-from .interfaces import TOPIC_TYPES, qos_for, record_qos, status
-from .params import choice, declarer, float_range, int_range, text
-from .runner import run_node
+from ems_dp.contract import TOPIC_DIAGNOSTICS
+from ems_dp.errors import EmsDpError
+from ems_dp.recording.bag import COMPRESSION, BagWriter, full_definition, qos_yaml
+from ems_dp.ros.interfaces import TOPIC_TYPES, qos_for, record_qos, status
+from ems_dp.ros.params import choice, declarer, float_range, int_range, text
+from ems_dp.ros.runner import run_node
 
 
 class RecorderNode(Node):

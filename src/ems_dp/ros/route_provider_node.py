@@ -17,13 +17,13 @@ import numpy as np
 from ems_dp_msgs.msg import PowertrainState, RoutePrediction
 from rclpy.node import Node
 
-from ..errors import EmsDpError
-from ..prediction import PROFILES, PredictionError, predict_route
-from ..replay import route_from_bag
-from ..route import load_drive, shipped_drive
-from .interfaces import QOS_LATCHED, QOS_STREAM, TOPIC_ROUTE, TOPIC_STATE, f64
-from .params import choice, declare_config_params, declarer, float_range, int_range, load_node_config, text
-from .runner import run_node
+from ems_dp.errors import EmsDpError
+from ems_dp.recording.replay import route_from_bag
+from ems_dp.ros.interfaces import QOS_LATCHED, QOS_STREAM, TOPIC_ROUTE, TOPIC_STATE, f64
+from ems_dp.ros.params import choice, declare_config_params, declarer, float_range, int_range, load_node_config, text
+from ems_dp.ros.runner import run_node
+from ems_dp.vehicle.prediction import PROFILES, PredictionError, predict_route
+from ems_dp.vehicle.route import load_drive, shipped_drive
 
 
 class RouteProviderNode(Node):

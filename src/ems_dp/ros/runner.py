@@ -32,7 +32,7 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
-from ..errors import EmsDpError
+from ems_dp.errors import EmsDpError
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_CONFIG = 0, 1, 2
 ACK_TIMEOUT = 5.0       # s, the most a stopping node waits for its subscribers to acknowledge

@@ -1,0 +1,135 @@
+"""The result of a solve: a per-step plan of gear, clutch and torque set-points with predictions.
+
+A `Plan` is what both solvers return and what the forward model, the metrics, the CLI and the ROS
+planner consume. Step i of a plan is step `start_step + i` of the drive it was solved for.
+"""
+from __future__ import annotations
+
+import enum
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ems_dp.contract import Flag, Mode, PlanStatus, SetPoint
+
+# Per-step flags (bit mask) and statuses, as defined in contract.Flag / contract.PlanStatus
+FLAG_BRAKE_BELOW_TABLE = int(Flag.BRAKE_BELOW_TABLE)
+FLAG_BEYOND_DRIVETRAIN = int(Flag.BEYOND_DRIVETRAIN)
+FLAG_SPEED_BEYOND_TABLE = int(Flag.SPEED_BEYOND_TABLE)
+
+STATUS_OK = PlanStatus.OK
+STATUS_BEST_EFFORT = PlanStatus.BEST_EFFORT
+STATUS_TARGET_ADJUSTED = PlanStatus.TARGET_ADJUSTED
+
+
+class Band(str, enum.Enum):
+    """How a replan searched near the previous trajectory (Plan.stats["band"]; a str, so JSON and the
+    plan files carry its value)."""
+
+    OFF = "off"              # no band: a first solve, or a solver without one
+    USED = "used"            # the optimum lies inside the band (or the kept cost-to-go was followed)
+    FALLBACK = "fallback"    # the band could not hold it: the whole lattice decided (stats["band_reason"])
+
+
+@dataclass(frozen=True)
+class ValueWindow:
+    """A plan's cost-to-go near its trajectory: what the execution at the measured demand needs of it.
+
+    Row i is step boundary start_step + i of the plan (i = 0..n_steps, the last the terminal cost): the
+    least fuel (kg) from battery energy base[i] + offsets[s] (J) to the trip's end, +inf where the solve
+    did not compute it (outside its cone, band or the SOC window). `on`: with the engine running at that
+    boundary, `off`: stopped (None: the same, no cost per engine start).
+    """
+
+    base: np.ndarray       # J per step boundary, [n + 1]
+    offsets: np.ndarray    # J, ascending, [S]
+    on: np.ndarray         # kg, [n + 1, S]
+    off: np.ndarray | None = None
+
+    @property
+    def rows(self) -> int:
+        return self.base.shape[0]
+
+
+@dataclass
+class Plan:
+    """Planned trajectory. Arrays of length n_steps unless noted; SI units."""
+
+    solver: str                 # "lookup" or "standard"
+    start_step: int             # index of the first planned step in the drive
+    dt: float                   # s
+    gear: np.ndarray            # int, 1..G; 0 = standstill / neutral
+    mode: np.ndarray            # int, MODE_STANDSTILL / MODE_ELECTRIC / MODE_HYBRID
+    t_ice: np.ndarray           # N m, engine torque set-point
+    t_em: np.ndarray            # N m, motor torque set-point (feed-forward)
+    soc: np.ndarray             # -, predicted SOC at each step boundary, length n_steps + 1
+    fuel: np.ndarray            # kg, predicted fuel per step
+    flags: np.ndarray           # int, FLAG_* bit mask per step
+    soc_target: float           # -, requested final SOC
+    soc_target_used: float      # -, final SOC target actually planned for
+    solve_seconds: float = 0.0  # s, wall time of the solve
+    status: PlanStatus = STATUS_OK
+    message: str = ""
+    stats: dict = field(default_factory=dict)
+    power: np.ndarray | None = None    # W, wheel power each step was planned for (the predicted demand)
+    speed: np.ndarray | None = None    # m/s, its mean speed
+    value: ValueWindow | None = None   # the cost-to-go near the trajectory (LT-DP)
+
+    @property
+    def n_steps(self) -> int:
+        return len(self.gear)
+
+    @property
+    def clutch_closed(self) -> np.ndarray:
+        """True where the engine is coupled and running."""
+        return self.mode == int(Mode.HYBRID)
+
+    @property
+    def fuel_total(self) -> float:
+        """Predicted fuel over the plan, kg."""
+        return float(np.sum(self.fuel))
+
+    @property
+    def soc_final(self) -> float:
+        return float(self.soc[-1])
+
+    def to_dict(self) -> dict:
+        return {
+            "solver": self.solver, "start_step": self.start_step, "dt": self.dt,
+            "soc_target": self.soc_target, "soc_target_used": self.soc_target_used,
+            "solve_seconds": self.solve_seconds, "status": str(self.status), "message": self.message,
+            "stats": self.stats,
+            "gear": self.gear.tolist(), "mode": self.mode.tolist(), "t_ice": self.t_ice.tolist(),
+            "t_em": self.t_em.tolist(), "soc": self.soc.tolist(), "fuel": self.fuel.tolist(),
+            "flags": self.flags.tolist(),
+        }
+
+    def save(self, path) -> None:
+        """Write as JSON."""
+        Path(path).write_text(json.dumps(self.to_dict()))
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Plan":
+        arr = {k: np.asarray(d[k]) for k in ("gear", "mode", "t_ice", "t_em", "soc", "fuel", "flags")}
+        return cls(solver=d["solver"], start_step=int(d["start_step"]), dt=float(d["dt"]),
+                   soc_target=float(d["soc_target"]), soc_target_used=float(d["soc_target_used"]),
+                   solve_seconds=float(d.get("solve_seconds", 0.0)), status=PlanStatus(d.get("status", "ok")),
+                   message=d.get("message", ""), stats=d.get("stats", {}),
+                   gear=arr["gear"].astype(int), mode=arr["mode"].astype(int),
+                   t_ice=arr["t_ice"].astype(float), t_em=arr["t_em"].astype(float),
+                   soc=arr["soc"].astype(float), fuel=arr["fuel"].astype(float),
+                   flags=arr["flags"].astype(int))
+
+    @classmethod
+    def load(cls, path) -> "Plan":
+        return cls.from_dict(json.loads(Path(path).read_text()))
+
+    def setpoint(self, step: int) -> SetPoint:
+        """Set-point for absolute drive step `step` (must lie inside the plan)."""
+        i = step - self.start_step
+        if not 0 <= i < self.n_steps:
+            raise IndexError(f"step {step} outside plan [{self.start_step}, {self.start_step + self.n_steps})")
+        return SetPoint(step=step, gear=int(self.gear[i]), mode=Mode(int(self.mode[i])), t_ice=float(self.t_ice[i]),
+                        t_em=float(self.t_em[i]), soc_predicted=float(self.soc[i + 1]))

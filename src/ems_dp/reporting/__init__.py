@@ -1,0 +1,1 @@
+"""Figures and the HTML page of a drive, its plans, strategies and a closed loop (figures)."""

@@ -1,0 +1,140 @@
+"""The simulated powertrain without ROS: forward model, set-point checks and the safe fallback rule.
+
+When a set-point is missing, late or invalid, the step runs on the rule-based CD-CS strategy
+(rule_based.ChargeDepletingSustaining, the same rule `ems-dp compare --strategies cdcs` evaluates): it
+needs nothing but the step's demand and the SOC, depletes electric-first down to its target and
+sustains there.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from ems_dp.contract import DriverDemand, Event, SetPoint
+from ems_dp.solvers.rule_based import ChargeDepletingSustaining
+from ems_dp.vehicle.demand import drive_demand
+from ems_dp.vehicle.forward_model import (
+    O_ERR2,
+    O_ERRMAX,
+    O_EVENTS,
+    O_PBATT,
+    O_TEM,
+    O_TFRIC,
+    O_TICE,
+    O_W,
+    S_DIST,
+    DriverGains,
+    ForwardModel,
+)
+from ems_dp.vehicle.model import MODE_HYBRID, MODE_STANDSTILL, Params
+from ems_dp.vehicle.route import Drive
+from ems_dp.vehicle.validation import check_setpoint
+
+FALLBACK_SOC_TARGET = 0.3     # -, default SOC the fallback rule depletes to, then sustains
+
+
+@dataclass
+class StepReport:
+    """What happened in one simulated step."""
+
+    step: int                  # index of the step just completed
+    fallback: bool
+    reason: str                # why the fallback was used ("" if not)
+    gear: int
+    mode: int
+    out: list = field(default_factory=list)
+
+
+class SimulatorCore:
+    """Closed-loop plant: applies set-points (or the fallback) to the forward model step by step."""
+
+    def __init__(self, params: Params, drive: Drive, soc_initial: float, substeps: int = 10,
+                 gains: DriverGains | None = None, fallback: ChargeDepletingSustaining | None = None,
+                 fallback_soc_target: float = FALLBACK_SOC_TARGET):
+        """fallback: the rule for steps without a valid set-point (default CD-CS with default settings,
+        depleting to fallback_soc_target)."""
+        self.params = params
+        self.drive = drive
+        self.fallback = fallback or ChargeDepletingSustaining(params, drive.dt)
+        self.fallback.reset(soc_initial, fallback_soc_target)
+        self.model = ForwardModel(params, drive, soc_initial, substeps, gains)
+        self.demand = drive_demand(drive, params)
+        self.fallback_steps = 0
+        self.invalid_setpoints = 0
+        self.missing_setpoints = 0
+        self.unmet_traction_steps = 0     # steps the powertrain fell short of the driver's demand
+        self.speed_max_error = 0.0        # m/s, largest gap between the vehicle and the trace
+        self._err2 = 0.0
+        self.gear_shifts = 0              # changes between two gears (not into or out of neutral)
+        self._gear = 0
+        self.last: StepReport | None = None
+
+    @property
+    def speed_rms_error(self) -> float:
+        """m/s, RMS gap between the vehicle and the trace over the steps driven (internal steps)."""
+        n = self.model.k * self.model.substeps
+        return float((self._err2 / n) ** 0.5) if n else 0.0
+
+    def driver_demand(self, step: int | None = None) -> DriverDemand:
+        """The driver's request for `step` (default: the next step to run): the trace's wheel power and
+        mean speed over the step, what the powertrain must deliver (the PI driver corrects only the gap)."""
+        k = self.model.k if step is None else int(step)
+        d = self.demand
+        return DriverDemand(step=k, power=float(d.power[k]), speed=float(d.speed[k]), stopped=bool(d.stopped[k]))
+
+    @property
+    def step(self) -> int:
+        """Next step to run (= steps completed)."""
+        return self.model.k
+
+    @property
+    def done(self) -> bool:
+        return self.model.done
+
+    def run_step(self, setpoint: SetPoint | None) -> StepReport:
+        """Run the next step with `setpoint` or the fallback rule if it is None or invalid."""
+        k = self.model.k
+        reason = ""
+        if setpoint is None:
+            reason = "missing"
+            self.missing_setpoints += 1
+        else:
+            why = check_setpoint(int(setpoint.gear), int(setpoint.mode), float(setpoint.t_ice),
+                                 float(setpoint.t_em), self.params)
+            if why:
+                reason = f"invalid: {why}"
+                self.invalid_setpoints += 1
+        if reason:
+            d = self.demand
+            sp = self.fallback.decide(float(d.power[k]), float(d.speed[k]), bool(d.stopped[k]), self.model.soc,
+                                      float(self.model.state[S_DIST]) / max(self.drive.distance, 1e-9))
+            gear, mode, t_ice, t_em = sp if sp is not None else (0, MODE_STANDSTILL, 0.0, 0.0)
+            self.fallback_steps += 1
+        else:
+            gear, mode = int(setpoint.gear), int(setpoint.mode)
+            t_ice, t_em = float(setpoint.t_ice), float(setpoint.t_em)
+        out = self.model.step(gear, mode, t_ice, t_em)
+        self.unmet_traction_steps += bool(int(out[O_EVENTS]) & Event.UNMET_TRACTION)
+        self.speed_max_error = max(self.speed_max_error, float(out[O_ERRMAX]))
+        self._err2 += float(out[O_ERR2])
+        if gear > 0:
+            self.gear_shifts += self._gear > 0 and gear != self._gear
+            self._gear = gear
+        self.last = StepReport(step=k, fallback=bool(reason), reason=reason, gear=gear, mode=mode,
+                               out=out.tolist())
+        return self.last
+
+    def state(self) -> dict:
+        """Current powertrain state (after the last step), SI units."""
+        m = self.model
+        k = m.k
+        out = self.last.out if self.last else [0.0] * 9
+        gear = self.last.gear if self.last else 0
+        mode = self.last.mode if self.last else MODE_STANDSTILL
+        return {"step": k, "time": float(self.drive.time[min(k, self.drive.n_steps)]), "speed": m.speed,
+                "speed_target": float(self.drive.speed[min(k, self.drive.n_steps)]),
+                "distance": float(m.state[3]), "soc": m.soc, "fuel_used": m.fuel,
+                "engine_speed": out[O_W] if mode == MODE_HYBRID else 0.0, "engine_torque": out[O_TICE],
+                "motor_speed": out[O_W], "motor_torque": out[O_TEM], "friction_brake_torque": out[O_TFRIC],
+                "battery_power": out[O_PBATT], "gear": gear, "mode": mode, "events": int(out[O_EVENTS]),
+                "fallback": bool(self.last.fallback) if self.last else False,
+                "fallback_steps": self.fallback_steps, "finished": m.done}

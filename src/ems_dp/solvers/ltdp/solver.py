@@ -1,0 +1,1255 @@
+"""LT-DP online: shortest path over the battery-energy lattice with table edges, paper section 3.2.
+
+For each step, at the step's own wheel power and speed (eq. 30-33), with no rounding of P or v:
+- the fuel-free (electric) edges are evaluated exactly, one motor evaluation per gear, and the best of
+  them sets the step's lattice offset E_shift (eq. 25), so that it lies exactly on the lattice;
+- the engine-on edges on the lattice nodes are evaluated exactly too, in the gears that the tables name
+  around the step (eq. 35-36: the table's entries at the two neighbouring power and speed rows and dE
+  columns), one walk along the nodes per gear;
+- the engine at each kink of its fuel map and at full load, where the best split at a given battery
+  energy price lies, are extra edges between the nodes; a step keeps only the edges on the lower convex
+  hull of its (dE, fuel) points.
+Because every lattice edge of step k changes the battery energy by m * energy_step + E_shift(k), the nodes
+of step k+1 are the nodes of step k moved by E_shift(k): the lattice moves with the cumulative shift and
+lattice edges land exactly on a node; extra edges land between two, whose cost-to-go is interpolated.
+The sweep is a min-plus convolution per step over the nodes reachable from the start (the forward cone)
+inside the usable SOC window; the final-SOC target is a steep penalty evaluated exactly at the last
+step. The path is followed forward and realised exactly (eq. 26, 39 in exact form): gear, torques and
+fuel of each step at its actual power and speed. Energy the path ends above the target is spent in the
+best engine-on step; where the interpolated cost-to-go misled the path, the rest of the trip is solved
+again from the actual state. With a cost per engine start the engine state is a second dimension.
+
+Replans (`solve(..., edges=, offsets=)`, as PlannerCore makes them) stay on their route's lattice, the one
+through the state of the route's first plan: a replan starts between two of its nodes (valued by
+interpolation, as after an extra edge). The cost-to-go of a step depends only on the route from there on,
+the target and the lattice, so a replan on the same route, lattice and target follows the rows the last
+sweep kept (a band around its trajectory, all rows stored) from the measured state instead of sweeping
+again. It does not where the trajectory it would search around has moved more than KEPT_BAND_DRIFT from
+the kept band's centre, where the state or the path comes within 2 nodes of that band's edge, or where an
+edge of the path has to be corrected: then it sweeps a band of its own. The plan is the one a sweep of
+those rows gives.
+
+Ties: a fuel-free braking edge that leaves more than the most regeneration to the friction brakes costs
+FRICTION_TIE_BREAK per joule not recovered, so that at equal fuel the plan regenerates (the SOC window's
+upper bound still makes it brake by friction when the battery is full).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from ems_dp.errors import EmsDpError, InfeasibleError
+from ems_dp.plan import (
+    FLAG_BEYOND_DRIVETRAIN,
+    FLAG_BRAKE_BELOW_TABLE,
+    FLAG_SPEED_BEYOND_TABLE,
+    STATUS_BEST_EFFORT,
+    STATUS_OK,
+    STATUS_TARGET_ADJUSTED,
+    Band,
+    Plan,
+    ValueWindow,
+)
+from ems_dp.solvers.ltdp.lattice import (
+    COST_TO_GO_BYTES,
+    Lattice,
+    LatticeView,
+    NeedsSweep,
+    edge_span,
+    finite_columns,
+    path_losses,
+)
+from ems_dp.solvers.ltdp.tables import Tables
+from ems_dp.vehicle.demand import Demand
+from ems_dp.vehicle.model import (
+    INF,
+    MODE_ELECTRIC,
+    MODE_HYBRID,
+    MODE_STANDSTILL,
+    Params,
+    ac_power_for_battery,
+    battery_internal_power,
+    electric_range,
+    electric_torque,
+    engine_fuel_row,
+    engine_torque_max,
+    hybrid_point,
+    inverter_dc_power,
+    motor_nodes,
+    motor_torque_max,
+    nodes_eval,
+    regen_max_power,
+    request_torque,
+    shaft_speed,
+    split_start,
+    split_walk,
+)
+from ems_dp.vehicle.validation import check_soc_window
+
+# kg of fuel per J of braking energy left to the friction brakes beyond the most regeneration: far below
+# any real fuel difference (1 kJ of battery energy is worth ~0.1 g of fuel), above float32 resolution
+FRICTION_TIE_BREAK = 1e-10
+MAX_REALISE_RETRIES = 50
+SHORTFALL_PENALTY = 100.0   # kg per node short of an unreachable target (above any trip's fuel)
+# a step where the path loses more than this (kg) against the cost-to-go triggers a re-solve of the rest
+# of the trip from a little before it (at most MAX_TAIL_RESOLVES times per solve)
+TAIL_LOSS = 5e-6
+TAIL_LOOKBACK = 50
+MAX_TAIL_RESOLVES = 3
+# kg: a realised edge dearer than its interpolated cost by more (or by 0.1 %) is corrected and re-solved
+# Band search (replans): the lattice is restricted to +-BAND_HALF_WIDTH around a previous trajectory; a
+# path within BAND_MARGIN nodes of a band edge that is not the SOC window's may be cut off by the band,
+# and the solve is repeated on the whole lattice.
+BAND_HALF_WIDTH = 300e3     # J (about 0.02 SOC of the shipped 4 kWh battery)
+BAND_MARGIN = 2.0           # nodes
+# a replan follows a kept band's cost-to-go only while the trajectory it would search around (near) stays
+# this close to the kept band's centre at every step: the kept band then holds near +-(BAND_HALF_WIDTH -
+# this), almost the band a new search would take (a band centred on an older plan can mislead a path
+# without it touching the band's edge)
+KEPT_BAND_DRIFT = 100e3     # J
+COST_TOLERANCE = 1e-6
+MAX_COST_CORRECTIONS = 8
+# floats per layer a tail re-solve's own buffers may grow to (a larger one takes the main buffers, and the
+# cost-to-go kept for replans is lost)
+TAIL_BUFFER = 1_000_000
+BEST_EFFORT_BISECTIONS = 24  # halvings of a step's power towards the most the drivetrain delivers (~6e-8)
+# Value window of a plan (setpoints.ValueWindow, for the execution at the measured demand): the cost-to-go
+# at these nodes around the path at every step boundary. Fine near the path (the slope: the energy price),
+# coarse further out: the measured state wanders off the path between replans (SOC drift up to the replan
+# threshold, 144 kJ at 0.01 of 4 kWh) and a step moves it by up to the battery's power limit (~60 kJ).
+VALUE_OFFSETS = np.array([-250, -200, -155, -115, -85, -62, -45, -32, -23, -16, -11, -7, -4, -2, -1, 0,
+                          1, 2, 4, 7, 11, 16, 23, 32, 45, 62, 85, 115, 155, 200, 250], np.int64)
+VALUE_SPREAD = 250          # nodes either side of the start whose cost-to-go is computed (Lattice spread)
+
+
+def lattice_offsets(shift: np.ndarray, e0: float, de: float) -> np.ndarray:
+    """Position of the moving lattice at each step boundary (in nodes, before the integer part is taken)
+    for a lattice with a node at battery energy e0 (J) at the first boundary: node n of boundary k is at
+    (n + floor(q[k])) de + (q[k] - floor(q[k])) de, up to the solver's fixed base. shift: E_shift of each
+    step (J); the cumulative form keeps rounding from accumulating."""
+    return e0 / de - math.floor(e0 / de) - np.concatenate([[0.0], np.cumsum(shift / de)])
+
+
+def require_soc_window(params: Params, soc_initial: float, soc_final: float) -> None:
+    """Raise InfeasibleError unless both SOCs lie in the usable window (validation.check_soc_window)."""
+    why = check_soc_window(params, soc_initial, soc_final)
+    if why:
+        raise InfeasibleError(why)
+
+
+ON_UNREACHABLE = ("raise", "nearest")   # what solve does when the final-SOC target cannot be reached
+
+
+@njit(cache=True, nogil=True)
+def _gear_mask(gear, ip, fp, iv, fv, x):
+    """Bit mask (bit g-1 for gear g) of the table's gears around power rows ip (ip + 1 if fp > 0), speed
+    rows iv (iv + 1 if fv > 0) and the columns next to fractional column x."""
+    n_m = gear.shape[2]
+    ix = int(math.floor(x))
+    mask = 0
+    for r in range(2 if fp > 0.0 else 1):
+        for q in range(2 if fv > 0.0 else 1):
+            for c in range(2):
+                j = ix + c
+                if 0 <= j < n_m:
+                    g = gear[ip + r, iv + q, j]
+                    if g > 0:
+                        mask |= 1 << (g - 1)
+    return mask
+
+
+@njit(cache=True, nogil=True)
+def _hull_prune(k, row, im_end, xn, xim, xcost, xgear, xte, xtm, hx, hc, hid, st):
+    """Keep only the engine-on edges (lattice nodes before im_end, and extra edges) on the lower convex
+    hull of the step's (dE, fuel) points, the best fuel-free edge (node im_end) ending it.
+
+    Against a cost-to-go that is linear between two hull points no point above the hull is strictly
+    better than both; the cost-to-go is close to linear over a step's range of dE, so the points above
+    the hull are (almost) never chosen, and dropping them makes the sweep several times cheaper. Keeping
+    the points within 10 mg of the hull as well changes fuel by < 0.02 % (UDDS, Vail, WLTC, HWFET).
+    hx, hc, hid, st: scratch of length >= n_m + MX.
+    """
+    n_m = row.shape[0]
+    nx = xn[k]
+    last = min(im_end, n_m - 1)
+    # merge lattice nodes and extras by position (extras sorted first: a handful, insertion sort)
+    for i in range(1, nx):
+        j = i
+        while j > 0 and xim[k, j - 1] > xim[k, j]:
+            for arr in (xim, xcost, xte, xtm):
+                tmp = arr[k, j - 1]
+                arr[k, j - 1] = arr[k, j]
+                arr[k, j] = tmp
+            tg = xgear[k, j - 1]
+            xgear[k, j - 1] = xgear[k, j]
+            xgear[k, j] = tg
+            j -= 1
+    n = 0
+    ix = 0
+    for im in range(last + 1):
+        while ix < nx and xim[k, ix] < im:
+            hx[n] = xim[k, ix]
+            hc[n] = xcost[k, ix]
+            hid[n] = -1 - ix
+            n += 1
+            ix += 1
+        if row[im] < INF:
+            hx[n] = im
+            hc[n] = row[im]
+            hid[n] = im
+            n += 1
+    while ix < nx:
+        hx[n] = xim[k, ix]
+        hc[n] = xcost[k, ix]
+        hid[n] = -1 - ix
+        n += 1
+        ix += 1
+    if n < 3:
+        return
+    # monotone chain: st holds indices into the merged points
+    m = 0
+    for i in range(n):
+        while m >= 2:
+            a = st[m - 2]
+            b = st[m - 1]
+            if (hx[b] - hx[a]) * (hc[i] - hc[a]) - (hc[b] - hc[a]) * (hx[i] - hx[a]) <= 0.0:
+                m -= 1
+            else:
+                break
+        st[m] = i
+        m += 1
+    # drop the points off the hull
+    h = 0
+    nxk = 0
+    for i in range(n):
+        on = h < m and st[h] == i
+        if on:
+            h += 1
+        j = hid[i]
+        if j >= 0:
+            if not on and j < im_end:
+                row[j] = INF
+        elif on:
+            x = -1 - j
+            xim[k, nxk] = xim[k, x]
+            xcost[k, nxk] = xcost[k, x]
+            xgear[k, nxk] = xgear[k, x]
+            xte[k, nxk] = xte[k, x]
+            xtm[k, nxk] = xtm[k, x]
+            nxk += 1
+    xn[k] = nxk
+
+
+@njit(cache=True, nogil=True)
+def step_edges(power, speed, stopped, ip, fp, iv, fv, gear, m_min, de_step, dt, p, eps, cost, cost_e, shift,
+               xn, xim, xcost, xgear, xte, xtm):
+    """Edge costs (kg, +inf = none), lattice offsets E_shift (J) and extra edges of every step (see the
+    module doc). Node im of step k stands for dE = (m_min + im) * de_step + shift[k].
+
+    If cost_e has rows (engine states, see lattice.sweep_rows2), the fuel-free edges go to cost_e and cost
+    holds the engine-on edges only, over the whole dE range: with a cost per start, running the engine
+    at a dE a fuel-free edge also reaches can pay (it saves the next start)."""
+    K, n_m = cost.shape
+    two = cost_e.shape[0] > 0
+    MX = xim.shape[1]
+    n_g = p.ratios.shape[0]
+    n_t = p.mot_t.shape[0]
+    n_e = p.eng_t.shape[0]
+    n_kink = p.eng_kinks.shape[0]
+    tk = np.empty((n_g, 2 * n_t - 1))
+    pk = np.empty((n_g, 2 * n_t - 1))
+    tmax_g = np.empty(n_g)
+    treq_g = np.empty(n_g)
+    lo_g = np.empty(n_g)
+    hi_g = np.empty(n_g)
+    frow = np.empty((n_g, n_e))
+    hyb_g = np.zeros(n_g, np.bool_)
+    mrow = np.zeros(n_m, np.int64)
+    pac = np.empty(n_m)
+    temax_g = np.empty(n_g)
+    hi_t = np.empty(n_g)
+    tmin_g = np.empty(n_g)
+    pmin_g = np.empty(n_g)
+    jm_g = np.empty(n_g, np.int64)
+    je_g = np.empty(n_g, np.int64)
+    hx = np.empty(n_m + MX)
+    hc = np.empty(n_m + MX)
+    hid = np.empty(n_m + MX, np.int64)
+    st = np.empty(n_m + MX, np.int64)
+    p_ac_lim = ac_power_for_battery(p.p_batt_min, p)
+    for k in range(K):
+        row = cost[k]
+        free = cost_e[k] if two else row
+        for im in range(n_m):
+            row[im] = np.inf
+            free[im] = np.inf
+        xn[k] = 0
+        if stopped[k]:
+            shift[k] = 0.0
+            free[-m_min] = 0.0
+            continue
+        P = power[k]
+        v = speed[k]
+        # fuel-free edges per gear (clutch open), exactly at this step's power and speed
+        ref = np.nan
+        for g in range(n_g):
+            ratio = p.ratios[g]
+            w = shaft_speed(v, ratio, p.r_wheel)
+            t_req = request_torque(P / v * p.r_wheel, ratio, p.eta_trans)
+            treq_g[g] = t_req
+            tmax = motor_nodes(w, p, tk[g], pk[g])
+            tmax_g[g] = tmax
+            lo = np.nan
+            hi = np.nan
+            if tmax >= 0.0:
+                if t_req >= 0.0:
+                    if t_req <= tmax:
+                        pb = battery_internal_power(inverter_dc_power(nodes_eval(t_req, tk[g], pk[g]), p.eta_inv), p)
+                        if pb < INF:
+                            lo = pb * dt
+                            hi = lo
+                else:
+                    pb = battery_internal_power(inverter_dc_power(regen_max_power(t_req, tmax, p, tk[g], pk[g]),
+                                                                  p.eta_inv), p)
+                    pb0 = battery_internal_power(inverter_dc_power(nodes_eval(0.0, tk[g], pk[g]), p.eta_inv), p)
+                    if pb < INF and pb0 < INF:
+                        lo = pb * dt
+                        hi = pb0 * dt
+            lo_g[g] = lo
+            hi_g[g] = hi
+            if lo == lo and (ref != ref or lo < ref):
+                ref = lo
+        s = 0.0
+        im_end = n_m
+        if ref == ref:
+            s = ref - np.round(ref / de_step) * de_step
+            im_end = int(np.round((ref - s) / de_step)) - m_min
+            for g in range(n_g):
+                if lo_g[g] != lo_g[g]:
+                    continue
+                n_lo = int(math.ceil((lo_g[g] - s) / de_step - 1e-9))
+                n_hi = int(math.floor((hi_g[g] - s) / de_step + 1e-9))
+                for n in range(max(n_lo, m_min), min(n_hi, m_min + n_m - 1) + 1):
+                    c = eps * (n * de_step + s - ref)
+                    if c < free[n - m_min]:
+                        free[n - m_min] = c
+        shift[k] = s
+        h_end = n_m if two else min(im_end, n_m)      # engine-on edges on nodes before h_end
+        # engine-on edges below the best fuel-free one (more discharge and more fuel is dominated), in
+        # the table's gears around this step, evaluated exactly: first which gears at which node, then
+        # one walk along the nodes per gear
+        used = 0
+        for im in range(h_end):
+            mrow[im] = 0
+            pb = ((m_min + im) * de_step + s) / dt
+            if pb > p.p_batt_max or pb < p.p_batt_min:
+                continue
+            mask = _gear_mask(gear, ip[k], fp[k], iv[k], fv[k], im + s / de_step)
+            if mask != 0:
+                mrow[im] = mask
+                used |= mask
+                pac[im] = ac_power_for_battery(pb, p)
+        # engine-on gears at this speed: limits, motor branch and engine fuel row
+        # (only in the gears the table names for this step and their neighbours: another gear's
+        # kinks do not reach the hull)
+        named = used
+        used |= (used << 1) | (used >> 1)
+        for g in range(n_g):
+            hyb_g[g] = False
+            if tmax_g[g] < 0.0 or not (used >> g) & 1:
+                continue
+            w = shaft_speed(v, p.ratios[g], p.r_wheel)
+            te_max = engine_torque_max(w, p)
+            if te_max < 0.0:
+                continue
+            lo = max(treq_g[g] - te_max, -tmax_g[g])
+            hi = min(treq_g[g], tmax_g[g])
+            if lo > hi:
+                continue
+            hyb_g[g] = True
+            temax_g[g] = te_max
+            hi_t[g] = hi
+            engine_fuel_row(w, p, frow[g])
+            jm_g[g], tmin_g[g], pmin_g[g] = split_start(lo, hi, tk[g], pk[g])
+            je_g[g] = n_e - 2
+        for g in range(n_g):
+            if not (named >> g) & 1 or not hyb_g[g]:
+                continue
+            jm = jm_g[g]
+            je = je_g[g]
+            tkg = tk[g]
+            pkg = pk[g]
+            frg = frow[g]
+            t_req = treq_g[g]
+            hi = hi_t[g]
+            t_min = tmin_g[g]
+            p_min = pmin_g[g]
+            for im in range(h_end):
+                if not (mrow[im] >> g) & 1:
+                    continue
+                fr, _, _, jm, je = split_walk(pac[im], t_req, hi, t_min, p_min, tkg, pkg, frg, p.eng_t, jm, je)
+                if fr * dt < row[im]:
+                    row[im] = fr * dt
+        # extra edges: the engine at each kink of its fuel map and at full load, evaluated exactly (the
+        # best split at a given battery-energy price lies at one of them, between lattice nodes)
+        for g in range(n_g):
+            if not hyb_g[g]:
+                continue
+            te_max = temax_g[g]
+            t_req = treq_g[g]
+            tkg = tk[g]
+            pkg = pk[g]
+            fr_g = frow[g]
+            jn = tkg.shape[0] - 2   # node segment of tm, walked down as te rises (tm = t_req - te falls)
+            for c in range(n_kink + 1):
+                if c < n_kink:
+                    col = p.eng_kinks[c]
+                    te = p.eng_t[col]
+                    if te >= te_max:
+                        continue
+                    f = fr_g[col] * dt
+                else:
+                    te = te_max
+                    j = 0
+                    while j < n_e - 2 and p.eng_t[j + 1] < te:
+                        j += 1
+                    f = (fr_g[j] + (te - p.eng_t[j]) / (p.eng_t[j + 1] - p.eng_t[j]) * (fr_g[j + 1] - fr_g[j])) * dt
+                tm = t_req - te
+                if tm > tmax_g[g]:
+                    continue
+                if tm < -tmax_g[g]:
+                    break
+                while jn > 0 and tkg[jn] > tm:
+                    jn -= 1
+                p_ac = pkg[jn] + (tm - tkg[jn]) / (tkg[jn + 1] - tkg[jn]) * (pkg[jn + 1] - pkg[jn])
+                if p_ac < p_ac_lim:
+                    break
+                pb = battery_internal_power(inverter_dc_power(p_ac, p.eta_inv), p)
+                if not pb < INF:
+                    continue
+                de = pb * dt
+                x = (de - s) / de_step - m_min
+                if x < 0.0 or x >= min(h_end, n_m - 1):
+                    continue   # beyond the table's range, or at/above the best fuel-free edge
+                a = int(math.floor(x))
+                phi = x - a
+                if phi < 1e-6 or phi > 1.0 - 1e-6:
+                    j = a if phi < 0.5 else a + 1
+                    if f < row[j]:
+                        row[j] = f   # on a node: an ordinary edge (realised exactly later)
+                    continue
+                if xn[k] >= MX:
+                    continue
+                i = xn[k]
+                xim[k, i] = x
+                xcost[k, i] = f
+                xgear[k, i] = g + 1
+                xte[k, i] = te
+                xtm[k, i] = tm
+                xn[k] = i + 1
+        _hull_prune(k, row, h_end, xn, xim, xcost, xgear, xte, xtm, hx, hc, hid, st)
+
+
+@njit(cache=True, nogil=True)
+def realise_path(power, speed, stopped, ip, fp, iv, fv, gear_tab, m_min, de_step, dt, p, path_de,
+                 path_x, path_on, xgear, xte, xtm, xcost, out_gear, out_mode, out_tice, out_tem, out_fuel,
+                 cache, cache_i, c0):
+    """Exact gear and torques of each planned step: an extra edge as it was evaluated; the fuel-free
+    edge if dE is one (and the path did not take an engine-on edge, path_on[k] == 1); else the best of
+    the table's candidate gears (then of all gears) evaluated exactly. Returns the first step that
+    cannot be realised, or -1.
+
+    cache [n, 7] (power, speed, dE, t_ice, t_em, fuel, gear) and cache_i [n, 3] (edge x, path_on, mode),
+    indexed by c0 + k (a replan: the step's index in the route): a step whose power, speed and edge are
+    the cached ones takes the cached result (the realisation is a function of them), and every step
+    realised here is cached. cache_i[:, 0] == -2 marks an empty entry."""
+    K = power.shape[0]
+    n_t = p.mot_t.shape[0]
+    n_c = cache.shape[0]
+    tk = np.empty(2 * n_t - 1)
+    pk = np.empty(2 * n_t - 1)
+    for k in range(K):
+        out_gear[k] = 0
+        out_mode[k] = MODE_STANDSTILL
+        out_tice[k] = 0.0
+        out_tem[k] = 0.0
+        out_fuel[k] = 0.0
+        if stopped[k]:
+            continue
+        c = c0 + k
+        if 0 <= c < n_c and cache_i[c, 0] == path_x[k] and cache_i[c, 1] == path_on[k] \
+                and cache[c, 0] == power[k] and cache[c, 1] == speed[k] and cache[c, 2] == path_de[k]:
+            out_tice[k] = cache[c, 3]
+            out_tem[k] = cache[c, 4]
+            out_fuel[k] = cache[c, 5]
+            out_gear[k] = int(cache[c, 6])
+            out_mode[k] = cache_i[c, 2]
+            continue
+        if _realise_step(k, power, speed, ip, fp, iv, fv, gear_tab, m_min, de_step, dt, p, path_de, path_x,
+                         path_on, xgear, xte, xtm, xcost, out_gear, out_mode, out_tice, out_tem, out_fuel, tk, pk):
+            return k
+        if 0 <= c < n_c:
+            cache[c, 0] = power[k]
+            cache[c, 1] = speed[k]
+            cache[c, 2] = path_de[k]
+            cache[c, 3] = out_tice[k]
+            cache[c, 4] = out_tem[k]
+            cache[c, 5] = out_fuel[k]
+            cache[c, 6] = out_gear[k]
+            cache_i[c, 0] = path_x[k]
+            cache_i[c, 1] = path_on[k]
+            cache_i[c, 2] = out_mode[k]
+    return -1
+
+
+@njit(cache=True, nogil=True)
+def _realise_step(k, power, speed, ip, fp, iv, fv, gear_tab, m_min, de_step, dt, p, path_de, path_x, path_on,
+                  xgear, xte, xtm, xcost, out_gear, out_mode, out_tice, out_tem, out_fuel, tk, pk):
+    """Realise step k of the path (see realise_path) into the out_* arrays; True if it cannot be."""
+    n_g = p.ratios.shape[0]
+    x = path_x[k]
+    if x >= 0:
+        out_gear[k] = xgear[k, x]
+        out_mode[k] = MODE_HYBRID
+        out_tice[k] = xte[k, x]
+        out_tem[k] = xtm[k, x]
+        out_fuel[k] = xcost[k, x]
+        return False
+    P = power[k]
+    v = speed[k]
+    de = path_de[k]
+    tol = 1e-6 * (1.0 + abs(de))
+    best_lo = np.inf
+    for g in range(n_g if path_on[k] != 1 else 0):
+        lo, hi, t_req = electric_range(P, v, p.ratios[g], dt, p, tk, pk)
+        if lo == lo and lo - tol <= de <= hi + tol and lo < best_lo:
+            tm = electric_torque(de, t_req, motor_torque_max(shaft_speed(v, p.ratios[g], p.r_wheel), p), dt, p,
+                                 tk, pk)
+            if tm == tm:
+                best_lo = lo
+                out_gear[k] = g + 1
+                out_mode[k] = MODE_ELECTRIC
+                out_tem[k] = tm
+    if out_gear[k] > 0:
+        return False
+    if path_on[k] == 0:
+        return True
+    mask = _gear_mask(gear_tab, ip[k], fp[k], iv[k], fv[k], de / de_step - m_min)
+    best = np.inf
+    for attempt in range(2):
+        for g in range(1, n_g + 1):
+            if attempt == 0 and not (mask >> (g - 1)) & 1:
+                continue
+            f, te, tm, _ = hybrid_point(P, v, p.ratios[g - 1], de, dt, p, tk, pk)
+            if f < best:
+                best = f
+                out_gear[k] = g
+                out_mode[k] = MODE_HYBRID
+                out_tice[k] = te
+                out_tem[k] = tm
+                out_fuel[k] = f
+        if best < np.inf:
+            break
+    return not best < np.inf
+
+
+def engine_starts(mode: np.ndarray, engine_on: bool = False) -> np.ndarray:
+    """1 where the engine starts (a hybrid step after a non-hybrid one, or the first step if the engine was
+    off), else 0."""
+    on = np.asarray(mode) == MODE_HYBRID
+    before = np.concatenate([[engine_on], on[:-1]])
+    return (on & ~before).astype(float)
+
+
+@njit(cache=True, nogil=True)
+def spend_leftover(power, speed, gear, mode, t_ice, t_em, fuel, energy, leftover, dt, p, engine):
+    """Spend the battery energy a path leaves above its final target (the lattice ends on a node, up to
+    one energy step above the target) in the engine-on step where it saves the most fuel, the gear kept
+    and the SOC window respected. Updates the step's torques and fuel and the energies after it in place;
+    returns the energy spent (J, 0 if no step gains). engine[k]: the engine fuel of step k as realised (kg,
+    without an engine start's), which the step saves against."""
+    K = power.shape[0]
+    n_t = p.mot_t.shape[0]
+    tk = np.empty(2 * n_t - 1)
+    pk = np.empty(2 * n_t - 1)
+    # lowest energy after each step, so that the window is kept: suffix minimum
+    low = np.empty(K + 1)
+    low[K] = energy[K]
+    for k in range(K - 1, -1, -1):
+        low[k] = min(energy[k], low[k + 1])
+    best = 0.0
+    bk = -1
+    b_te = 0.0
+    b_tm = 0.0
+    for k in range(K):
+        if mode[k] != MODE_HYBRID or low[k + 1] - leftover < p.e_min:
+            continue
+        de = energy[k] - energy[k + 1]
+        f, te, tm, _ = hybrid_point(power[k], speed[k], p.ratios[gear[k] - 1], de + leftover, dt, p, tk, pk)
+        if f < INF and engine[k] - f > best:
+            best = engine[k] - f
+            bk = k
+            b_te = te
+            b_tm = tm
+    if bk < 0:
+        return 0.0
+    t_ice[bk] = b_te
+    t_em[bk] = b_tm
+    fuel[bk] -= best           # the step's fuel may hold an engine start's too: change the engine's part
+    for j in range(bk + 1, K + 1):
+        energy[j] -= leftover
+    return leftover
+
+
+@dataclass
+class LatticeEdges:
+    """The edges of every step of a route (see `LookupDP.edges`)."""
+
+    cost: np.ndarray     # kg [K, n_m], float32: lattice edge im of step k has dE (m_min + im) de + shift[k]
+    cost_e: np.ndarray   # kg [K or 0, n_m]: with engine states, the fuel-free edges (cost: engine-on ones)
+    shift: np.ndarray    # J [K]
+    xn: np.ndarray       # [K] number of extra (off-lattice) edges
+    xim: np.ndarray      # [K, MX] their fractional column index
+    xcost: np.ndarray    # kg [K, MX]
+    xgear: np.ndarray    # [K, MX]
+    xte: np.ndarray      # N m [K, MX]
+    xtm: np.ndarray      # N m [K, MX]
+    ip: np.ndarray       # table power row of each step (and ip + 1 with weight fp)
+    fp: np.ndarray
+    iv: np.ndarray       # table speed row (and iv + 1 with weight fv)
+    fv: np.ndarray
+    power: np.ndarray    # W planned for (the demand, or its best-effort limit)
+    speed: np.ndarray    # m/s planned for
+    flags: np.ndarray    # FLAG_* per step
+    im_lo: np.ndarray    # lowest column an edge of the step reaches (-1: none), see lattice.edge_span
+    im_hi: np.ndarray    # highest
+    col_ptr: np.ndarray  # [K + 1] the columns of cost that are finite, see lattice.finite_columns (k0 of a
+    col_idx: np.ndarray  # slice: col_ptr[k0:], col_idx whole)
+    col_ptr_e: np.ndarray    # the same for cost_e
+    col_idx_e: np.ndarray
+
+    owned = False        # whether cost and cost_e are this object's own (a solve corrects them on copies)
+    origin = None        # the route's edges these are a slice of (None: they are the route's)
+    k0 = 0               # and the step of the route where they start
+
+    def slice(self, k0: int) -> "LatticeEdges":
+        """The edges of steps k0.. (views; the lattice is re-anchored by whoever solves them)."""
+        s = LatticeEdges(**{f.name: getattr(self, f.name)[k0:] if f.name not in _WHOLE else getattr(self, f.name)
+                            for f in dataclasses.fields(self)})
+        s.origin, s.k0 = self.origin if self.origin is not None else self, self.k0 + k0
+        return s
+
+    def view(self) -> "LatticeEdges":
+        """A new object on the same arrays, not owned (a solve that corrects costs copies them first)."""
+        s = dataclasses.replace(self)
+        s.origin, s.k0 = self.origin if self.origin is not None else self, self.k0
+        return s
+
+    @property
+    def cols(self):
+        """(finite columns of cost, of cost_e) as Lattice takes them."""
+        return (self.col_ptr, self.col_idx), (self.col_ptr_e, self.col_idx_e)
+
+
+_WHOLE = ("col_idx", "col_idx_e")     # LatticeEdges fields a slice keeps whole
+
+
+@dataclass
+class _Kept:
+    """A route's last lattice solve (all rows stored) whose cost-to-go later replans may follow again."""
+
+    origin: LatticeEdges       # the route's edges
+    edges: LatticeEdges        # the solve's (uncorrected)
+    lattice: Lattice
+    q: np.ndarray              # its lattice offsets (lattice_offsets) per step boundary
+    n_base: int
+    y_target: float
+    e_target: float            # J
+    win: tuple                 # (lo, hi) its windows per step boundary
+    full: tuple | None         # (lo, hi) the SOC windows, where it searched a band
+    centre: np.ndarray | None  # J per step boundary: the trajectory its band was centred on
+    gen: int                   # generation of the buffers it lives in
+
+
+class LookupDP:
+    """LT-DP solver bound to one set of tables (build once, solve many times).
+
+    solve() plans from any step of a route, starting at a measured SOC, down to a final-SOC target.
+    """
+
+    def __init__(self, tables: Tables, params: Params, cost_to_go_bytes: float = COST_TO_GO_BYTES):
+        self.tables = tables
+        self.params = params
+        # memory for the cost-to-go of one solve: beyond it the lattice keeps checkpoint rows only and
+        # sweeps the rows between two of them again as the path reaches them (same path, same numbers)
+        self.cost_to_go_bytes = float(cost_to_go_bytes)
+        self._flat = [None, None]
+        self._flat_tail = [None, None]
+        self._gen = 0              # bumped whenever the main buffers are handed out for a sweep
+        self._kept: _Kept | None = None
+        self._rcache = None
+        t = tables
+        self._p0 = float(t.power[0])
+        self._dp = float(t.power[1] - t.power[0])
+        self._dv = float(t.speed[1] - t.speed[0])
+        # per speed: the highest power row that some edge meets (for best-effort planning)
+        self._top_row = np.array([np.flatnonzero(t.feasible[:, iv]).max() if t.feasible[:, iv].any() else -1
+                                  for iv in range(len(t.speed))])
+
+    def _realised(self, steps: int):
+        """The realisation cache of realise_path, for steps 0..steps-1 of a route (grown on demand). A
+        replan re-realises only the steps whose edge changed."""
+        c = self._rcache
+        if c is None or c[0].shape[0] < steps:
+            n = max(steps, 2 * (c[0].shape[0] if c is not None else 0))
+            new = (np.zeros((n, 7)), np.full((n, 3), -2, np.int64))
+            if c is not None:
+                new[0][: c[0].shape[0]] = c[0]
+                new[1][: c[1].shape[0]] = c[1]
+            c = self._rcache = new
+        return c
+
+    def _buffer(self, n: int, layer: int = 0) -> np.ndarray:
+        """Cost-to-go storage (n float32 values) reused across solves, so that a replan pays no page
+        faults; layer 1: the engine-off state's."""
+        self._gen += 1
+        buf = self._flat[layer]
+        if buf is None or buf.size < n:
+            buf = self._flat[layer] = np.empty(max(n, 1), np.float32)
+        return buf
+
+    def forget(self) -> None:
+        """Drop the cost-to-go kept for replans (and the edges it holds), e.g. when a route is replaced."""
+        self._kept = None
+
+    def _tail_buffer(self, n: int, layer: int = 0) -> np.ndarray:
+        """A tail re-solve's buffers: its own while small, so that the cost-to-go kept for replans stays."""
+        if n > TAIL_BUFFER:
+            return self._buffer(n, layer)
+        buf = self._flat_tail[layer]
+        if buf is None or buf.size < n:
+            buf = self._flat_tail[layer] = np.empty(n, np.float32)
+        return buf
+
+    @classmethod
+    def from_config(cls, tables, params, solver_cfg=None):
+        if solver_cfg is None:
+            return cls(tables, params)
+        return cls(tables, params, solver_cfg["lookup_dp"]["cost_to_go_mb"] * 1e6)
+
+    def warm_up(self, preallocate_steps: int = 0) -> None:
+        """Compile / load the numba kernels and pre-fault the cost-to-go buffer for a whole-lattice solve
+        of that many steps (at most the memory budget).
+
+        Run once before the first real-time solve: the first touch of a 30 MB buffer costs a good part of
+        a solve.
+        """
+        t = self.tables
+        n = 4
+        v = np.full(n + 1, 10.0)
+        from ems_dp.vehicle.demand import step_demand
+        d = step_demand(v, np.zeros(n + 1), t.dt, self.params)
+        mid = 0.5 * (self.params.e_min + self.params.e_max) / self.params.e_cap
+        self.solve(d, mid, self.params.e_min / self.params.e_cap, on_unreachable="nearest")
+        if preallocate_steps > 0:
+            n = math.ceil(self.params.e_max / t.energy_step) - math.floor(self.params.e_min / t.energy_step) + 5
+            cols = n + 2 * t.n_m + 16
+            layers = 2 if self.params.eng_start > 0.0 else 1
+            size = min(preallocate_steps * cols, int(self.cost_to_go_bytes / (4 * layers)) + 16 * cols)
+            for layer in range(layers):
+                self._buffer(size, layer).fill(np.inf)
+
+    # -- eq. 34-36: where each step looks the tables up -----------------------------------------
+    def lookup(self, demand: Demand):
+        """Per-step table coordinates and the demand the plan can meet.
+
+        Returns (ip, fp, iv, fv, power, speed, flags): the power rows ip, ip + 1 and the speed rows iv,
+        iv + 1 around the step's demand with the interpolation weights fp, fv towards the upper ones, and
+        the wheel power (W) and speed (m/s) planned for; these equal the demand except where it is beyond
+        the drivetrain or the tables (flagged, best effort).
+        """
+        t = self.tables
+        K = demand.n_steps
+        n_p, n_v = t.gear.shape[:2]
+        power = demand.power.astype(np.float64).copy()
+        speed = demand.speed.astype(np.float64).copy()
+        flags = np.zeros(K, np.int64)
+        moving = ~demand.stopped
+        fast = moving & (speed > t.speed[-1])
+        flags[fast] |= FLAG_SPEED_BEYOND_TABLE
+        speed[fast] = t.speed[-1]
+        y = np.clip(speed / self._dv, 0.0, n_v - 1)
+        iv = np.minimum(np.floor(y).astype(np.int64), n_v - 2)
+        fv = y - iv
+        fv[fv < 1e-12] = 0.0
+        # best effort above what some edge meets at both speed rows (a creeping step between standstill
+        # and the first moving row counts against the first moving row)
+        top = np.minimum(self._top_row[np.maximum(iv, 1)], np.where(fv > 0, self._top_row[iv + 1], n_p))
+        over = moving & (power > t.power[np.maximum(top, 0)])
+        flags[over] |= FLAG_BEYOND_DRIVETRAIN
+        power[over] = t.power[np.maximum(top[over], 0)]
+        below = moving & (power < t.power[0])
+        flags[below] |= FLAG_BRAKE_BELOW_TABLE
+        x = np.clip((power - self._p0) / self._dp, 0.0, n_p - 1)
+        ip = np.minimum(np.floor(x).astype(np.int64), n_p - 2)
+        fp = x - ip
+        fp[fp < 1e-12] = 0.0
+        power[~moving] = 0.0
+        speed[~moving] = 0.0
+        return ip, fp, iv, fv, power, speed, flags
+
+    def edges(self, demand: Demand):
+        """Edge costs of every step: a LatticeEdges with lattice costs [K, n_m] (kg, float32), offsets
+        (J), extra edges, table coordinates and flags."""
+        t, p = self.tables, self.params
+        K = demand.n_steps
+        ip, fp, iv, fv, power, speed, flags = self.lookup(demand)
+        mx = len(p.ratios) * (len(p.eng_kinks) + 1)
+        two = p.eng_start > 0.0       # a cost per engine start: the engine state becomes a dimension
+        e = LatticeEdges(cost=np.empty((K, t.n_m), np.float32),
+                         cost_e=np.empty((K if two else 0, t.n_m), np.float32), shift=np.empty(K),
+                         xn=np.empty(K, np.int64),
+                         xim=np.empty((K, mx)), xcost=np.empty((K, mx)), xgear=np.empty((K, mx), np.int64),
+                         xte=np.empty((K, mx)), xtm=np.empty((K, mx)), ip=ip, fp=fp, iv=iv, fv=fv, power=power,
+                         speed=speed, flags=flags, im_lo=np.empty(K, np.int64), im_hi=np.empty(K, np.int64),
+                         col_ptr=None, col_idx=None, col_ptr_e=None, col_idx_e=None)
+        step_edges(power, speed, demand.stopped, ip, fp, iv, fv, t.gear, t.m_min, t.energy_step, t.dt, p,
+                   FRICTION_TIE_BREAK, e.cost, e.cost_e, e.shift, e.xn, e.xim, e.xcost, e.xgear, e.xte, e.xtm)
+        e.im_lo[:], e.im_hi[:] = edge_span(e.cost, e.cost_e, e.xn, e.xim)
+        self._best_effort(e, demand.stopped)
+        (e.col_ptr, e.col_idx), (e.col_ptr_e, e.col_idx_e) = finite_columns(e.cost), finite_columns(e.cost_e)
+        used = max(int(e.xn.max()), 1) if K else 1       # a step keeps far fewer than mx (hull): ~15 MB less
+        if used < mx:                                    # per 2 h route
+            for name in ("xim", "xcost", "xgear", "xte", "xtm"):
+                setattr(e, name, np.ascontiguousarray(getattr(e, name)[:, :used]))
+        return e
+
+    def _best_effort(self, e: "LatticeEdges", stopped) -> None:
+        """A moving step with no edge at its exact power and speed (the table's rows around it meet it, the
+        gears at the step's own speed do not): planned at the most the drivetrain does there (bisected
+        power, BEST_EFFORT_TOL of the demand), flagged FLAG_BEYOND_DRIVETRAIN."""
+        bad = np.flatnonzero((e.im_lo < 0) & ~np.asarray(stopped) & (e.power > 0.0))
+        for k in bad:
+            lo, hi = 0.0, float(e.power[k])
+            for _ in range(BEST_EFFORT_BISECTIONS):
+                mid = 0.5 * (lo + hi)
+                if self._step_edges_at(e, k, mid, stopped):
+                    lo = mid
+                else:
+                    hi = mid
+            self._step_edges_at(e, k, lo, stopped)
+            e.power[k] = lo
+            e.flags[k] |= FLAG_BEYOND_DRIVETRAIN
+        if bad.size:
+            e.im_lo[bad], e.im_hi[bad] = edge_span(e.cost[bad], e.cost_e[bad] if e.cost_e.shape[0] else e.cost_e,
+                                                   e.xn[bad], e.xim[bad])
+
+    def _step_edges_at(self, e: "LatticeEdges", k: int, power: float, stopped) -> bool:
+        """Step k's edges at wheel power `power` (W) into e; whether it has one."""
+        t = self.tables
+        x = min(max((power - self._p0) / self._dp, 0.0), t.gear.shape[0] - 1)
+        ip = min(int(math.floor(x)), t.gear.shape[0] - 2)
+        fp = x - ip if x - ip >= 1e-12 else 0.0
+        e.ip[k], e.fp[k] = ip, fp
+        s = slice(k, k + 1)
+        two = e.cost_e.shape[0] > 0
+        step_edges(np.array([power]), e.speed[s], np.asarray(stopped)[s], e.ip[s], e.fp[s], e.iv[s], e.fv[s], t.gear,
+                   t.m_min, t.energy_step, t.dt, self.params, FRICTION_TIE_BREAK, e.cost[s],
+                   e.cost_e[s] if two else e.cost_e, e.shift[s], e.xn[s], e.xim[s], e.xcost[s], e.xgear[s], e.xte[s],
+                   e.xtm[s])
+        return bool(np.isfinite(e.cost[k]).any() or (two and np.isfinite(e.cost_e[k]).any()) or e.xn[k] > 0)
+
+    # -- the solve --------------------------------------------------------------------------
+    def solve(self, demand: Demand, soc_initial: float, soc_final: float, start_step: int = 0,
+              on_unreachable: str = "raise", engine_on: bool = False, near: np.ndarray | None = None,
+              edges: "LatticeEdges | None" = None, offsets: np.ndarray | None = None) -> Plan:
+        """Plan demand's steps from soc_initial to at least soc_final.
+
+        on_unreachable: "raise" (InfeasibleError with the reachable range) or "nearest" (plan to the
+        nearest reachable final SOC and report status target_adjusted). engine_on: whether the engine
+        runs before the first step (with `engine.start_fuel` > 0, starting it costs that fuel).
+        near: battery energy (J, per step boundary, K + 1) of a trajectory the optimum is expected close
+        to (a replan): the lattice is first searched within +-BAND_HALF_WIDTH of it, and on the whole
+        lattice only if the path found touches the band (or the band has no plan); stats["band"] says
+        which. edges: this demand's `edges` if already known (e.g. a slice of the route's; not modified).
+        offsets: the lattice to plan on (lattice_offsets per step boundary, K + 1; default: the one with a
+        node at the initial state): a replan on its route's lattice starts between two nodes, and a solve
+        with edges given keeps its cost-to-go, so that the next replan on the same lattice, route and
+        target follows it again instead of sweeping (stats["reused_cost_to_go"]; the same plan a sweep
+        of the same band would give). A start within a node of the SOC window's bounds plans on the
+        lattice through the initial state instead.
+        """
+        t0 = time.perf_counter()
+        p, t = self.params, self.tables
+        if on_unreachable not in ON_UNREACHABLE:
+            raise EmsDpError(f"on_unreachable must be one of {', '.join(ON_UNREACHABLE)}, got {on_unreachable!r}")
+        require_soc_window(p, soc_initial, soc_final)
+        K = demand.n_steps
+        if K < 1:
+            raise InfeasibleError("nothing to plan: the route has no step left")
+        if edges is None:
+            e = self.edges(demand)
+            e.owned = True
+        else:       # the solve may correct or drop edges: on copies, made when it does
+            e = edges.view()
+        if offsets is not None:
+            offsets = np.asarray(offsets, float)
+            if offsets.shape != (K + 1,):
+                raise EmsDpError(f"offsets has {offsets.size} values, the plan {K + 1} step boundaries")
+        keep = edges is not None and offsets is not None    # a route's lattice: later replans may follow it
+        t_edges = time.perf_counter() - t0
+        stopped = np.ascontiguousarray(demand.stopped)
+        e0, e_target = soc_initial * p.e_cap, soc_final * p.e_cap
+        r, band, reused, band_reason = None, Band.OFF, False, ""
+        if near is not None:
+            near = np.asarray(near, float)
+            if near.shape != (K + 1,):
+                raise EmsDpError(f"near has {near.size} values, the plan {K + 1} step boundaries")
+            warm = self._warm_start(e, e0, e_target, K, offsets, near) if keep else None
+            if warm is not None:        # the kept cost-to-go, followed from the measured state
+                try:
+                    we = warm[0].edges.slice(warm[1])
+                    r = self._lattice_solve(we, stopped, e0, e_target, on_unreachable, start_step, demand,
+                                            engine_on, warm=warm)
+                    e, band, reused = we, Band.USED, True
+                except (_BandMiss, NeedsSweep, InfeasibleError):
+                    r = None
+            if r is None:
+                try:
+                    r = self._lattice_solve(e, stopped, e0, e_target, on_unreachable, start_step, demand, engine_on,
+                                            band=(near - BAND_HALF_WIDTH, near + BAND_HALF_WIDTH), offsets=offsets,
+                                            keep=keep)
+                    band = Band.USED
+                except (_BandMiss, InfeasibleError) as miss:   # the whole lattice decides
+                    band, band_reason = Band.FALLBACK, str(miss)
+        if r is None:
+            r = self._lattice_solve(e, stopped, e0, e_target, on_unreachable, start_step, demand, engine_on,
+                                    offsets=offsets, keep=keep)
+        # After an extra edge the state lies between nodes and the cost-to-go is interpolated. Where the
+        # cost-to-go jumps between two nodes (one more engine start needed below a threshold, typically
+        # near the end of the trip), the interpolation misjudges it and the path pays for it. Re-solve
+        # the rest of the trip from the state a little before such a step, with the lattice anchored there.
+        tails = 0
+        done = None         # r with its leftover spent: (result, J spent), when first needed
+        while tails < MAX_TAIL_RESOLVES:
+            jumps = np.flatnonzero(r.loss > TAIL_LOSS)
+            if jumps.size == 0:
+                break
+            k_r = max(0, int(jumps[-1]) - TAIL_LOOKBACK)
+            tails += 1
+            te = e.slice(k_r)
+            te = dataclasses.replace(te, xn=np.zeros_like(te.xn))   # on the nodes only
+            on = bool(r.mode[k_r - 1] == MODE_HYBRID) if k_r > 0 else engine_on
+            tail = None
+            if band == "used":      # a replan: the tail too in a band, around the path just found
+                try:
+                    tail = self._lattice_solve(te, stopped[k_r:], float(r.energy[k_r]), r.e_target, "nearest",
+                                               start_step + k_r, None, on,
+                                               band=(r.energy[k_r:] - BAND_HALF_WIDTH,
+                                                     r.energy[k_r:] + BAND_HALF_WIDTH), tail=True)
+                except (_BandMiss, InfeasibleError):
+                    tail = None
+            try:
+                if tail is None:
+                    tail = self._lattice_solve(te, stopped[k_r:], float(r.energy[k_r]), r.e_target, "nearest",
+                                               start_step + k_r, None, on, tail=True)
+            except InfeasibleError:
+                break
+            trial = r.copy()
+            trial.splice(k_r, tail)
+            if done is None:
+                done = self._finished(e, r, engine_on)
+            if not trial.energy[-1] >= r.e_target - 1.0:
+                break
+            done_t = self._finished(e, trial, engine_on)
+            if not np.sum(done_t[0].fuel) < np.sum(done[0].fuel) - 1e-7:
+                break
+            r, done = trial, done_t
+        status, message = r.status, r.message
+        soc_used = soc_final if r.status == STATUS_OK else r.energy[-1] / p.e_cap
+        r, spent = done if done is not None else self._finished(e, r, engine_on)
+        soc = r.energy / p.e_cap
+        flags = e.flags
+        if np.any(flags & (FLAG_BEYOND_DRIVETRAIN | FLAG_SPEED_BEYOND_TABLE)):
+            status = STATUS_BEST_EFFORT if status == STATUS_OK else status
+            n_bad = int(np.count_nonzero(flags & (FLAG_BEYOND_DRIVETRAIN | FLAG_SPEED_BEYOND_TABLE)))
+            message = (message + "; " if message else "") + \
+                f"{n_bad} step(s) demand more than the drivetrain/tables cover: planned as best effort"
+        plan = Plan(solver="lookup", start_step=start_step, dt=t.dt, gear=r.gear, mode=r.mode, t_ice=r.t_ice,
+                    t_em=r.t_em, soc=soc, fuel=r.fuel, flags=flags, soc_target=soc_final,
+                    soc_target_used=float(soc_used), status=status, message=message,
+                    stats={"sweep_s": r.sweep_s, "edges_s": t_edges, "nodes": r.nodes, "edges_per_step": int(t.n_m),
+                           "extra_edges_per_step": float(np.mean(e.xn)), "extra_edges_used": r.extras_used,
+                           "cone_nodes": r.cone_nodes, "stored_rows": r.stored_rows, "realise_retries": r.retries,
+                           "cost_corrections": r.corrections, "tail_resolves": tails, "leftover_spent_j": spent,
+                           "cost_to_go_kg": r.j_opt, "band": band, "band_reason": band_reason,
+                           "reused_cost_to_go": reused,
+                           "brake_below_table_steps": int(np.count_nonzero(flags & FLAG_BRAKE_BELOW_TABLE))},
+                    power=np.asarray(demand.power, float), speed=np.asarray(demand.speed, float), value=r.value)
+        plan.solve_seconds = time.perf_counter() - t0
+        return plan
+
+    def _finished(self, e: "LatticeEdges", r: "_LatticeResult", engine_on: bool):
+        """A copy of r with the energy it ends above its target spent; returns (the copy, J spent).
+        engine_on: the engine's state before the path (its fuel holds the starts' fuel)."""
+        c = r.copy()
+        leftover = c.energy[-1] - max(c.e_target if c.status == STATUS_OK else c.energy[-1], self.params.e_min)
+        if leftover <= 1.0:
+            return c, 0.0
+        engine = c.fuel - self.params.eng_start * engine_starts(c.mode, engine_on)
+        spent = spend_leftover(e.power, e.speed, c.gear, c.mode, c.t_ice, c.t_em, c.fuel, c.energy, leftover,
+                               self.tables.dt, self.params, engine)
+        return c, spent
+
+    def _start_node(self, e0: float, o0: float, n_base: int) -> float:
+        """Node position of battery energy e0 (J) at a boundary whose lattice offset is o0 (a node if within
+        1e-9 of one)."""
+        y = e0 / self.tables.energy_step - o0 - n_base
+        return float(round(y)) if abs(y - round(y)) < 1e-9 else y
+
+    def _warm_start(self, e: "LatticeEdges", e0: float, e_target: float, K: int, offsets, near):
+        """(kept solve, its row of this solve's first step, start node position) if the kept cost-to-go is
+        that of the rest of this trip (same route, lattice, target and buffers), holds e0 (J) off its
+        band's edges and its band is centred within KEPT_BAND_DRIFT of near (J per step boundary); else
+        None."""
+        kp = self._kept
+        if kp is None or kp.gen != self._gen or offsets is None or e.origin is None or e.origin is not kp.origin:
+            return None
+        i = e.k0 - kp.edges.k0
+        if not 0 <= i < kp.lattice.K or kp.lattice.K - i != K or abs(e_target - kp.e_target) > 1e-6 \
+                or not np.array_equal(offsets, kp.q[i:]):
+            return None
+        if kp.centre is not None and not np.max(np.abs(near - kp.centre[i:])) <= KEPT_BAND_DRIFT:
+            return None
+        y0 = self._start_node(e0, kp.q[i] - math.floor(kp.q[i]), kp.n_base)
+        lo, hi = kp.win[0][i], kp.win[1][i]
+        if kp.full is not None:         # off the band's edges (where they are not the SOC window's)
+            lo = lo + BAND_MARGIN if lo > kp.full[0][i] else lo
+            hi = hi - BAND_MARGIN if hi < kp.full[1][i] else hi
+        lat = kp.lattice
+        if not (lo <= y0 <= hi and lat.cone_lo[i] <= math.floor(y0) and math.ceil(y0) <= lat.cone_hi[i]):
+            return None
+        return kp, i, y0
+
+    def _lattice_solve(self, e: "LatticeEdges", stopped, e0: float, e_target: float, on_unreachable: str,
+                       start_step: int, demand, engine_on: bool = False, band=None, offsets=None, keep=False,
+                       tail=False, warm=None) -> "_LatticeResult":
+        """One sweep-and-follow from battery energy e0 (J) to e_target (J), on the lattice `offsets`
+        (lattice_offsets; default: a node at e0); engine_on: the engine's state before the first step
+        (matters with a cost per start). band: (low, high) battery energy (J) per step boundary: search
+        only there; _BandMiss where that cannot be the whole lattice's answer. keep: keep the cost-to-go
+        for replans on the same lattice (if all its rows are stored); tail: a tail re-solve (its own small
+        buffers). warm: from _warm_start: follow the kept cost-to-go from e0 instead of sweeping (e: the
+        kept solve's edges from there on; NeedsSweep or _BandMiss where that cannot stand for a sweep)."""
+        p, t = self.params, self.tables
+        K = e.cost.shape[0]
+        de = t.energy_step
+        two = e.cost_e.shape[0] > 0
+        z0 = 1 if engine_on else 0
+        start = p.eng_start
+        n_base = math.floor(p.e_min / de) - 2
+        N = math.ceil(p.e_max / de) - n_base + 3
+        if warm is not None:
+            kp, i, j0 = warm
+            q, y_target = kp.q[i:], kp.y_target
+            o = q - np.floor(q)
+            d_off = kp.lattice.d_off[i:]
+            win_lo, win_hi = kp.win[0][i:], kp.win[1][i:]
+            if kp.full is not None:
+                band = True
+                full_lo, full_hi = kp.full[0][i:], kp.full[1][i:]
+            lattice = LatticeView(kp.lattice, i, j0, z0)
+        else:
+            def place(q):   # moving lattice: node n of boundary k at E = (n + n_base + o_k) de
+                base = np.floor(q)
+                o = q - base
+                return (base, o, (np.ceil(p.e_min / de - o - 1e-9) - n_base).astype(np.int64),
+                        (np.floor(p.e_max / de - o + 1e-9) - n_base).astype(np.int64))
+            j0 = None
+            if offsets is not None:
+                q = offsets
+                base, o, win_lo, win_hi = place(q)
+                j0 = self._start_node(e0, o[0], n_base)
+                if not (win_lo[0] <= math.floor(j0) and math.ceil(j0) <= win_hi[0]):
+                    j0 = None       # no node on one side of the start (within a node of the window's bounds)
+            if j0 is None:          # the lattice through the start
+                q = lattice_offsets(e.shift, e0, de)
+                base, o, win_lo, win_hi = place(q)
+                j0, keep = math.floor(e0 / de) - n_base, False     # (not the route's lattice: not kept)
+            c = (base[1:] - base[:-1]).astype(np.int64)
+            if band is not None:
+                full_lo, full_hi = win_lo, win_hi
+                win_lo = np.maximum(win_lo, (np.ceil(band[0] / de - o - 1e-9) - n_base).astype(np.int64))
+                win_hi = np.minimum(win_hi, (np.floor(band[1] / de - o + 1e-9) - n_base).astype(np.int64))
+                if not (win_lo[0] <= math.floor(j0) and math.ceil(j0) <= win_hi[0]) or np.any(win_lo > win_hi):
+                    raise _BandMiss("the band misses the start or closes")
+            d_off = (c - t.m_min).astype(np.int64)
+            y_target = e_target / de - o[K] - n_base       # the target as a fractional node position at step K
+            lattice = Lattice(e.cost, e.xn, e.xim, e.xcost, e.cost_e, d_off, win_lo, win_hi, j0, z0, start,
+                              self.cost_to_go_bytes, self._tail_buffer if tail else self._buffer, (e.im_lo, e.im_hi),
+                              e.cols, spread=0 if tail else VALUE_SPREAD)
+
+        def own():      # the edge costs are about to change: on this solve's own copy
+            if not e.owned:
+                e.cost, e.cost_e, e.owned = e.cost.copy(), e.cost_e.copy(), True
+                lattice.cost, lattice.cost_e = e.cost, e.cost_e
+        cone_lo, cone_hi = lattice.cone_lo, lattice.cone_hi
+        r = _LatticeResult(K, e_target, N)
+        # the value window: only for a plan's own path (a tail re-solve's path is spliced into it)
+        n_win = 0 if tail else K + 1
+        v_base = np.zeros(n_win, np.int64)
+        v_on = np.empty((n_win, VALUE_OFFSETS.size))
+        v_off = np.empty((n_win, VALUE_OFFSETS.size)) if two else v_on
+        window = (VALUE_OFFSETS, v_base, v_on, v_off)
+        path_im = np.empty(K, np.int64)
+        path_x = np.empty(K, np.int64)
+        path_y = np.empty(K + 1)
+        path_on = np.empty(K, np.int64)
+        path_v = np.empty(K + 1)
+        target = y_target
+        soc0 = e0 / p.e_cap
+
+        def sweep(target, penalty):
+            return lattice.sweep(target, penalty)
+
+        def follow(target, penalty):
+            return lattice.follow(target, penalty, path_im, path_x, path_y, path_on, path_v, window)
+
+        # The final-SOC target is a penalty (SHORTFALL_PENALTY per node short, far above any fuel
+        # difference), not a hard constraint: with a hard one, a state between a node that meets the
+        # target and one that does not would count as failing it, and near the end of a trip, where the
+        # cost-to-go is steep, the path would keep a node or more of battery unused.
+        penalty = SHORTFALL_PENALTY
+        ts = time.perf_counter()
+        j_opt, k_bad = sweep(target, penalty) if warm is None else (0.0, -1)
+        r.sweep_s += time.perf_counter() - ts
+        if k_bad >= 0:
+            where = (f" (power {demand.power[k_bad] / 1e3:.1f} kW at {demand.speed[k_bad] * 3.6:.1f} km/h)"
+                     if demand is not None else "")
+            raise InfeasibleError(f"no feasible edge at step {start_step + k_bad}{where} within the SOC window")
+        if not np.isfinite(j_opt):
+            raise InfeasibleError(f"no feasible plan from SOC {soc0:.4f} over {K} steps")
+        k_fail = follow(target, penalty)
+        followed = True          # the path of the current sweep is in path_* already
+        if warm is not None:
+            j_opt = path_v[0]
+        if k_fail < 0 and path_y[-1] < y_target - 1e-3:
+            # the target is out of reach: the path ends as high as it can (the penalty rules). Re-solve to
+            # that end so that the cost-to-go of the states that matter is fuel, at full float32 resolution.
+            lo_soc = (cone_lo[K] + n_base + o[K]) * de / p.e_cap
+            target = path_y[-1] - 1e-3
+            reach = (lo_soc, (target + n_base + o[K]) * de / p.e_cap)
+            msg = (f"final SOC target {e_target / p.e_cap:.4f} is unreachable from SOC {soc0:.4f} over "
+                   f"{K} steps: reachable final SOC is [{reach[0]:.4f}, {reach[1]:.4f}]")
+            if on_unreachable != "nearest":
+                raise InfeasibleError(msg, reachable=reach)
+            r.status = STATUS_TARGET_ADJUSTED
+            r.e_target = (target + n_base + o[K]) * de
+            r.message = msg + f"; planned to {reach[1]:.4f}"
+            ts = time.perf_counter()
+            j_opt, _ = sweep(target, penalty)
+            r.sweep_s += time.perf_counter() - ts
+            followed = False
+        while True:
+            if not followed:
+                k_fail = follow(target, penalty)
+            followed = False
+            if k_fail >= 0:
+                raise InfeasibleError(f"no feasible edge from the planned state at step {start_step + k_fail}")
+            pos = path_y[:-1] + d_off - path_y[1:]            # column index of each step's edge
+            path_de = (t.m_min + pos) * de + e.shift
+            k_fail = realise_path(e.power, e.speed, stopped, e.ip, e.fp, e.iv, e.fv, t.gear, t.m_min,
+                                  de, t.dt, p, path_de, path_x, path_on, e.xgear, e.xte, e.xtm, e.xcost, r.gear, r.mode,
+                                  r.t_ice, r.t_em, r.fuel, *self._realised(start_step + K), start_step)
+            if k_fail >= 0:
+                # the edge has no exact realisation: drop it and solve again
+                r.retries += 1
+                if r.retries > MAX_REALISE_RETRIES:
+                    raise InfeasibleError(f"could not realise the plan exactly at step {start_step + k_fail}")
+                own()
+                (e.cost_e if path_on[k_fail] == 0 else e.cost)[k_fail, path_im[k_fail]] = np.inf
+            else:
+                # a realised edge dearer than the cost the sweep used misled it: correct and solve again
+                lat = np.flatnonzero((path_im >= 0) & (path_on != 0))   # engine-on lattice edges (cost)
+                used = e.cost[lat, path_im[lat]]
+                bad = lat[r.fuel[lat] > used + np.maximum(COST_TOLERANCE, 1e-3 * used)]
+                if bad.size == 0 or r.corrections >= MAX_COST_CORRECTIONS:
+                    break
+                r.corrections += 1
+                own()
+                e.cost[bad, path_im[bad]] = r.fuel[bad]
+            ts = time.perf_counter()
+            j_opt, _ = sweep(target, penalty)
+            r.sweep_s += time.perf_counter() - ts
+            if not np.isfinite(j_opt):
+                raise InfeasibleError(f"no feasible plan from SOC {soc0:.4f} over {K} steps")
+        if band is not None:
+            if r.status != STATUS_OK:
+                raise _BandMiss("no plan to the target inside the band")
+            touch = np.flatnonzero(((win_lo > full_lo) & (path_y <= win_lo + BAND_MARGIN))
+                                   | ((win_hi < full_hi) & (path_y >= win_hi - BAND_MARGIN)))
+            if touch.size:
+                raise _BandMiss(f"the path touches the band at step {start_step + int(touch[0])}")
+        if keep and r.status == STATUS_OK and r.retries == 0 and r.corrections == 0 and lattice.stored_rows == K:
+            self._kept = _Kept(e.origin if e.origin is not None else e, e, lattice, q, n_base, y_target, e_target,
+                               (win_lo, win_hi), (full_lo, full_hi) if band is not None else None,
+                               0.5 * (band[0] + band[1]) if band is not None else None, self._gen)
+        r.energy[:] = (path_y + n_base + o) * de
+        if n_win:
+            r.value = ValueWindow(base=(v_base + n_base + o) * de, offsets=VALUE_OFFSETS * de, on=v_on,
+                                  off=v_off if two else None)
+        if two:
+            path_losses(path_v, r.fuel, r.loss, path_on, z0, start)
+            r.fuel += start * engine_starts(r.mode, engine_on)   # each start's fuel, in its step
+        else:
+            path_losses(path_v, r.fuel, r.loss)
+        r.j_opt = float(j_opt)
+        r.extras_used = int(np.sum(path_x >= 0))
+        r.cone_nodes = int(np.sum(cone_hi - cone_lo + 1))
+        r.stored_rows = lattice.stored_rows
+        return r
+
+
+class _BandMiss(Exception):
+    """A band search that cannot stand for the whole lattice (the solve falls back to it)."""
+
+
+class _LatticeResult:
+    """A path of one lattice solve, realised (arrays per step; energy per step boundary, J)."""
+
+    def __init__(self, K: int, e_target: float, nodes: int):
+        self.gear = np.empty(K, np.int64)
+        self.mode = np.empty(K, np.int64)
+        self.t_ice = np.empty(K)
+        self.t_em = np.empty(K)
+        self.fuel = np.empty(K)
+        self.energy = np.empty(K + 1)
+        self.loss = np.zeros(K)       # kg the forward pass lost against the cost-to-go at each step
+        self.e_target = e_target
+        self.status, self.message = STATUS_OK, ""
+        self.retries = self.corrections = self.extras_used = self.cone_nodes = self.stored_rows = 0
+        self.sweep_s = 0.0
+        self.value = None             # ValueWindow of the path (not of a tail re-solve)
+        self.j_opt = 0.0
+        self.nodes = int(nodes)
+
+    def copy(self) -> "_LatticeResult":
+        c = _LatticeResult.__new__(_LatticeResult)
+        c.__dict__.update({k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in self.__dict__.items()})
+        return c
+
+    def splice(self, k0: int, tail: "_LatticeResult") -> None:
+        """Replace the steps from k0 on by `tail` (solved from this path's state at k0)."""
+        for name in ("gear", "mode", "t_ice", "t_em", "fuel", "loss"):
+            getattr(self, name)[k0:] = getattr(tail, name)
+        self.energy[k0:] = tail.energy
+        self.retries += tail.retries
+        self.corrections += tail.corrections
+        self.sweep_s += tail.sweep_s
+        if tail.status != STATUS_OK:
+            self.status, self.message, self.e_target = tail.status, tail.message, tail.e_target

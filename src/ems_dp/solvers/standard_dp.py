@@ -1,0 +1,357 @@
+"""Standard DP, the global reference of paper section 3 (eq. 16-21).
+
+State: battery energy on a fixed grid of `energy_step` over the usable SOC window. Controls per step:
+gear x motor torque on a `motor_torque_step` grid with the engine taking the rest (hybrid), the engine at
+each kink of its fuel map and at full load with the motor taking the rest, the motor alone (electric),
+and for braking every regeneration level on the torque grid plus the exact motor / battery limit,
+friction brakes taking the rest. As generic DP tools do (ETH dpm, DynaProg), the model is
+evaluated at every step for every control at the step's exact speed and power, and the cost-to-go is
+interpolated linearly at each state's successor. The optimal control is recovered by a forward pass from
+the exact initial energy, re-evaluating every control against the stored cost-to-go.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+from numba import njit
+
+from ems_dp.errors import InfeasibleError
+from ems_dp.plan import STATUS_OK, Plan
+from ems_dp.solvers.ltdp.solver import engine_starts, require_soc_window
+from ems_dp.vehicle.demand import Demand
+from ems_dp.vehicle.model import (
+    INF,
+    MODE_ELECTRIC,
+    MODE_HYBRID,
+    MODE_STANDSTILL,
+    Params,
+    ac_power_for_battery,
+    battery_internal_power,
+    engine_fuel_rate,
+    engine_torque_max,
+    hybrid_at_engine_torque,
+    invert_p_ac,
+    inverter_dc_power,
+    motor_nodes,
+    nodes_eval,
+    request_torque,
+    shaft_speed,
+)
+
+
+def max_controls(p: Params, t_step: float) -> int:
+    per_gear = 2 * (int(math.ceil(2 * p.mot_tmax / t_step)) + 4) + p.eng_kinks.shape[0] + 1
+    return len(p.ratios) * per_gear + 1
+
+
+@njit(cache=True, nogil=True)
+def control_scratch(p, n_ctrl):
+    """Work arrays of step_controls: the motor's nodes (tk, pk) and room for n_ctrl controls."""
+    n_t = p.mot_t.shape[0]
+    return (np.empty(2 * n_t - 1), np.empty(2 * n_t - 1), np.empty(n_ctrl), np.empty(n_ctrl),
+            np.empty(n_ctrl, np.int64), np.empty(n_ctrl), np.empty(n_ctrl))
+
+
+@njit(cache=True, nogil=True)
+def _add(n, de, fuel, gear, tice, tem, o_de, o_fuel, o_gear, o_tice, o_tem):
+    o_de[n] = de
+    o_fuel[n] = fuel
+    o_gear[n] = gear
+    o_tice[n] = tice
+    o_tem[n] = tem
+    return n + 1
+
+
+@njit(cache=True, nogil=True)
+def step_controls(P, v, stopped, dt, p, t_step, tk, pk, o_de, o_fuel, o_gear, o_tice, o_tem):
+    """Enumerate the feasible controls of one step: battery dE (J), fuel (kg), gear, T_ice, T_em."""
+    n = 0
+    if stopped:
+        return _add(n, 0.0, 0.0, 0, 0.0, 0.0, o_de, o_fuel, o_gear, o_tice, o_tem)
+    t_wheel = P / v * p.r_wheel
+    p_ac_lim = ac_power_for_battery(p.p_batt_min, p)
+    for g in range(p.ratios.shape[0]):
+        ratio = p.ratios[g]
+        w = shaft_speed(v, ratio, p.r_wheel)
+        tmax_m = motor_nodes(w, p, tk, pk)
+        if tmax_m < 0.0:
+            continue
+        t_req = request_torque(t_wheel, ratio, p.eta_trans)
+        if t_req >= 0.0:
+            if t_req <= tmax_m:
+                pb = battery_internal_power(inverter_dc_power(nodes_eval(t_req, tk, pk), p.eta_inv), p)
+                if pb < INF:
+                    n = _add(n, pb * dt, 0.0, g + 1, 0.0, t_req, o_de, o_fuel, o_gear, o_tice, o_tem)
+        else:
+            t_lo = max(t_req, -tmax_m)
+            # exact limit (motor torque or battery charge current), then the torque grid up to 0
+            t_b = invert_p_ac(p_ac_lim, t_lo, 0.0, tk, pk)
+            if t_b == t_b:
+                t_first = t_b
+            else:
+                t_first = t_lo
+            pb = battery_internal_power(inverter_dc_power(nodes_eval(t_first, tk, pk), p.eta_inv), p)
+            if pb < INF:
+                n = _add(n, pb * dt, 0.0, g + 1, 0.0, t_first, o_de, o_fuel, o_gear, o_tice, o_tem)
+            i = int(math.ceil(t_first / t_step + 1e-9))
+            while i * t_step <= 0.0:
+                tm = i * t_step
+                pb = battery_internal_power(inverter_dc_power(nodes_eval(tm, tk, pk), p.eta_inv), p)
+                if pb < INF:
+                    n = _add(n, pb * dt, 0.0, g + 1, 0.0, tm, o_de, o_fuel, o_gear, o_tice, o_tem)
+                i += 1
+        tmax_e = engine_torque_max(w, p)
+        if tmax_e < 0.0:
+            continue
+        lo = max(t_req - tmax_e, -tmax_m)
+        hi = min(t_req, tmax_m)
+        # the engine at each kink of its fuel map and at full load: where the best split lies at a
+        # given battery-energy price, and which a torque grid would only approximate
+        for c in range(p.eng_kinks.shape[0] + 1):
+            te = tmax_e if c == p.eng_kinks.shape[0] else p.eng_t[p.eng_kinks[c]]
+            if c < p.eng_kinks.shape[0] and te >= tmax_e:
+                continue
+            f, de, tm = hybrid_at_engine_torque(t_req, w, te, dt, tmax_e, tmax_m, p, tk, pk)
+            if f < INF:
+                n = _add(n, de, f, g + 1, te, tm, o_de, o_fuel, o_gear, o_tice, o_tem)
+        i = int(math.ceil(lo / t_step - 1e-9))
+        while i * t_step <= hi + 1e-9:
+            tm = i * t_step
+            i += 1
+            if tm < lo - 1e-9:
+                continue
+            te = t_req - tm
+            if te < 0.0:
+                te = 0.0
+            pb = battery_internal_power(inverter_dc_power(nodes_eval(tm, tk, pk), p.eta_inv), p)
+            if pb == INF:
+                continue
+            f = engine_fuel_rate(te, w, p)
+            if f == INF:
+                continue
+            n = _add(n, pb * dt, f * dt, g + 1, te, tm, o_de, o_fuel, o_gear, o_tice, o_tem)
+    return n
+
+
+@njit(cache=True, nogil=True)
+def _interp_grid(J, x):
+    """Linear interpolation of J at fractional index x; +inf outside the grid or next to +inf."""
+    n = J.shape[0]
+    if x < -1e-9 or x > n - 1 + 1e-9:
+        return INF
+    j = int(math.floor(x + 1e-9))
+    if j >= n - 1:
+        return J[n - 1]
+    if j < 0:
+        j = 0
+    w = x - j
+    if w <= 1e-9:
+        return J[j]
+    a = J[j]
+    b = J[j + 1]
+    if a == INF or b == INF:
+        return INF
+    return (1.0 - w) * a + w * b
+
+
+@njit(cache=True, nogil=True)
+def control_bounds(power, speed, stopped, dt, p, t_step, de_min, de_max, n_ctrl):
+    """Per-step least and largest dE over the feasible controls (for the reachable cone)."""
+    tk, pk, o_de, o_fuel, o_gear, o_tice, o_tem = control_scratch(p, n_ctrl)
+    for k in range(power.shape[0]):
+        n = step_controls(power[k], speed[k], stopped[k], dt, p, t_step, tk, pk, o_de, o_fuel, o_gear,
+                          o_tice, o_tem)
+        if n == 0:
+            de_min[k] = np.nan
+            de_max[k] = np.nan
+        else:
+            de_min[k] = o_de[:n].min()
+            de_max[k] = o_de[:n].max()
+
+
+@njit(cache=True, nogil=True)
+def backward_chunk(k_hi, k_lo, power, speed, stopped, dt, p, t_step, de_step, J, J_off, start, cone_lo, cone_hi,
+                   n_ctrl, tmp):
+    """Cost-to-go J[k] for k = k_hi-1 down to k_lo, given J[k_hi] (rows outside the cone are +inf).
+
+    With engine states (J_off has rows) J is the cost-to-go with the engine running at the start of a
+    step and J_off with it off; an engine-on control from the off state costs `start` (kg) more.
+    tmp: scratch of one row.
+    """
+    tk, pk, o_de, o_fuel, o_gear, o_tice, o_tem = control_scratch(p, n_ctrl)
+    N = J.shape[1]
+    two = J_off.shape[0] > 0
+    for k in range(k_hi - 1, k_lo - 1, -1):
+        row = J[k]
+        for i in range(N):
+            row[i] = INF
+            tmp[i] = INF
+        n = step_controls(power[k], speed[k], stopped[k], dt, p, t_step, tk, pk, o_de, o_fuel, o_gear,
+                          o_tice, o_tem)
+        lo_k = cone_lo[k]
+        hi_k = cone_hi[k]
+        for u in range(n):
+            f = o_fuel[u]
+            on = f > 0.0                    # the engine burns fuel exactly when it runs
+            nxt = J[k + 1] if (on or not two) else J_off[k + 1]
+            acc = row if (on or not two) else tmp
+            s = -o_de[u] / de_step          # successor index = i + s
+            jf = int(math.floor(s + 1e-9))
+            w = s - jf
+            if w < 1e-9:
+                w = 0.0
+            # i + jf >= 0 and i + jf + (w > 0) <= N - 1
+            i_lo = max(lo_k, -jf)
+            i_hi = min(hi_k, N - 1 - jf - (1 if w > 0.0 else 0))
+            if i_hi < i_lo:
+                continue
+            dst = acc[i_lo: i_hi + 1]
+            a = nxt[i_lo + jf: i_hi + jf + 1]
+            if w == 0.0:
+                for t in range(i_hi - i_lo + 1):
+                    c = f + a[t]
+                    if c < dst[t]:
+                        dst[t] = c
+            else:
+                b = nxt[i_lo + jf + 1: i_hi + jf + 2]
+                w0 = 1.0 - w
+                for t in range(i_hi - i_lo + 1):
+                    # +inf neighbours stay +inf (w0, w > 0 so no 0 * inf)
+                    c = f + w0 * a[t] + w * b[t]
+                    if c < dst[t]:
+                        dst[t] = c
+        if two:
+            roff = J_off[k]
+            for i in range(N):
+                roff[i] = min(row[i] + start, tmp[i])
+                row[i] = min(row[i], tmp[i])
+
+
+@njit(cache=True, nogil=True)
+def forward_pass(power, speed, stopped, dt, p, t_step, de_step, e_lo, J, J_off, start, z0, e0, n_ctrl,
+                 out_gear, out_tice, out_tem, out_fuel, out_e):
+    """Optimal controls from the exact initial energy e0 against the stored cost-to-go (engine state
+    z0 before the first step, with engine states; see backward_chunk)."""
+    tk, pk, o_de, o_fuel, o_gear, o_tice, o_tem = control_scratch(p, n_ctrl)
+    two = J_off.shape[0] > 0
+    z = z0
+    e = e0
+    out_e[0] = e
+    for k in range(power.shape[0]):
+        n = step_controls(power[k], speed[k], stopped[k], dt, p, t_step, tk, pk, o_de, o_fuel, o_gear,
+                          o_tice, o_tem)
+        best = INF
+        bu = -1
+        for u in range(n):
+            on = o_fuel[u] > 0.0
+            x = (e - o_de[u] - e_lo) / de_step
+            row = J[k + 1] if (on or not two) else J_off[k + 1]
+            c = o_fuel[u] + (start if (two and on and z == 0) else 0.0) + _interp_grid(row, x)
+            if c < best:
+                best = c
+                bu = u
+        if bu < 0:
+            return k
+        out_gear[k] = o_gear[bu]
+        out_tice[k] = o_tice[bu]
+        out_tem[k] = o_tem[bu]
+        out_fuel[k] = o_fuel[bu]
+        z = 1 if o_fuel[bu] > 0.0 else 0
+        e = e - o_de[bu]
+        out_e[k + 1] = e
+    return -1
+
+
+class StandardDP:
+    """Reference DP solver (slow, exact model at every step)."""
+
+    def __init__(self, params: Params, energy_step: float = 1000.0, motor_torque_step: float = 1.0):
+        self.params = params
+        self.energy_step = energy_step
+        self.t_step = motor_torque_step
+
+    @classmethod
+    def from_config(cls, params, solver_cfg):
+        sd = solver_cfg["standard_dp"]
+        return cls(params, sd["energy_step"], sd["motor_torque_step"])
+
+    def solve(self, demand: Demand, soc_initial: float, soc_final: float, start_step: int = 0,
+              progress=None, engine_on: bool = False) -> Plan:
+        """Plan demand's steps from soc_initial to at least soc_final. progress(done, total) gets updates.
+
+        With `engine.start_fuel` > 0 the engine state is a second dimension (engine_on: its state before
+        the first step) and each start's fuel is in the step where it happens. The cost-to-go is stored
+        in float32 ((K + 1) x N x 4 B per engine state: 1.4 GB for 5905 steps on the 125 J grid).
+        """
+        t0 = time.perf_counter()
+        p, de = self.params, self.energy_step
+        require_soc_window(p, soc_initial, soc_final)
+        K = demand.n_steps
+        if K < 1:
+            raise InfeasibleError("nothing to plan: the route has no step left")
+        dt = demand.dt
+        n_ctrl = max_controls(p, self.t_step)
+        power = np.ascontiguousarray(demand.power, dtype=np.float64)
+        speed = np.ascontiguousarray(demand.speed, dtype=np.float64)
+        stopped = np.ascontiguousarray(demand.stopped)
+        de_min = np.empty(K)
+        de_max = np.empty(K)
+        control_bounds(power, speed, stopped, dt, p, self.t_step, de_min, de_max, n_ctrl)
+        bad = np.flatnonzero(~np.isfinite(de_min))
+        if bad.size:
+            k = int(bad[0])
+            raise InfeasibleError(f"no feasible control at step {start_step + k} (power "
+                                  f"{power[k] / 1e3:.1f} kW at {speed[k] * 3.6:.1f} km/h)")
+        e_lo = p.e_min
+        N = int(math.floor((p.e_max - p.e_min) / de + 1e-9)) + 1
+        e0 = soc_initial * p.e_cap
+        # reachable cone (superset) of grid indices, one node of margin for the interpolation
+        cum_lo = e0 - np.concatenate([[0.0], np.cumsum(de_max)])
+        cum_hi = e0 - np.concatenate([[0.0], np.cumsum(de_min)])
+        cone_lo = np.clip(np.floor((cum_lo - e_lo) / de) - 1, 0, N - 1).astype(np.int64)
+        cone_hi = np.clip(np.ceil((cum_hi - e_lo) / de) + 1, 0, N - 1).astype(np.int64)
+        two = p.eng_start > 0.0
+        J = np.empty((K + 1, N), np.float32)
+        J_off = np.empty((K + 1 if two else 0, N), np.float32)
+        tmp = np.empty(N, np.float32)
+        grid = e_lo + de * np.arange(N)
+        J[K] = np.where(grid >= soc_final * p.e_cap - 1e-6, 0.0, INF)
+        if two:
+            J_off[K] = J[K]
+        chunk = max(1, K // 20)
+        k = K
+        while k > 0:
+            k_lo = max(0, k - chunk)
+            backward_chunk(k, k_lo, power, speed, stopped, dt, p, self.t_step, de, J, J_off, p.eng_start, cone_lo,
+                           cone_hi, n_ctrl, tmp)
+            k = k_lo
+            if progress:
+                progress(K - k, K)
+        j0 = (e0 - e_lo) / de
+        if not np.isfinite(_interp_grid(J_off[0] if two and not engine_on else J[0], j0)):
+            # reachable final range: the highest grid node with finite cost is not tracked here;
+            # report the cone bound, which LT-DP refines.
+            hi_soc = min(p.e_max, cum_hi[-1]) / p.e_cap
+            raise InfeasibleError(f"final SOC target {soc_final:.4f} is unreachable from SOC "
+                                  f"{soc_initial:.4f} over {K} steps (reachable final SOC at most "
+                                  f"~{hi_soc:.4f})", reachable=(p.e_min / p.e_cap, hi_soc))
+        gear = np.zeros(K, np.int64)
+        t_ice = np.zeros(K)
+        t_em = np.zeros(K)
+        fuel = np.zeros(K)
+        e = np.zeros(K + 1)
+        k_fail = forward_pass(power, speed, stopped, dt, p, self.t_step, de, e_lo, J, J_off, p.eng_start,
+                              1 if engine_on else 0, e0, n_ctrl, gear, t_ice, t_em, fuel, e)
+        if k_fail >= 0:
+            raise InfeasibleError(f"standard DP forward pass found no control at step {start_step + k_fail}")
+        mode = np.where(gear == 0, MODE_STANDSTILL, np.where(fuel > 0, MODE_HYBRID, MODE_ELECTRIC))
+        fuel += p.eng_start * engine_starts(mode, engine_on)
+        plan = Plan(solver="standard", start_step=start_step, dt=dt, gear=gear, mode=mode, t_ice=t_ice,
+                    t_em=t_em, soc=e / p.e_cap, fuel=fuel, flags=np.zeros(K, np.int64),
+                    soc_target=soc_final, soc_target_used=soc_final, status=STATUS_OK,
+                    stats={"nodes": int(N), "max_controls": int(n_ctrl)})
+        plan.solve_seconds = time.perf_counter() - t0
+        return plan
+

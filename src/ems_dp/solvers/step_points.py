@@ -1,0 +1,162 @@
+"""One step's feasible operating points, for the instantaneous strategies (ECMS, A-ECMS, CD-CS).
+
+At the step's wheel power P and mean speed v the kernel lists, in every gear, the fuel-free point (the
+motor alone; when braking, the most regeneration the motor and battery allow, friction brakes taking
+the rest) and engine-on points on a grid of engine torques (the engine map's columns, each interval cut
+into `ENGINE_SUBDIVISIONS`, and the full-load torque), the motor taking the rest of the request. Each
+point carries its fuel (kg) and internal battery-energy change dE (J, > 0 discharging) over the step,
+from the same model functions the DP solvers use; points beyond a torque, speed or battery limit are
+left out, never clamped. The fuel-vs-dE front of these points is what the tables hold per (P, v) cell,
+evaluated here exactly at the step's own P and v.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from ems_dp.vehicle.model import (
+    INF,
+    MODE_ELECTRIC,
+    MODE_HYBRID,
+    MODE_STANDSTILL,
+    Params,
+    electric_range,
+    electric_torque,
+    engine_fuel_rate,
+    engine_torque_max,
+    hybrid_at_engine_torque,
+    motor_nodes,
+    shaft_speed,
+)
+
+ENGINE_SUBDIVISIONS = 4     # engine torques per interval of the map's torque axis
+
+
+@njit(cache=True, nogil=True)
+def points_capacity(p, n_sub):
+    """Capacity the point arrays of `step_points` need: per gear one fuel-free point, the engine torque
+    grid and full load."""
+    return p.ratios.shape[0] * (1 + n_sub * (p.eng_t.shape[0] - 1) + 2)
+
+
+def max_points(params: Params) -> int:
+    return points_capacity(params, ENGINE_SUBDIVISIONS)
+
+
+@njit(cache=True, nogil=True)
+def step_points(P, v, stopped, dt, p, n_sub, gear, mode, t_ice, t_em, fuel, de):
+    """Fill the arrays with the feasible operating points of one step; returns how many.
+
+    P: W wheel power, v: m/s mean speed, dt: s. Arrays of length `max_points`. A standstill step has
+    one point (neutral, nothing drawn); a moving step no point if the drivetrain cannot meet it.
+    """
+    if stopped or v <= 0.0:
+        gear[0] = 0
+        mode[0] = MODE_STANDSTILL
+        t_ice[0] = 0.0
+        t_em[0] = 0.0
+        fuel[0] = 0.0
+        de[0] = 0.0
+        return 1
+    n_t = p.mot_t.shape[0]
+    tk = np.empty(2 * n_t - 1)
+    pk = np.empty(2 * n_t - 1)
+    n = 0
+    n_e = p.eng_t.shape[0]
+    for g in range(p.ratios.shape[0]):
+        ratio = p.ratios[g]
+        lo, _hi, t_req = electric_range(P, v, ratio, dt, p, tk, pk)      # fills tk/pk at this speed
+        w = shaft_speed(v, ratio, p.r_wheel)
+        tm_max = motor_nodes(w, p, tk, pk)
+        if lo == lo:
+            tm = electric_torque(lo, t_req, tm_max, dt, p, tk, pk)
+            if tm == tm:
+                gear[n] = g + 1
+                mode[n] = MODE_ELECTRIC
+                t_ice[n] = 0.0
+                t_em[n] = tm
+                fuel[n] = 0.0
+                de[n] = lo
+                n += 1
+        if P <= 0.0:
+            continue      # braking: the engine stays off
+        te_max = engine_torque_max(w, p)
+        if te_max < 0.0 or tm_max < 0.0:
+            continue
+        n_grid = n_sub * (n_e - 1) + 1       # the map's torque axis, each interval cut n_sub times
+        for i in range(n_grid + 1):
+            if i < n_grid:
+                j = min(i // n_sub, n_e - 2)
+                te = p.eng_t[j] + (p.eng_t[j + 1] - p.eng_t[j]) * (i - j * n_sub) / n_sub
+                if te >= te_max:
+                    continue          # above full load: the last point is full load itself
+            else:
+                te = te_max
+            f, d, tm = hybrid_at_engine_torque(t_req, w, te, dt, te_max, tm_max, p, tk, pk)
+            if f < INF and p.p_batt_min * dt <= d <= p.p_batt_max * dt:
+                gear[n] = g + 1
+                mode[n] = MODE_HYBRID
+                t_ice[n] = te
+                t_em[n] = tm
+                fuel[n] = f
+                de[n] = d
+                n += 1
+    return n
+
+
+@njit(cache=True, nogil=True)
+def efficient_engine_torque(w, p):
+    """Engine torque (N m) of the least brake-specific fuel consumption at shaft speed w (rad/s) on the
+    map's torque columns up to full load; -1 if the engine cannot run at w."""
+    te_max = engine_torque_max(w, p)
+    if te_max <= 0.0:
+        return -1.0
+    best, t_best = INF, -1.0
+    for j in range(1, p.eng_t.shape[0] + 1):
+        te = p.eng_t[j] if j < p.eng_t.shape[0] else te_max
+        if te > te_max:
+            te = te_max
+        bsfc = engine_fuel_rate(te, w, p) / (te * w)
+        if bsfc < best:
+            best, t_best = bsfc, te
+        if te >= te_max:
+            break
+    return t_best
+
+
+class StepPoints:
+    """Reusable buffers for `step_points` (one per strategy instance)."""
+
+    def __init__(self, params: Params):
+        self.params = params
+        m = max_points(params)
+        self.gear = np.empty(m, np.int64)
+        self.mode = np.empty(m, np.int64)
+        self.t_ice = np.empty(m)
+        self.t_em = np.empty(m)
+        self.fuel = np.empty(m)
+        self.de = np.empty(m)
+        self.n = 0
+
+    def fill(self, power: float, speed: float, stopped: bool, dt: float) -> int:
+        """The points of a step (see `step_points`). A traction demand beyond the drivetrain gets the
+        points of the highest power it meets at that speed (best effort, `self.best_effort` True)."""
+        args = (float(speed), bool(stopped), float(dt), self.params, ENGINE_SUBDIVISIONS,
+                self.gear, self.mode, self.t_ice, self.t_em, self.fuel, self.de)
+        self.n = step_points(float(power), *args)
+        self.best_effort = False
+        if self.n == 0 and power > 0.0:
+            lo, hi = 0.0, float(power)
+            for _ in range(20):             # to ~1e-6 of the demand
+                mid = 0.5 * (lo + hi)
+                if step_points(mid, *args) > 0:
+                    lo = mid
+                else:
+                    hi = mid
+            self.n = step_points(lo, *args)
+            self.best_effort = True
+        return self.n
+
+    def setpoint(self, i: int) -> tuple[int, int, float, float]:
+        """(gear, mode, engine torque N m, motor torque N m) of point i."""
+        return int(self.gear[i]), int(self.mode[i]), float(self.t_ice[i]), float(self.t_em[i])

@@ -1,0 +1,590 @@
+"""Quasi-static (backward) powertrain model of the parallel PHEV, paper section 2, eq. 1-15.
+
+All kernels are numba functions over a `Params` named tuple of floats and arrays (SI units).
+Infeasible operating points return +inf (fuel, power) or NaN (torque), never a clamped value.
+
+Corrections of the paper's typesetting, implemented here with the correct physics:
+- eq. 1 lost terms: F = mu m g cos(alpha) + (m + J_wheel / r^2) a + 1/2 rho c_w A_f v^2 + m g sin(alpha).
+- eq. 7 is omega = v / r_wheel * g_r (the paper prints v * r_wheel * g_r).
+- eq. 10 for generating: losses always add to the electric power (P_ac = P_mech + |loss|), so that
+  less is recovered than the shaft delivers; the paper's minus sign only holds for a signed loss map.
+- eq. 12 is evaluated in the algebraically equal, cancellation-free form 2 V0 P / (V0 + sqrt(...)),
+  and holds for discharge too: eq. 13 is its inverse, P_dc = P_batt - (P_batt / V0)^2 R.
+"""
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit, types
+from numba.experimental import structref
+
+from ems_dp.config import VehicleConfig
+from ems_dp.contract import Mode
+from ems_dp.maps import load_engine_map, load_motor_map
+
+# Operating modes as plain ints for the numba kernels (defined in contract.Mode)
+MODE_STANDSTILL = int(Mode.STANDSTILL)
+MODE_ELECTRIC = int(Mode.ELECTRIC)
+MODE_HYBRID = int(Mode.HYBRID)
+
+INF = math.inf
+
+# Air density models (config ambient.air_density_model)
+AIR_CONSTANT = 0
+AIR_ISA = 1
+ISA_LAPSE = 0.0065          # K/m, troposphere temperature lapse rate
+ISA_R = 287.05287           # J/(kg K), specific gas constant of dry air
+ISA_G0 = 9.80665            # m/s^2, standard gravity of the barometric formula
+
+
+class _ParamFields(NamedTuple):
+    """Model parameters in SI units (the fields of `Params`)."""
+
+    mass: float            # kg
+    gravity: float         # m/s^2
+    roll: float            # -, rolling-resistance coefficient
+    drag_area: float       # m^2, 1/2 c_w A_f (the drag force is rho * drag_area * v^2)
+    air_model: int         # AIR_CONSTANT or AIR_ISA
+    air_rho: float         # kg/m^3, density of the constant model
+    air_t0: float          # K, ISA sea-level temperature
+    air_p0: float          # Pa, ISA sea-level pressure
+    elevation_default: float  # m, elevation assumed where a drive gives none
+    mass_eff: float        # kg, m + J_wheel / r^2
+    r_wheel: float         # m
+    ratios: np.ndarray     # -, overall ratio per gear (gearbox x final drive), index gear-1
+    eta_trans: float       # -
+    eng_w: np.ndarray      # rad/s
+    eng_t: np.ndarray      # N m, starts at 0
+    eng_f: np.ndarray      # kg/s [w, t]
+    eng_curve: np.ndarray  # N m full-load curve on eng_w
+    eng_kinks: np.ndarray  # int, indices into eng_t of the columns where the fuel rate's slope increases
+    eng_tmax: float        # N m
+    eng_pmax: float        # W
+    eng_wmin: float        # rad/s, lowest coupled speed
+    eng_wmax: float        # rad/s
+    eng_start: float       # kg of fuel charged per engine start (0: starts are free)
+    mot_w: np.ndarray      # rad/s, starts at 0
+    mot_t: np.ndarray      # N m, starts at 0
+    mot_loss: np.ndarray   # W [w, t], symmetric in torque sign
+    mot_curve: np.ndarray  # N m limit on mot_w
+    mot_tmax: float        # N m
+    mot_pmax: float        # W
+    mot_wmax: float        # rad/s
+    eta_inv: float         # -
+    v0: float              # V, open-circuit voltage
+    r_batt: float          # ohm
+    p_batt_max: float      # W, internal (chemical) power limit, discharge (V0 * I_max)
+    p_batt_min: float      # W, internal power limit, charge (negative)
+    e_cap: float           # J, nominal battery energy
+    e_min: float           # J, usable window low
+    e_max: float           # J, usable window high
+    lhv: float             # J/kg
+    fuel_density: float    # kg/m^3
+    co2_el: float          # kg CO2 per J electricity
+    co2_fuel: float        # kg CO2 per kg fuel
+
+
+@structref.register
+class ParamsType(types.StructRef):
+    def preprocess_fields(self, fields):
+        return tuple((name, types.unliteral(typ)) for name, typ in fields)
+
+
+class Params(structref.StructRefProxy):
+    """Model parameters in SI units (fields: see `_ParamFields`), for the numba kernels.
+
+    A numba structure passed by reference: a kernel taking `p` costs one reference count per call,
+    where a tuple holding these arrays would cost one per array (~0.1 us a call on the hot paths).
+    Python code reads the fields as attributes; the object pickles.
+    """
+
+    def __new__(cls, **fields):
+        values = _ParamFields(**fields)._replace(
+            ratios=np.ascontiguousarray(fields["ratios"], np.float64),
+            eng_f=np.ascontiguousarray(fields["eng_f"], np.float64),
+            mot_loss=np.ascontiguousarray(fields["mot_loss"], np.float64),
+            eng_kinks=np.ascontiguousarray(fields["eng_kinks"], np.int64),
+            air_model=int(fields["air_model"]))
+        self = structref.StructRefProxy.__new__(cls, *values)
+        self._values = values
+        return self
+
+    def __getattr__(self, name):
+        try:
+            return getattr(self.__dict__["_values"], name)
+        except (KeyError, AttributeError):
+            raise AttributeError(name) from None
+
+    def __reduce__(self):
+        return (_params_from_fields, (self._values._asdict(),))
+
+
+def _params_from_fields(fields: dict) -> Params:
+    return Params(**fields)
+
+
+structref.define_proxy(Params, ParamsType, list(_ParamFields._fields))
+
+
+@njit(cache=True)
+def _new_params(*values):
+    return Params(*values)
+
+
+# The proxy's own constructor is compiled anew in every process (~0.5 s and ~55 MB of compiler memory that
+# stays resident); this one comes from numba's cache.
+Params._StructRefProxy__numba_ctor = _new_params
+
+
+def engine_kinks(torque: np.ndarray, fuel_rate: np.ndarray, rel: float = 1e-3) -> np.ndarray:
+    """Indices of the torque columns of a fuel map where the fuel rate's slope in torque increases at
+    some speed.
+
+    The map is linear in torque between columns, so at a fixed battery-energy price the best engine
+    torque of a step is one of these columns or the full-load torque; solvers add them as extra edges.
+    """
+    slope = np.diff(fuel_rate, axis=1) / np.diff(torque)[None, :]
+    kink = np.any(slope[:, 1:] > slope[:, :-1] * (1.0 + rel) + 1e-15, axis=0)
+    return np.ascontiguousarray(np.flatnonzero(kink) + 1, dtype=np.int64)
+
+
+def build_params(cfg: VehicleConfig) -> Params:
+    """Assemble `Params` from a validated vehicle config (loads and scales the maps)."""
+    b, body, tr, amb = cfg["battery"], cfg["body"], cfg["transmission"], cfg["ambient"]
+    em, mm = load_engine_map(cfg), load_motor_map(cfg)
+    r = body["wheel_radius"]
+    cap = cfg.battery_capacity
+    return Params(
+        mass=body["mass"], gravity=body["gravity"], roll=body["rolling_resistance"],
+        drag_area=0.5 * body["drag_coefficient"] * body["frontal_area"],
+        air_model=AIR_ISA if amb["air_density_model"] == "isa" else AIR_CONSTANT, air_rho=amb["air_density"],
+        air_t0=amb["sea_level_temperature"], air_p0=amb["sea_level_pressure"],
+        elevation_default=amb["default_elevation"],
+        mass_eff=body["mass"] + body["wheel_inertia"] / r ** 2, r_wheel=r,
+        ratios=np.array([g * f for g, f in zip(tr["gear_ratios"], tr["final_drive"])]),
+        eta_trans=tr["efficiency"],
+        eng_w=em.speed, eng_t=em.torque, eng_f=np.ascontiguousarray(em.fuel_rate), eng_curve=em.max_torque,
+        eng_kinks=engine_kinks(em.torque, em.fuel_rate),
+        eng_tmax=em.torque_max, eng_pmax=em.power_max, eng_wmin=em.speed_min, eng_wmax=em.speed_max,
+        eng_start=cfg["engine"]["start_fuel"],
+        mot_w=mm.speed, mot_t=mm.torque, mot_loss=np.ascontiguousarray(mm.loss), mot_curve=mm.max_torque,
+        mot_tmax=mm.torque_max, mot_pmax=mm.power_max, mot_wmax=mm.speed_max,
+        # the motor map's losses are of motor + controller: the inverter is applied on top only if not in it
+        eta_inv=1.0 if cfg["inverter"]["included_in_motor_map"] else cfg["inverter"]["efficiency"],
+        v0=b["open_circuit_voltage"], r_batt=b["internal_resistance"],
+        p_batt_max=b["open_circuit_voltage"] * b["current_max_discharge"],
+        p_batt_min=-b["open_circuit_voltage"] * b["current_max_charge"],
+        e_cap=cap, e_min=b["soc_min"] * cap, e_max=b["soc_max"] * cap,
+        lhv=cfg["engine"]["lower_heating_value"], fuel_density=cfg["engine"]["fuel_density"],
+        co2_el=cfg["emissions"]["co2_electricity_g_per_mj"] * 1e-3 / 1e6,
+        co2_fuel=cfg["emissions"]["co2_per_fuel_mass"],
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# Road load and drivetrain kinematics (eq. 1-8)
+# ---------------------------------------------------------------------------------------------
+
+@njit(cache=True, nogil=True)
+def air_density(elevation, p):
+    """Air density, kg/m^3, at `elevation` m above sea level.
+
+    ISA troposphere: T = T0 - L h, p = p0 (T / T0)^(g0 / (R L)), rho = p / (R T); or the constant.
+    """
+    if p.air_model == AIR_CONSTANT:
+        return p.air_rho
+    h = min(max(elevation, -1000.0), 11000.0)
+    t = p.air_t0 - ISA_LAPSE * h
+    return p.air_p0 * (t / p.air_t0) ** (ISA_G0 / (ISA_R * ISA_LAPSE)) / (ISA_R * t)
+
+
+@njit(cache=True, nogil=True)
+def road_force(v, a, sin_alpha, rho, p):
+    """Wheel force, N, for speed v (m/s), acceleration a (m/s^2), road sin(alpha), air density rho
+    (kg/m^3). Eq. 1 corrected."""
+    cos_alpha = math.sqrt(max(0.0, 1.0 - sin_alpha * sin_alpha))
+    f_roll = p.roll * p.mass * p.gravity * cos_alpha if v > 0.0 else 0.0
+    return f_roll + p.mass_eff * a + rho * p.drag_area * v * v + p.mass * p.gravity * sin_alpha
+
+
+@njit(cache=True, nogil=True)
+def request_torque(t_wheel, ratio, eta):
+    """Torque at the gearbox input, N m, from the wheel torque (eq. 6): losses against power flow."""
+    if t_wheel > 0.0:
+        return t_wheel / (eta * ratio)
+    return t_wheel * eta / ratio
+
+
+@njit(cache=True, nogil=True)
+def shaft_speed(v, ratio, r_wheel):
+    """Motor / coupled engine speed, rad/s (eq. 7 corrected: omega = v / r_wheel * g_r)."""
+    return v / r_wheel * ratio
+
+
+# ---------------------------------------------------------------------------------------------
+# Interpolation helpers
+# ---------------------------------------------------------------------------------------------
+
+@njit(cache=True, nogil=True)
+def _cell(x, xs):
+    """Index i and fraction f with x = xs[i] + f (xs[i+1]-xs[i]); x must lie in [xs[0], xs[-1]]."""
+    n = xs.shape[0]
+    i = np.searchsorted(xs, x, side="right") - 1
+    if i < 0:
+        i = 0
+    if i > n - 2:
+        i = n - 2
+    return i, (x - xs[i]) / (xs[i + 1] - xs[i])
+
+
+@njit(cache=True, nogil=True)
+def _bilinear(z, i, f, j, g):
+    """Bilinear interpolation of the map z in cell (i, j) at fractions (f, g) (from _cell)."""
+    return (1 - f) * ((1 - g) * z[i, j] + g * z[i, j + 1]) + f * ((1 - g) * z[i + 1, j] + g * z[i + 1, j + 1])
+
+
+@njit(cache=True, nogil=True)
+def interp1(x, xs, ys):
+    """Linear interpolation inside [xs[0], xs[-1]]; NaN outside (never extrapolated)."""
+    if x < xs[0] or x > xs[-1] or x != x:
+        return np.nan
+    i, f = _cell(x, xs)
+    return ys[i] + f * (ys[i + 1] - ys[i])
+
+
+# ---------------------------------------------------------------------------------------------
+# Engine (eq. 9)
+# ---------------------------------------------------------------------------------------------
+
+@njit(cache=True, nogil=True)
+def engine_torque_max(w, p):
+    """Full-load engine torque at speed w, N m; -1 where the coupled engine cannot run."""
+    if w < p.eng_wmin - 1e-9 or w > p.eng_wmax + 1e-9:
+        return -1.0
+    wc = min(max(w, p.eng_w[0]), p.eng_w[-1])
+    t = interp1(wc, p.eng_w, p.eng_curve)
+    return min(t, p.eng_tmax, p.eng_pmax / w, p.eng_t[-1])
+
+
+@njit(cache=True, nogil=True)
+def engine_fuel_row(w, p, out):
+    """Fuel rate (kg/s) on the map's torque nodes at speed w, written to `out`."""
+    i, f = _cell(min(max(w, p.eng_w[0]), p.eng_w[-1]), p.eng_w)
+    for j in range(p.eng_t.shape[0]):
+        out[j] = p.eng_f[i, j] + f * (p.eng_f[i + 1, j] - p.eng_f[i, j])
+
+
+@njit(cache=True, nogil=True)
+def engine_fuel_rate(t, w, p):
+    """Fuel mass flow, kg/s, at engine torque t (N m) and speed w (rad/s); +inf if infeasible."""
+    tmax = engine_torque_max(w, p)
+    if tmax < 0.0 or t < -1e-9 or t > tmax + 1e-9:
+        return INF
+    i, f = _cell(min(max(w, p.eng_w[0]), p.eng_w[-1]), p.eng_w)
+    tc = min(max(t, 0.0), p.eng_t[-1])
+    j, g = _cell(tc, p.eng_t)
+    return _bilinear(p.eng_f, i, f, j, g)
+
+
+# ---------------------------------------------------------------------------------------------
+# Motor, inverter, battery (eq. 10-15)
+# ---------------------------------------------------------------------------------------------
+
+@njit(cache=True, nogil=True)
+def motor_torque_max(w, p):
+    """Motor torque limit (motoring and generating), N m, at speed w >= 0; -1 above top speed."""
+    if w > p.mot_wmax + 1e-9 or w < 0.0:
+        return -1.0
+    t = interp1(min(w, p.mot_w[-1]), p.mot_w, p.mot_curve)
+    t = min(t, p.mot_tmax, p.mot_t[-1])
+    if w > 0.0:
+        t = min(t, p.mot_pmax / w)
+    return t
+
+
+@njit(cache=True, nogil=True)
+def motor_loss(t, w, p):
+    """Motor + controller loss, W, at torque t and speed w (bilinear; symmetric in torque sign)."""
+    i, f = _cell(min(w, p.mot_w[-1]), p.mot_w)
+    j, g = _cell(min(abs(t), p.mot_t[-1]), p.mot_t)
+    return _bilinear(p.mot_loss, i, f, j, g)
+
+
+@njit(cache=True, nogil=True)
+def inverter_dc_power(p_ac, eta_inv):
+    """DC power of the inverter, W (eq. 11)."""
+    if p_ac > 0.0:
+        return p_ac / eta_inv
+    return p_ac * eta_inv
+
+
+@njit(cache=True, nogil=True)
+def inverter_ac_power(p_dc, eta_inv):
+    """Inverse of eq. 11: AC power, W, from DC power."""
+    if p_dc > 0.0:
+        return p_dc * eta_inv
+    return p_dc / eta_inv
+
+
+@njit(cache=True, nogil=True)
+def battery_internal_power(p_dc, p):
+    """Internal (chemical) battery power, W, delivering p_dc at the terminals (eq. 12).
+
+    Positive = discharge. +inf if the resistance cannot deliver p_dc or a current limit is exceeded.
+    """
+    disc = p.v0 * p.v0 - 4.0 * p_dc * p.r_batt
+    if disc < 0.0:
+        return INF
+    p_batt = 2.0 * p.v0 * p_dc / (p.v0 + math.sqrt(disc))
+    if p_batt > p.p_batt_max + 1e-6 or p_batt < p.p_batt_min - 1e-6:
+        return INF
+    return p_batt
+
+
+@njit(cache=True, nogil=True)
+def battery_terminal_power(p_batt, r_batt, v0):
+    """Terminal power, W, for internal power p_batt (eq. 13): P_dc = P_batt - (P_batt / V0)^2 R."""
+    i = p_batt / v0
+    return p_batt - i * i * r_batt
+
+
+@njit(cache=True, nogil=True)
+def motor_battery_power(t, w, p):
+    """Internal battery power, W, for motor torque t (N m) at speed w (rad/s); +inf if infeasible."""
+    tmax = motor_torque_max(w, p)
+    if tmax < 0.0 or abs(t) > tmax + 1e-9:
+        return INF
+    p_ac = t * w + motor_loss(t, w, p)  # eq. 10, losses always added
+    return battery_internal_power(inverter_dc_power(p_ac, p.eta_inv), p)
+
+
+@njit(cache=True, nogil=True)
+def motor_nodes(w, p, tk, pk):
+    """AC power of the motor on its signed torque nodes at speed w.
+
+    At fixed speed the bilinear loss map is piecewise linear in torque with kinks only at the map's
+    torque columns, so P_ac(T) = T w + loss(|T|) is exactly represented by its values on the signed
+    nodes -t_J..-t_1, 0, t_1..t_J. Writes nodes to tk and powers to pk (length 2 J - 1); returns the
+    torque limit at w (-1 if the motor cannot run at w).
+    """
+    nt = p.mot_t.shape[0]
+    tmax = motor_torque_max(w, p)
+    i, f = _cell(min(max(w, 0.0), p.mot_w[-1]), p.mot_w)
+    for j in range(nt):
+        loss = p.mot_loss[i, j] + f * (p.mot_loss[i + 1, j] - p.mot_loss[i, j])
+        t = p.mot_t[j]
+        tk[nt - 1 + j] = t
+        pk[nt - 1 + j] = t * w + loss
+        tk[nt - 1 - j] = -t
+        pk[nt - 1 - j] = -t * w + loss
+    return tmax
+
+
+@njit(cache=True, nogil=True)
+def nodes_eval(t, tk, pk):
+    """P_ac(t) from the node representation (t inside the node range)."""
+    j, g = _cell(t, tk)
+    return pk[j] + g * (pk[j + 1] - pk[j])
+
+
+@njit(cache=True, nogil=True)
+def invert_p_ac(target, t_lo, t_hi, tk, pk):
+    """Largest motor torque in [t_lo, t_hi] whose AC power equals `target`, or NaN if none.
+
+    Largest, because at a given battery energy a larger motor torque means a smaller engine torque and
+    less fuel; torques on a falling branch (generating at low speed, where losses exceed the shaft
+    power) are dominated and reached only when nothing else is.
+    """
+    if t_lo > t_hi:
+        return np.nan
+    n = tk.shape[0]
+    for k in range(n - 1, 0, -1):
+        a = tk[k - 1]
+        b = tk[k]
+        if b < t_lo or a > t_hi:
+            continue
+        lo = max(a, t_lo)
+        hi = min(b, t_hi)
+        slope = (pk[k] - pk[k - 1]) / (b - a)
+        p_lo = pk[k - 1] + slope * (lo - a)
+        p_hi = pk[k - 1] + slope * (hi - a)
+        tol = 1e-6 * (1.0 + abs(target))  # round-trip error of the inverse battery/inverter chain
+        if p_lo - tol <= target <= p_hi + tol or p_hi - tol <= target <= p_lo + tol:
+            if slope == 0.0:
+                return hi
+            t = lo + (target - p_lo) / slope
+            return min(max(t, lo), hi)
+    return np.nan
+
+
+@njit(cache=True, nogil=True)
+def ac_power_for_battery(p_batt, p):
+    """AC power, W, at the motor terminals that makes the battery deliver p_batt internally."""
+    return inverter_ac_power(battery_terminal_power(p_batt, p.r_batt, p.v0), p.eta_inv)
+
+
+# ---------------------------------------------------------------------------------------------
+# One step's operating points: what every solver, the tables and the plan check evaluate
+# ---------------------------------------------------------------------------------------------
+
+@njit(cache=True, nogil=True)
+def regen_max_power(t_req, tmax, p, tk, pk):
+    """Lowest AC power, W (most regeneration), for a braking request t_req < 0 at the speed of the
+    motor nodes tk/pk, within the motor torque limit tmax and the battery charge limit."""
+    t_lo = max(t_req, -tmax)
+    # the curve may fall then rise on [t_lo, 0] when losses exceed the shaft power (low speed)
+    pmin = nodes_eval(t_lo, tk, pk)
+    for k in range(tk.shape[0]):
+        if t_lo < tk[k] < 0.0 and pk[k] < pmin:
+            pmin = pk[k]
+    p0 = nodes_eval(0.0, tk, pk)
+    if p0 < pmin:
+        pmin = p0
+    return max(pmin, ac_power_for_battery(p.p_batt_min, p))
+
+
+@njit(cache=True, nogil=True)
+def electric_range(P, v, ratio, dt, p, tk, pk):
+    """Fuel-free edges of one gear at wheel power P (W) and speed v > 0 (m/s), clutch open.
+
+    Returns (de_lo, de_hi, t_req): the battery-energy changes (J) reachable without fuel and the request
+    torque (N m). Traction: the motor alone, de_lo == de_hi. Braking: from the most regeneration (motor
+    and battery limits; friction brakes take the rest) to coasting (motor at 0 N m); every value between
+    is reachable by blending friction brakes. NaN if the motor cannot do it in this gear. Fills tk/pk
+    with the motor nodes at this gear's speed.
+    """
+    w = shaft_speed(v, ratio, p.r_wheel)
+    t_req = request_torque(P / v * p.r_wheel, ratio, p.eta_trans)
+    tmax = motor_nodes(w, p, tk, pk)
+    if tmax < 0.0:
+        return np.nan, np.nan, t_req
+    if t_req >= 0.0:
+        if t_req > tmax:
+            return np.nan, np.nan, t_req
+        pb = battery_internal_power(inverter_dc_power(nodes_eval(t_req, tk, pk), p.eta_inv), p)
+        if pb == INF:
+            return np.nan, np.nan, t_req
+        return pb * dt, pb * dt, t_req
+    lo = battery_internal_power(inverter_dc_power(regen_max_power(t_req, tmax, p, tk, pk), p.eta_inv), p)
+    hi = battery_internal_power(inverter_dc_power(nodes_eval(0.0, tk, pk), p.eta_inv), p)
+    if lo == INF or hi == INF:
+        return np.nan, np.nan, t_req
+    return lo * dt, hi * dt, t_req
+
+
+@njit(cache=True, nogil=True)
+def electric_torque(de, t_req, tmax, dt, p, tk, pk):
+    """Motor torque (N m) of a fuel-free edge with battery-energy change de (J) for request t_req, motor
+    limit tmax and nodes tk/pk at the gear's speed: t_req in traction; in braking the largest torque in
+    [max(t_req, -tmax), 0] (the least friction) drawing exactly de. NaN if none."""
+    if t_req >= 0.0:
+        return t_req
+    return invert_p_ac(ac_power_for_battery(de / dt, p), max(t_req, -tmax), 0.0, tk, pk)
+
+
+@njit(cache=True, nogil=True)
+def hybrid_split(t_req, w, de, dt, t_ice_max, t_em_max, p, tk, pk):
+    """Engine-on split at shaft speed w (rad/s) that changes the battery energy by exactly de (J).
+
+    The motor (limit t_em_max, nodes tk/pk at w) draws de / dt from the battery with the largest such
+    torque, the engine (0..t_ice_max) takes the rest of the request t_req. Returns (fuel kg, t_ice, t_em);
+    fuel is +inf if infeasible.
+    """
+    pb = de / dt
+    if pb > p.p_batt_max or pb < p.p_batt_min:
+        return INF, np.nan, np.nan
+    lo = max(t_req - t_ice_max, -t_em_max)
+    hi = min(t_req, t_em_max)
+    if lo > hi:
+        return INF, np.nan, np.nan
+    tm = invert_p_ac(ac_power_for_battery(pb, p), lo, hi, tk, pk)
+    if tm != tm:
+        return INF, np.nan, np.nan
+    te = max(t_req - tm, 0.0)
+    return engine_fuel_rate(te, w, p) * dt, te, tm
+
+
+@njit(cache=True, nogil=True)
+def hybrid_point(P, v, ratio, de, dt, p, tk, pk):
+    """Engine-on operating point in one gear at wheel power P (W), speed v (m/s), realising battery-energy
+    change de (J), with the limits at exactly this speed. Returns (fuel kg, t_ice, t_em, t_req)."""
+    w = shaft_speed(v, ratio, p.r_wheel)
+    t_req = request_torque(P / v * p.r_wheel, ratio, p.eta_trans)
+    tmax_e = engine_torque_max(w, p)
+    tmax_m = motor_nodes(w, p, tk, pk)
+    if tmax_e < 0.0 or tmax_m < 0.0:
+        return INF, np.nan, np.nan, t_req
+    f, te, tm = hybrid_split(t_req, w, de, dt, tmax_e, tmax_m, p, tk, pk)
+    return f, te, tm, t_req
+
+
+@njit(cache=True, nogil=True)
+def hybrid_at_engine_torque(t_req, w, te, dt, t_ice_max, t_em_max, p, tk, pk):
+    """Engine-on point with the engine at torque te (0..t_ice_max) and the motor (limit t_em_max, nodes
+    tk/pk at w) taking the rest of t_req. Returns (fuel kg, dE J, t_em); fuel +inf if infeasible."""
+    if te > t_ice_max + 1e-9 or te < 0.0:
+        return INF, np.nan, np.nan
+    tm = t_req - te
+    if abs(tm) > t_em_max + 1e-9:
+        return INF, np.nan, np.nan
+    pb = battery_internal_power(inverter_dc_power(nodes_eval(tm, tk, pk), p.eta_inv), p)
+    if pb == INF:
+        return INF, np.nan, np.nan
+    return engine_fuel_rate(te, w, p) * dt, pb * dt, tm
+
+
+@njit(cache=True, nogil=True)
+def split_start(lo, hi, tk, pk):
+    """Start of a walk along the rising branch of P_ac(T) on [lo, hi] (motor nodes tk/pk at one speed):
+    returns (segment index, T at the minimum of P_ac, that minimum)."""
+    n = tk.shape[0]
+    t_min = lo
+    p_min = nodes_eval(lo, tk, pk)
+    for j in range(n):
+        if lo < tk[j] < hi and pk[j] < p_min:
+            t_min = tk[j]
+            p_min = pk[j]
+    p_hi = nodes_eval(hi, tk, pk)
+    if p_hi < p_min:
+        t_min = hi
+        p_min = p_hi
+    j = 0
+    while j < n - 2 and tk[j + 1] <= t_min:
+        j += 1
+    return j, t_min, p_min
+
+
+@njit(cache=True, nogil=True)
+def split_walk(p_ac, t_req, hi, t_min, p_min, tk, pk, frow, eng_t, jm, je):
+    """Engine-on split drawing AC power p_ac (W) at one speed: the motor torque on the rising branch of
+    P_ac(T) between t_min (its minimum p_min, from split_start) and hi, the engine the rest of t_req.
+
+    For targets visited in increasing order the motor segment jm and the engine column je only move one
+    way, so a row of targets costs one pass over the nodes. The result equals `hybrid_split` where P_ac
+    rises to the right of its minimum (true for a loss convex in torque). Returns (fuel rate kg/s or +inf,
+    t_ice, t_em, jm, je).
+    """
+    tol = 1e-6 * (1.0 + abs(p_ac))
+    if p_ac < p_min - tol or not hi >= t_min:
+        return INF, np.nan, np.nan, jm, je
+    n = tk.shape[0]
+    while jm + 1 < n - 1 and tk[jm + 1] < hi and pk[jm + 1] < p_ac - tol:
+        jm += 1
+    b = min(tk[jm + 1], hi)
+    a = max(tk[jm], t_min)
+    slope = (pk[jm + 1] - pk[jm]) / (tk[jm + 1] - tk[jm])
+    p_a = pk[jm] + slope * (a - tk[jm])
+    p_b = pk[jm] + slope * (b - tk[jm])
+    if p_ac > p_b + tol:
+        return INF, np.nan, np.nan, jm, je
+    tm = b if slope <= 0.0 else min(max(a + (p_ac - p_a) / slope, a), b)
+    te = max(t_req - tm, 0.0)
+    ne = eng_t.shape[0]
+    while je > 0 and eng_t[je] > te:
+        je -= 1
+    while je < ne - 2 and eng_t[je + 1] < te:
+        je += 1
+    fr = frow[je] + (te - eng_t[je]) / (eng_t[je + 1] - eng_t[je]) * (frow[je + 1] - frow[je])
+    return fr, te, tm, jm, je
