@@ -19,3 +19,4 @@
     max_rate: 200.0             # lockstep: at most this many steps per wall second (0 = unlimited)
     setpoint_timeout: 0.5       # s (wall), lockstep wait per step before the fallback rule runs
     startup_timeout: 120.0      # s (wall), wait for the planner's first set-point
+    min_subscribers: 0          # wait for this many subscribers on every stream before driving (a recorded loop: 2)

@@ -66,7 +66,10 @@ def _nodes(context):
                                "execution": arg["execution"], "deterministic": arg["mode"] == "lockstep",
                                "use_sim_time": sim_time})
     sim = node("powertrain_sim", {**config, **drive, "soc_initial": num["soc_initial"], "mode": arg["mode"],
-                                  "max_rate": num["max_rate"], "speed_factor": num["speed_factor"]})
+                                  "max_rate": num["max_rate"], "speed_factor": num["speed_factor"],
+                                  # the recorder and the planner (or route provider) on every stream before
+                                  # the drive starts: nothing sent before the recorder matched is recorded
+                                  "min_subscribers": 2})
     done = RegisterEventHandler(OnProcessExit(target_action=sim, on_exit=[
         EmitEvent(event=Shutdown(reason="the drive ended"))]))
     return [recorder, route, planner, sim, done]

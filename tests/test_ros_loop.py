@@ -375,6 +375,37 @@ def test_unthrottled_whole_drive_loses_nothing(tmp_path):
           f"{sum(rec.counts.values())} messages recorded, 0 lost")
 
 
+def test_a_frozen_recorder_loses_nothing(tmp_path):
+    """The recorder stopped (SIGSTOP) from early in the drive until the simulator has finished: the
+    publishers keep what it has not acknowledged, the simulator waits for it before exiting, and the bag
+    holds every message of every stream."""
+    import os
+    import signal
+
+    def freeze(session, summary):
+        # the drive has begun once the clock passes 5 s (the recorder is matched before it starts)
+        probe = subprocess.run([sys.executable, str(Path(__file__).parent / "ros_wait_clock.py"), "5", "120"],
+                               env=session.env, timeout=150)
+        assert probe.returncode == 0, "no /clock past 5 s within 120 s"
+        rec = session.procs["recorder"].proc
+        os.kill(rec.pid, signal.SIGSTOP)
+        try:
+            deadline = time.monotonic() + 120
+            while not summary.exists():          # the simulator writes it when the drive has ended
+                assert time.monotonic() < deadline, "the drive did not end within 120 s"
+                time.sleep(0.05)
+        finally:
+            os.kill(rec.pid, signal.SIGCONT)
+    res = run_closed_loop(tmp_path / "bag", tmp_path / "logs", start=START, duration=300.0, soc_initial=0.9,
+                          soc_target=0.85, drive_file=str(VAIL), timeout=240, sim_params={"max_rate": 50.0},
+                          while_driving=freeze)
+    rec = load_recording(tmp_path / "bag")
+    assert res["steps"] == 300
+    for topic, n in res["published"].items():
+        assert rec.counts[topic] == n, (topic, n, rec.counts)
+    assert sorted(m.step for m in rec.setpoints) == list(range(300))
+
+
 @pytest.mark.parametrize("part", ["loop", "route"])
 def test_live_and_read_only_parameters(tmp_path, part):
     """`ros2 param set` on every node, through the parameter services: each parameter either takes effect

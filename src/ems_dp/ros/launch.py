@@ -15,6 +15,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 from ems_dp.config import PACKAGE_ROOT, default_config_dir
 
@@ -24,6 +25,9 @@ NODES = {
     "route_provider": "ems_dp.ros.route_provider_node",
     "recorder": "ems_dp.ros.recorder_node",
 }
+
+
+LOOP_SUBSCRIBERS = 2     # of each simulator stream in a recorded loop (see run_closed_loop)
 
 
 def install_dir() -> Path:
@@ -152,12 +156,15 @@ def run_closed_loop(bag: Path, log_dir: Path, start: float = 0.0, duration: floa
                     soc_target: float = 0.3, mode: str = "lockstep", drive_file: str = "", timeout: float = 600.0,
                     planner_params: dict | None = None, sim_params: dict | None = None,
                     route_params: dict | None = None, sim_nice: int = 10, progress=None, namespace: str = "",
-                    domain_id: int | None = None) -> dict:
+                    domain_id: int | None = None, while_driving: Callable[[Session, Path], None] | None = None
+                    ) -> dict:
     """Route provider + planner + simulator + recorder over DDS; returns the simulator's summary.
 
     The simulator runs at a lower CPU priority (sim_nice): in lockstep it would otherwise take every
     cycle it can and the planner's replans would measure the test harness, not the planner.
     namespace: run the loop in it (loop_remaps); domain_id: the ROS domain (default: a random one).
+    while_driving(session, summary_file): called once the simulator is started, before it is waited for
+    (a fault to inject: stop or kill a node); summary_file appears when the drive has ended.
     """
     log_dir = Path(log_dir)
     bag = Path(bag)
@@ -179,10 +186,15 @@ def run_closed_loop(bag: Path, log_dir: Path, start: float = 0.0, duration: floa
         s.start("planner", {"soc_target": float(soc_target), "use_sim_time": True,
                             "deterministic": mode == "lockstep", **(planner_params or {})})
         t0 = time.monotonic()
+        # every stream of the simulator has two subscribers (the recorder; the planner or the route
+        # provider): none is sent before they are matched
         s.start("powertrain_sim", {**drive, "soc_initial": float(soc_initial), "mode": mode,
-                                   "summary_file": str(summary_file), **(sim_params or {})}, nice=sim_nice)
+                                   "summary_file": str(summary_file), "min_subscribers": LOOP_SUBSCRIBERS,
+                                   **(sim_params or {})}, nice=sim_nice)
         if progress:
             progress(f"closed loop running (ROS_DOMAIN_ID={s.domain_id}, logs in {log_dir})")
+        if while_driving:
+            while_driving(s, summary_file)
         rc = s.wait("powertrain_sim", timeout)
         wall = time.monotonic() - t0
         # the simulator exits once every subscriber (the recorder) has acknowledged its messages, the
