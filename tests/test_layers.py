@@ -120,3 +120,24 @@ def test_jobs_return_typed_results(tmp_path):
     assert isinstance(res, PlanResult) and res.plan.n_steps == 60 and res.summary()["status"] == "ok"
     sim = simulate_plan(setup, drive, res.plan)
     assert isinstance(sim, SimulationResult) and {m.key for m in METRICS} <= set(sim.metrics)
+
+
+def test_former_module_names_are_the_moved_modules():
+    import importlib
+    import sys
+    import warnings
+
+    import ems_dp
+    for old, new in ems_dp.MOVED.items():
+        first = f"ems_dp.{old}" not in sys.modules     # a second import comes from sys.modules, silently
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            mod = importlib.import_module(f"ems_dp.{old}")
+        assert mod is importlib.import_module(f"ems_dp.{new}"), old
+        assert not first or any(issubclass(w.category, DeprecationWarning) and new in str(w.message)
+                                for w in caught), old
+    from ems_dp.closed_loop import run_inprocess
+    from ems_dp.prediction import PredictedRoute
+    from ems_dp.runtime.closed_loop import run_inprocess as new_run
+    from ems_dp.vehicle.prediction import PredictedRoute as NewRoute
+    assert run_inprocess is new_run and PredictedRoute is NewRoute
