@@ -26,7 +26,7 @@ $(ROS): $(STAMP) ros2_ws/build.sh $(wildcard msg/*.msg) $(wildcard ros2_ws/src/*
 	@touch $@
 
 test: setup
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q --all
 
 demo: setup
 	$(BIN)/ems-dp loop --duration 1903 --soc-initial 0.9 --soc-final 0.3

@@ -12,6 +12,23 @@ CYCLES = ROOT / "data" / "cycles"
 VAIL = CYCLES / "vail_to_golden_i70.csv"
 
 
+def pytest_addoption(parser):
+    parser.addoption("--all", action="store_true",
+                     help="also run the tests marked long and cluster (make test does; plain pytest skips them)")
+
+
+def pytest_collection_modifyitems(config, items):
+    """Tests marked long or cluster run with --all, or when -m names the marker."""
+    expr = config.getoption("-m") or ""
+    if config.getoption("--all") or "long" in expr or "cluster" in expr:
+        return
+    skip = pytest.mark.skip(reason="long / cluster: run with --all (make test does)")
+    for item in items:
+        if item.get_closest_marker("long") or item.get_closest_marker("cluster"):
+            item.add_marker(skip)
+
+
+
 @pytest.fixture(scope="session", autouse=True)
 def _cache_dir(tmp_path_factory):
     d = tmp_path_factory.mktemp("table_cache")

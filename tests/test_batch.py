@@ -168,6 +168,7 @@ def test_failing_case_is_recorded_and_the_batch_goes_on(tmp_path):
     assert all(r["status"] == STATUS_OK for r in rows if r["soc_final_target"] == 0.55)
 
 
+@pytest.mark.long
 def test_resume_after_sigkill(tmp_path):
     """SIGKILL the batch midway; the rerun runs only the rest, and every case is there exactly once."""
     p = write_manifest(tmp_path, drives=[{"path": str(CYCLES / "wltc_class3b.csv"), "window_s": 60}],
@@ -195,6 +196,7 @@ def test_resume_after_sigkill(tmp_path):
     assert not list((out / "cases").glob(".*"))      # no temporary file left behind
 
 
+@pytest.mark.long
 def test_batch_report(tmp_path):
     p = write_manifest(tmp_path, drives=[{"path": str(CYCLES / "hwfet.csv"), "window_s": 120}],
                        soc_pairs=[[0.6, 0.58]], strategies=["dp", "ltdp", "cdcs"])

@@ -126,6 +126,7 @@ def with_start_cost(tmp_path_factory, solver_cfg):
     return p, LookupDP(load_or_build(vc, solver_cfg, p, log=lambda m: None), p)
 
 
+@pytest.mark.long
 def test_engine_start_cost(with_start_cost, lookup, params, solver_cfg):
     """With a cost per start both solvers carry the engine state: the plans start the engine less, match
     each other, and their fuel holds every start, as the forward model burns it."""

@@ -11,6 +11,9 @@ from ems_dp.recording.replay import load_recording
 SAMPLE = ROOT / "bags" / "vail_to_golden_1903s"
 
 
+pytestmark = pytest.mark.long     # a report runs the standard DP and draws every figure
+
+
 @pytest.fixture(scope="module")
 def report(tmp_path_factory):
     out = tmp_path_factory.mktemp("report")

@@ -119,6 +119,7 @@ def short(vail, params):
     return d, drive_demand(d, params)
 
 
+@pytest.mark.long
 @pytest.mark.parametrize("cycle, start, duration, soc0, soc1", [("vail_to_golden_i70", 0, 400, 0.9, 0.8),
                                                                  ("udds", 0, 600, 0.6, 0.55)])
 def test_lookup_vs_standard_on_short_drives(tables, params, solver_cfg, cycle, start, duration, soc0, soc1):

@@ -107,6 +107,7 @@ def test_strategy_names_are_checked():
         parse_strategies("ltdp,rule")
 
 
+@pytest.mark.long
 def test_compare_json_has_every_strategy(capsys):
     from ems_dp.cli import main
     assert main(["compare", "--start", "200", "--duration", "300", "--soc-initial", "0.9", "--soc-final",
