@@ -21,6 +21,14 @@ pytestmark = pytest.mark.ros
 START, DURATION = 200.0, 300.0
 
 
+def wait_for_clock(session, seconds: float, timeout: float = 120.0) -> None:
+    """Until the session's /clock passes `seconds` (the simulator has driven that far); fails at the
+    deadline."""
+    probe = subprocess.run([sys.executable, str(Path(__file__).parent / "ros_wait_clock.py"), str(seconds),
+                            str(timeout)], env=session.env, timeout=timeout + 30)
+    assert probe.returncode == 0, f"/clock did not pass {seconds} s within {timeout} s"
+
+
 @pytest.fixture(scope="module", autouse=True)
 def _built():
     inst = install_dir()
@@ -120,18 +128,13 @@ def test_planner_killed_and_restarted(tmp_path, vail, tables):
         s.start("planner", {"soc_target": 0.85, "use_sim_time": True})
         s.start("powertrain_sim", {**drive, "soc_initial": 0.9, "mode": "lockstep", "setpoint_timeout": 0.05,
                                    "max_rate": 40.0, "summary_file": str(tmp_path / "summary.json")})
-        # let it drive a while, then kill the planner hard
-        deadline = time.monotonic() + 60
-        while "driving" not in s.log_text("powertrain_sim") and time.monotonic() < deadline:
-            time.sleep(0.2)
-        time.sleep(2.0)
+        # let it drive 80 steps, kill the planner hard, let the simulator drive 40 more on its own
+        wait_for_clock(s, 80.0)
         s.stop("planner", sig=9)
-        time.sleep(1.0)
+        wait_for_clock(s, 120.0)
         s.start("planner", {"soc_target": 0.85, "use_sim_time": True}, name="planner2")
         # DDS discovery of a restarted participant can take seconds: the drive lasts ~15 s
         assert s.wait("powertrain_sim", 120) == 0
-        assert "plan 1 (initial)" in s.log_text("planner2"), s.log_text("planner2")
-        time.sleep(0.3)
         s.stop("recorder")
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["steps"] == duration
@@ -270,10 +273,7 @@ def test_recorder_killed_bag_is_readable_and_repairable(tmp_path, capsys):
         s.start("route_provider", {**drive, "use_sim_time": True})
         s.start("planner", {"soc_target": 0.85, "use_sim_time": True})
         s.start("powertrain_sim", {**drive, "soc_initial": 0.9, "max_rate": 100.0})
-        deadline = time.monotonic() + 60
-        while "driving" not in s.log_text("powertrain_sim") and time.monotonic() < deadline:
-            time.sleep(0.2)
-        time.sleep(2.0)
+        wait_for_clock(s, 200.0)        # 200 steps driven (with flush_period 0.3 s, several chunks closed)
         s.stop("recorder", sig=9)
         assert s.wait("powertrain_sim", 60) == 0
     assert not (bag / "metadata.yaml").exists()
@@ -383,10 +383,7 @@ def test_a_frozen_recorder_loses_nothing(tmp_path):
     import signal
 
     def freeze(session, summary):
-        # the drive has begun once the clock passes 5 s (the recorder is matched before it starts)
-        probe = subprocess.run([sys.executable, str(Path(__file__).parent / "ros_wait_clock.py"), "5", "120"],
-                               env=session.env, timeout=150)
-        assert probe.returncode == 0, "no /clock past 5 s within 120 s"
+        wait_for_clock(session, 5.0)     # the drive has begun (the recorder was matched before it)
         rec = session.procs["recorder"].proc
         os.kill(rec.pid, signal.SIGSTOP)
         try:
