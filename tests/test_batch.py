@@ -111,6 +111,29 @@ def test_rows_and_summary(reference):
     assert sorted(pq.read_table(ref.results).to_pylist(), key=lambda r: r["case_id"]) == rows
 
 
+def test_rows_equal_the_compare_job_run_here(reference, tmp_path):
+    """Every row holds what `compare` gives for its drive window, SOCs, vehicle and strategy, run here
+    without the batch (the 8 kWh variant from a copy of the vehicle file with that capacity)."""
+    import shutil
+
+    from ems_dp.app import Setup, compare
+    from conftest import CONFIG
+    _p, _d, _ref, rows = reference
+    shutil.copytree(CONFIG / "maps", tmp_path / "maps")
+    data = yaml.safe_load((CONFIG / "vehicle.yaml").read_text())
+    data["battery"]["capacity_kwh"] = 8.0
+    (tmp_path / "vehicle.yaml").write_text(yaml.safe_dump(data))
+    setups = {"4kWh": Setup.load(), "8kWh": Setup.load(vehicle_config=tmp_path / "vehicle.yaml")}
+    assert setups["8kWh"].params.e_cap == pytest.approx(2 * setups["4kWh"].params.e_cap)
+    for r in rows:
+        setup = setups[r["variant"]]
+        drive = setup.drive(r["drive_file"], r["window_start_s"], r["window_s"])
+        d = compare(setup, drive, r["soc_initial"], r["soc_final_target"],
+                    strategies=(r["strategy"],)).runs[r["strategy"]].strategy_dict()
+        assert (r["fuel_g"], r["soc_final"], r["distance_km"]) == (d["fuel_g"], d["soc_final"],
+                                                                  pytest.approx(drive.distance / 1e3)), r
+
+
 @pytest.mark.cluster
 def test_local_cluster_gives_the_same_rows(reference):
     p, d, ref, rows = reference
