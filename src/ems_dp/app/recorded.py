@@ -75,7 +75,7 @@ def replay_bag(setup: Setup, bag) -> ReplayResult:
     lt = setup.lookup()
     try:
         out = replay(rec, lt, progress=setup.progress("replay"), trust=TrustSettings.from_config(setup.solver))
-    except ValueError as exc:
+    except EmsDpError as exc:
         raise EmsDpError(f"{bag}: {exc}") from None
     return ReplayResult(**out)
 
@@ -92,7 +92,7 @@ def resimulate_bag(setup: Setup, bag, soc_final: float | None = None, soc_drift:
         raise EmsDpError(f"{bag}: the bag holds no route or powertrain state to re-simulate")
     try:
         drive = recorded_drive(rec)
-    except ValueError as exc:
+    except EmsDpError as exc:
         raise EmsDpError(f"{bag}: {exc}") from None
     recorded = summarize(rec)
     soc0 = float(rec.battery[0][1]) if rec.battery else soc_initial

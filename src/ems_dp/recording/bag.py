@@ -289,7 +289,7 @@ def repair(bag) -> dict:
     was_closed = _complete(path)
     schemas, channels, messages, truncated = recover(path)
     if not channels:
-        raise ValueError(f"{path}: no channel could be recovered")
+        raise EmsDpError(f"{path}: no channel could be recovered")
     damaged = path.with_name(path.name + ".damaged")
     os.replace(path, damaged)
     tmp = path.with_name(path.name + ".tmp")

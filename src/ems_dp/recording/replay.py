@@ -133,7 +133,7 @@ def recorded_drive(rec: Recording) -> Drive:
     """The whole drive stitched from the recorded predictions: a Drive with the recorded slope, and the
     recorded elevation where every prediction gave one."""
     if not rec.routes:
-        raise ValueError("the bag holds no route prediction")
+        raise EmsDpError("the bag holds no route prediction")
     n = max(int(r.start_step) + len(_arr(r.speed)) for r in rec.routes)
     speed = np.full(n, np.nan)
     slope = np.full(n, np.nan)
@@ -146,7 +146,7 @@ def recorded_drive(rec: Recording) -> Drive:
             if src.size:
                 dst[s0:s0 + src.size] = src
     if np.isnan(speed).any() or np.isnan(slope).any():
-        raise ValueError("the recorded predictions do not cover the drive (or give elevation only)")
+        raise EmsDpError("the recorded predictions do not cover the drive (or give elevation only)")
     dt = float(rec.routes[0].time_step)
     return make_drive(np.arange(n) * dt, speed, sin_slope=slope,
                       elevation=None if np.isnan(elevation).any() else elevation, name="recorded route")
@@ -167,7 +167,7 @@ def _accept_route(core: PlannerCore, route) -> None:
                             _t(route.header.stamp), float(getattr(route, "trip_remaining_distance", 0.0)),
                             int(getattr(route, "next_update_step", 0)))
     if why:
-        raise ValueError(f"recorded route rejected: {why}")
+        raise EmsDpError(f"recorded route rejected: {why}")
 
 
 def replay(rec: Recording, lookup: LookupDP, progress=None, trust: TrustSettings | None = None) -> dict:
@@ -175,7 +175,7 @@ def replay(rec: Recording, lookup: LookupDP, progress=None, trust: TrustSettings
     was made and decide every recorded step again; compare both with the recording (see the module doc).
     trust: the solver configuration's `prediction` settings. progress(done, total) after each plan."""
     if not rec.routes or not rec.plans:
-        raise ValueError("the bag holds no route prediction or no plan to replay")
+        raise EmsDpError("the bag holds no route prediction or no plan to replay")
     execution = Execution.DEMAND if rec.demands and any(int(getattr(m, "decision", 0)) != Decision.PLANNED
                                                         for m in rec.setpoints) else Execution.PLAN
     route_id = int(rec.routes[0].route_id)

@@ -78,12 +78,12 @@ def run_inprocess(lookup: LookupDP, drive: Drive, soc_initial: float, settings: 
 
     def give_route(k: int, r: PredictedRoute) -> None:
         if r.start_step != k:
-            raise ValueError(f"the predictor gave a route starting at step {r.start_step} at step {k}")
+            raise EmsDpError(f"the predictor gave a route starting at step {r.start_step} at step {k}")
         nxt = k + update if update and k + update < drive.n_steps else 0
         why = core.accept_route(route_id, k, k * drive.dt, drive.dt, r.speed, r.elevation, r.sin_slope,
                                 r.ends_trip, k * drive.dt, r.trip_distance, next_update_step=nxt)
         if why:
-            raise ValueError(f"route rejected: {why}")
+            raise EmsDpError(f"route rejected: {why}")
 
     times, triggers, failed, bands, decide_s = [], [], [], [], []
     reused = 0
@@ -112,12 +112,12 @@ def run_inprocess(lookup: LookupDP, drive: Drive, soc_initial: float, settings: 
         if r is not None:
             give_route(k, r)
         elif k == 0:
-            raise ValueError("the predictor gave no route at step 0")
+            raise EmsDpError("the predictor gave no route at step 0")
         # the SOC as the battery state carries it (sensor_msgs/BatteryState.percentage is a float32)
         core.accept_soc(float(np.float32(sim.model.soc)), k * drive.dt)
         why = core.accept_demand(k, float(d.power[k]), float(d.speed[k]), bool(d.stopped[k]))
         if why:
-            raise ValueError(f"demand rejected: {why}")
+            raise EmsDpError(f"demand rejected: {why}")
         first = core.plan is None and core.controller is None
         if first:                   # the trip's first plan is waited for
             replan(k)

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from ems_dp.errors import EmsDpError
 from ems_dp.plan import FLAG_BEYOND_DRIVETRAIN, FLAG_SPEED_BEYOND_TABLE, Plan
 from ems_dp.solvers.ltdp.solver import engine_starts
 from ems_dp.vehicle.demand import Demand
@@ -137,7 +138,7 @@ def check_plan(params: Params, demand: Demand, plan: Plan, torque_tol: float = 1
     planned for only for feasibility, not balance (they are best effort by definition).
     """
     if plan.n_steps != demand.n_steps:
-        raise ValueError(f"plan has {plan.n_steps} steps, the demand {demand.n_steps}")
+        raise EmsDpError(f"plan has {plan.n_steps} steps, the demand {demand.n_steps}")
     n = demand.n_steps
     de = np.empty(n)
     fuel = np.empty(n)

@@ -22,6 +22,7 @@ import numpy as np
 from numba import njit
 
 from ems_dp.contract import Event
+from ems_dp.errors import EmsDpError
 from ems_dp.plan import Plan
 from ems_dp.vehicle.demand import drive_demand, drive_elevation
 from ems_dp.vehicle.model import (
@@ -324,7 +325,7 @@ def simulate(params: Params, drive: Drive, plan: Plan, soc_initial: float | None
              gains: DriverGains | None = None) -> SimResult:
     """Forward-simulate `plan` over `drive` (the plan must start at step 0 and cover the drive)."""
     if plan.start_step != 0 or plan.n_steps != drive.n_steps:
-        raise ValueError(f"plan covers steps {plan.start_step}..{plan.start_step + plan.n_steps}, "
+        raise EmsDpError(f"plan covers steps {plan.start_step}..{plan.start_step + plan.n_steps}, "
                          f"drive has 0..{drive.n_steps}")
     soc0 = plan.soc[0] if soc_initial is None else soc_initial
     return drive_with(params, drive, lambda k, fm: (plan.gear[k], plan.mode[k], plan.t_ice[k], plan.t_em[k]),
