@@ -29,6 +29,17 @@ def wait_for_clock(session, seconds: float, timeout: float = 120.0) -> None:
     assert probe.returncode == 0, f"/clock did not pass {seconds} s within {timeout} s"
 
 
+def wait_for_bag(bag: Path, topic: str, n: int, timeout: float = 60.0) -> list:
+    """Until the bag being recorded holds more than n messages on `topic` (in its closed chunks: the
+    recorder's flush_period); returns them; fails at the deadline."""
+    deadline, got = time.monotonic() + timeout, []
+    while len(got) <= n:
+        assert time.monotonic() < deadline, f"only {len(got)} messages on {topic} in {bag} after {timeout} s"
+        time.sleep(0.1)
+        got = [m for t, m, _ in read_messages(bag) if t == topic] if list(bag.glob("*.mcap")) else []
+    return got
+
+
 @pytest.fixture(scope="module", autouse=True)
 def _built():
     inst = install_dir()
@@ -123,15 +134,16 @@ def test_planner_killed_and_restarted(tmp_path, vail, tables):
     logs = tmp_path / "logs"
     drive = {"drive_file": str(VAIL), "start": START, "duration": float(duration)}
     with Session(logs) as s:
-        s.start("recorder", {"bag": str(tmp_path / "bag")})
+        s.start("recorder", {"bag": str(tmp_path / "bag"), "flush_period": 0.3})
         s.start("route_provider", {**drive, "use_sim_time": True})
         s.start("planner", {"soc_target": 0.85, "use_sim_time": True})
         s.start("powertrain_sim", {**drive, "soc_initial": 0.9, "mode": "lockstep", "setpoint_timeout": 0.05,
                                    "max_rate": 40.0, "summary_file": str(tmp_path / "summary.json")})
-        # let it drive 80 steps, kill the planner hard, let the simulator drive 40 more on its own
-        wait_for_clock(s, 80.0)
+        # once the bag holds 40 of its set-points, kill the planner hard; the simulator drives 40 steps on
+        # its own before a new planner starts
+        last = max(m.step for m in wait_for_bag(tmp_path / "bag", "/ems/setpoint", 40))
         s.stop("planner", sig=9)
-        wait_for_clock(s, 120.0)
+        wait_for_clock(s, float(last + 40))
         s.start("planner", {"soc_target": 0.85, "use_sim_time": True}, name="planner2")
         # DDS discovery of a restarted participant can take seconds: the drive lasts ~15 s
         assert s.wait("powertrain_sim", 120) == 0
@@ -273,14 +285,15 @@ def test_recorder_killed_bag_is_readable_and_repairable(tmp_path, capsys):
         s.start("route_provider", {**drive, "use_sim_time": True})
         s.start("planner", {"soc_target": 0.85, "use_sim_time": True})
         s.start("powertrain_sim", {**drive, "soc_initial": 0.9, "max_rate": 100.0})
-        wait_for_clock(s, 200.0)        # 200 steps driven (with flush_period 0.3 s, several chunks closed)
+        # killed once the bag (chunks closed every 0.3 s) already holds 50 set-points
+        seen = len(wait_for_bag(bag, "/ems/setpoint", 50))
         s.stop("recorder", sig=9)
         assert s.wait("powertrain_sim", 60) == 0
     assert not (bag / "metadata.yaml").exists()
     # readable up to the last completed chunk, without repair
     got = list(read_messages(bag))
     steps = [m.step for t, m, _ in got if t == "/ems/setpoint"]
-    assert len(steps) > 50 and steps == sorted(steps)
+    assert len(steps) >= seen and steps == sorted(steps)
     assert main(["bag", "repair", str(bag), "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
     # killed: no footer; whether the file also ends inside a record depends on when the kill came

@@ -63,7 +63,7 @@ from ems_dp.ros.params import (
     text,
 )
 from ems_dp.ros.runner import EXIT_FAILED, run_node
-from ems_dp.runtime.planner_core import PlannerCore, PlannerSettings, SolveRequest
+from ems_dp.runtime.planner_core import FRESH, STALE_STOP, STALE_WARN, PlannerCore, PlannerSettings, SolveRequest
 from ems_dp.runtime.prediction_trust import TrustSettings
 from ems_dp.solvers.ltdp.solver import LookupDP
 from ems_dp.solvers.ltdp.table_cache import load_or_build
@@ -135,7 +135,7 @@ class PlannerNode(LifecycleNode):
         self._last_rejection = ""
         self._rejection_time = -1e18
         self._last_error = ""
-        self._stale = (0, "")
+        self._stale = (FRESH, "")
         self._last_batt_wall = None
         self._subs = []
         self._timer = None
@@ -419,7 +419,7 @@ class PlannerNode(LifecycleNode):
                                f"fuel {plan.fuel_total * 1e3:.1f} g, status {plan.status}")
 
     def _publish_setpoint(self, step: int) -> None:
-        if self._stale[0] >= 2:
+        if self._stale[0] >= STALE_STOP:
             return      # inputs too old: no set-points from an outdated plan
         sp = self.core.decide(step)
         if sp is None:
@@ -433,8 +433,8 @@ class PlannerNode(LifecycleNode):
             return
         self._stale = core.freshness(self._now())
         quiet = time.monotonic() - self._last_batt_wall if self._last_batt_wall is not None else 0.0
-        if self._stale[0] == 0 and quiet > core.settings.battery_timeout:
-            self._stale = (1, f"no battery state received for {quiet:.1f} s")
+        if self._stale[0] == FRESH and quiet > core.settings.battery_timeout:
+            self._stale = (STALE_WARN, f"no battery state received for {quiet:.1f} s")
         st = self._solve_times
         plan = core.plan
         age = (self._last_step - plan.start_step) if (plan is not None and self._last_step is not None) else -1
@@ -457,13 +457,13 @@ class PlannerNode(LifecycleNode):
                   "plan_status": plan.status if plan else "none",
                   "plan_message": plan.message if plan else "", "inputs": self._stale[1] or "fresh"}
         recent = time.monotonic() - self._rejection_time < 5.0
-        if self._stale[0] >= 2:
+        if self._stale[0] >= STALE_STOP:
             level, text = DiagnosticStatus.ERROR, f"{self._stale[1]}: set-points stopped"
         elif self._last_error:
             level, text = DiagnosticStatus.ERROR, f"replan failed: {self._last_error}"
         elif recent:
             level, text = DiagnosticStatus.WARN, f"rejected {self._last_rejection}"
-        elif self._stale[0] == 1:
+        elif self._stale[0] == STALE_WARN:
             level, text = DiagnosticStatus.WARN, self._stale[1]
         elif plan is None:
             level, text = DiagnosticStatus.WARN, "no plan yet (waiting for route and battery state)"

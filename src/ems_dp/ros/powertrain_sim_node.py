@@ -13,6 +13,7 @@ At the end it publishes a final state with `finished`, writes `summary_file` (JS
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 import threading
@@ -125,9 +126,9 @@ class PowertrainSimNode(Node):
         b = BatteryState()
         b.header.stamp = stamp
         b.header.frame_id = "battery"
-        b.percentage = float(st["soc"])
+        b.percentage = float(st.soc)
         b.voltage = float(self.params.v0)
-        b.current = float(-st["battery_power"] / self.params.v0)   # BatteryState: negative = discharging
+        b.current = float(-st.battery_power / self.params.v0)   # BatteryState: negative = discharging
         b.capacity = float("nan")
         b.design_capacity = float(self.params.e_cap / self.params.v0 / 3600.0)  # Ah
         b.power_supply_status = BatteryState.POWER_SUPPLY_STATUS_DISCHARGING
@@ -135,13 +136,9 @@ class PowertrainSimNode(Node):
         s = PowertrainState()
         s.header.stamp = stamp
         s.route_id = self.route_id
-        for k in ("step", "gear", "mode", "events", "fallback_steps"):
-            setattr(s, k, int(st[k]))
-        for k in ("speed", "speed_target", "distance", "soc", "fuel_used", "engine_speed", "engine_torque",
-                  "motor_speed", "motor_torque", "friction_brake_torque", "battery_power"):
-            setattr(s, k, float(st[k]))
-        s.fallback = bool(st["fallback"])
-        s.finished = bool(st["finished"])
+        for f in dataclasses.fields(st):
+            if f.name != "time":                # (the header stamp)
+                setattr(s, f.name, getattr(st, f.name))
         self.pub_clock.publish(Clock(clock=stamp))
         self.pub_state.publish(s)
         self.pub_batt.publish(b)

@@ -13,6 +13,7 @@ from ems_dp.contract import DriverDemand, Event, SetPoint
 from ems_dp.solvers.rule_based import ChargeDepletingSustaining
 from ems_dp.vehicle.demand import drive_demand
 from ems_dp.vehicle.forward_model import (
+    N_OUT,
     O_ERR2,
     O_ERRMAX,
     O_EVENTS,
@@ -42,6 +43,31 @@ class StepReport:
     gear: int
     mode: int
     out: list = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class PowertrainState:
+    """The simulated powertrain after a step (ems_dp_msgs/PowertrainState's fields), SI units."""
+
+    step: int                     # steps driven
+    time: float                   # s, drive time at the step boundary
+    speed: float                  # m/s
+    speed_target: float           # m/s, the trace's speed there
+    distance: float               # m
+    soc: float                    # -
+    fuel_used: float              # kg
+    engine_speed: float           # rad/s (0 with the engine off)
+    engine_torque: float          # N m
+    motor_speed: float            # rad/s
+    motor_torque: float           # N m
+    friction_brake_torque: float  # N m at the wheels
+    battery_power: float          # W, internal, > 0 discharging
+    gear: int
+    mode: int                     # contract.Mode
+    events: int                   # contract.Event flags of the last step
+    fallback: bool                # the last step ran on the fallback rule
+    fallback_steps: int
+    finished: bool
 
 
 class SimulatorCore:
@@ -123,18 +149,18 @@ class SimulatorCore:
                                out=out.tolist())
         return self.last
 
-    def state(self) -> dict:
+    def state(self) -> "PowertrainState":
         """Current powertrain state (after the last step), SI units."""
         m = self.model
         k = m.k
-        out = self.last.out if self.last else [0.0] * 9
+        out = self.last.out if self.last else [0.0] * N_OUT
         gear = self.last.gear if self.last else 0
         mode = self.last.mode if self.last else MODE_STANDSTILL
-        return {"step": k, "time": float(self.drive.time[min(k, self.drive.n_steps)]), "speed": m.speed,
-                "speed_target": float(self.drive.speed[min(k, self.drive.n_steps)]),
-                "distance": float(m.state[3]), "soc": m.soc, "fuel_used": m.fuel,
-                "engine_speed": out[O_W] if mode == MODE_HYBRID else 0.0, "engine_torque": out[O_TICE],
-                "motor_speed": out[O_W], "motor_torque": out[O_TEM], "friction_brake_torque": out[O_TFRIC],
-                "battery_power": out[O_PBATT], "gear": gear, "mode": mode, "events": int(out[O_EVENTS]),
-                "fallback": bool(self.last.fallback) if self.last else False,
-                "fallback_steps": self.fallback_steps, "finished": m.done}
+        return PowertrainState(
+            step=k, time=float(self.drive.time[min(k, self.drive.n_steps)]), speed=float(m.speed),
+            speed_target=float(self.drive.speed[min(k, self.drive.n_steps)]), distance=float(m.state[S_DIST]),
+            soc=float(m.soc), fuel_used=float(m.fuel), engine_speed=out[O_W] if mode == MODE_HYBRID else 0.0,
+            engine_torque=out[O_TICE], motor_speed=out[O_W], motor_torque=out[O_TEM],
+            friction_brake_torque=out[O_TFRIC], battery_power=out[O_PBATT], gear=int(gear), mode=int(mode),
+            events=int(out[O_EVENTS]), fallback=bool(self.last.fallback) if self.last else False,
+            fallback_steps=self.fallback_steps, finished=bool(m.done))
