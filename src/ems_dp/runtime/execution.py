@@ -35,7 +35,7 @@ from numba import njit
 
 from ems_dp.contract import Decision, DriverDemand, Mode, SetPoint
 from ems_dp.plan import Plan
-from ems_dp.solvers.step_points import StepPoints
+from ems_dp.solvers.step_points import StepPoints, least_outside
 from ems_dp.vehicle.model import INF, MODE_HYBRID, Params, motor_torque_max, shaft_speed
 
 WINDOW_TOL = 1e-6          # J, as ecms.pick
@@ -142,13 +142,7 @@ def choose(fuel, de, mode, n, e, e_min, e_max, base, offsets, v_on, v_off, engin
             best, ib = c, i
     if ib >= 0 or n == 0:
         return ib
-    worst = INF
-    for i in range(n):
-        e1 = e - de[i]
-        out = e_min - e1 if e1 < e_min else e1 - e_max
-        if out < worst:
-            worst, ib = out, i
-    return ib
+    return least_outside(de, n, e, e_min, e_max)
 
 
 @njit(cache=True, nogil=True)

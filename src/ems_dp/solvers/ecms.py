@@ -26,7 +26,7 @@ from numba import njit
 from ems_dp.config import SolverConfig
 from ems_dp.errors import InfeasibleError
 from ems_dp.plan import STATUS_OK, STATUS_TARGET_ADJUSTED, Plan
-from ems_dp.solvers.step_points import ENGINE_SUBDIVISIONS, StepPoints, step_points
+from ems_dp.solvers.step_points import ENGINE_SUBDIVISIONS, StepPoints, least_outside, step_points
 from ems_dp.vehicle.demand import Demand
 from ems_dp.vehicle.model import INF, Params
 
@@ -47,13 +47,7 @@ def pick(fuel, de, n, lam, e, e_min, e_max):
             best, ib = c, i
     if ib >= 0 or n == 0:
         return ib
-    worst = INF
-    for i in range(n):
-        e1 = e - de[i]
-        out = e_min - e1 if e1 < e_min else e1 - e_max
-        if out < worst:
-            worst, ib = out, i
-    return ib
+    return least_outside(de, n, e, e_min, e_max)
 
 
 @njit(cache=True, nogil=True)

@@ -105,6 +105,19 @@ def step_points(P, v, stopped, dt, p, n_sub, gear, mode, t_ice, t_em, fuel, de):
 
 
 @njit(cache=True, nogil=True)
+def least_outside(de, n, e, e_min, e_max):
+    """Index of the point among the first n whose battery energy after the step, e - de[i] (J), lies
+    least outside [e_min, e_max]: what a strategy takes when none keeps the window."""
+    worst, ib = INF, -1
+    for i in range(n):
+        e1 = e - de[i]
+        out = e_min - e1 if e1 < e_min else e1 - e_max
+        if out < worst:
+            worst, ib = out, i
+    return ib
+
+
+@njit(cache=True, nogil=True)
 def efficient_engine_torque(w, p):
     """Engine torque (N m) of the least brake-specific fuel consumption at shaft speed w (rad/s) on the
     map's torque columns up to full load; -1 if the engine cannot run at w."""
