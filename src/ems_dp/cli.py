@@ -166,11 +166,12 @@ def _compare_prediction(args) -> int:
           f"{args.soc_final:g}; prediction {args.prediction} (a new one every {err.update_period} steps)")
     print(f"Closed loop; fuel with a shortfall below the target charged, against the perfect-knowledge "
           f"standard DP ({case.optimum_g:.1f} g)")
-    print(f"  {'':28s}{'fuel / g':>10s}{'vs opt. %':>11s}{'SOC end':>9s}{'starts':>8s}{'shifts':>8s}"
+    w = max(len(STUDY_STRATEGIES[n]) for n in case.runs) + 2
+    print(f"  {'':{w}s}{'fuel / g':>10s}{'vs opt. %':>11s}{'SOC end':>9s}{'starts':>8s}{'shifts':>8s}"
           f"{'unmet':>7s}{'v err':>7s}{'replans':>9s}{'decide p99 ms':>15s}")
     for name, r in case.runs.items():
         mark = "  (fell behind: no result)" if r.fell_behind else ""
-        print(f"  {STUDY_STRATEGIES[name]:28s}{r.fuel_g:10.1f}{r.vs_optimum_pct:+11.2f}{r.soc_final:9.4f}"
+        print(f"  {STUDY_STRATEGIES[name]:{w}s}{r.fuel_g:10.1f}{r.vs_optimum_pct:+11.2f}{r.soc_final:9.4f}"
               f"{r.engine_starts:8d}{r.gear_shifts:8d}{r.unmet_traction_steps:7d}{r.speed_max_error_mps:7.2f}"
               f"{r.replans:6d} ({r.replans_failed}){r.decision_p99_ms:12.3f}{mark}")
     return 0
