@@ -22,6 +22,7 @@
     deterministic: true         # lockstep: wait for replans and announced predictions (false on a vehicle)
     max_wait: 2.0               # s (wall), the longest such a wait
     # read-only
+    min_subscribers: 0          # wait for this many ems/setpoint subscribers before the first set-point (recorded loop: 2)
     autostart: true             # configure + activate without a lifecycle manager
     # rclpy's own (live)
     use_sim_time: true          # the simulated powertrain publishes /clock; false on a vehicle

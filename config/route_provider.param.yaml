@@ -20,5 +20,7 @@
     segment_length: 500.0       # m
     speed_bias: 0.0             # -, relative (+0.15: predicted 15 % too fast)
     grade_bias: 0.0             # -, added to the road's grade
+    min_subscribers: 0          # wait for this many ems/route subscribers before each prediction (recorded loop: 2)
+    match_timeout: 10.0         # s (wall), the most that wait lasts
     # rclpy's own (live)
     use_sim_time: true          # stamps on the simulated powertrain's /clock

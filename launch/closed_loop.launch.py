@@ -61,10 +61,11 @@ def _nodes(context):
 
     recorder = node("recorder", {"bag": arg["bag"]} if arg["bag"] else {})
     route = node("route_provider", {**config, **drive, "use_sim_time": sim_time, "profile": arg["profile"],
-                                    **{k: num[k] for k in ("segment_length", "noise_std", "speed_bias")}})
+                                    **{k: num[k] for k in ("segment_length", "noise_std", "speed_bias")},
+                                    "min_subscribers": 2})
     planner = node("planner", {**config, "soc_target": num["soc_final"], "strategy": arg["strategy"],
                                "execution": arg["execution"], "deterministic": arg["mode"] == "lockstep",
-                               "use_sim_time": sim_time})
+                               "use_sim_time": sim_time, "min_subscribers": 2})
     sim = node("powertrain_sim", {**config, **drive, "soc_initial": num["soc_initial"], "mode": arg["mode"],
                                   "max_rate": num["max_rate"], "speed_factor": num["speed_factor"],
                                   # the recorder and the planner (or route provider) on every stream before

@@ -473,11 +473,10 @@ def test_planner_runs_every_strategy(tmp_path, strategy, vail, tables, params, s
     rec = load_recording(tmp_path / "bag")
     assert res["steps"] == DURATION and res["fallback_steps"] == 0, res
     assert res["setpoints_received"] == DURATION, res
-    # a controller serves set-points from the simulator's first step, and nothing makes the loop wait for
-    # the recorder to match the planner: the first few may precede discovery (seen once, steps 0-3, on a
-    # fresh clone); from the first one recorded on, none is missing
+    # a controller serves set-points from the simulator's first step; the planner's first waits for the
+    # recorder to match (min_subscribers; under load it once matched 1.6 s into the drive, at step 164)
     steps = sorted(m.step for m in rec.setpoints)
-    assert steps[0] <= 10 and steps == list(range(steps[0], int(DURATION))), steps[:12]
+    assert steps == list(range(int(DURATION))), steps[:12]
     log = (tmp_path / "logs" / "planner.log").read_text()
     assert f"strategy {strategy}:" in log
     kw = ({"planner": ecms_planner(params, solver_cfg)} if strategy == "ecms"

@@ -2,16 +2,16 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 15523935356
+    nanoseconds: 16049017678
   starting_time:
-    nanoseconds_since_epoch: 1797475286792352587
-  message_count: 9595
+    nanoseconds_since_epoch: 1797479721518132988
+  message_count: 9594
   topics_with_message_count:
   - topic_metadata:
       name: /ems/route
       type: ems_dp_msgs/msg/RoutePrediction
       serialization_format: cdr
-      offered_qos_profiles: "- history: 1\n  depth: 1\n  reliability: 1\n  durability:\
+      offered_qos_profiles: "- history: 1\n  depth: 10\n  reliability: 1\n  durability:\
         \ 1\n  deadline:\n    sec: 2147483647\n    nsec: 4294967295\n  lifespan:\n\
         \    sec: 2147483647\n    nsec: 4294967295\n  liveliness: 1\n  liveliness_lease_duration:\n\
         \    sec: 2147483647\n    nsec: 4294967295\n  avoid_ros_namespace_conventions:\
@@ -28,7 +28,7 @@ rosbag2_bagfile_information:
         \    sec: 2147483647\n    nsec: 4294967295\n  avoid_ros_namespace_conventions:\
         \ false\n"
       type_description_hash: ''
-    message_count: 1905
+    message_count: 1904
   - topic_metadata:
       name: /ems/setpoint
       type: ems_dp_msgs/msg/SetPoint
@@ -50,7 +50,7 @@ rosbag2_bagfile_information:
         \    sec: 2147483647\n    nsec: 4294967295\n  avoid_ros_namespace_conventions:\
         \ false\n"
       type_description_hash: ''
-    message_count: 1904
+    message_count: 1903
   - topic_metadata:
       name: /ems/plan
       type: ems_dp_msgs/msg/Plan
@@ -72,7 +72,7 @@ rosbag2_bagfile_information:
         \    sec: 2147483647\n    nsec: 4294967295\n  avoid_ros_namespace_conventions:\
         \ false\n"
       type_description_hash: ''
-    message_count: 1905
+    message_count: 1904
   - topic_metadata:
       name: /clock
       type: rosgraph_msgs/msg/Clock
@@ -83,7 +83,7 @@ rosbag2_bagfile_information:
         \    sec: 2147483647\n    nsec: 4294967295\n  avoid_ros_namespace_conventions:\
         \ false\n"
       type_description_hash: ''
-    message_count: 1905
+    message_count: 1904
   - topic_metadata:
       name: /diagnostics
       type: diagnostic_msgs/msg/DiagnosticArray
@@ -94,7 +94,7 @@ rosbag2_bagfile_information:
         \    sec: 2147483647\n    nsec: 4294967295\n  avoid_ros_namespace_conventions:\
         \ false\n"
       type_description_hash: ''
-    message_count: 40
+    message_count: 43
   compression_format: ''
   compression_mode: ''
   relative_file_paths:
@@ -102,10 +102,10 @@ rosbag2_bagfile_information:
   files:
   - path: vail_to_golden_1903s_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797475286792352587
+      nanoseconds_since_epoch: 1797479721518132988
     duration:
-      nanoseconds: 15523935356
-    message_count: 9595
+      nanoseconds: 16049017678
+    message_count: 9594
   custom_data:
     mcap_compression: zstd
     writer: ems_dp

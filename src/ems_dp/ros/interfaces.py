@@ -49,7 +49,11 @@ QOS_LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 # 300 battery states in the middle of a drive.
 QOS_STREAM = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
                         history=HistoryPolicy.KEEP_ALL)
-TOPIC_QOS = {TOPIC_ROUTE: QOS_LATCHED, TOPIC_PLAN: QOS_LATCHED}
+# Routes: latched, and the last 10 kept for a subscriber that has not acknowledged them (a recorder that
+# lags 10 steps behind a lockstep loop renewing every 10 steps would otherwise lose predictions)
+QOS_ROUTE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL, history=HistoryPolicy.KEEP_LAST)
+TOPIC_QOS = {TOPIC_ROUTE: QOS_ROUTE, TOPIC_PLAN: QOS_LATCHED}
 
 
 def qos_for(topic: str) -> QoSProfile:

@@ -27,7 +27,9 @@ NODES = {
 }
 
 
-LOOP_SUBSCRIBERS = 2     # of each simulator stream in a recorded loop (see run_closed_loop)
+# subscribers of each simulator stream and of the set-points in a recorded loop: the recorder, and the
+# planner, route provider or simulator (see run_closed_loop)
+LOOP_SUBSCRIBERS = 2
 
 
 def install_dir() -> Path:
@@ -180,14 +182,17 @@ def run_closed_loop(bag: Path, log_dir: Path, start: float = 0.0, duration: floa
         s.start("recorder", {"bag": str(bag)})
         # planner and route provider follow the simulator's /clock, so that header-stamp watchdogs
         # compare like with like
-        s.start("route_provider", {**drive, "use_sim_time": True, **(route_params or {})})
+        s.start("route_provider", {**drive, "use_sim_time": True, "min_subscribers": LOOP_SUBSCRIBERS,
+                                   **(route_params or {})})
         # lockstep: the planner waits for its replans and announced predictions (the in-process decisions
         # exactly); on the clock it decides at once
         s.start("planner", {"soc_target": float(soc_target), "use_sim_time": True,
-                            "deterministic": mode == "lockstep", **(planner_params or {})})
+                            "deterministic": mode == "lockstep", "min_subscribers": LOOP_SUBSCRIBERS,
+                            **(planner_params or {})})
         t0 = time.monotonic()
         # every stream of the simulator has two subscribers (the recorder; the planner or the route
-        # provider): none is sent before they are matched
+        # provider), the planner's set-points too (the recorder, the simulator): none is sent before they
+        # are matched
         s.start("powertrain_sim", {**drive, "soc_initial": float(soc_initial), "mode": mode,
                                    "summary_file": str(summary_file), "min_subscribers": LOOP_SUBSCRIBERS,
                                    **(sim_params or {})}, nice=sim_nice)

@@ -104,6 +104,10 @@ class PlannerNode(LifecycleNode):
                                        "decide at once with the plan in place (a vehicle's clock)"))
         dp("max_wait", 2.0, float_range("s (wall) a deterministic planner waits for a replan or an announced "
                                         "prediction before deciding without it", 0.0, 60.0))
+        dp("min_subscribers", 0, int_range("before its first set-point, wait until ems/setpoint has this many "
+                                           "subscribers matched (the powertrain and a recorder: 2); a set-point "
+                                           "sent before a recorder matched never reaches the bag", 0, 100,
+                                           read_only=True))
         dp("autostart", True, text("configure + activate at start (false: a lifecycle manager does)", read_only=True))
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
@@ -115,6 +119,7 @@ class PlannerNode(LifecycleNode):
         self._config_id = 0        # bumped at cleanup: results of an older configuration are dropped
         self._solving: SolveRequest | None = None
         self._active = False
+        self._matched = False      # ems/setpoint has its min_subscribers (checked before the first set-point)
         self._pub_sp = self._pub_plan = self._pub_diag = None
         self._plan_msg: PlanMsg | None = None     # the current plan, until it is published while active
         self._reset_counters()
@@ -328,6 +333,10 @@ class PlannerNode(LifecycleNode):
         k = self._owed_step()
         if k is None:
             return
+        if not self._matched:           # (the powertrain re-sends its first inputs until a set-point comes)
+            if self._pub_sp.get_subscription_count() < self.get_parameter("min_subscribers").value:
+                return
+            self._matched = True
         if self._waiting_step != k:
             self._waiting_step, self._waiting_since = k, time.monotonic()
         late = time.monotonic() - self._waiting_since > self.get_parameter("max_wait").value

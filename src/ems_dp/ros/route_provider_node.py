@@ -12,6 +12,7 @@ closed_loop.run_inprocess(prediction=PredictionError(...)) gets the same predict
 from __future__ import annotations
 
 import sys
+import time
 
 import numpy as np
 from ems_dp_msgs.msg import PowertrainState, RoutePrediction
@@ -19,7 +20,7 @@ from rclpy.node import Node
 
 from ems_dp.errors import EmsDpError
 from ems_dp.recording.replay import route_from_bag
-from ems_dp.ros.interfaces import QOS_LATCHED, QOS_STREAM, TOPIC_ROUTE, TOPIC_STATE, f64
+from ems_dp.ros.interfaces import QOS_ROUTE, QOS_STREAM, TOPIC_ROUTE, TOPIC_STATE, f64
 from ems_dp.ros.params import choice, declare_config_params, declarer, float_range, int_range, load_node_config, text
 from ems_dp.ros.runner import run_node
 from ems_dp.vehicle.prediction import PROFILES, PredictionError, predict_route
@@ -46,6 +47,10 @@ class RouteProviderNode(Node):
         dp("segment_length", 500.0, float_range("m, road segment of the navigation-grade profiles", 10.0, 1e5))
         dp("speed_bias", 0.0, float_range("relative speed error of the prediction (+0.15: 15 % too fast)", -0.5, 1.0))
         dp("grade_bias", 0.0, float_range("grade (rise / run) added to the road's", -0.1, 0.1))
+        dp("min_subscribers", 0, int_range("before each prediction, wait (at most match_timeout) until ems/route has "
+                                           "this many subscribers matched (the planner and a recorder: 2)", 0, 100,
+                                           read_only=True))
+        dp("match_timeout", 10.0, float_range("wall s the wait for min_subscribers lasts at most", 0.0, 600.0))
         gp = lambda n: self.get_parameter(n).value  # noqa: E731
         _vehicle, solver = load_node_config(self)
         choice(self, "profile", PROFILES)
@@ -58,7 +63,7 @@ class RouteProviderNode(Node):
         self.drive = d
         self.rng = np.random.default_rng(gp("seed"))
         self.max_speed = solver["tables"]["speed_max_kmh"] / 3.6
-        self.pub = self.create_publisher(RoutePrediction, TOPIC_ROUTE, QOS_LATCHED)
+        self.pub = self.create_publisher(RoutePrediction, TOPIC_ROUTE, QOS_ROUTE)
         self.last_start = None
         self.create_subscription(PowertrainState, TOPIC_STATE, self._on_state, QOS_STREAM)
         self.publish_from(0)
@@ -91,9 +96,22 @@ class RouteProviderNode(Node):
         m.trip_remaining_distance = float(r.trip_distance)
         nxt = step + err.update_period
         m.next_update_step = nxt if err.renews and nxt < n else 0
+        self._wait_for_subscribers()
         self.pub.publish(m)
         self.last_start = step
         self.get_logger().info(f"route {self.route_id}: published steps {step}..{step + r.speed.size - 1}")
+
+    def _wait_for_subscribers(self) -> None:
+        """Hold the prediction until min_subscribers are matched (what a recorder has not matched never
+        reaches the bag; the planner waits for an announced prediction anyway)."""
+        need = self.get_parameter("min_subscribers").value
+        end = time.monotonic() + self.get_parameter("match_timeout").value
+        while self.pub.get_subscription_count() < need:
+            if time.monotonic() > end:
+                self.get_logger().error(f"ems/route: {self.pub.get_subscription_count()} of min_subscribers={need} "
+                                        "matched before match_timeout; publishing")
+                return
+            time.sleep(0.01)
 
     def _on_state(self, s: PowertrainState) -> None:
         if s.route_id != self.route_id or s.finished or not self._error().renews:
