@@ -21,6 +21,6 @@
     speed_bias: 0.0             # -, relative (+0.15: predicted 15 % too fast)
     grade_bias: 0.0             # -, added to the road's grade
     min_subscribers: 0          # wait for this many ems/route subscribers before each prediction (recorded loop: 2)
-    match_timeout: 10.0         # s (wall), the most that wait lasts
+    match_timeout: 60.0         # s (wall), the most that wait lasts (a planner compiling its kernels takes ~20 s to subscribe)
     # rclpy's own (live)
     use_sim_time: true          # stamps on the simulated powertrain's /clock

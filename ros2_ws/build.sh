@@ -25,6 +25,14 @@ export AMENT_PREFIX_PATH="$venv${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}"
 export CMAKE_PREFIX_PATH="$venv${CMAKE_PREFIX_PATH:+:$CMAKE_PREFIX_PATH}"
 export PATH="$venv/bin:$PATH"
 cd "$here"
+# the ament_python package is a copy of src/ems_dp: a module moved or removed there must not stay behind
+# in the build and install trees (it would shadow its new place); their numba caches stay
+src="$here/../src/ems_dp"
+for tree in "$here"/build/ems_dp/build/lib/ems_dp "$here"/install/ems_dp/lib/python3*/site-packages/ems_dp; do
+  [ -d "$tree" ] || continue
+  (cd "$tree" && find . -name '*.py' -not -path '*/__pycache__/*' | while read -r f; do
+     [ -e "$src/$f" ] || rm -f "$f"; done)
+done
 "$venv/bin/colcon" --log-base "$here/log" build --base-paths "$here/src" --build-base "$here/build" \
   --install-base "$here/install" --event-handlers console_direct- \
   --cmake-args -DPython3_EXECUTABLE="$py" -DBUILD_TESTING=OFF -DCMAKE_BUILD_TYPE=Release

@@ -50,7 +50,7 @@ class RouteProviderNode(Node):
         dp("min_subscribers", 0, int_range("before each prediction, wait (at most match_timeout) until ems/route has "
                                            "this many subscribers matched (the planner and a recorder: 2)", 0, 100,
                                            read_only=True))
-        dp("match_timeout", 10.0, float_range("wall s the wait for min_subscribers lasts at most", 0.0, 600.0))
+        dp("match_timeout", 60.0, float_range("wall s the wait for min_subscribers lasts at most", 0.0, 600.0))
         gp = lambda n: self.get_parameter(n).value  # noqa: E731
         _vehicle, solver = load_node_config(self)
         choice(self, "profile", PROFILES)
