@@ -172,3 +172,37 @@ def test_unknown_option_strings_are_refused(tables, params, solver_cfg, seg):
     lt = LookupDP.from_config(tables, params, solver_cfg)
     with pytest.raises(EmsDpError, match="on_unreachable must be one of raise, nearest, got 'naerest'"):
         lt.solve(drive_demand(seg, params), 0.9, 0.85, on_unreachable="naerest")
+
+
+@pytest.mark.parametrize("strategy", ["ecms", "cdcs"])
+def test_other_strategies_need_no_tables(lookup, tables, params, solver_cfg, seg, strategy):
+    """ECMS and the controllers run in a PlannerCore without LT-DP tables (RouteLimits from the config:
+    the tables' own limits), deciding every step as with them."""
+    from ems_dp.runtime.planner_core import RouteLimits
+    from ems_dp.solvers.strategies import ecms_planner, make_controller
+    limits = RouteLimits.from_config(params, solver_cfg)
+    assert (limits.dt, limits.max_speed) == (tables.dt, float(tables.speed[-1]))
+    with pytest.raises(EmsDpError):
+        PlannerCore(None, PlannerSettings(soc_target=0.85))
+
+    def kw():
+        return {"planner": ecms_planner(params, solver_cfg)} if strategy == "ecms" else \
+            {"controller": make_controller(strategy, params, solver_cfg)}
+    cores = [PlannerCore(lookup, PlannerSettings(soc_target=0.85), **kw()),
+             PlannerCore(None, PlannerSettings(soc_target=0.85), limits=limits, **kw())]
+    sims = [SimulatorCore(params, seg, 0.9) for _ in cores]
+    for core in cores:
+        assert core.accept_route(1, 0, 0.0, 1.0, seg.speed, np.empty(0), seg.sin_slope, True, 0.0) is None
+    d = sims[0].demand
+    for k in range(seg.n_steps):
+        sps = []
+        for core, sim in zip(cores, sims):
+            core.accept_soc(sim.model.soc, float(k))
+            assert core.accept_demand(k, float(d.power[k]), float(d.speed[k]), bool(d.stopped[k])) is None
+            trigger = core.replan_trigger(k)
+            if trigger:
+                core.install(core.solve_request(core.begin_replan(k, trigger)), trigger, 0.0)
+            sps.append(core.decide(k))
+            sim.run_step(sps[-1])
+        assert repr(sps[0]) == repr(sps[1]), k       # (repr: a controller's price is nan)
+    assert sims[0].model.fuel == sims[1].model.fuel and sims[0].model.soc == sims[1].model.soc

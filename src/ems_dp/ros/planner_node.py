@@ -63,7 +63,15 @@ from ems_dp.ros.params import (
     text,
 )
 from ems_dp.ros.runner import EXIT_FAILED, run_node
-from ems_dp.runtime.planner_core import FRESH, STALE_STOP, STALE_WARN, PlannerCore, PlannerSettings, SolveRequest
+from ems_dp.runtime.planner_core import (
+    FRESH,
+    STALE_STOP,
+    STALE_WARN,
+    PlannerCore,
+    PlannerSettings,
+    RouteLimits,
+    SolveRequest,
+)
 from ems_dp.runtime.prediction_trust import TrustSettings
 from ems_dp.solvers.ltdp.solver import LookupDP
 from ems_dp.solvers.ltdp.table_cache import load_or_build
@@ -183,19 +191,20 @@ class PlannerNode(LifecycleNode):
             vehicle, solver = load_node_config(self)
             params = build_params(vehicle)
             t0 = time.perf_counter()
-            tables = load_or_build(vehicle, solver, params, cache_dir=gp("cache_dir") or None,
-                                   log=lambda m: self.get_logger().info(m))
-            lookup = LookupDP.from_config(tables, params, solver)
-            lookup.warm_up(gp("preallocate_steps") if strategy == "ltdp" else 0)
+            lookup = planner = controller = None
+            if strategy == "ltdp":      # (the other strategies need no tables)
+                tables = load_or_build(vehicle, solver, params, cache_dir=gp("cache_dir") or None,
+                                       log=lambda m: self.get_logger().info(m))
+                lookup = LookupDP.from_config(tables, params, solver)
+                lookup.warm_up(gp("preallocate_steps"))
             trust = TrustSettings.from_config(solver)
-            planner = controller = None
             if strategy == "ecms":
                 planner = ecms_planner(params, solver)
                 planner.warm_up()
             elif strategy in CONTROLLERS:
                 controller = make_controller(strategy, params, solver)
                 controller.decide(1e3, 10.0, False, 0.5, 0.0)     # JIT
-            self.get_logger().info(f"strategy {strategy}: tables ready and JIT warm in "
+            self.get_logger().info(f"strategy {strategy}: {'tables ready and ' if lookup else ''}JIT warm in "
                                    f"{time.perf_counter() - t0:.1f} s")
         except EmsDpError as exc:
             self.get_logger().error(f"cannot configure: {exc}")
@@ -203,7 +212,8 @@ class PlannerNode(LifecycleNode):
         except Exception:  # noqa: BLE001 - a bug: say what it is instead of rclpy's bare "configure failed"
             self.get_logger().error(f"cannot configure:\n{traceback.format_exc()}")
             return TransitionCallbackReturn.FAILURE
-        self.core = PlannerCore(lookup, self._settings(), planner=planner, controller=controller, trust=trust)
+        self.core = PlannerCore(lookup, self._settings(), planner=planner, controller=controller, trust=trust,
+                                limits=RouteLimits.from_config(params, solver))
         self.core.executor.warm_up()
         self._strategy = strategy
         self._reset_counters()

@@ -23,8 +23,9 @@ from ems_dp.plan import Plan
 from ems_dp.runtime.execution import Executor
 from ems_dp.runtime.prediction_trust import PredictionTrust, Trust, TrustSettings
 from ems_dp.solvers.ltdp.solver import LookupDP, lattice_offsets
+from ems_dp.solvers.ltdp.tables import table_axes
 from ems_dp.vehicle.demand import Demand, drive_demand
-from ems_dp.vehicle.model import MODE_HYBRID
+from ems_dp.vehicle.model import MODE_HYBRID, Params
 from ems_dp.vehicle.route import make_drive
 from ems_dp.vehicle.validation import check_demand, check_percentage, check_route
 
@@ -90,16 +91,35 @@ NEAR_END_TOLERANCE = 1e-3   # -, a plan this close to its target ended there (ba
 FRESH, STALE_WARN, STALE_STOP = 0, 1, 2
 
 
+@dataclass(frozen=True)
+class RouteLimits:
+    """What a planner accepts of a route: the vehicle, the time step (s) and the highest speed (m/s) of
+    the LT-DP tables' speed axis (the same for every strategy, so they all accept the same routes)."""
+
+    params: Params
+    dt: float
+    max_speed: float
+
+    @classmethod
+    def from_config(cls, params: Params, solver) -> "RouteLimits":
+        """From solver.yaml, without building the tables."""
+        return cls(params, float(solver["time_step"]), float(table_axes(solver)[1][-1]))
+
+
 class PlannerCore:
     """Holds the current route, SOC and plan; decides when to replan."""
 
-    def __init__(self, lookup: LookupDP, settings: PlannerSettings | None = None, planner=None, controller=None,
-                 trust: TrustSettings | None = None):
+    def __init__(self, lookup: LookupDP | None, settings: PlannerSettings | None = None, planner=None,
+                 controller=None, trust: TrustSettings | None = None, limits: "RouteLimits | None" = None):
         """lookup: the LT-DP (its tables also define the routes accepted). planner: another planner with
         the same `solve` (ECMS) instead of LT-DP; controller: a strategy deciding each step from the
-        measured SOC and demand (A-ECMS, CD-CS): then no plans are made (see `decide`). trust: solver.yaml's
-        `prediction` settings (prediction_trust)."""
+        measured SOC and demand (A-ECMS, CD-CS): then no plans are made (see `decide`). Either of those
+        runs without LT-DP tables: lookup None and `limits` (RouteLimits.from_config) instead. trust:
+        solver.yaml's `prediction` settings (prediction_trust)."""
+        if lookup is None and (limits is None or (planner is None and controller is None)):
+            raise EmsDpError("PlannerCore without LT-DP needs another planner or a controller and RouteLimits")
         self.lookup = lookup
+        self.limits = limits or RouteLimits(lookup.params, lookup.tables.dt, float(lookup.tables.speed[-1]))
         self.planner = planner or lookup
         self.controller = controller
         self._decided: tuple[int, SetPoint | None] | None = None
@@ -108,10 +128,10 @@ class PlannerCore:
         self._trip = (0.0, 0.0)       # m: (trip length, distance driven before the route's first sample)
         self._restart = True
         self._route_dist = np.zeros(1)   # m, from the route's first sample to each step
-        self.params = lookup.params
+        self.params = self.limits.params
         self.settings = settings or PlannerSettings()
-        self.executor = Executor(self.params, lookup.tables.dt)
-        self.trust = PredictionTrust(lookup.tables.dt, trust)
+        self.executor = Executor(self.params, self.limits.dt)
+        self.trust = PredictionTrust(self.limits.dt, trust)
         self.route: Route | None = None
         self.soc: float | None = None
         self.soc_stamp: float | None = None
@@ -132,8 +152,8 @@ class PlannerCore:
                      next_update_step: int = 0) -> str | None:
         """Validate and take a route prediction; returns the rejection reason or None. next_update_step:
         the step the source will send its next prediction at (0: not announced; see `route_due`)."""
-        why = check_route(speed, elevation, slope, float(time_step), self.lookup.tables.dt, float(start_time),
-                          max_speed=float(self.lookup.tables.speed[-1]))
+        why = check_route(speed, elevation, slope, float(time_step), self.limits.dt, float(start_time),
+                          max_speed=self.limits.max_speed)
         if why:
             return why
         if not (math.isfinite(trip_distance) and trip_distance >= 0):
@@ -205,7 +225,7 @@ class PlannerCore:
         """The current route conditioned on what was driven before its first step (once per route)."""
         r = self.route
         if r.trust is None:
-            v, tr = self.trust.condition(r.start_step, r.speed, max_speed=float(self.lookup.tables.speed[-1]))
+            v, tr = self.trust.condition(r.start_step, r.speed, max_speed=self.limits.max_speed)
             if v is r.speed:
                 r = dataclasses.replace(r, trust=tr)
             else:
