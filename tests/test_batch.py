@@ -116,8 +116,9 @@ def test_rows_equal_the_compare_job_run_here(reference, tmp_path):
     without the batch (the 8 kWh variant from a copy of the vehicle file with that capacity)."""
     import shutil
 
-    from ems_dp.app import Setup, compare
     from conftest import CONFIG
+
+    from ems_dp.app import Setup, compare
     _p, _d, _ref, rows = reference
     shutil.copytree(CONFIG / "maps", tmp_path / "maps")
     data = yaml.safe_load((CONFIG / "vehicle.yaml").read_text())

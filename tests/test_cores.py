@@ -179,15 +179,15 @@ def test_other_strategies_need_no_tables(lookup, tables, params, solver_cfg, seg
     """ECMS and the controllers run in a PlannerCore without LT-DP tables (RouteLimits from the config:
     the tables' own limits), deciding every step as with them."""
     from ems_dp.runtime.planner_core import RouteLimits
-    from ems_dp.solvers.strategies import ecms_planner, make_controller
+    from ems_dp.solvers.strategies import make_strategy
     limits = RouteLimits.from_config(params, solver_cfg)
     assert (limits.dt, limits.max_speed) == (tables.dt, float(tables.speed[-1]))
     with pytest.raises(EmsDpError):
         PlannerCore(None, PlannerSettings(soc_target=0.85))
 
     def kw():
-        return {"planner": ecms_planner(params, solver_cfg)} if strategy == "ecms" else \
-            {"controller": make_controller(strategy, params, solver_cfg)}
+        return {"planner": make_strategy("ecms", params, solver_cfg)} if strategy == "ecms" else \
+            {"controller": make_strategy(strategy, params, solver_cfg)}
     cores = [PlannerCore(lookup, PlannerSettings(soc_target=0.85), **kw()),
              PlannerCore(None, PlannerSettings(soc_target=0.85), limits=limits, **kw())]
     sims = [SimulatorCore(params, seg, 0.9) for _ in cores]

@@ -138,6 +138,7 @@ def test_former_module_names_are_the_moved_modules():
                                 for w in caught), old
     from ems_dp.closed_loop import run_inprocess
     from ems_dp.prediction import PredictedRoute
+
     from ems_dp.runtime.closed_loop import run_inprocess as new_run
     from ems_dp.vehicle.prediction import PredictedRoute as NewRoute
     assert run_inprocess is new_run and PredictedRoute is NewRoute

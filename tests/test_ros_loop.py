@@ -466,7 +466,7 @@ def test_planner_runs_every_strategy(tmp_path, strategy, vail, tables, params, s
     as the same strategy in the in-process loop."""
     from ems_dp.runtime.closed_loop import run_inprocess
     from ems_dp.runtime.planner_core import PlannerSettings
-    from ems_dp.solvers.strategies import ecms_planner, make_controller
+    from ems_dp.solvers.strategies import make_strategy
     res = run_closed_loop(tmp_path / "bag", tmp_path / "logs", start=START, duration=DURATION, soc_initial=0.9,
                           soc_target=0.85, drive_file=str(VAIL), timeout=240,
                           planner_params={"strategy": strategy}, sim_params={"max_rate": 100.0})
@@ -479,8 +479,8 @@ def test_planner_runs_every_strategy(tmp_path, strategy, vail, tables, params, s
     assert steps == list(range(int(DURATION))), steps[:12]
     log = (tmp_path / "logs" / "planner.log").read_text()
     assert f"strategy {strategy}:" in log
-    kw = ({"planner": ecms_planner(params, solver_cfg)} if strategy == "ecms"
-          else {"controller": make_controller(strategy, params, solver_cfg)})
+    kw = ({"planner": make_strategy("ecms", params, solver_cfg)} if strategy == "ecms"
+          else {"controller": make_strategy(strategy, params, solver_cfg)})
     ref = run_inprocess(LookupDP.from_config(tables, params, solver_cfg), vail.segment(START, DURATION), 0.9,
                         PlannerSettings(soc_target=0.85), **kw)
     if strategy == "ecms":

@@ -9,7 +9,7 @@ from conftest import CYCLES
 from ems_dp.errors import EmsDpError
 from ems_dp.runtime.closed_loop import run_controller
 from ems_dp.solvers.step_points import StepPoints
-from ems_dp.solvers.strategies import ecms_planner, make_controller, parse_strategies
+from ems_dp.solvers.strategies import make_strategy, parse_strategies
 from ems_dp.vehicle.demand import drive_demand
 from ems_dp.vehicle.forward_model import simulate
 from ems_dp.vehicle.model import MODE_HYBRID, engine_torque_max, hybrid_split, motor_nodes, request_torque, shaft_speed
@@ -54,7 +54,7 @@ def test_operating_points_are_the_exact_model(params):
 def test_ecms_factor_is_bisected_to_the_target(params, solver_cfg, udds):
     """The plan ends at the target (above it by less than one step's largest battery energy), the factor
     is where the final SOC crosses the target, and the plan driven by the forward model lands there too."""
-    ec = ecms_planner(params, solver_cfg)
+    ec = make_strategy("ecms", params, solver_cfg)
     demand = drive_demand(udds, params)
     plan = ec.solve(demand, 0.6, 0.5)
     s = plan.stats["equivalence_factor"]
@@ -71,7 +71,7 @@ def test_ecms_factor_is_bisected_to_the_target(params, solver_cfg, udds):
 def test_controllers_land_on_their_target(params, solver_cfg, udds, name, tol):
     """In the loop with the forward model: A-ECMS within 0.01 of the target on UDDS, CD-CS within its
     sustaining band (soc_band 0.04); no step without an operating point."""
-    sim, times, unmet = run_controller(params, udds, make_controller(name, params, solver_cfg), 0.6, 0.5)
+    sim, times, unmet = run_controller(params, udds, make_strategy(name, params, solver_cfg), 0.6, 0.5)
     assert not unmet and len(times) == udds.n_steps
     assert sim.soc_final == pytest.approx(0.5, abs=tol)
 
@@ -85,7 +85,7 @@ def test_cdcs_depletes_electric_first(params, solver_cfg):
     burst = np.concatenate([np.linspace(0, 36.0, 9), np.full(30, 36.0), np.linspace(36.0, 0, 13), np.zeros(5)])
     v = np.concatenate([np.tile(burst, 4), w.speed])
     d = make_drive(np.arange(v.size, dtype=float), v, sin_slope=np.zeros(v.size), name="bursts + WLTC")
-    rule = make_controller("cdcs", params, solver_cfg)
+    rule = make_strategy("cdcs", params, solver_cfg)
     sim, _, unmet = run_controller(params, d, rule, 0.9, 0.4)
     demand = drive_demand(d, params)
     pts = StepPoints(params)

@@ -21,8 +21,7 @@ from ems_dp.solvers.strategies import (
     CONTROLLERS,
     DEFAULT_STRATEGIES,
     LABELS,
-    ecms_planner,
-    make_controller,
+    make_strategy,
     soc_corrected_fuel,
 )
 from ems_dp.vehicle.demand import drive_demand
@@ -172,7 +171,7 @@ def compare(setup: Setup, drive: Drive, soc_initial: float, soc_final: float,
         setup.log(f"{LABELS[name]} ...")
         plan, stats = None, {}
         if name in CONTROLLERS:
-            ctl = make_controller(name, p, setup.solver)
+            ctl = make_strategy(name, p, setup.solver)
             run_controller(p, drive.segment(0, min(5.0, drive.duration)), ctl, soc_initial, soc_final)  # JIT
             sim, times, unmet = run_controller(p, drive, ctl, soc_initial, soc_final)
             solve_s = float(np.sum(times))
@@ -189,7 +188,7 @@ def compare(setup: Setup, drive: Drive, soc_initial: float, soc_final: float,
                 plan = sd.solve(demand, soc_initial, soc_final, progress=setup.progress("standard DP"))
                 solve_s = plan.solve_seconds
             else:
-                ec = ecms_planner(p, setup.solver)
+                ec = make_strategy("ecms", p, setup.solver)
                 ec.warm_up()
                 plan = ec.solve(demand, soc_initial, soc_final, on_unreachable="nearest")
                 solve_s, stats = plan.solve_seconds, dict(plan.stats)

@@ -20,7 +20,7 @@ from ems_dp.errors import EmsDpError
 from ems_dp.runtime.closed_loop import run_inprocess
 from ems_dp.runtime.planner_core import PlannerSettings
 from ems_dp.runtime.prediction_trust import TrustSettings
-from ems_dp.solvers.strategies import ecms_planner, make_controller, shortfall_charged_fuel
+from ems_dp.solvers.strategies import make_strategy, shortfall_charged_fuel
 from ems_dp.vehicle.demand import drive_demand
 from ems_dp.vehicle.forward_model import simulate
 from ems_dp.vehicle.prediction import PredictionError
@@ -142,9 +142,9 @@ def run_prediction_case(setup: Setup, drive: Drive, soc_initial: float, soc_fina
         if name == "ltdp-plan":
             execution = Execution.PLAN
         elif name == "ecms":
-            kw["planner"] = ecms_planner(p, solver)
+            kw["planner"] = make_strategy(name, p, solver)
         elif name in ("aecms", "cdcs"):
-            kw["controller"] = make_controller(name, p, solver)
+            kw["controller"] = make_strategy(name, p, solver)
         t0 = time.perf_counter()
         r = run_inprocess(lookup, drive, soc_initial, PlannerSettings(soc_target=soc_final, execution=execution),
                           prediction=err, trust=trust, **kw)

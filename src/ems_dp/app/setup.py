@@ -12,6 +12,7 @@ from ems_dp.solvers.ltdp.solver import LookupDP
 from ems_dp.solvers.ltdp.table_cache import load_or_build
 from ems_dp.solvers.ltdp.tables import Tables
 from ems_dp.solvers.standard_dp import StandardDP
+from ems_dp.solvers.strategies import make_strategy
 from ems_dp.vehicle.model import Params, build_params
 from ems_dp.vehicle.route import Drive, load_drive, shipped_drive
 from ems_dp.vehicle.validation import check_soc_window
@@ -63,10 +64,10 @@ class Setup:
         return self._tables
 
     def lookup(self) -> LookupDP:
-        return LookupDP.from_config(self.tables(), self.params, self.solver)
+        return make_strategy("ltdp", self.params, self.solver, self.tables())
 
     def standard(self) -> StandardDP:
-        return StandardDP.from_config(self.params, self.solver)
+        return make_strategy("dp", self.params, self.solver)
 
     def drive(self, path=None, start: float = 0.0, duration: float | None = None) -> Drive:
         """A segment of a drive CSV (default the shipped drive) on the solver's time step."""

@@ -73,9 +73,8 @@ from ems_dp.runtime.planner_core import (
     SolveRequest,
 )
 from ems_dp.runtime.prediction_trust import TrustSettings
-from ems_dp.solvers.ltdp.solver import LookupDP
 from ems_dp.solvers.ltdp.table_cache import load_or_build
-from ems_dp.solvers.strategies import CONTROLLERS, ecms_planner, make_controller
+from ems_dp.solvers.strategies import CONTROLLERS, make_strategy
 from ems_dp.vehicle.model import build_params
 
 CONFIGURE_PARAMS = (*CONFIG_PARAMS, "cache_dir", "preallocate_steps", "strategy", "execution")
@@ -195,14 +194,14 @@ class PlannerNode(LifecycleNode):
             if strategy == "ltdp":      # (the other strategies need no tables)
                 tables = load_or_build(vehicle, solver, params, cache_dir=gp("cache_dir") or None,
                                        log=lambda m: self.get_logger().info(m))
-                lookup = LookupDP.from_config(tables, params, solver)
+                lookup = make_strategy("ltdp", params, solver, tables)
                 lookup.warm_up(gp("preallocate_steps"))
             trust = TrustSettings.from_config(solver)
             if strategy == "ecms":
-                planner = ecms_planner(params, solver)
+                planner = make_strategy(strategy, params, solver)
                 planner.warm_up()
             elif strategy in CONTROLLERS:
-                controller = make_controller(strategy, params, solver)
+                controller = make_strategy(strategy, params, solver)
                 controller.decide(1e3, 10.0, False, 0.5, 0.0)     # JIT
             self.get_logger().info(f"strategy {strategy}: {'tables ready and ' if lookup else ''}JIT warm in "
                                    f"{time.perf_counter() - t0:.1f} s")

@@ -6,15 +6,17 @@
   `reset(soc_initial, soc_target)` at the start of a trip: `aecms` (adaptive ECMS) and `cdcs`
   (rule-based charge depleting / sustaining).
 
-Everything here is a pure function of (drive, vehicle config, solver config); `make_controller` and
-`ecms_planner` build them from the configs. The DP planners need their tables or grids (app.setup).
+Everything here is a pure function of (drive, vehicle config, solver config); `make_strategy` builds
+any of them from the configs (LT-DP from its tables too), and is the one place that does.
 """
 from __future__ import annotations
 
 from ems_dp.config import SolverConfig
 from ems_dp.errors import EmsDpError
 from ems_dp.solvers.ecms import ECMS, AdaptiveECMS
+from ems_dp.solvers.ltdp.solver import LookupDP
 from ems_dp.solvers.rule_based import ChargeDepletingSustaining
+from ems_dp.solvers.standard_dp import StandardDP
 from ems_dp.vehicle.model import Params
 
 PLANNERS = ("dp", "ltdp", "ecms")
@@ -34,17 +36,30 @@ def parse_strategies(text: str) -> tuple[str, ...]:
     return names
 
 
-def make_controller(name: str, params: Params, solver: SolverConfig):
+def make_strategy(name: str, params: Params, solver: SolverConfig, tables=None):
+    """The strategy `name` (STRATEGIES) configured from solver.yaml: a planner (`dp`, `ltdp`, `ecms`:
+    `solve(demand, soc, target, ...)`) or a fresh controller (`aecms`, `cdcs`: `decide(...)`). `ltdp`
+    needs its `tables` (solvers.ltdp.table_cache.load_or_build); the others need none."""
+    if name in CONTROLLERS:
+        return _controller(name, params, solver)
+    if name == "ecms":
+        return ECMS.from_config(params, solver)
+    if name == "ltdp":
+        if tables is None:
+            raise EmsDpError("strategy 'ltdp' needs its tables")
+        return LookupDP.from_config(tables, params, solver)
+    if name == "dp":
+        return StandardDP.from_config(params, solver)
+    raise EmsDpError(f"unknown strategy {name!r}: choose from {', '.join(STRATEGIES)}")
+
+
+def _controller(name: str, params: Params, solver: SolverConfig):
     """A fresh controller `aecms` or `cdcs` configured from solver.yaml's `strategies`."""
     if name == "aecms":
         return AdaptiveECMS.from_config(params, solver)
     if name == "cdcs":
         return ChargeDepletingSustaining.from_config(params, solver)
     raise EmsDpError(f"{name!r} is not a controller (controllers: {', '.join(CONTROLLERS)})")
-
-
-def ecms_planner(params: Params, solver: SolverConfig) -> ECMS:
-    return ECMS.from_config(params, solver)
 
 
 def shortfall_charged_fuel(params: Params, fuel_kg: float, soc_final: float, soc_target: float,
