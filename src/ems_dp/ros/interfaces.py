@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import array
+import time
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -66,6 +67,23 @@ def record_qos(topic: str) -> QoSProfile:
     the newest overwrite the oldest."""
     q = qos_for(topic)
     return QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=q.reliability, durability=q.durability)
+
+
+def unmatched(publishers, need: int) -> str:
+    """'' if every publisher has at least `need` subscribers matched, else which have how many. What a
+    publisher sends before a subscriber (a recorder) is matched never reaches it, hence the nodes'
+    `min_subscribers`."""
+    short = [f"{p.topic_name} {p.get_subscription_count()}" for p in publishers if p.get_subscription_count() < need]
+    return f"fewer than min_subscribers={need} matched: {', '.join(short)}" if short else ""
+
+
+def wait_matched(publishers, need: int, timeout: float, stop=None) -> str:
+    """Wait (at most `timeout` s, or until the threading.Event `stop`) until unmatched(...) is ''; returns
+    what is still unmatched ('' once all are)."""
+    end = time.monotonic() + timeout
+    while (why := unmatched(publishers, need)) and time.monotonic() < end and not (stop and stop.is_set()):
+        time.sleep(0.01)
+    return why
 
 
 def to_time(seconds: float) -> Time:

@@ -58,6 +58,13 @@ def declarer(node):
     return declare
 
 
+def min_subscribers(before: str) -> ParameterDescriptor:
+    """The nodes' `min_subscribers` parameter (see interfaces.unmatched): `before` what it waits."""
+    return int_range(f"{before}, wait until it has this many subscribers matched (a recorded loop: 2, the "
+                     "recorder and the node it feeds): what is sent before a recorder matched never reaches the "
+                     "bag", 0, 100, read_only=True)
+
+
 CONFIG_PARAMS = ("vehicle_config", "physics_preset", "solver_config")
 
 

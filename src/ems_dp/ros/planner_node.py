@@ -50,6 +50,7 @@ from ems_dp.ros.interfaces import (
     setpoint_to_msg,
     status,
     to_seconds,
+    unmatched,
     view,
 )
 from ems_dp.ros.params import (
@@ -60,6 +61,7 @@ from ems_dp.ros.params import (
     float_range,
     int_range,
     load_node_config,
+    min_subscribers,
     text,
 )
 from ems_dp.ros.runner import EXIT_FAILED, run_node
@@ -111,10 +113,8 @@ class PlannerNode(LifecycleNode):
                                        "decide at once with the plan in place (a vehicle's clock)"))
         dp("max_wait", 2.0, float_range("s (wall) a deterministic planner waits for a replan or an announced "
                                         "prediction before deciding without it", 0.0, 60.0))
-        dp("min_subscribers", 0, int_range("before its first set-point, wait until ems/setpoint has this many "
-                                           "subscribers matched (the powertrain and a recorder: 2); a set-point "
-                                           "sent before a recorder matched never reaches the bag", 0, 100,
-                                           read_only=True))
+        dp("min_subscribers", 0, min_subscribers("before its first set-point, ems/setpoint (the powertrain and a "
+                                                 "recorder: 2)"))
         dp("autostart", True, text("configure + activate at start (false: a lifecycle manager does)", read_only=True))
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
@@ -343,7 +343,7 @@ class PlannerNode(LifecycleNode):
         if k is None:
             return
         if not self._matched:           # (the powertrain re-sends its first inputs until a set-point comes)
-            if self._pub_sp.get_subscription_count() < self.get_parameter("min_subscribers").value:
+            if unmatched((self._pub_sp,), self.get_parameter("min_subscribers").value):
                 return
             self._matched = True
         if self._waiting_step != k:

@@ -40,8 +40,18 @@ from ems_dp.ros.interfaces import (
     setpoint_from_msg,
     status,
     to_time,
+    wait_matched,
 )
-from ems_dp.ros.params import choice, declare_config_params, declarer, float_range, int_range, load_node_config, text
+from ems_dp.ros.params import (
+    choice,
+    declare_config_params,
+    declarer,
+    float_range,
+    int_range,
+    load_node_config,
+    min_subscribers,
+    text,
+)
 from ems_dp.ros.runner import run_node
 from ems_dp.runtime.simulator_core import SimulatorCore
 from ems_dp.solvers.rule_based import ChargeDepletingSustaining
@@ -66,11 +76,8 @@ class PowertrainSimNode(Node):
         dp("max_rate", 0.0, float_range("lockstep: at most this many steps per wall second (0 = unlimited)", 0.0, 1e6))
         dp("setpoint_timeout", 0.5, float_range("lockstep: wall s to wait for a step's set-point", 0.001, 60.0))
         dp("startup_timeout", 120.0, float_range("wall s to wait for the first set-point", 0.0, 3600.0))
-        dp("min_subscribers", 0, int_range("before the drive starts, wait (within startup_timeout) until each "
-                                           "stream this node publishes (clock, powertrain state, battery state, "
-                                           "driver demand) has this many subscribers matched: messages sent before "
-                                           "a subscriber (a recorder) is matched never reach it", 0, 100,
-                                           read_only=True))
+        dp("min_subscribers", 0, min_subscribers("before the drive starts (within startup_timeout), every stream "
+                                                 "this node publishes"))
         dp("substeps", 10, int_range("internal steps per drive step", 1, 1000, read_only=True))
         dp("route_id", 1, int_range("route id expected in set-points", 0, 2**31 - 1, read_only=True))
         dp("summary_file", "", text("write a JSON summary here at the end", read_only=True))
@@ -166,14 +173,10 @@ class PowertrainSimNode(Node):
         log = self.get_logger()
         t_wall0 = time.monotonic()
         first_deadline = time.monotonic() + gp("startup_timeout")
-        streams = (self.pub_clock, self.pub_state, self.pub_batt, self.pub_demand)
-        need = gp("min_subscribers")
-        while not self._stop.is_set() and min(p.get_subscription_count() for p in streams) < need:
-            if time.monotonic() > first_deadline:
-                log.error(f"fewer than min_subscribers={need} subscribers matched before startup_timeout: "
-                          + ", ".join(f"{p.topic_name} {p.get_subscription_count()}" for p in streams))
-                break
-            self._stop.wait(0.02)
+        why = wait_matched((self.pub_clock, self.pub_state, self.pub_batt, self.pub_demand),
+                           gp("min_subscribers"), first_deadline - time.monotonic(), self._stop)
+        if why:
+            log.error(f"{why} before startup_timeout")
         # wait for the planner: re-publish the initial state until the first set-point comes
         sp0 = None
         while not self._stop.is_set() and time.monotonic() < first_deadline:

@@ -12,7 +12,6 @@ closed_loop.run_inprocess(prediction=PredictionError(...)) gets the same predict
 from __future__ import annotations
 
 import sys
-import time
 
 import numpy as np
 from ems_dp_msgs.msg import PowertrainState, RoutePrediction
@@ -20,8 +19,17 @@ from rclpy.node import Node
 
 from ems_dp.errors import EmsDpError
 from ems_dp.recording.replay import route_from_bag
-from ems_dp.ros.interfaces import QOS_ROUTE, QOS_STREAM, TOPIC_ROUTE, TOPIC_STATE, f64
-from ems_dp.ros.params import choice, declare_config_params, declarer, float_range, int_range, load_node_config, text
+from ems_dp.ros.interfaces import QOS_ROUTE, QOS_STREAM, TOPIC_ROUTE, TOPIC_STATE, f64, wait_matched
+from ems_dp.ros.params import (
+    choice,
+    declare_config_params,
+    declarer,
+    float_range,
+    int_range,
+    load_node_config,
+    min_subscribers,
+    text,
+)
 from ems_dp.ros.runner import run_node
 from ems_dp.vehicle.prediction import PROFILES, PredictionError, predict_route
 from ems_dp.vehicle.route import load_drive, shipped_drive
@@ -47,9 +55,7 @@ class RouteProviderNode(Node):
         dp("segment_length", 500.0, float_range("m, road segment of the navigation-grade profiles", 10.0, 1e5))
         dp("speed_bias", 0.0, float_range("relative speed error of the prediction (+0.15: 15 % too fast)", -0.5, 1.0))
         dp("grade_bias", 0.0, float_range("grade (rise / run) added to the road's", -0.1, 0.1))
-        dp("min_subscribers", 0, int_range("before each prediction, wait (at most match_timeout) until ems/route has "
-                                           "this many subscribers matched (the planner and a recorder: 2)", 0, 100,
-                                           read_only=True))
+        dp("min_subscribers", 0, min_subscribers("before each prediction (at most match_timeout), ems/route"))
         dp("match_timeout", 60.0, float_range("wall s the wait for min_subscribers lasts at most", 0.0, 600.0))
         gp = lambda n: self.get_parameter(n).value  # noqa: E731
         _vehicle, solver = load_node_config(self)
@@ -104,14 +110,10 @@ class RouteProviderNode(Node):
     def _wait_for_subscribers(self) -> None:
         """Hold the prediction until min_subscribers are matched (what a recorder has not matched never
         reaches the bag; the planner waits for an announced prediction anyway)."""
-        need = self.get_parameter("min_subscribers").value
-        end = time.monotonic() + self.get_parameter("match_timeout").value
-        while self.pub.get_subscription_count() < need:
-            if time.monotonic() > end:
-                self.get_logger().error(f"ems/route: {self.pub.get_subscription_count()} of min_subscribers={need} "
-                                        "matched before match_timeout; publishing")
-                return
-            time.sleep(0.01)
+        why = wait_matched((self.pub,), self.get_parameter("min_subscribers").value,
+                           self.get_parameter("match_timeout").value)
+        if why:
+            self.get_logger().error(f"{why} before match_timeout; publishing")
 
     def _on_state(self, s: PowertrainState) -> None:
         if s.route_id != self.route_id or s.finished or not self._error().renews:

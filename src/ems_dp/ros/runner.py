@@ -3,7 +3,7 @@
 SIGINT and SIGTERM end the spin loop (a launcher stops nodes with either). Then the node drains: its
 publishers wait until every subscriber has acknowledged what they sent (Fast DDS publishes
 asynchronously: a process that exits at once takes its last messages with it), and a node that counts
-what it takes in (the recorder's `received()`) spins until that count has been still for QUIET s. Its
+what it takes in (the recorder's `received_count()`) spins until that count has been still for QUIET s. Its
 optional close() then runs (the recorder closes its bag, the simulator stops its drive thread) before it
 is destroyed.
 Bad configuration, whether the node's own check (EmsDpError) or rclpy's range and type checks of a
