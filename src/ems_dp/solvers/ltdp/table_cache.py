@@ -3,6 +3,7 @@ atomically, verified by a checksum on load; a missing or invalid cache is rebuil
 from __future__ import annotations
 
 import ast
+import functools
 import hashlib
 import importlib.util
 import json
@@ -47,8 +48,10 @@ def table_modules(root: str = "ems_dp.solvers.ltdp.tables") -> list[str]:
     return sorted(seen - {"ems_dp"})
 
 
+@functools.lru_cache(maxsize=1)
 def _code_hash() -> str:
-    """Hash of the sources that define table contents (table_modules): new code never reuses old tables."""
+    """Hash of the sources that define table contents (table_modules): new code never reuses old tables.
+    Once per process (the sources are parsed to follow the imports)."""
     h = hashlib.sha256()
     for name in table_modules():
         h.update(name.encode())
