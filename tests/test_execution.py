@@ -14,6 +14,7 @@ from ems_dp.solvers.step_points import StepPoints
 from ems_dp.vehicle.demand import drive_demand
 from ems_dp.vehicle.forward_model import simulate
 from ems_dp.vehicle.model import MODE_HYBRID
+from ems_dp.vehicle.route import load_drive
 from ems_dp.vehicle.validation import check_setpoint
 
 
@@ -107,10 +108,11 @@ def test_each_decision_is_the_best_point_at_the_measured_demand(params, plan_and
         assert check_setpoint(sp.gear, int(sp.mode), sp.t_ice, sp.t_em, params) is None
         n = pts.fill(power, speed, False, d.dt)
         k = i + 1
-        best, ib = _brute_force(pts, n, e, params, w.on[k], w.on[k], w.base[k], w.offsets, bool(i % 2), speed)
+        base = w.base[k] - ex.kinetic_credit(plan, i, speed)    # the state valued with its kinetic energy
+        best, ib = _brute_force(pts, n, e, params, w.on[k], w.on[k], base, w.offsets, bool(i % 2), speed)
         j = next(j for j in range(n) if (pts.gear[j], pts.mode[j], pts.t_ice[j], pts.t_em[j])
                  == (sp.gear, int(sp.mode), sp.t_ice, sp.t_em))
-        got = pts.fuel[j] + np.interp(e - pts.de[j] - w.base[k], w.offsets, w.on[k])
+        got = pts.fuel[j] + np.interp(e - pts.de[j] - base, w.offsets, w.on[k])
         assert got == pytest.approx(best, abs=1e-9) or ib == j
         checked += 1
     assert checked > 250
@@ -146,3 +148,32 @@ def test_perfect_prediction_executes_the_plan(lookup, params, vail, solver_cfg, 
     assert r["unmet_traction_steps"] == 0 and r["speed_max_error_mps"] < 0.3 and r["fallback_steps"] == 0
     old = run_inprocess(lookup, d, soc[0], PlannerSettings(soc_target=soc[1], execution="plan"))
     assert old["fuel_g"] == pytest.approx(ref.fuel_total * 1e3, rel=2e-3)
+
+
+def test_kinetic_energy_beyond_the_plans_is_credited(params, plan_and_drive, lookup):
+    """A car faster than its plan at a step has braking energy the plan did not count: its state is valued
+    with that kinetic energy (KINETIC_CREDIT) in battery energy, as far as the rest of the plan gives it
+    back (all of it before a final stop, none if the plan ends as fast); at the plan's own speed, 0."""
+    from ems_dp.runtime.execution import KINETIC_CREDIT
+    plan, d = plan_and_drive
+    ex = Executor(params, d.dt)
+    i = 40
+    vp, vend = float(plan.speed[i]), float(plan.speed[-1])
+    assert ex.kinetic_credit(plan, i, vp) == 0.0
+    v = vp + 3.0
+    share = 1.0 - min(vend ** 2 / vp ** 2, 1.0)
+    want = KINETIC_CREDIT * 0.5 * params.mass_eff * (v * v - vp * vp) * share
+    assert ex.kinetic_credit(plan, i, v) == pytest.approx(want, rel=1e-12)
+    assert ex.kinetic_credit(plan, i, vp - 3.0) < 0.0 or share == 0.0
+    # a plan that ends at a stop gets all of it back
+    udds = load_drive(ROOT / "data" / "cycles" / "udds.csv")
+    end = int(np.flatnonzero((udds.speed == 0) & (np.arange(udds.speed.size) > 100))[0])    # the first stop
+    stop = lookup.solve(drive_demand(udds.segment(0, end), params), 0.6, 0.55)
+    j = int(np.argmax(stop.speed))
+    assert stop.speed[-1] < 0.5 and ex.kinetic_credit(stop, j, float(stop.speed[j]) + 2.0) == pytest.approx(
+        KINETIC_CREDIT * 0.5 * params.mass_eff * ((stop.speed[j] + 2) ** 2 - stop.speed[j] ** 2)
+        * (1 - stop.speed[-1] ** 2 / stop.speed[j] ** 2), rel=1e-12)
+    # the decision prices the state with it
+    e = float(plan.soc[i]) * params.e_cap
+    out = ex.decide(plan, DriverDemand(plan.start_step + i, 5e3, v), e / params.e_cap, True, trusted=False)
+    assert out.setpoint.equivalence_factor == ex.price(plan, i, e + want)

@@ -63,3 +63,23 @@ def test_blending_removes_fresh_noise_only():
     # a new trip starts from nothing
     t.reset()
     assert np.array_equal(t.blend(0, base), base)
+
+
+def test_the_trip_end_is_kept_as_predicted():
+    """A navigation profile conditioned near the trip's end: the replayed fast part fades out before the
+    destination, whose stop stays as predicted (planned on, a moving end loses the final braking energy)."""
+    from conftest import ROOT
+
+    from ems_dp.vehicle.route import load_drive
+    d = load_drive(ROOT / "data" / "cycles" / "udds.csv")
+    err = PredictionError(profile="segment_mean", segment_length=1000, update_period=10)
+    for ends_trip, keeps in ((True, True), (False, False)):
+        trust, rng = PredictionTrust(d.dt), np.random.default_rng(0)
+        mean = 0.5 * (d.speed[1:] + d.speed[:-1])
+        for k in range(0, d.n_steps - 120, 10):
+            for j in range(max(k - 10, 0), k):
+                trust.record_speed(j, float(mean[j]))
+            r = predict_route(d, k, err, rng)
+            cond, tr = trust.condition(k, trust.blend(k, r.speed, ends_trip=ends_trip), ends_trip=ends_trip)
+        assert tr.beta > 0.5 and r.speed[-1] == 0.0
+        assert np.array_equal(cond[-6:], r.speed[-6:]) == keeps and (cond[-1] == 0.0) == keeps

@@ -48,6 +48,10 @@ PRICE_MAX = 10.0
 # limit (a low gear near its top speed) left 1-4 steps of traction unmet on the 2 h drive
 RESERVE_NM = 10.0          # N m
 RESERVE_SHARE = 0.15       # of the limit at the step's speed
+# battery joules a joule of kinetic energy above the plan's is worth (see kinetic_credit): it comes back
+# as braking energy (~0.75 through motor, gearbox and battery) or as traction the motor need not supply
+# (~1 / 0.8); 1 is the neutral first-order value
+KINETIC_CREDIT = 1.0
 
 
 @dataclass(frozen=True)
@@ -184,18 +188,37 @@ class Executor:
                self.params.e_max, 0.0, np.array([-1.0, 0.0, 1.0]), row, row, False, 0.0, -1.0, self._cap, self._ok)
         torque_reserve(pts.gear, pts.t_em, n, 10.0, self.params, self._ok)
 
+    def kinetic_credit(self, plan: Plan, i: int, speed: float) -> float:
+        """J of battery energy the car's state is worth beyond its battery at plan step i, at mean speed
+        `speed` (m/s): KINETIC_CREDIT times its kinetic energy above the one the plan assumed there. The
+        plan's cost-to-go is a function of the battery energy at the plan's own speed; a car that drives
+        faster than predicted (a navigation profile that slows down too early, the last segment before
+        a stop) will get the difference back at the next stop, and one that is slower must still pay
+        for it; only the share the rest of the plan gives back counts (a trip that ends moving keeps its
+        speed's share). 0 with a perfect prediction, and outside the plan."""
+        if plan.speed is None or not 0 <= i < plan.speed.size:
+            return 0.0
+        ke_plan = float(plan.speed[i]) ** 2
+        ke_end = float(plan.speed[-1]) ** 2
+        # the difference held to the plan's end does not come back: with the car's speed in the same
+        # ratio to the plan's, the part above the plan's final kinetic energy does
+        back = 1.0 - min(ke_end / ke_plan, 1.0) if ke_plan > 0.0 else 1.0
+        return KINETIC_CREDIT * 0.5 * self.params.mass_eff * (speed * speed - ke_plan) * back
+
     def decide(self, plan: Plan, demand: DriverDemand, soc: float, engine_on: bool, plan_id: int = 0,
                route_id: int = 0, trusted: bool = True) -> Executed | None:
         """The set-point for `demand` from battery SOC `soc` (-), the engine running before the step or not
         (its start costs `engine.start_fuel`). trusted: the plan's prediction has matched what was driven
         (prediction_trust): its whole local cost-to-go is used; otherwise only its slope at the measured
         state, the price (a plan made for a demand that does not come has a local shape that does not
-        hold either). None if the drivetrain has no operating point at all (a standstill always has one)."""
+        hold either). The measured state is valued with the car's kinetic energy beyond the plan's
+        (kinetic_credit). None if the drivetrain has no operating point at all (a standstill always has one)."""
         p = self.params
         i = demand.step - plan.start_step
         inside = 0 <= i < plan.n_steps
         e = soc * p.e_cap
         w = plan.value
+        credit = self.kinetic_credit(plan, i, float(demand.speed)) if inside else 0.0
         pts = self.points
         n = pts.fill(demand.power, demand.speed, demand.stopped, self.dt)
         if n == 0:
@@ -205,11 +228,11 @@ class Executor:
         if inside and w is not None and trusted:
             k = i + 1
             off = w.off if w.off is not None else w.on
-            j = choose(pts.fuel, pts.de, pts.mode, n, e, p.e_min, p.e_max, float(w.base[k]), w.offsets, w.on[k],
-                       off[k], bool(engine_on), p.eng_start, -1.0, self._cap, ok)
-            price, code = self.price(plan, i, e), Decision.VALUE
+            j = choose(pts.fuel, pts.de, pts.mode, n, e, p.e_min, p.e_max, float(w.base[k]) - credit, w.offsets,
+                       w.on[k], off[k], bool(engine_on), p.eng_start, -1.0, self._cap, ok)
+            price, code = self.price(plan, i, e + credit), Decision.VALUE
         else:       # a constant price: the window's slope here, the plan's factor, or past the end the last price
-            price = self.price(plan, i, e) if inside else self.last_price
+            price = self.price(plan, i, e + credit) if inside else self.last_price
             if not price == price:
                 price = float(plan.stats.get("equivalence_factor", 0.0))
             none = np.zeros(1)

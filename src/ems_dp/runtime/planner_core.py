@@ -176,7 +176,7 @@ class PlannerCore:
         if new_trip or self.route is None:
             self.trust.reset()
             self.executor.reset()
-        blended = self.trust.blend(int(start_step), drive.speed)
+        blended = self.trust.blend(int(start_step), drive.speed, ends_trip=bool(ends_trip))
         if not np.array_equal(blended, drive.speed):
             drive = self._route_drive(route_id, blended, elevation, drive.sin_slope, float(time_step))
         demand = drive_demand(drive, self.params)
@@ -225,7 +225,8 @@ class PlannerCore:
         """The current route conditioned on what was driven before its first step (once per route)."""
         r = self.route
         if r.trust is None:
-            v, tr = self.trust.condition(r.start_step, r.speed, max_speed=self.limits.max_speed)
+            v, tr = self.trust.condition(r.start_step, r.speed, max_speed=self.limits.max_speed,
+                                         ends_trip=r.ends_trip)
             if v is r.speed:
                 r = dataclasses.replace(r, trust=tr)
             else:

@@ -25,7 +25,10 @@ prediction leaves unexplained with the fast part of the last `replay` s driven, 
 future is as lively as the road has been. A perfect prediction is planned on unchanged (alpha 1,
 beta 0); until `min_evidence` s of steps have been compared the prediction is trusted as it is. The first
 RAMP[0] s of a prediction (the car's own state, the near future) are always kept, blending to the
-conditioned profile by RAMP[1] s. Everything is a function of the predictions and the speeds driven
+conditioned profile by RAMP[1] s, and so are the last ones of a prediction that ends the trip (the
+destination's stop: replaced by a replay or by earlier predictions that reached it at other steps, the
+plan would expect to arrive moving and miss the last braking energy; +3 % on HWFET under 1 km segment
+means). Everything is a function of the predictions and the speeds driven
 before each prediction's first step, so a replay or the DDS loop conditions exactly as in process.
 """
 from __future__ import annotations
@@ -118,17 +121,28 @@ class PredictionTrust:
         self._grow(step + 1)
         self.driven[step] = float(speed)
 
-    def blend(self, start_step: int, speed: np.ndarray) -> np.ndarray:
+    def _ramp(self, n: int, ends_trip: bool) -> np.ndarray:
+        """Weight (0..1) of what the planner changes in a prediction of n samples: 0 over the first RAMP[0]
+        s (the car's own state), 1 from RAMP[1] s on; and, for a prediction that ends the trip, back to 0
+        over the same spans before its last sample (the destination's stop, which earlier predictions
+        reach at other steps and the replayed fast part would replace)."""
+        lead = np.arange(n, dtype=float)
+        span = max(self.ramp[1] - self.ramp[0], 1e-9)
+        w = np.clip((lead - self.ramp[0]) / span, 0.0, 1.0)
+        if ends_trip:
+            w = np.minimum(w, np.clip((n - 1 - lead - self.ramp[0]) / span, 0.0, 1.0))
+        return w
+
+    def blend(self, start_step: int, speed: np.ndarray, ends_trip: bool = False) -> np.ndarray:
         """A new prediction's sample speeds (m/s) from start_step, blended with the earlier predictions of
-        the same steps (see the module doc); records the result as the prediction of those steps."""
+        the same steps (see the module doc; ends_trip: see _ramp); records the result as the prediction
+        of those steps."""
         v = np.asarray(speed, float)
         n = v.size
         self._grow(start_step + n + 1)
         old = self.ensemble[start_step:start_step + n]
         a = self.settings.ensemble_weight
-        lead = np.arange(n, dtype=float)
-        w = np.where(np.isfinite(old), np.clip((lead - self.ramp[0]) / max(self.ramp[1] - self.ramp[0], 1e-9),
-                                               0.0, 1.0) * (1.0 - a), 0.0)
+        w = np.where(np.isfinite(old), self._ramp(n, ends_trip) * (1.0 - a), 0.0)
         out = v + w * (np.where(np.isfinite(old), old, v) - v)
         self.ensemble[start_step:start_step + n] = out
         self.ensemble[start_step + n:] = np.nan         # beyond the newest prediction's end: not predicted
@@ -172,9 +186,11 @@ class PredictionTrust:
         beta = min(float(np.sqrt(unexplained / self._syy)), 1.0)
         return Trust(alpha, beta, self._n)
 
-    def condition(self, start_step: int, speed: np.ndarray, max_speed: float = np.inf) -> tuple[np.ndarray, Trust]:
+    def condition(self, start_step: int, speed: np.ndarray, max_speed: float = np.inf,
+                  ends_trip: bool = False) -> tuple[np.ndarray, Trust]:
         """The speed samples (m/s) the planner plans on for a prediction from start_step (see the module
-        doc), and the trust they were made with."""
+        doc), and the trust they were made with. ends_trip: the prediction's last sample is the trip's end,
+        kept as predicted (_ramp)."""
         v = np.asarray(speed, float)
         tr = self.trust(start_step)
         if tr.exact or v.size < 3:
@@ -189,8 +205,6 @@ class PredictionTrust:
                 fast = (past - slow_part(past, self.width))[self.width // 2: past.size - self.width // 2]
                 if fast.size:
                     cond[1:] += tr.beta * np.resize(fast, v.size - 1)
-        lead = np.arange(v.size, dtype=float)
-        w = np.clip((lead - self.ramp[0]) / max(self.ramp[1] - self.ramp[0], 1e-9), 0.0, 1.0)
-        out = np.clip(v + w * (cond - v), 0.0, max_speed)
+        out = np.clip(v + self._ramp(v.size, ends_trip) * (cond - v), 0.0, max_speed)
         out[0] = v[0]
         return out, tr
