@@ -23,6 +23,7 @@ import numpy as np
 
 from ems_dp.app import Setup
 from ems_dp.config import PACKAGE_ROOT
+from ems_dp.contract import RouteUpdate
 from ems_dp.plan import Band
 from ems_dp.runtime.planner_core import PlannerCore, PlannerSettings
 from ems_dp.solvers.ltdp.solver import LookupDP
@@ -47,7 +48,7 @@ def replans(setup, lt, ref, drive, s0, s1, n, rng):
     colds = []
     for _ in range(3):      # a new route each time: its edges, then the whole lattice (median of 3)
         core = PlannerCore(lt, PlannerSettings(soc_target=s1))
-        core.accept_route(1, 0, 0.0, drive.dt, drive.speed, elev, drive.sin_slope, True, 0.0)
+        core.accept_route(RouteUpdate(1, 0, 0.0, drive.dt, drive.speed, elev, drive.sin_slope, True, 0.0))
         plan, ms = timed(lambda: core.solve(0, s0))
         core.install(plan, "initial", 0.0)
         colds.append(ms)

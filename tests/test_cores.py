@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from ems_dp.contract import SetPoint
+from ems_dp.contract import RouteUpdate, SetPoint
 from ems_dp.errors import EmsDpError
 from ems_dp.runtime.closed_loop import run_inprocess
 from ems_dp.runtime.planner_core import (
@@ -33,7 +33,7 @@ def seg(vail):
 
 def _core(lookup, seg, **kw):
     core = PlannerCore(lookup, PlannerSettings(soc_target=0.85, **kw))
-    assert core.accept_route(1, 0, 0.0, 1.0, seg.speed, np.empty(0), seg.sin_slope, True, 0.0) is None
+    assert core.accept_route(RouteUpdate(1, 0, 0.0, 1.0, seg.speed, np.empty(0), seg.sin_slope, True, 0.0)) is None
     return core
 
 
@@ -75,14 +75,15 @@ def test_new_target_replans_with_trigger_parameter(lookup, seg):
 
 def test_input_rejections(lookup, seg):
     core = _core(lookup, seg)
-    assert "goes backwards" in core.accept_route(1, 0, 0.0, 1.0, seg.speed, [], seg.sin_slope, True, -1.0)
-    assert "start_time" in core.accept_route(1, 0, -5.0, 1.0, seg.speed, [], seg.sin_slope, True, 1.0)
-    assert "above the planner" in core.accept_route(1, 0, 0.0, 1.0, seg.speed + 50, [], seg.sin_slope, True, 1.0)
+    assert "goes backwards" in core.accept_route(RouteUpdate(1, 0, 0.0, 1.0, seg.speed, [], seg.sin_slope, True, -1.0))
+    assert "start_time" in core.accept_route(RouteUpdate(1, 0, -5.0, 1.0, seg.speed, [], seg.sin_slope, True, 1.0))
+    assert "above the planner" in core.accept_route(RouteUpdate(1, 0, 0.0, 1.0, seg.speed + 50, [], seg.sin_slope,
+                                                                 True, 1.0))
     assert core.accept_soc(0.9, 5.0) is None
     assert "older than the previous" in core.accept_soc(0.9, 4.0)
     assert "outside [0, 1]" in core.accept_soc(-0.1, 6.0)
     # a new trip resets the time base
-    assert core.accept_route(2, 0, 0.0, 1.0, seg.speed, [], seg.sin_slope, True, 0.0) is None
+    assert core.accept_route(RouteUpdate(2, 0, 0.0, 1.0, seg.speed, [], seg.sin_slope, True, 0.0)) is None
     assert core.accept_soc(0.9, 0.0) is None
 
 
@@ -104,9 +105,9 @@ def test_watchdog(lookup, seg):
 def test_horizon_target_spreads_the_battery(lookup, seg):
     core = PlannerCore(lookup, PlannerSettings(soc_target=0.3))
     d_h = float(np.sum(0.5 * (seg.speed[1:] + seg.speed[:-1])))
-    core.accept_route(1, 0, 0.0, 1.0, seg.speed, [], seg.sin_slope, False, 0.0, trip_distance=4 * d_h)
+    core.accept_route(RouteUpdate(1, 0, 0.0, 1.0, seg.speed, [], seg.sin_slope, False, 0.0, trip_distance=4 * d_h))
     assert core.horizon_target(0, 0.9) == pytest.approx(0.9 - 0.6 / 4)
-    core.accept_route(1, 0, 0.0, 1.0, seg.speed, [], seg.sin_slope, False, 1.0, trip_distance=0.0)
+    core.accept_route(RouteUpdate(1, 0, 0.0, 1.0, seg.speed, [], seg.sin_slope, False, 1.0, trip_distance=0.0))
     assert core.horizon_target(0, 0.9) == 0.3       # unknown trip length: the trip target at the horizon
 
 
@@ -156,9 +157,9 @@ def test_one_slope_limit_for_files_and_routes(tables, params, solver_cfg, seg):
     core = PlannerCore(LookupDP.from_config(tables, params, solver_cfg))
     slope = np.full(seg.speed.size, 0.0)
     slope[5] = MAX_SIN_SLOPE - 1e-6
-    assert core.accept_route(1, 0, 0.0, 1.0, seg.speed, [], slope, True, 0.0) is None
+    assert core.accept_route(RouteUpdate(1, 0, 0.0, 1.0, seg.speed, [], slope, True, 0.0)) is None
     slope[5] = MAX_SIN_SLOPE + 1e-6
-    why = core.accept_route(1, 0, 0.0, 1.0, seg.speed, [], slope, True, 1.0)
+    why = core.accept_route(RouteUpdate(1, 0, 0.0, 1.0, seg.speed, [], slope, True, 1.0))
     assert why is not None and why.startswith("slope[5] =")
     t = np.arange(3.0)
     d = make_drive(t, np.ones(3), grade=np.array([0.0, MAX_GRADE, -MAX_GRADE]))
@@ -192,7 +193,7 @@ def test_other_strategies_need_no_tables(lookup, tables, params, solver_cfg, seg
              PlannerCore(None, PlannerSettings(soc_target=0.85), limits=limits, **kw())]
     sims = [SimulatorCore(params, seg, 0.9) for _ in cores]
     for core in cores:
-        assert core.accept_route(1, 0, 0.0, 1.0, seg.speed, np.empty(0), seg.sin_slope, True, 0.0) is None
+        assert core.accept_route(RouteUpdate(1, 0, 0.0, 1.0, seg.speed, np.empty(0), seg.sin_slope, True, 0.0)) is None
     d = sims[0].demand
     for k in range(seg.n_steps):
         sps = []

@@ -8,6 +8,7 @@ from conftest import CYCLES, VAIL
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from ems_dp.contract import RouteUpdate
 from ems_dp.runtime.planner_core import PlannerCore, PlannerSettings
 from ems_dp.solvers.ltdp.solver import LookupDP, lattice_offsets
 from ems_dp.vehicle.demand import drive_demand
@@ -34,7 +35,7 @@ def solvers(tables, params, solver_cfg):
 def planner_on(lt, drive, soc_target):
     core = PlannerCore(lt, PlannerSettings(soc_target=soc_target))
     elev = drive.elevation if drive.absolute_elevation else np.empty(0)
-    assert core.accept_route(1, 0, 0.0, drive.dt, drive.speed, elev, drive.sin_slope, True, 0.0) is None
+    assert core.accept_route(RouteUpdate(1, 0, 0.0, drive.dt, drive.speed, elev, drive.sin_slope, True, 0.0)) is None
     return core
 
 

@@ -113,6 +113,25 @@ class SetPoint:
 
 
 @dataclass(frozen=True)
+class RouteUpdate:
+    """A route prediction as the planner takes it (SI; see msg/RoutePrediction.msg): sample speeds,
+    elevations and slopes every time_step s from drive step start_step on; validated by
+    PlannerCore.accept_route."""
+
+    route_id: int             # trip the prediction belongs to (a new id starts a new trip)
+    start_step: int           # drive step index of the first sample
+    start_time: float         # s, drive time of the first sample
+    time_step: float          # s between samples
+    speed: object             # m/s per sample (array-like)
+    elevation: object         # m per sample (empty: no absolute elevation)
+    slope: object             # -, sin of the road slope per sample
+    ends_trip: bool           # the last sample is the trip's end
+    stamp: float              # s, header stamp (must not go backwards within a trip)
+    trip_distance: float = 0.0    # m from the first sample to the trip's end (0: unknown)
+    next_update_step: int = 0     # step the source sends its next prediction at (0: not announced)
+
+
+@dataclass(frozen=True)
 class DriverDemand:
     """The driver's request for one drive step, known to the powertrain before the step is driven (SI;
     see msg/DriverDemand.msg)."""

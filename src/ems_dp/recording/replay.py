@@ -23,6 +23,7 @@ from ems_dp.contract import (
     TOPIC_STATE,
     Decision,
     Execution,
+    RouteUpdate,
     Trigger,
 )
 from ems_dp.errors import EmsDpError
@@ -83,6 +84,29 @@ def _log_times(rec: Recording, relative: str) -> list:
         if topic_matches(name, relative):
             return times
     return []
+
+
+# what each closed-loop figure of summarize() is, for people: key -> (label, unit)
+SUMMARY_FIELDS = {
+    "steps": ("steps driven", ""), "finished": ("drive finished", ""), "distance_km": ("distance", "km"),
+    "fuel_g": ("fuel", "g"), "soc_final": ("final SOC", "-"), "fallback_steps": ("steps on the fallback", ""),
+    "replans": ("plans", ""), "solve_p50_ms": ("solve time, median", "ms"),
+    "solve_p99_ms": ("solve time, 99th percentile", "ms"), "solve_max_ms": ("solve time, largest", "ms"),
+    "setpoint_latency_p50_ms": ("battery state to set-point, median", "ms"),
+    "setpoint_latency_max_ms": ("battery state to set-point, largest", "ms"),
+    "setpoint_latency_during_replans_max_ms": ("battery state to set-point while a replan is solved, largest", "ms"),
+    "steps_during_replans": ("steps driven while a replan is solved", ""),
+}
+
+
+def summary_rows(summary: dict) -> list[tuple[str, str, str]]:
+    """(label, value, unit) of each figure of a summarize() result that SUMMARY_FIELDS names, in its order."""
+    rows = []
+    for key, (label, unit) in SUMMARY_FIELDS.items():
+        if key in summary:
+            v = summary[key]
+            rows.append((label, f"{v:.4g}" if isinstance(v, float) else str(v), unit))
+    return rows
 
 
 def summarize(rec: Recording) -> dict:
@@ -162,10 +186,10 @@ def route_from_bag(path) -> tuple[Drive, int]:
 
 
 def _accept_route(core: PlannerCore, route) -> None:
-    why = core.accept_route(route.route_id, route.start_step, route.start_time, route.time_step,
-                            _arr(route.speed), _arr(route.elevation), _arr(route.slope), route.ends_trip,
-                            _t(route.header.stamp), float(getattr(route, "trip_remaining_distance", 0.0)),
-                            int(getattr(route, "next_update_step", 0)))
+    why = core.accept_route(RouteUpdate(
+        route.route_id, route.start_step, route.start_time, route.time_step, _arr(route.speed),
+        _arr(route.elevation), _arr(route.slope), route.ends_trip, _t(route.header.stamp),
+        float(getattr(route, "trip_remaining_distance", 0.0)), int(getattr(route, "next_update_step", 0))))
     if why:
         raise EmsDpError(f"recorded route rejected: {why}")
 

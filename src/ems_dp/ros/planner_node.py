@@ -34,7 +34,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from sensor_msgs.msg import BatteryState
 
-from ems_dp.contract import Execution, PlanStatus
+from ems_dp.contract import Execution, PlanStatus, RouteUpdate
 from ems_dp.errors import EmsDpError
 from ems_dp.plan import Band
 from ems_dp.ros.interfaces import (
@@ -280,9 +280,9 @@ class PlannerNode(LifecycleNode):
     def _on_route(self, m: RoutePrediction) -> None:
         if self.core.route is not None and m.route_id != self.core.route.route_id:
             self._decided_step = self._soc_step = self._waiting_step = None     # a new trip counts from 0
-        why = self.core.accept_route(m.route_id, m.start_step, m.start_time, m.time_step, view(m.speed),
-                                     view(m.elevation), view(m.slope), m.ends_trip, to_seconds(m.header.stamp),
-                                     m.trip_remaining_distance, int(m.next_update_step))
+        why = self.core.accept_route(RouteUpdate(
+            m.route_id, m.start_step, m.start_time, m.time_step, view(m.speed), view(m.elevation), view(m.slope),
+            m.ends_trip, to_seconds(m.header.stamp), m.trip_remaining_distance, int(m.next_update_step)))
         if why:
             self._reject("route", why)
             return

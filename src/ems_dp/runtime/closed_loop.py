@@ -15,6 +15,7 @@ from typing import Callable
 
 import numpy as np
 
+from ems_dp.contract import RouteUpdate
 from ems_dp.errors import EmsDpError
 from ems_dp.plan import Band
 from ems_dp.runtime.planner_core import PlannerCore, PlannerSettings
@@ -80,8 +81,8 @@ def run_inprocess(lookup: LookupDP, drive: Drive, soc_initial: float, settings: 
         if r.start_step != k:
             raise EmsDpError(f"the predictor gave a route starting at step {r.start_step} at step {k}")
         nxt = k + update if update and k + update < drive.n_steps else 0
-        why = core.accept_route(route_id, k, k * drive.dt, drive.dt, r.speed, r.elevation, r.sin_slope,
-                                r.ends_trip, k * drive.dt, r.trip_distance, next_update_step=nxt)
+        why = core.accept_route(RouteUpdate(route_id, k, k * drive.dt, drive.dt, r.speed, r.elevation, r.sin_slope,
+                                            r.ends_trip, k * drive.dt, r.trip_distance, next_update_step=nxt))
         if why:
             raise EmsDpError(f"route rejected: {why}")
 

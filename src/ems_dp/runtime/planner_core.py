@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ems_dp.contract import Decision, DriverDemand, Execution, Mode, SetPoint, Trigger
+from ems_dp.contract import Decision, DriverDemand, Execution, Mode, RouteUpdate, SetPoint, Trigger
 from ems_dp.errors import EmsDpError
 from ems_dp.plan import Plan
 from ems_dp.runtime.execution import Executor
@@ -147,40 +147,39 @@ class PlannerCore:
         self._target_pending = False
 
     # -- inputs ---------------------------------------------------------------------------------
-    def accept_route(self, route_id: int, start_step: int, start_time: float, time_step: float, speed,
-                     elevation, slope, ends_trip: bool, stamp: float, trip_distance: float = 0.0,
-                     next_update_step: int = 0) -> str | None:
-        """Validate and take a route prediction; returns the rejection reason or None. next_update_step:
-        the step the source will send its next prediction at (0: not announced; see `route_due`)."""
-        why = check_route(speed, elevation, slope, float(time_step), self.limits.dt, float(start_time),
+    def accept_route(self, route: RouteUpdate) -> str | None:
+        """Validate and take a route prediction; returns the rejection reason or None (next_update_step:
+        see `route_due`)."""
+        r = route
+        why = check_route(r.speed, r.elevation, r.slope, float(r.time_step), self.limits.dt, float(r.start_time),
                           max_speed=self.limits.max_speed)
         if why:
             return why
-        if not (math.isfinite(trip_distance) and trip_distance >= 0):
-            return f"trip_remaining_distance must be finite and >= 0, got {trip_distance}"
-        if self.route is not None and route_id == self.route.route_id:
-            if stamp < self.route.stamp:
-                return (f"header stamp {stamp:.3f} s goes backwards (previous route prediction "
-                        f"{self.route.stamp:.3f} s)")
-            if start_time < self.route.start_time:
-                return (f"start_time {start_time:.3f} s goes backwards (previous prediction started at "
-                        f"{self.route.start_time:.3f} s)")
-        speed = np.asarray(speed, dtype=float)
-        elevation = np.asarray(elevation, dtype=float)
-        slope = np.asarray(slope, dtype=float)
+        if not (math.isfinite(r.trip_distance) and r.trip_distance >= 0):
+            return f"trip_remaining_distance must be finite and >= 0, got {r.trip_distance}"
+        old = self.route
+        if old is not None and r.route_id == old.route_id:
+            if r.stamp < old.stamp:
+                return f"header stamp {r.stamp:.3f} s goes backwards (previous route prediction {old.stamp:.3f} s)"
+            if r.start_time < old.start_time:
+                return (f"start_time {r.start_time:.3f} s goes backwards (previous prediction started at "
+                        f"{old.start_time:.3f} s)")
+        speed = np.asarray(r.speed, dtype=float)
+        elevation = np.asarray(r.elevation, dtype=float)
+        slope = np.asarray(r.slope, dtype=float)
         try:
-            drive = self._route_drive(route_id, speed, elevation, slope, float(time_step))
+            drive = self._route_drive(r.route_id, speed, elevation, slope, float(r.time_step))
         except EmsDpError as exc:
             return str(exc)
-        new_trip = self.route is not None and route_id != self.route.route_id
-        if new_trip or self.route is None:
+        new_trip = old is not None and r.route_id != old.route_id
+        if new_trip or old is None:
             self.trust.reset()
             self.executor.reset()
-        blended = self.trust.blend(int(start_step), drive.speed, ends_trip=bool(ends_trip))
+        blended = self.trust.blend(int(r.start_step), drive.speed, ends_trip=bool(r.ends_trip))
         if not np.array_equal(blended, drive.speed):
-            drive = self._route_drive(route_id, blended, elevation, drive.sin_slope, float(time_step))
+            drive = self._route_drive(r.route_id, blended, elevation, drive.sin_slope, float(r.time_step))
         demand = drive_demand(drive, self.params)
-        self._track_trip(route_id, int(start_step), demand, float(trip_distance))
+        self._track_trip(r.route_id, int(r.start_step), demand, float(r.trip_distance))
         if new_trip:
             # a new trip: the old plan, SOC, demand and time base mean nothing
             self.plan = None
@@ -189,11 +188,11 @@ class PlannerCore:
             self.soc_stamp = None
             self.demand = None
             self._decided = None
-        self.route = Route(route_id=int(route_id), start_step=int(start_step), start_time=float(start_time),
-                           time_step=float(time_step), speed=drive.speed, sin_slope=drive.sin_slope,
-                           ends_trip=bool(ends_trip), stamp=float(stamp), demand=demand,
-                           trip_distance=float(trip_distance), elevation=elevation if elevation.size else None,
-                           raw_speed=speed, next_update_step=int(next_update_step))
+        self.route = Route(route_id=int(r.route_id), start_step=int(r.start_step), start_time=float(r.start_time),
+                           time_step=float(r.time_step), speed=drive.speed, sin_slope=drive.sin_slope,
+                           ends_trip=bool(r.ends_trip), stamp=float(r.stamp), demand=demand,
+                           trip_distance=float(r.trip_distance), elevation=elevation if elevation.size else None,
+                           raw_speed=speed, next_update_step=int(r.next_update_step))
         self._route_pending = True
         return None
 
