@@ -41,7 +41,7 @@ def test_files_exist_and_are_not_empty(report):
 
 
 def test_axes_carry_the_data_ranges(report, vail):
-    _, figs = report
+    out, figs = report
     seg = vail.segment(0, 1903)
     d = figs["drive"]
     assert d["speed_time"]["xlim"][0] <= 0 and d["speed_time"]["xlim"][1] >= 1903
@@ -61,6 +61,13 @@ def test_axes_carry_the_data_ranges(report, vail):
     rec = load_recording(SAMPLE)
     assert c["fallback_steps"] == 0
     assert c["plans"]["ylim"][1] >= len(rec.plans)
+    # the closed-loop table names its figures and their units, with the recording's values
+    loop = (out / "index.html").read_text().split("<h2>Closed loop</h2>", 1)[1].split("</table>", 1)[0]
+    from ems_dp.recording.replay import summarize
+    sm = summarize(rec)
+    assert f"<td>final SOC</td><td>{sm['soc_final']:.4g}</td><td>-</td>" in loop, loop
+    assert f"<td>steps driven</td><td>{sm['steps']}</td>" in loop
+    assert "soc_final" not in loop and "_ms" not in loop
 
 
 def test_bag_only_report_and_mismatch(tmp_path, capsys):

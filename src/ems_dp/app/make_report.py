@@ -12,7 +12,7 @@ from ems_dp.app.compare import CompareResult, compare
 from ems_dp.app.setup import Setup
 from ems_dp.config import PACKAGE_ROOT
 from ems_dp.errors import EmsDpError
-from ems_dp.recording.replay import Recording, load_recording, recorded_drive, summarize
+from ems_dp.recording.replay import Recording, load_recording, recorded_drive, summarize, summary_rows
 from ems_dp.reporting.figures import ReportData, Series, write_report
 from ems_dp.solvers.strategies import DEFAULT_STRATEGIES, LABELS
 from ems_dp.vehicle.metrics import METRICS
@@ -50,8 +50,7 @@ def loop_series(rec: Recording, dt: float) -> tuple[Series, dict]:
             "state_time": t, "speed": np.array([m.speed for m in st]),
             "fallback": [bool(m.fallback) for m in st]}
     sm = summarize(rec)
-    loop["summary"] = {k: (f"{v:.4g}" if isinstance(v, float) else v) for k, v in sm.items()
-                       if k not in ("messages", "triggers")}
+    loop["summary"] = summary_rows(sm)
     return ser, loop
 
 

@@ -52,7 +52,8 @@ class ReportData:
     series: list = field(default_factory=list)
     table3: dict | None = None    # {"standard": s, "lookup": s, "speedup": x}
     table4: dict | None = None    # {"rows": [(label, std, lt, err)]}
-    loop: dict | None = None      # closed-loop extras: plans, solve times, fallback steps
+    loop: dict | None = None      # closed-loop extras: plans, solve times, fallback steps, summary rows
+    #                               (label, value, unit; replay.summary_rows)
     strategies: dict | None = None    # {drive name: {strategy label: (fuel g, fuel g at the target SOC)}}
 
 
@@ -268,7 +269,7 @@ def write_report(d: ReportData, params: Params, out_dir) -> dict:
     if d.table4:
         parts.append("<h2>Consumption (paper Table IV)</h2>" + _table(d.table4["headers"], d.table4["rows"]))
     if d.loop and d.loop.get("summary"):
-        parts.append("<h2>Closed loop</h2>" + _table(["", ""], [[k, v] for k, v in d.loop["summary"].items()]))
+        parts.append("<h2>Closed loop</h2>" + _table(["", "value", "unit"], [list(r) for r in d.loop["summary"]]))
     if d.strategies:
         rows = [[lab, f"{f:.1f}", f"{c:.1f}"] for case in d.strategies.values() for lab, (f, c) in case.items()]
         parts.append("<h2>Strategies</h2>" + _table(["", "fuel / g", "fuel at the target SOC / g"], rows))
