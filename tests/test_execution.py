@@ -153,7 +153,7 @@ def test_perfect_prediction_executes_the_plan(lookup, params, vail, solver_cfg, 
 def test_kinetic_energy_beyond_the_plans_is_credited(params, plan_and_drive, lookup):
     """A car faster than its plan at a step has braking energy the plan did not count: its state is valued
     with that kinetic energy (KINETIC_CREDIT) in battery energy, as far as the rest of the plan gives it
-    back (all of it before a final stop, none if the plan ends as fast); at the plan's own speed, 0."""
+    back (all of it before a final stop, none if the plan ends as fast); at or below the plan's speed, 0."""
     from ems_dp.runtime.execution import KINETIC_CREDIT
     plan, d = plan_and_drive
     ex = Executor(params, d.dt)
@@ -164,7 +164,7 @@ def test_kinetic_energy_beyond_the_plans_is_credited(params, plan_and_drive, loo
     share = 1.0 - min(vend ** 2 / vp ** 2, 1.0)
     want = KINETIC_CREDIT * 0.5 * params.mass_eff * (v * v - vp * vp) * share
     assert ex.kinetic_credit(plan, i, v) == pytest.approx(want, rel=1e-12)
-    assert ex.kinetic_credit(plan, i, vp - 3.0) < 0.0 or share == 0.0
+    assert ex.kinetic_credit(plan, i, vp - 3.0) == 0.0 and share > 0.1
     # a plan that ends at a stop gets all of it back
     udds = load_drive(ROOT / "data" / "cycles" / "udds.csv")
     end = int(np.flatnonzero((udds.speed == 0) & (np.arange(udds.speed.size) > 100))[0])    # the first stop

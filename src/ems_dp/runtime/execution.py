@@ -9,7 +9,9 @@ the driver's actual demand of the step (wheel power and speed), against the plan
 
 with V the least fuel from the step's end to the trip's end (the plan's `ValueWindow`, interpolated
 between its samples around the planned trajectory; engine on / off layers with a cost per start) and E
-the measured battery energy. This is the DP's own Bellman step, taken at the demand actually met and the
+the measured battery energy, plus the kinetic energy the car has beyond what the plan assumed at the
+step (`Executor.kinetic_credit`: a car faster than its prediction brakes that energy back before its
+destination, which the plan did not count). This is the DP's own Bellman step, taken at the demand actually met and the
 state actually reached: with a perfect prediction it gives the optimum (+0.00 .. +0.03 % against the
 standard DP on the five shipped cases, where the plan's own set-points, replanned from the measured SOC,
 give +0.00 .. +0.07 %), with a wrong one it spends the energy at the demand the car has, at the price
@@ -193,9 +195,11 @@ class Executor:
         `speed` (m/s): KINETIC_CREDIT times its kinetic energy above the one the plan assumed there. The
         plan's cost-to-go is a function of the battery energy at the plan's own speed; a car that drives
         faster than predicted (a navigation profile that slows down too early, the last segment before
-        a stop) will get the difference back at the next stop, and one that is slower must still pay
-        for it; only the share the rest of the plan gives back counts (a trip that ends moving keeps its
-        speed's share). 0 with a perfect prediction, and outside the plan."""
+        a stop) has energy the plan did not count, which it must shed before its destination; only the
+        share the rest of the plan gives back counts (a trip that ends moving keeps its speed's share).
+        A car slower than its plan is not charged: it will not need the plan's speed if the prediction
+        was too fast, and charging it cost more fuel than it saved (speed-limit profiles: HWFET +1.9 %).
+        0 with a perfect prediction, and outside the plan."""
         if plan.speed is None or not 0 <= i < plan.speed.size:
             return 0.0
         ke_plan = float(plan.speed[i]) ** 2
@@ -203,7 +207,7 @@ class Executor:
         # the difference held to the plan's end does not come back: with the car's speed in the same
         # ratio to the plan's, the part above the plan's final kinetic energy does
         back = 1.0 - min(ke_end / ke_plan, 1.0) if ke_plan > 0.0 else 1.0
-        return KINETIC_CREDIT * 0.5 * self.params.mass_eff * (speed * speed - ke_plan) * back
+        return KINETIC_CREDIT * 0.5 * self.params.mass_eff * max(speed * speed - ke_plan, 0.0) * back
 
     def decide(self, plan: Plan, demand: DriverDemand, soc: float, engine_on: bool, plan_id: int = 0,
                route_id: int = 0, trusted: bool = True) -> Executed | None:
