@@ -17,7 +17,7 @@ tables:
   # Battery-energy change per step is covered from the largest charge to the largest discharge the
   # battery current limits allow; the axis is derived from vehicle.yaml, not set here.
 
-lookup_dp:
+ltdp:
   # MB of memory for one solve's cost-to-go. Beyond it the lattice keeps checkpoint rows only and sweeps
   # the rows between two of them again as the path reaches them: the same plan, no measurable extra time
   # (all rows of a cold 2 h plan would take ~280 MB; a replan's band search ~16 MB).
@@ -38,7 +38,7 @@ prediction:
   replay_s: 600.0             # s
   min_evidence_s: 60.0        # s of driving compared before the fast part is judged
 
-standard_dp:
+dp:
   # J, battery-energy grid of the reference DP. Its cost-to-go is interpolated between grid nodes, and
   # it converges slowly: UDDS 0.6 -> 0.5 fuel is +0.11 % at 1000 J, +0.021 % at 250 J, +0.004 % at 125 J
   # against 62.5 J, so the reference runs at 125 J (LT-DP's lattice needs no interpolation: 1000 J).

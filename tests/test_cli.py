@@ -11,6 +11,7 @@ import yaml
 from conftest import CONFIG, VAIL
 
 from ems_dp.cli import main
+from ems_dp.plan import Plan, Solver
 
 
 def _run(capsys, *argv):
@@ -24,9 +25,9 @@ def test_compare_json_contract(capsys):
                           "--soc-initial", "0.9", "--soc-final", "0.85", "--json")
     assert code == 0, err
     d = json.loads(out)
-    assert set(d) >= {"cycle", "standard", "lookup", "error_pct", "speedup"}
+    assert set(d) >= {"cycle", "dp", "ltdp", "error_pct", "speedup"}
     assert set(d["cycle"]) >= {"name", "duration_s", "distance_km"}
-    for s in ("standard", "lookup"):
+    for s in ("dp", "ltdp"):
         assert set(d[s]) >= {"solve_s", "soc_final", "fuel_g", "fuel_l_per_100km", "battery_kwh_per_100km",
                              "total_energy_mj", "co2_g_per_km"}
     assert set(d["error_pct"]) >= {"fuel_l_per_100km", "battery_kwh_per_100km", "total_energy_mj",
@@ -57,6 +58,15 @@ def test_plan_then_simulate(tmp_path, capsys):
     assert json.loads(o)["soc_final"] > 0.8
     code, _, err = _run(capsys, "simulate", "--duration", "100", "--plan", str(out))
     assert code == 2 and "plan has 120 steps" in err
+    # the plan file names its solver as the strategies do; a file or a --solver with the earlier
+    # spelling still works, with a deprecation note
+    assert json.loads(out.read_text())["solver"] == "ltdp"
+    old = tmp_path / "old.json"
+    old.write_text(out.read_text().replace('"solver": "ltdp"', '"solver": "lookup"'))
+    with pytest.warns(DeprecationWarning, match="'lookup' is deprecated: use 'ltdp'"):
+        assert Plan.load(old).solver == Solver.LTDP
+    code, o, err = _run(capsys, "plan", "--duration", "60", "--soc-final", "0.88", "--solver", "standard", "--json")
+    assert code == 0 and json.loads(o)["solver"] == "dp" and "--solver standard is deprecated, use --solver dp" in err
 
 
 def test_tables_command(capsys):

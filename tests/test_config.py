@@ -68,21 +68,21 @@ def test_bad_solver_config(tmp_path):
     with pytest.raises(ConfigError, match="multiple of 'tables.power_step'"):
         load_solver_config(p)
     data["tables"]["power_min"] = -120000.0
-    data["standard_dp"]["motor_torque_step"] = "fine"
+    data["dp"]["motor_torque_step"] = "fine"
     p.write_text(yaml.safe_dump(data))
-    with pytest.raises(ConfigError, match="'standard_dp.motor_torque_step' must be a number"):
+    with pytest.raises(ConfigError, match="'dp.motor_torque_step' must be a number"):
         load_solver_config(p)
-    data["standard_dp"]["motor_torque_step"] = 1.0
-    data["lookup_dp"]["cost_to_go_mb"] = 0.0
+    data["dp"]["motor_torque_step"] = 1.0
+    data["ltdp"]["cost_to_go_mb"] = 0.0
     p.write_text(yaml.safe_dump(data))
-    with pytest.raises(ConfigError, match="'lookup_dp.cost_to_go_mb' = 0 is out of range"):
+    with pytest.raises(ConfigError, match="'ltdp.cost_to_go_mb' = 0 is out of range"):
         load_solver_config(p)
 
 
 def test_cost_to_go_budget_from_the_solver_config(tables, params, solver_cfg):
     from ems_dp.solvers.ltdp.solver import LookupDP
     assert LookupDP.from_config(tables, params, solver_cfg).cost_to_go_bytes == \
-        solver_cfg["lookup_dp"]["cost_to_go_mb"] * 1e6 == 16e6
+        solver_cfg["ltdp"]["cost_to_go_mb"] * 1e6 == 16e6
 
 
 @pytest.mark.parametrize("edit, needle", [
@@ -113,3 +113,21 @@ def test_map_scaling_and_assumptions(vehicle):
     assert (m.loss >= 0).all()
     # placeholders replaced: the zero-speed row has copper losses that grow with torque
     assert m.loss[0, -1] > m.loss[0, 1] > 0
+
+
+def test_earlier_section_names_still_load(tmp_path):
+    """solver.yaml written before the rename (`lookup_dp`, `standard_dp`) loads as `ltdp`, `dp`, with a
+    DeprecationWarning; both spellings of one section is an error naming them."""
+    data = yaml.safe_load((CONFIG / "solver.yaml").read_text())
+    old = {("lookup_dp" if k == "ltdp" else "standard_dp" if k == "dp" else k): v for k, v in data.items()}
+    old["standard_dp"]["energy_step"] = 250.0
+    p = tmp_path / "old.yaml"
+    p.write_text(yaml.safe_dump(old))
+    with pytest.warns(DeprecationWarning) as seen:
+        cfg = load_solver_config(p)
+    assert {str(w.message).split(": ", 1)[1] for w in seen} == {"section 'lookup_dp' is deprecated, call it 'ltdp'",
+                                                                "section 'standard_dp' is deprecated, call it 'dp'"}
+    assert cfg["dp"]["energy_step"] == 250.0 and cfg["ltdp"] == data["ltdp"]
+    p.write_text(yaml.safe_dump({**old, "dp": data["dp"]}))
+    with pytest.warns(DeprecationWarning), pytest.raises(ConfigError, match="sections 'standard_dp' and 'dp' are"):
+        load_solver_config(p)

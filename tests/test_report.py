@@ -20,7 +20,7 @@ def report(tmp_path_factory):
     # the reference DP on the paper's 1 kJ grid: these tests check the figures, not its accuracy (the
     # tables do not depend on this section, so they come from the shared cache)
     solver = yaml.safe_load((CONFIG / "solver.yaml").read_text())
-    solver["standard_dp"]["energy_step"] = 1000.0
+    solver["dp"]["energy_step"] = 1000.0
     (out / "solver.yaml").write_text(yaml.safe_dump(solver))
     assert main(["report", "--cycle", str(VAIL), "--duration", "1903", "--bag", str(SAMPLE), "--compare",
                  "--solver-config", str(out / "solver.yaml"), "--out", str(out / "report"), "--json"]) == 0

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from conftest import VAIL
 
+from ems_dp.contract import Decision
 from ems_dp.recording.bag import read_messages
 from ems_dp.recording.replay import load_recording
 from ems_dp.ros.launch import Session, install_dir, ros_env, run_closed_loop
@@ -153,12 +154,13 @@ def test_planner_killed_and_restarted(tmp_path, vail, tables):
     assert summary["fallback_steps"] > 0            # it kept driving on the fallback
     rec = load_recording(tmp_path / "bag")
     assert len(rec.plans) >= 2
-    # the restarted planner's first plan is an initial one from the current step (from its log: the
-    # recorder may match the new publisher only after that latched message was superseded)
-    import re
-    m = re.search(r"plan 1 \(initial\) from step (\d+)", s.log_text("planner2"))
-    assert m and int(m.group(1)) > 0
-    after = [p for p in rec.plans if p.start_step >= int(m.group(1))]
+    # the restarted planner numbers its plans from 1 again: its first set-points (plan 1, an initial plan;
+    # the recorder may match the new plan publisher only after that latched message was superseded)
+    # come after the kill, from a step the old planner never served
+    sp_sorted = sorted(rec.setpoints, key=lambda m: m.step)
+    restart = next(m.step for a, m in zip(sp_sorted, sp_sorted[1:]) if m.plan_id < a.plan_id)
+    assert restart > last and min(m.step for m in sp_sorted if m.step >= restart and m.plan_id == 1) == restart
+    after = [p for p in rec.plans if p.start_step >= restart]
     assert after, [(p.start_step, p.trigger) for p in rec.plans]
     p = after[0]
     # the restarted planner planned from the measured SOC at that step
@@ -375,12 +377,12 @@ def test_unthrottled_whole_drive_loses_nothing(tmp_path):
         assert rec.counts[topic] == n, (topic, n, rec.counts)
     steps = [m.step for m in rec.setpoints]
     assert sorted(steps) == list(range(5905)) and res["setpoints_received"] == 5905
-    # every plan the planner made (its log, one line per plan) is in the bag, in order (how many there are
-    # depends on the machine's load: a periodic replan due while one is solving is skipped)
-    import re
-    made = re.findall(r"\]: plan (\d+) \(", (tmp_path / "logs" / "planner.log").read_text())
+    # the plans are in the bag in order and without a gap, every plan a set-point was decided from among
+    # them (how many there are depends on the machine's load: a periodic replan due while one is solving
+    # is skipped)
     ids = [p.plan_id for p in rec.plans]
-    assert len(made) > 10 and ids == [int(i) for i in made] == list(range(1, len(made) + 1))
+    used = {m.plan_id for m in rec.setpoints}
+    assert len(ids) > 10 and ids == list(range(1, len(ids) + 1)) and used <= set(ids) and ids[-1] >= max(used)
     custom = yaml.safe_load((tmp_path / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"][
         "custom_data"]
     assert custom["messages_lost"] == "0" and custom["lost_detection"] == "True", custom
@@ -477,8 +479,9 @@ def test_planner_runs_every_strategy(tmp_path, strategy, vail, tables, params, s
     # recorder to match (min_subscribers; under load it once matched 1.6 s into the drive, at step 164)
     steps = sorted(m.step for m in rec.setpoints)
     assert steps == list(range(int(DURATION))), steps[:12]
-    log = (tmp_path / "logs" / "planner.log").read_text()
-    assert f"strategy {strategy}:" in log
+    # every set-point says it came from that kind of strategy (a plan's price, or the controller's)
+    want = {Decision.PRICE} if strategy == "ecms" else {Decision.CONTROLLER}
+    assert {m.decision for m in rec.setpoints} <= want, {m.decision for m in rec.setpoints}
     kw = ({"planner": make_strategy("ecms", params, solver_cfg)} if strategy == "ecms"
           else {"controller": make_strategy(strategy, params, solver_cfg)})
     ref = run_inprocess(LookupDP.from_config(tables, params, solver_cfg), vail.segment(START, DURATION), 0.9,

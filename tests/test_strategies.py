@@ -119,7 +119,7 @@ def test_compare_json_has_every_strategy(capsys):
                     "solve_s_per_step", "fuel_g_at_target_soc", "fuel_at_target_soc_vs_dp_pct"):
             assert np.isfinite(s[key]), (name, key)
     assert out["strategies"]["dp"]["fuel_at_target_soc_vs_dp_pct"] == 0.0
-    assert out["standard"]["fuel_g"] == out["strategies"]["dp"]["fuel_g"] and "error_pct" in out   # today's keys
+    assert out["dp"]["fuel_g"] == out["strategies"]["dp"]["fuel_g"] and "error_pct" in out   # the paper's keys
     assert main(["compare", "--start", "200", "--duration", "100", "--soc-initial", "0.9", "--soc-final", "0.88",
                  "--strategies", "cdcs", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)

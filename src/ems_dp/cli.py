@@ -30,7 +30,8 @@ from ems_dp.app import (
 from ems_dp.app.loop import LoopOptions
 from ems_dp.config import PRESETS, describe_physics
 from ems_dp.errors import EmsDpError
-from ems_dp.plan import Plan
+from ems_dp.app.plan_drive import SOLVERS
+from ems_dp.plan import SOLVER_ALIASES, Plan
 from ems_dp.solvers.strategies import DEFAULT_STRATEGIES, LABELS, STRATEGIES, parse_strategies
 from ems_dp.vehicle.metrics import METRICS, relative_error_pct
 from ems_dp.vehicle.prediction import PROFILES
@@ -94,6 +95,10 @@ def cmd_tables(args) -> int:
 
 
 def cmd_plan(args) -> int:
+    if args.solver in SOLVER_ALIASES:
+        print(f"ems-dp plan: --solver {args.solver} is deprecated, use --solver {SOLVER_ALIASES[args.solver]}",
+              file=sys.stderr)
+        args.solver = SOLVER_ALIASES[args.solver]
     setup = _setup(args)
     res = plan_drive(setup, _drive(setup, args), args.soc_initial, args.soc_final, solver=args.solver)
     plan = res.plan
@@ -102,7 +107,7 @@ def cmd_plan(args) -> int:
     if args.json:
         print(json.dumps({**res.summary(), "out": args.out}))
     else:
-        print(f"{plan.solver} plan: {plan.n_steps} steps in {plan.solve_seconds:.3f} s, predicted fuel "
+        print(f"{plan.solver.value} plan: {plan.n_steps} steps in {plan.solve_seconds:.3f} s, predicted fuel "
               f"{plan.fuel_total * 1e3:.1f} g, final SOC {plan.soc_final:.4f}, status {plan.status}"
               + (f" ({plan.message})" if plan.message else "") + (f" -> {args.out}" if args.out else ""))
     return 0
@@ -187,7 +192,7 @@ def _print_strategies(res) -> None:
     for label, key, fmt in rows:
         print(f"  {label:26s}" + "".join(f"{fmt.format(r.metrics[key]):>13s}" for r in runs.values()))
     print(f"  {'fuel at target SOC / g':26s}" + "".join(f"{r.fuel_corrected_kg * 1e3:13.1f}" for r in runs.values()))
-    if res.standard is not None:
+    if res.dp is not None:
         print(f"  {'  vs standard DP / %':26s}" + "".join(f"{res.vs_optimum_pct(n):+13.2f}" for n in runs))
     print(f"  {'compute / s':26s}" + "".join(f"{r.solve_seconds:13.3f}" for r in runs.values()))
     print(f"  {'compute per step / ms':26s}" + "".join(f"{r.solve_seconds / r.steps * 1e3:13.4f}"
@@ -197,14 +202,14 @@ def _print_strategies(res) -> None:
 
 def _print_paper_tables(res) -> None:
     print("Table III: calculation time (tables not included)")
-    print(f"  standard DP          {res.standard.solve_seconds:10.3f} s")
-    print(f"  lookup-table DP      {res.lookup.solve_seconds:10.3f} s")
+    print(f"  standard DP          {res.dp.solve_seconds:10.3f} s")
+    print(f"  lookup-table DP      {res.ltdp.solve_seconds:10.3f} s")
     print(f"  improvement factor   {res.speedup:10.1f}")
     print(f"  (tables: {res.tables.describe()}; obtained in {res.tables_seconds:.2f} s)")
     print()
     print("Table IV: consumption (forward simulation of each plan)")
     print(f"  {'':24s}{'standard DP':>14s}{'lookup DP':>14s}{'error %':>10s}")
-    ms, ml, err = res.standard.metrics, res.lookup.metrics, res.error_pct
+    ms, ml, err = res.dp.metrics, res.ltdp.metrics, res.error_pct
     for m in METRICS:
         e = f"{err[m.key]:+10.3f}" if m.key in err else f"{'-':>10s}"
         print(f"  {m.label:24s}{m.format(ms[m.key]):>14s}{m.format(ml[m.key]):>14s}{e}")
@@ -347,7 +352,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_tables)
     p = sub.add_parser("plan", help="plan a drive with either solver")
     _add_common(p)
-    p.add_argument("--solver", choices=("lookup", "standard"), default="lookup")
+    p.add_argument("--solver", choices=SOLVERS + tuple(SOLVER_ALIASES), default="ltdp",
+                   help="ltdp (lookup-table DP) or dp (the standard DP); lookup / standard: deprecated spellings")
     p.add_argument("--out", default=None, help="write the plan as JSON")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_plan)

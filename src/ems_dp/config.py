@@ -9,6 +9,7 @@ import hashlib
 import json
 import math
 import os
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -106,11 +107,11 @@ SOLVER_SCHEMA: dict[str, Any] = {
         "speed_max_kmh": (_F, 10.0, 400.0),
         "speed_step_kmh": (_F, 0.05, 10.0),
     },
-    "lookup_dp": {"cost_to_go_mb": (_F, 0.001, 1e6)},
+    "ltdp": {"cost_to_go_mb": (_F, 0.001, 1e6)},
     "prediction": {"ensemble_weight": (_F, 0.01, 1.0), "slow_window_s": (_F, 2.0, 600.0),
                    "trust_lead_s": (_F, 1.0, 3600.0), "replay_s": (_F, 10.0, 36000.0),
                    "min_evidence_s": (_F, 0.0, 36000.0)},
-    "standard_dp": {"energy_step": (_F, 10.0, 1e5), "motor_torque_step": (_F, 0.01, 50.0)},
+    "dp": {"energy_step": (_F, 10.0, 1e5), "motor_torque_step": (_F, 0.01, 50.0)},
     "strategies": {
         "soc_correction_factor": (_F, 0.0, 20.0),
         "ecms": {"factor_min": (_F, 0.0, 100.0), "factor_max": (_F, 0.0, 100.0),
@@ -313,11 +314,28 @@ def load_vehicle_config(path: str | os.PathLike | None = None, preset: str | Non
     return cfg
 
 
+# solver.yaml sections under their earlier names (accepted with a DeprecationWarning) -> names
+SOLVER_SECTION_ALIASES = {"lookup_dp": "ltdp", "standard_dp": "dp"}
+
+
+def _rename_sections(src: str, data: Any) -> Any:
+    if not isinstance(data, dict):
+        return data
+    for old, new in SOLVER_SECTION_ALIASES.items():
+        if old in data:
+            if new in data:
+                raise ConfigError(f"{src}: sections '{old}' and '{new}' are the same; keep '{new}'")
+            warnings.warn(f"{src}: section '{old}' is deprecated, call it '{new}'", DeprecationWarning, stacklevel=3)
+            data = {(new if k == old else k): v for k, v in data.items()}
+    return data
+
+
 def load_solver_config(path: str | os.PathLike | None = None) -> SolverConfig:
-    """Load and validate solver.yaml (default: the shipped config)."""
+    """Load and validate solver.yaml (default: the shipped config; sections `lookup_dp` and `standard_dp`
+    are accepted as the deprecated names of `ltdp` and `dp`)."""
     path = Path(path) if path is not None else default_config_dir() / "solver.yaml"
     src = str(path)
-    data = _validate(src, _read_yaml(path), SOLVER_SCHEMA)
+    data = _validate(src, _rename_sections(src, _read_yaml(path)), SOLVER_SCHEMA)
     t = data["tables"]
     if t["power_max"] - t["power_min"] < t["power_step"]:
         raise ConfigError(f"{src}: 'tables.power_max' - 'tables.power_min' must span at least one "

@@ -7,12 +7,14 @@ from __future__ import annotations
 
 import enum
 import json
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from ems_dp.contract import Flag, Mode, PlanStatus, SetPoint
+from ems_dp.errors import EmsDpError
 
 # Per-step flags (bit mask) and statuses, as defined in contract.Flag / contract.PlanStatus
 FLAG_BRAKE_BELOW_TABLE = int(Flag.BRAKE_BELOW_TABLE)
@@ -22,6 +24,31 @@ FLAG_SPEED_BEYOND_TABLE = int(Flag.SPEED_BEYOND_TABLE)
 STATUS_OK = PlanStatus.OK
 STATUS_BEST_EFFORT = PlanStatus.BEST_EFFORT
 STATUS_TARGET_ADJUSTED = PlanStatus.TARGET_ADJUSTED
+
+
+class Solver(str, enum.Enum):
+    """Which planner made a plan (Plan.solver): the same names as the strategies (`ems-dp compare
+    --strategies`, the planner node's `strategy`, batch rows); a str, so JSON carries its value."""
+
+    LTDP = "ltdp"            # lookup-table DP (solvers.ltdp)
+    DP = "dp"                # the standard DP (solvers.standard_dp)
+    ECMS = "ecms"            # ECMS with its factor bisected on the route (solvers.ecms)
+
+    @classmethod
+    def parse(cls, name: str) -> "Solver":
+        """A solver from its name, or from the earlier spellings ("lookup", "standard"; a plan file
+        written with them) with a DeprecationWarning."""
+        if name in SOLVER_ALIASES:
+            warnings.warn(f"solver name {name!r} is deprecated: use {SOLVER_ALIASES[name]!r}", DeprecationWarning,
+                          stacklevel=2)
+            name = SOLVER_ALIASES[name]
+        try:
+            return cls(name)
+        except ValueError:
+            raise EmsDpError(f"solver must be one of {', '.join(s.value for s in cls)}, got {name!r}") from None
+
+
+SOLVER_ALIASES = {"lookup": "ltdp", "standard": "dp"}      # deprecated spellings -> names
 
 
 class Band(str, enum.Enum):
@@ -57,7 +84,7 @@ class ValueWindow:
 class Plan:
     """Planned trajectory. Arrays of length n_steps unless noted; SI units."""
 
-    solver: str                 # "lookup" or "standard"
+    solver: Solver              # which planner made it
     start_step: int             # index of the first planned step in the drive
     dt: float                   # s
     gear: np.ndarray            # int, 1..G; 0 = standstill / neutral
@@ -97,7 +124,7 @@ class Plan:
 
     def to_dict(self) -> dict:
         return {
-            "solver": self.solver, "start_step": self.start_step, "dt": self.dt,
+            "solver": self.solver.value, "start_step": self.start_step, "dt": self.dt,
             "soc_target": self.soc_target, "soc_target_used": self.soc_target_used,
             "solve_seconds": self.solve_seconds, "status": str(self.status), "message": self.message,
             "stats": self.stats,
@@ -113,7 +140,7 @@ class Plan:
     @classmethod
     def from_dict(cls, d: dict) -> "Plan":
         arr = {k: np.asarray(d[k]) for k in ("gear", "mode", "t_ice", "t_em", "soc", "fuel", "flags")}
-        return cls(solver=d["solver"], start_step=int(d["start_step"]), dt=float(d["dt"]),
+        return cls(solver=Solver.parse(d["solver"]), start_step=int(d["start_step"]), dt=float(d["dt"]),
                    soc_target=float(d["soc_target"]), soc_target_used=float(d["soc_target_used"]),
                    solve_seconds=float(d.get("solve_seconds", 0.0)), status=PlanStatus(d.get("status", "ok")),
                    message=d.get("message", ""), stats=d.get("stats", {}),

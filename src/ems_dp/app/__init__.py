@@ -2,7 +2,7 @@
 
     setup = Setup.load(preset="paper")
     res = compare(setup, setup.drive(start=200, duration=600), soc_initial=0.9, soc_final=0.3)
-    res.lookup.metrics["fuel_g"], res.speedup, res.to_dict()
+    res.ltdp.metrics["fuel_g"], res.speedup, res.to_dict()
 
 Jobs: `build_tables`, `plan_drive`, `simulate_plan`, `compare`, `run_loop`, `replay_bag`, `resimulate_bag`,
 `make_report`, `bag_info`, `repair_bag`, `load_manifest` + `run_batch` (many cases on Dask),

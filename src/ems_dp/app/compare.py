@@ -89,44 +89,46 @@ class CompareResult:
     torque_step: float       # N m, its motor-torque grid
 
     @property
-    def standard(self) -> SolverRun | None:
+    def dp(self) -> SolverRun | None:
+        """The standard DP's run (None if it did not run)."""
         return self.runs.get("dp")
 
     @property
-    def lookup(self) -> SolverRun | None:
+    def ltdp(self) -> SolverRun | None:
+        """LT-DP's run (None if it did not run)."""
         return self.runs.get("ltdp")
 
     @property
     def paper_pair(self) -> bool:
         """Whether both of the paper's solvers ran (Tables III and IV)."""
-        return self.standard is not None and self.lookup is not None
+        return self.dp is not None and self.ltdp is not None
 
     @property
     def speedup(self) -> float:
         """Standard DP solve time over the LT-DP's (paper Table III's improvement factor)."""
-        return self.standard.solve_seconds / self.lookup.solve_seconds
+        return self.dp.solve_seconds / self.ltdp.solve_seconds
 
     @property
     def error_pct(self) -> dict:
         """LT-DP's signed difference against the standard DP per compared metric, percent (Table IV)."""
-        return differences_pct(self.lookup.metrics, self.standard.metrics)
+        return differences_pct(self.ltdp.metrics, self.dp.metrics)
 
     @property
     def agreement(self) -> dict:
-        a, b = self.lookup.plan, self.standard.plan
+        a, b = self.ltdp.plan, self.dp.plan
         return {"mode": float(np.mean(a.mode == b.mode)), "gear": float(np.mean(a.gear == b.gear)),
                 "t_ice_rms_nm": float(np.sqrt(np.mean((a.t_ice - b.t_ice) ** 2)))}
 
     def vs_optimum_pct(self, name: str) -> float | None:
         """Fuel at equal final SOC of strategy `name` against the standard DP's, percent (None without dp)."""
-        if self.standard is None or name not in self.runs:
+        if self.dp is None or name not in self.runs:
             return None
-        ref = self.standard.fuel_corrected_kg
+        ref = self.dp.fuel_corrected_kg
         return vs_optimum_pct(self.runs[name].fuel_corrected_kg, ref)
 
     def to_dict(self) -> dict:
         """`ems-dp compare --json`: `cycle`, `physics`, `strategies`; with dp and ltdp also the paper's
-        Table III/IV keys (`standard`, `lookup`, `error_pct`, `speedup`, `agreement`, ...)."""
+        Table III/IV keys (`dp`, `ltdp`, `error_pct`, `speedup`, `agreement`, ...)."""
         d = self.drive
         t = self.tables
         out = {
@@ -136,16 +138,16 @@ class CompareResult:
             "physics": self.physics,
             "strategies": {n: {**r.strategy_dict(), "fuel_at_target_soc_vs_dp_pct": self.vs_optimum_pct(n)}
                            for n, r in self.runs.items()},
-            "timing": f"after JIT warm-up, one core; lookup solve_s is the median of {LOOKUP_REPEATS} solves",
+            "timing": f"after JIT warm-up, one core; ltdp solve_s is the median of {LOOKUP_REPEATS} solves",
         }
         if "dp" in self.runs:
-            out["standard_dp_grid"] = {"energy_step_j": self.energy_step, "motor_torque_step_nm": self.torque_step}
+            out["dp_grid"] = {"energy_step_j": self.energy_step, "motor_torque_step_nm": self.torque_step}
         if t is not None:
             out["tables"] = {"seconds": self.tables_seconds, "build_seconds": t.build_seconds,
                              "size_mb": t.nbytes / 1e6, "shape": list(t.gear.shape)}
         if self.paper_pair:
-            out.update({"standard": self.standard.to_dict(),
-                        "lookup": {**self.lookup.to_dict(), "status": str(self.lookup.plan.status)},
+            out.update({"dp": self.dp.to_dict(),
+                        "ltdp": {**self.ltdp.to_dict(), "status": str(self.ltdp.plan.status)},
                         "error_pct": self.error_pct, "speedup": self.speedup, "agreement": self.agreement})
         return out
 

@@ -56,9 +56,9 @@ def loop_series(rec: Recording, dt: float) -> tuple[Series, dict]:
 
 def _tables(res: CompareResult) -> tuple[dict, dict]:
     """Paper Tables III and IV of a comparison."""
-    t3 = {"standard": res.standard.solve_seconds, "lookup": res.lookup.solve_seconds, "speedup": res.speedup}
+    t3 = {"dp": res.dp.solve_seconds, "ltdp": res.ltdp.solve_seconds, "speedup": res.speedup}
     err = res.error_pct
-    ms, ml = res.standard.metrics, res.lookup.metrics
+    ms, ml = res.dp.metrics, res.ltdp.metrics
     rows = [[m.label, m.format(ms[m.key]), m.format(ml[m.key]), f"{err[m.key]:+.3f}" if m.key in err else "-"]
             for m in METRICS]
     return t3, {"headers": ["", "standard DP", "lookup-table DP", "error / %"], "rows": rows}

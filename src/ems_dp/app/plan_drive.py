@@ -5,13 +5,13 @@ from dataclasses import dataclass
 
 from ems_dp.app.setup import Setup
 from ems_dp.errors import EmsDpError
-from ems_dp.plan import Plan
+from ems_dp.plan import Plan, Solver
 from ems_dp.vehicle.demand import drive_demand
 from ems_dp.vehicle.forward_model import SimResult, simulate
 from ems_dp.vehicle.metrics import consumption
 from ems_dp.vehicle.route import Drive
 
-SOLVERS = ("lookup", "standard")
+SOLVERS = tuple(s.value for s in (Solver.LTDP, Solver.DP))      # what `ems-dp plan` plans with
 
 
 @dataclass(frozen=True)
@@ -24,7 +24,7 @@ class PlanResult:
     def summary(self) -> dict:
         """`ems-dp plan --json` (without the output path)."""
         p = self.plan
-        return {"solver": p.solver, "steps": p.n_steps, "solve_s": p.solve_seconds,
+        return {"solver": p.solver.value, "steps": p.n_steps, "solve_s": p.solve_seconds,
                 "fuel_g_predicted": p.fuel_total * 1e3, "soc_final_predicted": p.soc_final,
                 "status": str(p.status), "message": p.message}
 
@@ -40,13 +40,15 @@ class SimulationResult:
     metrics: dict
 
 
-def plan_drive(setup: Setup, drive: Drive, soc_initial: float, soc_final: float, solver: str = "lookup"
+def plan_drive(setup: Setup, drive: Drive, soc_initial: float, soc_final: float, solver: str = "ltdp"
                ) -> PlanResult:
-    """Plan `drive` from soc_initial to soc_final with LT-DP ("lookup") or the standard DP ("standard")."""
-    if solver not in SOLVERS:
+    """Plan `drive` from soc_initial to soc_final with LT-DP ("ltdp") or the standard DP ("dp"; the
+    deprecated spellings "lookup" and "standard" still work, see Solver.parse)."""
+    which = Solver.parse(solver)
+    if which.value not in SOLVERS:
         raise EmsDpError(f"solver must be one of {', '.join(SOLVERS)}, got {solver!r}")
     demand = drive_demand(drive, setup.params)
-    if solver == "lookup":
+    if which == Solver.LTDP:
         plan = setup.lookup().solve(demand, soc_initial, soc_final)
     else:
         plan = setup.standard().solve(demand, soc_initial, soc_final, progress=setup.progress("standard DP"))

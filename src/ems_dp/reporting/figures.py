@@ -50,7 +50,7 @@ class ReportData:
     distance: np.ndarray      # m
     soc_target: float
     series: list = field(default_factory=list)
-    table3: dict | None = None    # {"standard": s, "lookup": s, "speedup": x}
+    table3: dict | None = None    # {"dp": s, "ltdp": s, "speedup": x}
     table4: dict | None = None    # {"rows": [(label, std, lt, err)]}
     loop: dict | None = None      # closed-loop extras: plans, solve times, fallback steps, summary rows
     #                               (label, value, unit; replay.summary_rows)
@@ -264,7 +264,7 @@ def write_report(d: ReportData, params: Params, out_dir) -> dict:
     if d.table3:
         t = d.table3
         parts.append("<h2>Calculation time (paper Table III)</h2>" + _table(
-            ["", "s"], [["standard DP", f"{t['standard']:.3f}"], ["lookup-table DP", f"{t['lookup']:.3f}"],
+            ["", "s"], [["standard DP", f"{t['dp']:.3f}"], ["lookup-table DP", f"{t['ltdp']:.3f}"],
                         ["improvement factor", f"{t['speedup']:.1f}"]]))
     if d.table4:
         parts.append("<h2>Consumption (paper Table IV)</h2>" + _table(d.table4["headers"], d.table4["rows"]))

@@ -19,7 +19,7 @@ import numpy as np
 
 from ems_dp.contract import Decision, DriverDemand, Execution, Mode, RouteUpdate, SetPoint, Trigger
 from ems_dp.errors import EmsDpError
-from ems_dp.plan import Plan
+from ems_dp.plan import Plan, Solver
 from ems_dp.runtime.execution import Executor
 from ems_dp.runtime.prediction_trust import PredictionTrust, Trust, TrustSettings
 from ems_dp.solvers.ltdp.solver import LookupDP, lattice_offsets
@@ -342,7 +342,7 @@ class PlannerCore:
         `soc` and to end shifted by the change of the target (linearly), as the band of a replan; None
         without such a plan, or if it did not end at its target (a free end: the optimum may lie anywhere)."""
         p, r = self.plan, self.route
-        if p is None or p.solver != "lookup" or r is None or p.start_step + p.n_steps != r.end_step:
+        if p is None or p.solver != Solver.LTDP or r is None or p.start_step + p.n_steps != r.end_step:
             return None
         if abs(p.soc_final - p.soc_target_used) > NEAR_END_TOLERANCE:
             return None

@@ -25,7 +25,7 @@ from numba import njit
 
 from ems_dp.config import SolverConfig
 from ems_dp.errors import InfeasibleError
-from ems_dp.plan import STATUS_OK, STATUS_TARGET_ADJUSTED, Plan
+from ems_dp.plan import STATUS_OK, STATUS_TARGET_ADJUSTED, Plan, Solver
 from ems_dp.solvers.step_points import ENGINE_SUBDIVISIONS, StepPoints, least_outside, step_points
 from ems_dp.vehicle.demand import Demand
 from ems_dp.vehicle.model import INF, Params
@@ -181,7 +181,7 @@ class ECMS:
         flags = np.zeros(demand.n_steps, np.int64)
         if bad >= 0:
             message = (message + "; " if message else "") + f"step {bad}: no operating point meets the demand"
-        plan = Plan(solver="ecms", start_step=start_step, dt=self.dt, gear=gear, mode=mode, t_ice=t_ice, t_em=t_em,
+        plan = Plan(solver=Solver.ECMS, start_step=start_step, dt=self.dt, gear=gear, mode=mode, t_ice=t_ice, t_em=t_em,
                     soc=energy / p.e_cap, fuel=fuel, flags=flags, soc_target=soc_final,
                     soc_target_used=float(energy[-1] / p.e_cap) if status != STATUS_OK else soc_final,
                     status=status, message=message,

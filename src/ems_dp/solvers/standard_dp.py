@@ -18,7 +18,7 @@ import numpy as np
 from numba import njit
 
 from ems_dp.errors import InfeasibleError
-from ems_dp.plan import STATUS_OK, Plan
+from ems_dp.plan import STATUS_OK, Plan, Solver
 from ems_dp.solvers.ltdp.solver import engine_starts, require_soc_window
 from ems_dp.vehicle.demand import Demand
 from ems_dp.vehicle.model import (
@@ -274,7 +274,7 @@ class StandardDP:
 
     @classmethod
     def from_config(cls, params, solver_cfg):
-        sd = solver_cfg["standard_dp"]
+        sd = solver_cfg["dp"]
         return cls(params, sd["energy_step"], sd["motor_torque_step"])
 
     def solve(self, demand: Demand, soc_initial: float, soc_final: float, start_step: int = 0,
@@ -348,7 +348,7 @@ class StandardDP:
             raise InfeasibleError(f"standard DP forward pass found no control at step {start_step + k_fail}")
         mode = np.where(gear == 0, MODE_STANDSTILL, np.where(fuel > 0, MODE_HYBRID, MODE_ELECTRIC))
         fuel += p.eng_start * engine_starts(mode, engine_on)
-        plan = Plan(solver="standard", start_step=start_step, dt=dt, gear=gear, mode=mode, t_ice=t_ice,
+        plan = Plan(solver=Solver.DP, start_step=start_step, dt=dt, gear=gear, mode=mode, t_ice=t_ice,
                     t_em=t_em, soc=e / p.e_cap, fuel=fuel, flags=np.zeros(K, np.int64),
                     soc_target=soc_final, soc_target_used=soc_final, status=STATUS_OK,
                     stats={"nodes": int(N), "max_controls": int(n_ctrl)})

@@ -53,6 +53,7 @@ from ems_dp.plan import (
     STATUS_TARGET_ADJUSTED,
     Band,
     Plan,
+    Solver,
     ValueWindow,
 )
 from ems_dp.solvers.ltdp.lattice import (
@@ -740,7 +741,7 @@ class LookupDP:
     def from_config(cls, tables, params, solver_cfg=None):
         if solver_cfg is None:
             return cls(tables, params)
-        return cls(tables, params, solver_cfg["lookup_dp"]["cost_to_go_mb"] * 1e6)
+        return cls(tables, params, solver_cfg["ltdp"]["cost_to_go_mb"] * 1e6)
 
     def warm_up(self, preallocate_steps: int = 0) -> None:
         """Compile / load the numba kernels and pre-fault the cost-to-go buffer for a whole-lattice solve
@@ -980,7 +981,7 @@ class LookupDP:
             n_bad = int(np.count_nonzero(flags & (FLAG_BEYOND_DRIVETRAIN | FLAG_SPEED_BEYOND_TABLE)))
             message = (message + "; " if message else "") + \
                 f"{n_bad} step(s) demand more than the drivetrain/tables cover: planned as best effort"
-        plan = Plan(solver="lookup", start_step=start_step, dt=t.dt, gear=r.gear, mode=r.mode, t_ice=r.t_ice,
+        plan = Plan(solver=Solver.LTDP, start_step=start_step, dt=t.dt, gear=r.gear, mode=r.mode, t_ice=r.t_ice,
                     t_em=r.t_em, soc=soc, fuel=r.fuel, flags=flags, soc_target=soc_final,
                     soc_target_used=float(soc_used), status=status, message=message,
                     stats={"sweep_s": r.sweep_s, "edges_s": t_edges, "nodes": r.nodes, "edges_per_step": int(t.n_m),
