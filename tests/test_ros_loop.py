@@ -61,13 +61,13 @@ def loop_run(tmp_path_factory, tables):
 
 def test_closed_loop_matches_offline_simulation(loop_run, vail, params, tables, solver_cfg):
     d, res = loop_run
-    assert res["steps"] == DURATION
-    assert res["fallback_steps"] == 0 and res["missing_setpoints"] == 0 and res["invalid_setpoints"] == 0
+    assert res.steps == DURATION
+    assert res.fallback_steps == 0 and res.missing_setpoints == 0 and res.invalid_setpoints == 0
     drive = vail.segment(START, DURATION)
     plan = LookupDP.from_config(tables, params, solver_cfg).solve(drive_demand(drive, params), 0.9, 0.85)
     sim = simulate(params, drive, plan)
-    assert res["fuel_g"] == pytest.approx(sim.fuel_total * 1e3, rel=0.005)
-    assert res["soc_final"] == pytest.approx(sim.soc_final, abs=1e-3)
+    assert res.fuel_g == pytest.approx(sim.fuel_total * 1e3, rel=0.005)
+    assert res.soc_final == pytest.approx(sim.soc_final, abs=1e-3)
 
 
 def test_bag_is_read_by_independent_readers(loop_run):
@@ -100,7 +100,7 @@ def test_bag_is_read_by_independent_readers(loop_run):
                "/ems/battery_state": sum(1 for m in decoded["/ems/battery_state"] if t(m.header.stamp) > 0),
                "/ems/powertrain_state": sum(1 for m in decoded["/ems/powertrain_state"] if t(m.header.stamp) > 0)}
     assert driving == {k: int(DURATION) for k in driving}
-    for topic, n in res["published"].items():
+    for topic, n in res.published.items():
         assert 0 <= n - counts[topic] <= n - int(DURATION), topic
     assert counts["/ems/route"] == 1 and counts["/ems/plan"] == 1
     steps = {m.step for m in decoded["/ems/setpoint"]}
@@ -195,15 +195,15 @@ def test_horizon_noise_and_realtime(tmp_path):
                           soc_target=0.8, drive_file=str(VAIL), mode="realtime", timeout=120,
                           sim_params={"speed_factor": 10.0},
                           route_params={"horizon": 120.0, "update_period": 20, "noise_std": 0.5, "seed": 3})
-    assert res["steps"] == 200
-    assert res["fallback_steps"] <= 5      # real time on a loaded 2-core machine: a rare late set-point
+    assert res.steps == 200
+    assert res.fallback_steps <= 5      # real time on a loaded 2-core machine: a rare late set-point
     rec = load_recording(tmp_path / "bag")
     assert len(rec.routes) >= 5
     assert all(not r.ends_trip for r in rec.routes[:3]) and rec.routes[-1].ends_trip
     # spent in proportion to distance: no early depletion to the trip target inside the first horizon
     first = rec.plans[0]
     assert first.soc_target > 0.8 + 0.01
-    assert res["soc_final"] == pytest.approx(0.8, abs=0.03)
+    assert res.soc_final == pytest.approx(0.8, abs=0.03)
 
 
 def test_bad_and_stale_inputs_are_rejected_with_diagnostics(tmp_path):
@@ -353,7 +353,7 @@ def test_two_namespaced_loops_in_one_domain(tmp_path):
     for ns, route_id in (("vehicle1", 1), ("vehicle2", 2)):
         res = out[ns]
         assert not isinstance(res, Exception), res
-        assert res["domain_id"] == domain and res["steps"] == 150 and res["fallback_steps"] == 0, res
+        assert res.domain_id == domain and res.steps == 150 and res.fallback_steps == 0, res
         rec = load_recording(tmp_path / ns / "bag")
         assert rec.counts and all(t.startswith(f"/{ns}/") for t in rec.counts), rec.counts
         assert {f"/{ns}/ems/setpoint", f"/{ns}/ems/plan", f"/{ns}/clock"} <= set(rec.counts)
@@ -372,11 +372,11 @@ def test_unthrottled_whole_drive_loses_nothing(tmp_path):
     res = run_closed_loop(tmp_path / "bag", tmp_path / "logs", start=0.0, duration=0.0, soc_initial=0.9,
                           soc_target=0.3, drive_file=str(VAIL), timeout=400, sim_params={"max_rate": 0.0})
     rec = load_recording(tmp_path / "bag")
-    assert res["steps"] == 5905
-    for topic, n in res["published"].items():
+    assert res.steps == 5905
+    for topic, n in res.published.items():
         assert rec.counts[topic] == n, (topic, n, rec.counts)
     steps = [m.step for m in rec.setpoints]
-    assert sorted(steps) == list(range(5905)) and res["setpoints_received"] == 5905
+    assert sorted(steps) == list(range(5905)) and res.setpoints_received == 5905
     # the plans are in the bag in order and without a gap, every plan a set-point was decided from among
     # them (how many there are depends on the machine's load: a periodic replan due while one is solving
     # is skipped)
@@ -412,8 +412,8 @@ def test_a_frozen_recorder_loses_nothing(tmp_path):
                           soc_target=0.85, drive_file=str(VAIL), timeout=240, sim_params={"max_rate": 50.0},
                           while_driving=freeze)
     rec = load_recording(tmp_path / "bag")
-    assert res["steps"] == 300
-    for topic, n in res["published"].items():
+    assert res.steps == 300
+    for topic, n in res.published.items():
         assert rec.counts[topic] == n, (topic, n, rec.counts)
     assert sorted(m.step for m in rec.setpoints) == list(range(300))
 
@@ -473,8 +473,8 @@ def test_planner_runs_every_strategy(tmp_path, strategy, vail, tables, params, s
                           soc_target=0.85, drive_file=str(VAIL), timeout=240,
                           planner_params={"strategy": strategy}, sim_params={"max_rate": 100.0})
     rec = load_recording(tmp_path / "bag")
-    assert res["steps"] == DURATION and res["fallback_steps"] == 0, res
-    assert res["setpoints_received"] == DURATION, res
+    assert res.steps == DURATION and res.fallback_steps == 0, res
+    assert res.setpoints_received == DURATION, res
     # a controller serves set-points from the simulator's first step; the planner's first waits for the
     # recorder to match (min_subscribers; under load it once matched 1.6 s into the drive, at step 164)
     steps = sorted(m.step for m in rec.setpoints)
@@ -488,13 +488,13 @@ def test_planner_runs_every_strategy(tmp_path, strategy, vail, tables, params, s
                         PlannerSettings(soc_target=0.85), **kw)
     if strategy == "ecms":
         assert rec.plans and all(m.plan_id > 0 for m in rec.setpoints)
-        assert res["soc_final"] == pytest.approx(0.85, abs=0.005)
+        assert res.soc_final == pytest.approx(0.85, abs=0.005)
         # (replans are asynchronous over DDS: a plan may take effect a step later than in process)
-        assert res["fuel_g"] == pytest.approx(ref["fuel_g"], rel=2e-3)
+        assert res.fuel_g == pytest.approx(ref["fuel_g"], rel=2e-3)
     else:
         assert not rec.plans and all(m.plan_id == 0 for m in rec.setpoints)
-        assert res["soc_final"] == pytest.approx(ref["soc_final"], abs=1e-9)
-        assert res["fuel_g"] == pytest.approx(ref["fuel_g"], rel=1e-9)
+        assert res.soc_final == pytest.approx(ref["soc_final"], abs=1e-9)
+        assert res.fuel_g == pytest.approx(ref["fuel_g"], rel=1e-9)
     print(f"\n{strategy}: SOC {res['soc_final']:.4f} (in process {ref['soc_final']:.4f}), fuel {res['fuel_g']:.1f} g")
 
 
@@ -516,10 +516,10 @@ def test_noisy_predictions_over_dds_decide_as_in_process(tmp_path, vail, tables,
     trust = TrustSettings.from_config(solver_cfg)
     ref = run_inprocess(lookup, vail.segment(START, DURATION), 0.9, PlannerSettings(soc_target=0.85),
                         prediction=PredictionError(**route), trust=trust)
-    assert res["steps"] == DURATION and res["fallback_steps"] == 0, res
+    assert res.steps == DURATION and res.fallback_steps == 0, res
     assert ref["triggers"].get("route", 0) >= DURATION // 10 - 2, ref["triggers"]
-    assert res["fuel_g"] == ref["fuel_g"] and res["soc_final"] == ref["soc_final"], (res, ref)
-    assert res["unmet_traction_steps"] == ref["unmet_traction_steps"] == 0
+    assert res.fuel_g == ref["fuel_g"] and res.soc_final == ref["soc_final"], (res, ref)
+    assert res.unmet_traction_steps == ref["unmet_traction_steps"] == 0
     rec = load_recording(tmp_path / "bag")
     assert len(rec.plans) == ref["replans"]
     out = replay(rec, lookup, trust=trust)

@@ -232,25 +232,22 @@ def cmd_loop(args) -> int:
         print(json.dumps(res.to_dict()))
         return 0
     r = res.closed_loop
-    d = r["drive"]
-    nan = float("nan")
+    d = res.drive
     print(f"Closed loop over DDS: {d['name']} {d['start_s']:g} s + {d['duration_s']:g} s, {d['distance_km']:.2f} km, "
           f"{args.mode}, ROS_DOMAIN_ID={res.domain_id}")
     if res.offline:
-        print(_side_by_side("closed loop", r, "offline LT-DP", res.offline))
-    print(f"  the car followed its driver: {r.get('unmet_traction_steps', 0)} steps of unmet traction, largest "
-          f"speed error {r.get('speed_max_error_mps', nan):.2f} m/s; {r.get('engine_starts', 0)} engine starts, "
-          f"{r.get('gear_shifts', 0)} gear shifts")
-    print(f"  fallback steps {r['fallback_steps']}, replans {r['replans']} {r['triggers']}, "
-          f"solve time p50 {r['solve_p50_ms']:.0f} ms, p99 {r['solve_p99_ms']:.0f} ms, "
-          f"max {r['solve_max_ms']:.0f} ms")
+        print(_side_by_side("closed loop", r.to_dict(), "offline LT-DP", res.offline))
+    print(f"  the car followed its driver: {r.unmet_traction_steps} steps of unmet traction, largest "
+          f"speed error {r.speed_max_error_mps:.2f} m/s; {r.engine_starts} engine starts, {r.gear_shifts} gear shifts")
+    print(f"  fallback steps {r.fallback_steps}, replans {r.replans} {r.triggers}, "
+          f"solve time p50 {r.solve_p50_ms:.0f} ms, p99 {r.solve_p99_ms:.0f} ms, max {r.solve_max_ms:.0f} ms")
     print(f"  set-point latency (battery state -> set-point, in the bag) p50 "
-          f"{r.get('setpoint_latency_p50_ms', nan):.1f} ms, max {r.get('setpoint_latency_max_ms', nan):.1f} ms;"
-          f" while a replan was solving: max {r.get('setpoint_latency_during_replans_max_ms', nan):.1f} ms "
-          f"over {r.get('steps_during_replans', 0)} steps")
-    print(f"  simulator wait per step p50 {r['setpoint_wait_p50_s'] * 1e3:.1f} ms, "
-          f"max {r['setpoint_wait_max_s'] * 1e3:.1f} ms; drive loop {r['wall_s']:.1f} s wall, "
-          f"processes {r['loop_wall_s']:.1f} s")
+          f"{r.setpoint_latency_p50_ms:.1f} ms, max {r.setpoint_latency_max_ms:.1f} ms;"
+          f" while a replan was solving: max {r.setpoint_latency_during_replans_max_ms:.1f} ms "
+          f"over {r.steps_during_replans} steps")
+    print(f"  simulator wait per step p50 {r.setpoint_wait_p50_s * 1e3:.1f} ms, "
+          f"max {r.setpoint_wait_max_s * 1e3:.1f} ms; drive loop {r.wall_s:.1f} s wall, "
+          f"processes {r.loop_wall_s:.1f} s")
     print(f"  bag: {res.bag}")
     print(f"  figures: ems-dp report --bag {res.bag} --compare --start {d['start_s']:g} --duration {d['duration_s']:g}")
     return 0

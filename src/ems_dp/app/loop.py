@@ -10,11 +10,8 @@ from ems_dp.app.setup import Setup
 from ems_dp.config import PACKAGE_ROOT
 from ems_dp.errors import EmsDpError
 from ems_dp.recording.replay import load_recording, summarize
+from ems_dp.runtime.loop_summary import LoopSummary
 from ems_dp.vehicle.route import shipped_drive
-
-# recording statistics a loop result carries (replay.summarize keys)
-_RECORDED = ("replans", "solve_p50_ms", "solve_p99_ms", "solve_max_ms", "triggers", "setpoint_latency_p50_ms",
-             "setpoint_latency_max_ms", "setpoint_latency_during_replans_max_ms", "steps_during_replans")
 
 
 @dataclass(frozen=True)
@@ -35,20 +32,22 @@ class LoopOptions:
 @dataclass(frozen=True)
 class LoopResult:
     """A closed-loop run: the simulator's consumption figures and the recording's loop statistics
-    (`closed_loop`), the offline LT-DP plan of the same drive for reference (`offline`, None if skipped)."""
+    (`closed_loop`), the drive driven (name, start_s, duration_s, distance_km), the offline LT-DP plan of
+    the same drive for reference (`offline`, its consumption figures; None if skipped)."""
 
-    closed_loop: dict
+    closed_loop: LoopSummary
+    drive: dict
     offline: dict | None
     bag: Path
     log_dir: Path
 
     @property
     def domain_id(self) -> int:
-        return int(self.closed_loop["domain_id"])
+        return self.closed_loop.domain_id
 
     def to_dict(self) -> dict:
-        """`ems-dp loop --json`."""
-        return {"closed_loop": self.closed_loop, "offline_lookup": self.offline}
+        """`ems-dp loop --json`: `closed_loop` (LoopSummary's fields and `drive`), `offline_ltdp`."""
+        return {"closed_loop": {**self.closed_loop.to_dict(), "drive": self.drive}, "offline_ltdp": self.offline}
 
 
 def run_loop(setup: Setup, drive_file=None, start: float = 0.0, duration: float | None = None,
@@ -78,13 +77,10 @@ def run_loop(setup: Setup, drive_file=None, start: float = 0.0, duration: float 
                               progress=setup.log)
     except (FileNotFoundError, FileExistsError, TimeoutError, RuntimeError) as exc:
         raise EmsDpError(str(exc).splitlines()[0]) from None
-    rec = summarize(load_recording(bag))
-    res.update({k: rec[k] for k in _RECORDED if k in rec})
-    res["messages"] = rec["messages"]
+    res = res.with_recording(summarize(load_recording(bag)))
     ref = None
     if offline:
         plan = plan_drive(setup, drive, soc_initial, soc_final).plan
         ref = simulate_plan(setup, drive, plan, soc_initial).metrics
-    res["drive"] = {"name": drive.name, "start_s": start, "duration_s": drive.duration,
-                    "distance_km": drive.distance / 1e3}
-    return LoopResult(closed_loop=res, offline=ref, bag=bag, log_dir=logs)
+    info = {"name": drive.name, "start_s": start, "duration_s": drive.duration, "distance_km": drive.distance / 1e3}
+    return LoopResult(closed_loop=res, drive=info, offline=ref, bag=bag, log_dir=logs)

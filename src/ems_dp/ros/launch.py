@@ -6,6 +6,7 @@ per node with `--ros-args --params-file config/<node>.param.yaml` plus overrides
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import random
@@ -18,6 +19,7 @@ from pathlib import Path
 from typing import Callable
 
 from ems_dp.config import PACKAGE_ROOT, default_config_dir
+from ems_dp.runtime.loop_summary import LoopSummary
 
 NODES = {
     "planner": "ems_dp.ros.planner_node",
@@ -159,8 +161,9 @@ def run_closed_loop(bag: Path, log_dir: Path, start: float = 0.0, duration: floa
                     planner_params: dict | None = None, sim_params: dict | None = None,
                     route_params: dict | None = None, sim_nice: int = 10, progress=None, namespace: str = "",
                     domain_id: int | None = None, while_driving: Callable[[Session, Path], None] | None = None
-                    ) -> dict:
-    """Route provider + planner + simulator + recorder over DDS; returns the simulator's summary.
+                    ) -> LoopSummary:
+    """Route provider + planner + simulator + recorder over DDS; returns the simulator's summary with the
+    loop's wall time, bag and domain.
 
     The simulator runs at a lower CPU priority (sim_nice): in lockstep it would otherwise take every
     cycle it can and the planner's replans would measure the test harness, not the planner.
@@ -213,8 +216,5 @@ def run_closed_loop(bag: Path, log_dir: Path, start: float = 0.0, duration: floa
             raise RuntimeError(f"powertrain simulator exited with {rc}; see {s.procs['powertrain_sim'].log}")
         if rc_rec != 0 or not (bag / "metadata.yaml").exists():
             raise RuntimeError(f"recorder exited with {rc_rec} and no complete bag; see {s.procs['recorder'].log}")
-    out = json.loads(summary_file.read_text())
-    out["loop_wall_s"] = wall
-    out["bag"] = str(bag)
-    out["domain_id"] = s.domain_id
-    return out
+    summary = LoopSummary.from_dict(json.loads(summary_file.read_text()))
+    return dataclasses.replace(summary, loop_wall_s=wall, bag=str(bag), domain_id=s.domain_id)

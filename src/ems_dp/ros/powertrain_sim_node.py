@@ -53,6 +53,7 @@ from ems_dp.ros.params import (
     text,
 )
 from ems_dp.ros.runner import run_node
+from ems_dp.runtime.loop_summary import LoopSummary
 from ems_dp.runtime.simulator_core import SimulatorCore
 from ems_dp.solvers.rule_based import ChargeDepletingSustaining
 from ems_dp.vehicle.metrics import consumption
@@ -247,19 +248,19 @@ class PowertrainSimNode(Node):
         m = self.sim.model
         res = consumption(self.params, self.drive.distance, self.soc0, m.soc, m.fuel)
         waits = sorted(self._wait_s)
-        summary = {**res, "steps": self.sim.step, "fallback_steps": self.sim.fallback_steps,
-                   "missing_setpoints": self.sim.missing_setpoints,
-                   "invalid_setpoints": self.sim.invalid_setpoints, "late_setpoints": self._late,
-                   "wall_s": wall, "distance_km": self.drive.distance / 1e3,
-                   "setpoint_wait_p50_s": waits[len(waits) // 2] if waits else 0.0,
-                   "setpoint_wait_max_s": waits[-1] if waits else 0.0, "mode": self.mode,
-                   "published": {**{self.resolve_topic_name(t): self.published
-                                    for t in (TOPIC_CLOCK, TOPIC_STATE, TOPIC_BATTERY)},
-                                 self.resolve_topic_name(TOPIC_DEMAND): self.demands_published},
-                   "setpoints_received": self.received + self._late + self._wrong_route,
-                   "unmet_traction_steps": self.sim.unmet_traction_steps,
-                   "speed_max_error_mps": self.sim.speed_max_error, "speed_rms_error_mps": self.sim.speed_rms_error,
-                   "engine_starts": m.starts, "gear_shifts": self.sim.gear_shifts}
+        summary = LoopSummary(
+            **res, steps=self.sim.step, fallback_steps=self.sim.fallback_steps,
+            missing_setpoints=self.sim.missing_setpoints, invalid_setpoints=self.sim.invalid_setpoints,
+            late_setpoints=self._late, wall_s=wall, distance_km=self.drive.distance / 1e3,
+            setpoint_wait_p50_s=waits[len(waits) // 2] if waits else 0.0,
+            setpoint_wait_max_s=waits[-1] if waits else 0.0, mode=self.mode,
+            published={**{self.resolve_topic_name(t): self.published
+                          for t in (TOPIC_CLOCK, TOPIC_STATE, TOPIC_BATTERY)},
+                       self.resolve_topic_name(TOPIC_DEMAND): self.demands_published},
+            setpoints_received=self.received + self._late + self._wrong_route,
+            unmet_traction_steps=self.sim.unmet_traction_steps, speed_max_error_mps=self.sim.speed_max_error,
+            speed_rms_error_mps=self.sim.speed_rms_error, engine_starts=m.starts,
+            gear_shifts=self.sim.gear_shifts).to_dict()
         self.get_logger().info("finished: " + json.dumps(summary))
         arr = DiagnosticArray()
         arr.status = [status("ems_dp: powertrain_sim", DiagnosticStatus.OK if not self.sim.fallback_steps
