@@ -886,7 +886,7 @@ class LookupDP:
         lattice through the initial state instead.
         """
         t0 = time.perf_counter()
-        p, t = self.params, self.tables
+        p = self.params
         if on_unreachable not in ON_UNREACHABLE:
             raise EmsDpError(f"on_unreachable must be one of {', '.join(ON_UNREACHABLE)}, got {on_unreachable!r}")
         require_soc_window(p, soc_initial, soc_final)
@@ -906,6 +906,21 @@ class LookupDP:
         t_edges = time.perf_counter() - t0
         stopped = np.ascontiguousarray(demand.stopped)
         e0, e_target = soc_initial * p.e_cap, soc_final * p.e_cap
+        r, e, band, reused, band_reason = self._search(e, stopped, e0, e_target, on_unreachable, start_step, demand,
+                                                       engine_on, near, offsets, keep)
+        r, done, tails = self._resolve_tails(e, r, stopped, start_step, engine_on, band)
+        plan = self._assemble(e, r, done, demand, soc_final, start_step, engine_on, t_edges, tails, band, band_reason,
+                              reused)
+        plan.solve_seconds = time.perf_counter() - t0
+        return plan
+
+    def _search(self, e: "LatticeEdges", stopped, e0: float, e_target: float, on_unreachable: str,
+                start_step: int, demand: Demand, engine_on: bool, near, offsets, keep: bool):
+        """Solve phase 1, the path: a replan (`near` given) first follows the kept cost-to-go from the
+        measured state (warm start), then searches a band around `near`; the whole lattice decides
+        otherwise, or when the band cannot hold the optimum. Returns (result, the edges it was found on,
+        Band, whether the kept cost-to-go was followed, why the band fell back)."""
+        K = demand.n_steps
         r, band, reused, band_reason = None, Band.OFF, False, ""
         if near is not None:
             near = np.asarray(near, float)
@@ -931,10 +946,16 @@ class LookupDP:
         if r is None:
             r = self._lattice_solve(e, stopped, e0, e_target, on_unreachable, start_step, demand, engine_on,
                                     offsets=offsets, keep=keep)
-        # After an extra edge the state lies between nodes and the cost-to-go is interpolated. Where the
-        # cost-to-go jumps between two nodes (one more engine start needed below a threshold, typically
-        # near the end of the trip), the interpolation misjudges it and the path pays for it. Re-solve
-        # the rest of the trip from the state a little before such a step, with the lattice anchored there.
+        return r, e, band, reused, band_reason
+
+    def _resolve_tails(self, e: "LatticeEdges", r: "_LatticeResult", stopped, start_step: int, engine_on: bool,
+                       band: Band):
+        """Solve phase 2, tail re-solves. After an extra edge the state lies between nodes and the
+        cost-to-go is interpolated. Where the cost-to-go jumps between two nodes (one more engine start
+        needed below a threshold, typically near the end of the trip), the interpolation misjudges it and
+        the path pays for it: the rest of the trip is re-solved from the state a little before such a
+        step, with the lattice anchored there, and kept if it costs less. Returns (result, (result with
+        its leftover spent, J spent) or None if not yet made, re-solves tried)."""
         tails = 0
         done = None         # r with its leftover spent: (result, J spent), when first needed
         while tails < MAX_TAIL_RESOLVES:
@@ -947,7 +968,7 @@ class LookupDP:
             te = dataclasses.replace(te, xn=np.zeros_like(te.xn))   # on the nodes only
             on = bool(r.mode[k_r - 1] == MODE_HYBRID) if k_r > 0 else engine_on
             tail = None
-            if band == "used":      # a replan: the tail too in a band, around the path just found
+            if band == Band.USED:      # a replan: the tail too in a band, around the path just found
                 try:
                     tail = self._lattice_solve(te, stopped[k_r:], float(r.energy[k_r]), r.e_target, "nearest",
                                                start_step + k_r, None, on,
@@ -971,6 +992,14 @@ class LookupDP:
             if not np.sum(done_t[0].fuel) < np.sum(done[0].fuel) - 1e-7:
                 break
             r, done = trial, done_t
+        return r, done, tails
+
+    def _assemble(self, e: "LatticeEdges", r: "_LatticeResult", done, demand: Demand, soc_final: float,
+                  start_step: int, engine_on: bool, t_edges: float, tails: int, band: Band, band_reason: str,
+                  reused: bool) -> Plan:
+        """Solve phase 3, the plan: the path's leftover energy spent, status and message (a target
+        adjusted, steps beyond the drivetrain), the statistics."""
+        p, t = self.params, self.tables
         status, message = r.status, r.message
         soc_used = soc_final if r.status == STATUS_OK else r.energy[-1] / p.e_cap
         r, spent = done if done is not None else self._finished(e, r, engine_on)
@@ -992,7 +1021,6 @@ class LookupDP:
                            "reused_cost_to_go": reused,
                            "brake_below_table_steps": int(np.count_nonzero(flags & FLAG_BRAKE_BELOW_TABLE))},
                     power=np.asarray(demand.power, float), speed=np.asarray(demand.speed, float), value=r.value)
-        plan.solve_seconds = time.perf_counter() - t0
         return plan
 
     def _finished(self, e: "LatticeEdges", r: "_LatticeResult", engine_on: bool):
