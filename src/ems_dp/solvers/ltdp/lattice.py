@@ -314,6 +314,9 @@ def follow_path(cost, cols, xn, xim, xcost, cost_e, cols_e, im_lo, im_hi, f_on, 
     v_base[k] the node at or below the path; +inf outside the computed rows (cone, window, band). A
     re-swept row's cone starts `spread` nodes either side of the path's state (the first rows are as wide
     as the sweep's: see Lattice's spread).
+    One numba kernel of ~110 lines: the step loop carries the state between nodes, the engine layer and
+    the re-swept segment from one step to the next; the positional arrays are the lattice's rows
+    (Lattice.follow passes them; bundling them as one structref is open work).
     Returns the first step with no finite edge, or -1.
     """
     K = cost.shape[0]

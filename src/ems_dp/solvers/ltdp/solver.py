@@ -254,7 +254,11 @@ def step_edges(power, speed, stopped, ip, fp, iv, fv, gear, m_min, de_step, dt, 
 
     If cost_e has rows (engine states, see lattice.sweep_rows2), the fuel-free edges go to cost_e and cost
     holds the engine-on edges only, over the whole dE range: with a cost per start, running the engine
-    at a dE a fuel-free edge also reaches can pay (it saves the next start)."""
+    at a dE a fuel-free edge also reaches can pay (it saves the next start).
+
+    One numba kernel of ~200 lines: per step and gear it shares the scratch rows allocated at its top
+    (the torque kinks, the engine row, the hybrid points) with the per-node loops; split into calls,
+    the inner loops would pass them around at every node of every step."""
     K, n_m = cost.shape
     two = cost_e.shape[0] > 0
     MX = xim.shape[1]
@@ -1065,24 +1069,14 @@ class LookupDP:
             return None
         return kp, i, y0
 
-    def _lattice_solve(self, e: "LatticeEdges", stopped, e0: float, e_target: float, on_unreachable: str,
-                       start_step: int, demand, engine_on: bool = False, band=None, offsets=None, keep=False,
-                       tail=False, warm=None) -> "_LatticeResult":
-        """One sweep-and-follow from battery energy e0 (J) to e_target (J), on the lattice `offsets`
-        (lattice_offsets; default: a node at e0); engine_on: the engine's state before the first step
-        (matters with a cost per start). band: (low, high) battery energy (J) per step boundary: search
-        only there; _BandMiss where that cannot be the whole lattice's answer. keep: keep the cost-to-go
-        for replans on the same lattice (if all its rows are stored); tail: a tail re-solve (its own small
-        buffers). warm: from _warm_start: follow the kept cost-to-go from e0 instead of sweeping (e: the
-        kept solve's edges from there on; NeedsSweep or _BandMiss where that cannot stand for a sweep)."""
+    def _place(self, e: "LatticeEdges", e0: float, e_target: float, K: int, z0: int, n_base: int, band, offsets,
+               keep: bool, tail: bool, warm) -> "_Placed":
+        """Where a lattice solve runs (see _lattice_solve): the kept lattice from the warm start's node, or
+        the route's lattice `offsets` if the start has a node on both sides there, else the lattice
+        through the start (then not kept); the band narrowed onto it (_BandMiss if it misses the start)."""
         p, t = self.params, self.tables
-        K = e.cost.shape[0]
-        de = t.energy_step
-        two = e.cost_e.shape[0] > 0
-        z0 = 1 if engine_on else 0
-        start = p.eng_start
-        n_base = math.floor(p.e_min / de) - 2
-        N = math.ceil(p.e_max / de) - n_base + 3
+        de, start = t.energy_step, p.eng_start
+        full_lo = full_hi = None
         if warm is not None:
             kp, i, j0 = warm
             q, y_target = kp.q[i:], kp.y_target
@@ -1122,6 +1116,35 @@ class LookupDP:
             lattice = Lattice(e.cost, e.xn, e.xim, e.xcost, e.cost_e, d_off, win_lo, win_hi, j0, z0, start,
                               self.cost_to_go_bytes, self._tail_buffer if tail else self._buffer, (e.im_lo, e.im_hi),
                               e.cols, spread=0 if tail else VALUE_SPREAD)
+        return _Placed(lattice, q, o, d_off, (win_lo, win_hi), (full_lo, full_hi), y_target, keep, band)
+
+    def _lattice_solve(self, e: "LatticeEdges", stopped, e0: float, e_target: float, on_unreachable: str,
+                       start_step: int, demand, engine_on: bool = False, band=None, offsets=None, keep=False,
+                       tail=False, warm=None) -> "_LatticeResult":
+        """One sweep-and-follow from battery energy e0 (J) to e_target (J), on the lattice `offsets`
+        (lattice_offsets; default: a node at e0); engine_on: the engine's state before the first step
+        (matters with a cost per start). band: (low, high) battery energy (J) per step boundary: search
+        only there; _BandMiss where that cannot be the whole lattice's answer. keep: keep the cost-to-go
+        for replans on the same lattice (if all its rows are stored); tail: a tail re-solve (its own small
+        buffers). warm: from _warm_start: follow the kept cost-to-go from e0 instead of sweeping (e: the
+        kept solve's edges from there on; NeedsSweep or _BandMiss where that cannot stand for a sweep).
+
+        Phases: the placement (_place); sweep and follow; an unreachable target re-solved to the nearest;
+        the realise loop (an edge with no exact realisation dropped, a realised edge dearer than its
+        table cost corrected, each followed by a new sweep); the band's verdict and the kept cost-to-go;
+        the result. The loop's retries share the lattice, its path buffers and the edge costs they
+        change (copied once, `own`), which is why they stay in one function (~120 lines)."""
+        p, t = self.params, self.tables
+        K = e.cost.shape[0]
+        de = t.energy_step
+        two = e.cost_e.shape[0] > 0
+        z0 = 1 if engine_on else 0
+        start = p.eng_start
+        n_base = math.floor(p.e_min / de) - 2
+        N = math.ceil(p.e_max / de) - n_base + 3
+        pl = self._place(e, e0, e_target, K, z0, n_base, band, offsets, keep, tail, warm)
+        lattice, q, o, d_off, y_target, keep, band = pl.lattice, pl.q, pl.o, pl.d_off, pl.y_target, pl.keep, pl.band
+        (win_lo, win_hi), (full_lo, full_hi) = pl.win, pl.full
 
         def own():      # the edge costs are about to change: on this solve's own copy
             if not e.owned:
@@ -1242,6 +1265,24 @@ class LookupDP:
         r.cone_nodes = int(np.sum(cone_hi - cone_lo + 1))
         r.stored_rows = lattice.stored_rows
         return r
+
+
+@dataclass
+class _Placed:
+    """A lattice solve's placement (LookupDP._place): the lattice (or the kept one's view), its offsets q
+    and fractional parts o per step boundary, the edge column offsets, the window (low, high node per
+    boundary) and, with a band, the window without it; the target as a node position, whether the
+    cost-to-go is kept, the band (True: the kept solve's)."""
+
+    lattice: object
+    q: np.ndarray
+    o: np.ndarray
+    d_off: np.ndarray
+    win: tuple
+    full: tuple
+    y_target: float
+    keep: bool
+    band: object
 
 
 class _BandMiss(Exception):
