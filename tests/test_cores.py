@@ -142,11 +142,11 @@ def test_fallback_rule_is_the_cdcs_strategy(params, seg):
 
 def test_inprocess_loop_tracks_the_target(lookup, seg):
     out = run_inprocess(lookup, seg, 0.9, PlannerSettings(soc_target=0.85))
-    assert out["steps"] == seg.n_steps and out["fallback_steps"] == 0
+    assert out.steps == seg.n_steps and out.fallback_steps == 0
     # the replans after the first follow its kept cost-to-go (the measured SOC stays on the plan)
-    replans = sum(n for t, n in out["triggers"].items() if t != "initial")
-    assert replans >= 3 and out["cost_to_go_reused"] >= replans - 2, out
-    assert out["soc_final"] == pytest.approx(0.85, abs=0.005)
+    replans = sum(n for t, n in out.triggers.items() if t != "initial")
+    assert replans >= 3 and out.cost_to_go_reused >= replans - 2, out
+    assert out.soc_final == pytest.approx(0.85, abs=0.005)
 
 
 def test_one_slope_limit_for_files_and_routes(tables, params, solver_cfg, seg):

@@ -142,12 +142,12 @@ def test_perfect_prediction_executes_the_plan(lookup, params, vail, solver_cfg, 
     ref = simulate(params, d, plan)
     r = run_inprocess(lookup, d, soc[0], PlannerSettings(soc_target=soc[1]))
     f = solver_cfg["strategies"]["soc_correction_factor"]
-    at_target = soc_corrected_fuel(params, r["fuel_g"] / 1e3, r["soc_final"], soc[1], f)
+    at_target = soc_corrected_fuel(params, r.fuel_g / 1e3, r.soc_final, soc[1], f)
     assert at_target == pytest.approx(soc_corrected_fuel(params, ref.fuel_total, ref.soc_final, soc[1], f), rel=3e-4)
-    assert r["soc_final"] == pytest.approx(soc[1], abs=1e-3)
-    assert r["unmet_traction_steps"] == 0 and r["speed_max_error_mps"] < 0.3 and r["fallback_steps"] == 0
+    assert r.soc_final == pytest.approx(soc[1], abs=1e-3)
+    assert r.unmet_traction_steps == 0 and r.speed_max_error_mps < 0.3 and r.fallback_steps == 0
     old = run_inprocess(lookup, d, soc[0], PlannerSettings(soc_target=soc[1], execution="plan"))
-    assert old["fuel_g"] == pytest.approx(ref.fuel_total * 1e3, rel=2e-3)
+    assert old.fuel_g == pytest.approx(ref.fuel_total * 1e3, rel=2e-3)
 
 
 def test_kinetic_energy_beyond_the_plans_is_credited(params, plan_and_drive, lookup):

@@ -52,12 +52,12 @@ def test_loop_replans_on_predictions_and_lands_on_the_target(tables, params, sol
     exact = run_inprocess(lookup, d, 0.9, st, predictor=exact_every_30)
     noisy = run_inprocess(lookup, d, 0.9, st, prediction=PredictionError(noise_std=2.0, update_period=30))
     assert calls == list(range(d.n_steps))          # the hook is asked at every step from 0
-    assert exact["fuel_g"] == pytest.approx(once["fuel_g"], rel=1e-3)
-    assert exact["triggers"].get("route", 0) >= 13 - 1
+    assert exact.fuel_g == pytest.approx(once.fuel_g, rel=1e-3)
+    assert exact.triggers.get("route", 0) >= 13 - 1
     for r in (once, exact, noisy):
-        assert r["soc_final"] == pytest.approx(0.8, abs=0.01) and r["fallback_steps"] == 0
-        assert r["replans_failed"] == [] and r["unmet_traction_steps"] == 0 and r["speed_max_error_mps"] < 0.3
-    assert noisy["fuel_g"] > exact["fuel_g"]
+        assert r.soc_final == pytest.approx(0.8, abs=0.01) and r.fallback_steps == 0
+        assert r.replans_failed == [] and r.unmet_traction_steps == 0 and r.speed_max_error_mps < 0.3
+    assert noisy.fuel_g > exact.fuel_g
 
 
 def test_navigation_grade_predictions(vail):

@@ -386,7 +386,7 @@ def test_unthrottled_whole_drive_loses_nothing(tmp_path):
     custom = yaml.safe_load((tmp_path / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"][
         "custom_data"]
     assert custom["messages_lost"] == "0" and custom["lost_detection"] == "True", custom
-    print(f"\nunthrottled whole drive: {res['steps'] / res['wall_s']:.0f} steps/s, "
+    print(f"\nunthrottled whole drive: {res.steps / res.wall_s:.0f} steps/s, "
           f"{sum(rec.counts.values())} messages recorded, 0 lost")
 
 
@@ -490,12 +490,12 @@ def test_planner_runs_every_strategy(tmp_path, strategy, vail, tables, params, s
         assert rec.plans and all(m.plan_id > 0 for m in rec.setpoints)
         assert res.soc_final == pytest.approx(0.85, abs=0.005)
         # (replans are asynchronous over DDS: a plan may take effect a step later than in process)
-        assert res.fuel_g == pytest.approx(ref["fuel_g"], rel=2e-3)
+        assert res.fuel_g == pytest.approx(ref.fuel_g, rel=2e-3)
     else:
         assert not rec.plans and all(m.plan_id == 0 for m in rec.setpoints)
-        assert res.soc_final == pytest.approx(ref["soc_final"], abs=1e-9)
-        assert res.fuel_g == pytest.approx(ref["fuel_g"], rel=1e-9)
-    print(f"\n{strategy}: SOC {res['soc_final']:.4f} (in process {ref['soc_final']:.4f}), fuel {res['fuel_g']:.1f} g")
+        assert res.soc_final == pytest.approx(ref.soc_final, abs=1e-9)
+        assert res.fuel_g == pytest.approx(ref.fuel_g, rel=1e-9)
+    print(f"\n{strategy}: SOC {res.soc_final:.4f} (in process {ref.soc_final:.4f}), fuel {res.fuel_g:.1f} g")
 
 
 def test_noisy_predictions_over_dds_decide_as_in_process(tmp_path, vail, tables, params, solver_cfg):
@@ -517,10 +517,10 @@ def test_noisy_predictions_over_dds_decide_as_in_process(tmp_path, vail, tables,
     ref = run_inprocess(lookup, vail.segment(START, DURATION), 0.9, PlannerSettings(soc_target=0.85),
                         prediction=PredictionError(**route), trust=trust)
     assert res.steps == DURATION and res.fallback_steps == 0, res
-    assert ref["triggers"].get("route", 0) >= DURATION // 10 - 2, ref["triggers"]
-    assert res.fuel_g == ref["fuel_g"] and res.soc_final == ref["soc_final"], (res, ref)
-    assert res.unmet_traction_steps == ref["unmet_traction_steps"] == 0
+    assert ref.triggers.get("route", 0) >= DURATION // 10 - 2, ref.triggers
+    assert res.fuel_g == ref.fuel_g and res.soc_final == ref.soc_final, (res, ref)
+    assert res.unmet_traction_steps == ref.unmet_traction_steps == 0
     rec = load_recording(tmp_path / "bag")
-    assert len(rec.plans) == ref["replans"]
+    assert len(rec.plans) == ref.replans
     out = replay(rec, lookup, trust=trust)
     assert out["identical"] and out["setpoints_compared"] == DURATION and out["execution"] == "demand", out

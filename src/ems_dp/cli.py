@@ -274,9 +274,9 @@ def cmd_replay(args) -> int:
     rec, new = res.recorded, res.resimulated
     print(f"re-simulated the recorded drive ({res.drive.n_steps} steps, {res.drive.distance / 1e3:.2f} km) "
           f"from SOC {res.soc_initial:.4f}")
-    print(_side_by_side("recorded", rec, "re-simulated", new))
-    print(f"  replans: recorded {rec['replans']}, re-simulated {new['replans']}; fallback steps: recorded "
-          f"{rec.get('fallback_steps')}, re-simulated {new['fallback_steps']}")
+    print(_side_by_side("recorded", rec, "re-simulated", new.to_dict()))
+    print(f"  replans: recorded {rec['replans']}, re-simulated {new.replans}; fallback steps: recorded "
+          f"{rec.get('fallback_steps')}, re-simulated {new.fallback_steps}")
     return 0
 
 

@@ -148,14 +148,14 @@ def run_prediction_case(setup: Setup, drive: Drive, soc_initial: float, soc_fina
         t0 = time.perf_counter()
         r = run_inprocess(lookup, drive, soc_initial, PlannerSettings(soc_target=soc_final, execution=execution),
                           prediction=err, trust=trust, **kw)
-        kg = shortfall_charged_fuel(p, r["fuel_g"] / 1e3, r["soc_final"], soc_final, factor)
-        behind = r["speed_max_error_mps"] > FELL_BEHIND_MPS or r["unmet_traction_steps"] > ref_unmet
-        runs[name] = StudyRun(strategy=name, fuel_g=r["fuel_g"], soc_final=r["soc_final"],
+        kg = shortfall_charged_fuel(p, r.fuel_g / 1e3, r.soc_final, soc_final, factor)
+        behind = r.speed_max_error_mps > FELL_BEHIND_MPS or r.unmet_traction_steps > ref_unmet
+        runs[name] = StudyRun(strategy=name, fuel_g=r.fuel_g, soc_final=r.soc_final,
                               fuel_shortfall_charged_g=kg * 1e3, vs_optimum_pct=(kg - ref_kg) / ref_kg * 100.0,
-                              engine_starts=int(r["engine_starts"]), gear_shifts=int(r["gear_shifts"]),
-                              unmet_traction_steps=int(r["unmet_traction_steps"]),
-                              speed_max_error_mps=float(r["speed_max_error_mps"]), fell_behind=bool(behind),
-                              replans=int(r["replans"]), replans_failed=len(r["replans_failed"]),
-                              decision_p99_ms=float(r["decision_p99_ms"]), wall_s=time.perf_counter() - t0)
+                              engine_starts=int(r.engine_starts), gear_shifts=int(r.gear_shifts),
+                              unmet_traction_steps=int(r.unmet_traction_steps),
+                              speed_max_error_mps=float(r.speed_max_error_mps), fell_behind=bool(behind),
+                              replans=int(r.replans), replans_failed=len(r.replans_failed),
+                              decision_p99_ms=float(r.decision_p99_ms), wall_s=time.perf_counter() - t0)
     return StudyCase(drive=drive.name, soc=(soc_initial, soc_final), prediction=err, optimum_g=ref_kg * 1e3,
                      optimum_unmet_steps=ref_unmet, runs=runs)

@@ -7,7 +7,7 @@ from ems_dp.app.setup import Setup
 from ems_dp.errors import EmsDpError
 from ems_dp.recording.bag import repair
 from ems_dp.recording.replay import Recording, load_recording, recorded_drive, replay, summarize
-from ems_dp.runtime.closed_loop import run_inprocess
+from ems_dp.runtime.closed_loop import InProcessResult, run_inprocess
 from ems_dp.runtime.planner_core import PlannerSettings
 from ems_dp.runtime.prediction_trust import TrustSettings
 from ems_dp.vehicle.metrics import consumption
@@ -47,11 +47,11 @@ class ResimulationResult:
     drive: Drive
     soc_initial: float
     recorded: dict
-    resimulated: dict
+    resimulated: InProcessResult
 
     def to_dict(self) -> dict:
         """`ems-dp replay --resimulate --json`."""
-        return {"recorded": self.recorded, "resimulated": self.resimulated}
+        return {"recorded": self.recorded, "resimulated": self.resimulated.to_dict()}
 
 
 @dataclass(frozen=True)

@@ -11,6 +11,7 @@ announced prediction before deciding its step) reproduces it exactly. Used by `e
 from __future__ import annotations
 
 import time
+from dataclasses import asdict, dataclass
 from typing import Callable
 
 import numpy as np
@@ -30,6 +31,43 @@ from ems_dp.vehicle.prediction import PredictedRoute, PredictionError, predict_r
 from ems_dp.vehicle.route import Drive
 
 Predictor = Callable[[int], "PredictedRoute | None"]
+
+
+@dataclass(frozen=True)
+class InProcessResult:
+    """One drive of run_inprocess: the consumption figures (vehicle.metrics.consumption), whether the car
+    drove the trip, and the planner's loop statistics."""
+
+    soc_final: float                 # -
+    fuel_g: float
+    fuel_l_per_100km: float
+    battery_kwh_per_100km: float
+    total_energy_mj: float
+    co2_g_per_km: float
+    steps: int
+    distance_km: float
+    fallback_steps: int              # steps the simulator drove on its own rule (no valid set-point)
+    unmet_traction_steps: int        # steps the powertrain fell short of the driver's demand
+    speed_max_error_mps: float       # largest gap between the car and the trace
+    speed_rms_error_mps: float
+    engine_starts: int
+    gear_shifts: int
+    best_effort_steps: int           # decisions for a demand beyond the drivetrain (the most it can do)
+    triggers: dict                   # replan trigger -> replans
+    replans_failed: list             # "step k (trigger): why" of each replan that raised
+    band_searches: int               # replans the band decided
+    band_fallbacks: int              # replans where the whole lattice decided after a band miss
+    cost_to_go_reused: int           # replans that followed the kept cost-to-go
+    decision_p50_ms: float           # per-step decision (the set-point)
+    decision_p99_ms: float
+    decision_max_ms: float
+    replans: int
+    solve_p50_ms: float
+    solve_p99_ms: float
+    solve_max_ms: float
+
+    def to_dict(self) -> dict:
+        return asdict(self)
 
 
 def solve_time_stats(times) -> dict:
@@ -57,8 +95,8 @@ def error_predictor(drive: Drive, err: PredictionError, max_speed: float = np.in
 def run_inprocess(lookup: LookupDP, drive: Drive, soc_initial: float, settings: PlannerSettings | None = None,
                   substeps: int = 10, route_id: int = 1, planner=None, controller=None,
                   prediction: PredictionError | None = None, predictor: Predictor | None = None,
-                  trust: TrustSettings | None = None) -> dict:
-    """Drive `drive` in closed loop; returns the consumption summary plus loop statistics.
+                  trust: TrustSettings | None = None) -> InProcessResult:
+    """Drive `drive` in closed loop; returns the consumption figures and the loop statistics.
 
     planner / controller: another strategy for the PlannerCore (see there). The planner's route comes
     from `predictor(k)`, called at every step k from 0 before the step's inputs: a PredictedRoute
@@ -129,19 +167,16 @@ def run_inprocess(lookup: LookupDP, drive: Drive, soc_initial: float, settings: 
         if not first:               # a replan this step triggers takes effect from the next
             replan(k)
     m = sim.model
-    out = consumption(params, drive.distance, soc_initial, m.soc, m.fuel)
-    out.update({"steps": sim.step, "fallback_steps": sim.fallback_steps, "distance_km": drive.distance / 1e3,
-                "triggers": {t: triggers.count(t) for t in sorted(set(triggers))}, "replans_failed": failed,
-                "band_searches": bands.count(Band.USED),
-                "band_fallbacks": bands.count(Band.FALLBACK), "cost_to_go_reused": reused,
-                "unmet_traction_steps": sim.unmet_traction_steps, "speed_max_error_mps": sim.speed_max_error,
-                "speed_rms_error_mps": sim.speed_rms_error, "engine_starts": m.starts,
-                "gear_shifts": sim.gear_shifts, "best_effort_steps": core.best_effort_steps,
-                "decision_p50_ms": float(np.percentile(decide_s, 50) * 1e3),
-                "decision_p99_ms": float(np.percentile(decide_s, 99) * 1e3),
-                "decision_max_ms": float(np.max(decide_s) * 1e3)})
-    out.update(solve_time_stats(times))
-    return out
+    return InProcessResult(
+        **consumption(params, drive.distance, soc_initial, m.soc, m.fuel), steps=sim.step,
+        fallback_steps=sim.fallback_steps, distance_km=drive.distance / 1e3,
+        triggers={t: triggers.count(t) for t in sorted(set(triggers))}, replans_failed=failed,
+        band_searches=bands.count(Band.USED), band_fallbacks=bands.count(Band.FALLBACK), cost_to_go_reused=reused,
+        unmet_traction_steps=sim.unmet_traction_steps, speed_max_error_mps=sim.speed_max_error,
+        speed_rms_error_mps=sim.speed_rms_error, engine_starts=m.starts, gear_shifts=sim.gear_shifts,
+        best_effort_steps=core.best_effort_steps, decision_p50_ms=float(np.percentile(decide_s, 50) * 1e3),
+        decision_p99_ms=float(np.percentile(decide_s, 99) * 1e3), decision_max_ms=float(np.max(decide_s) * 1e3),
+        **solve_time_stats(times))
 
 
 def run_controller(params, drive: Drive, controller, soc_initial: float, soc_target: float, substeps: int = 10):
