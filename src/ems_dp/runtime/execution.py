@@ -37,10 +37,9 @@ from numba import njit
 
 from ems_dp.contract import Decision, DriverDemand, Mode, SetPoint
 from ems_dp.plan import Plan
-from ems_dp.solvers.step_points import StepPoints, least_outside
+from ems_dp.solvers.step_points import WINDOW_TOL, StepPoints, least_outside
 from ems_dp.vehicle.model import INF, MODE_HYBRID, Params, motor_torque_max, shaft_speed
 
-WINDOW_TOL = 1e-6          # J, as ecms.pick
 PRICE_DE = 5e3             # J, half-width of the difference that reports the price
 # the most a decision pays for battery energy (an equivalence factor; plans price it at ~2-3): the plan's
 # final-SOC target is a steep penalty, and a state a few joules short of it is not worth an engine start

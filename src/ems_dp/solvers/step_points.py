@@ -104,6 +104,9 @@ def step_points(P, v, stopped, dt, p, n_sub, gear, mode, t_ice, t_em, fuel, de):
     return n
 
 
+WINDOW_TOL = 1e-6      # J a point may leave the battery's usable window by and still count as inside it
+
+
 @njit(cache=True, nogil=True)
 def least_outside(de, n, e, e_min, e_max):
     """Index of the point among the first n whose battery energy after the step, e - de[i] (J), lies
