@@ -50,7 +50,10 @@ def declarer(node):
     node.add_pre_set_parameters_callback(coerce)
 
     def declare(name: str, default, descriptor: ParameterDescriptor):
-        overrides = node._parameter_overrides    # (rclpy keeps the --ros-args -p values here until declared)
+        # rclpy keeps the --ros-args -p values here until they are declared and has no public way to read
+        # or convert them (no implicit int -> double cast: ros2/rclcpp#979, rclpy alike); declaring the
+        # parameter first and setting it after would run the set callbacks on a half-built node
+        overrides = node._parameter_overrides
         ov = overrides.get(name)
         if isinstance(default, float) and ov is not None and ov.type_ == Parameter.Type.INTEGER:
             overrides[name] = Parameter(name, Parameter.Type.DOUBLE, float(ov.value))
