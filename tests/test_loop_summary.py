@@ -20,6 +20,7 @@ SIM = {"soc_final": 0.85, "fuel_g": 120.0, "fuel_l_per_100km": 5.0, "battery_kwh
 def test_summary_round_trips_and_names_what_is_wrong():
     s = LoopSummary.from_dict(json.loads(json.dumps(SIM)))
     assert s.steps == 300 and s.published == {"/clock": 3000} and s.replans == 0 and s.bag == ""
+    assert s.measured() == SIM                                          # what the simulator writes
     again = LoopSummary.from_dict(json.loads(json.dumps(s.to_dict())))
     assert json.dumps(again.to_dict()) == json.dumps(s.to_dict())         # (nan fields: not ==)
     with pytest.raises(EmsDpError, match="unknown field.*fuel_kg"):

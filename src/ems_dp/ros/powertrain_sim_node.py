@@ -260,7 +260,7 @@ class PowertrainSimNode(Node):
             setpoints_received=self.received + self._late + self._wrong_route,
             unmet_traction_steps=self.sim.unmet_traction_steps, speed_max_error_mps=self.sim.speed_max_error,
             speed_rms_error_mps=self.sim.speed_rms_error, engine_starts=m.starts,
-            gear_shifts=self.sim.gear_shifts).to_dict()
+            gear_shifts=self.sim.gear_shifts).measured()
         self.get_logger().info("finished: " + json.dumps(summary))
         arr = DiagnosticArray()
         arr.status = [status("ems_dp: powertrain_sim", DiagnosticStatus.OK if not self.sim.fallback_steps

@@ -60,8 +60,13 @@ class LoopSummary:
     messages: dict = field(default_factory=dict)     # topic -> messages in the bag
 
     def to_dict(self) -> dict:
-        """JSON-ready (the summary file, `ems-dp loop --json`)."""
+        """JSON-ready (`ems-dp loop --json`)."""
         return dataclasses.asdict(self)
+
+    def measured(self) -> dict:
+        """The simulator's own fields, JSON-ready (its summary file and last diagnostics; the launcher's
+        and the recording's are added later, from_dict gives them their defaults)."""
+        return {k: v for k, v in self.to_dict().items() if k in SIMULATOR_FIELDS}
 
     @classmethod
     def from_dict(cls, d: dict) -> "LoopSummary":
@@ -80,3 +85,8 @@ class LoopSummary:
         names = {f.name for f in dataclasses.fields(self)} - {"steps", "fuel_g", "soc_final", "distance_km",
                                                                "fallback_steps"}
         return dataclasses.replace(self, **{k: v for k, v in recorded.items() if k in names})
+
+
+# the fields the simulator measures (the ones without a default, and the messages it published)
+SIMULATOR_FIELDS = tuple(f.name for f in dataclasses.fields(LoopSummary) if f.default is dataclasses.MISSING
+                         and f.default_factory is dataclasses.MISSING) + ("published",)
