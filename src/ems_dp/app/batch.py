@@ -15,6 +15,7 @@ whole vehicle config and maps, the solver config, the strategy). Tables are buil
 """
 from __future__ import annotations
 
+import dataclasses
 import glob
 import hashlib
 import json
@@ -278,17 +279,30 @@ def _metric_names() -> list:
     return [m.key for m in METRICS]
 
 
+_NAN = math.nan
+# One case's result row: (column, type, value of a case that did not run), in the file's column order;
+# the vehicle.metrics.METRICS columns after `steps`. The Parquet schema is made from it (_schema).
+_ROW = ([("case_id", str, ""), ("drive", str, ""), ("drive_file", str, ""), ("window_start_s", float, _NAN),
+         ("window_s", float, _NAN), ("soc_initial", float, _NAN), ("soc_final_target", float, _NAN),
+         ("variant", str, ""), ("battery_kwh", float, _NAN), ("strategy", str, ""), ("status", str, STATUS_FAILED),
+         ("error", str, ""), ("plan_status", str, ""), ("distance_km", float, _NAN), ("steps", int, 0)]
+        + [(k, float, _NAN) for k in _metric_names()]
+        + [("fuel_g_at_target_soc", float, _NAN), ("fuel_g_shortfall_charged", float, _NAN),
+           ("speed_rms_error_mps", float, _NAN), ("solve_s", float, _NAN), ("solve_s_per_step", float, _NAN),
+           ("case_s", float, _NAN), ("worker", str, "")])
+CaseRow = dataclasses.make_dataclass(
+    "CaseRow", [(name, kind, dataclasses.field(default=value)) for name, kind, value in _ROW], frozen=True,
+    namespace={"to_dict": lambda self: dataclasses.asdict(self),
+               "__doc__": "One case's result row (the columns of _ROW; SI units in the names)."})
+CaseRow.__module__ = __name__        # (make_dataclass's own `module` argument is Python 3.12+)
+
+
 def empty_row(case: Case, variant: Variant) -> dict:
-    row = {"case_id": case.case_id, "drive": case.drive, "drive_file": case.drive_file,
-           "window_start_s": case.window_start, "window_s": case.window, "soc_initial": case.soc_initial,
-           "soc_final_target": case.soc_final, "variant": case.variant,
-           "battery_kwh": float(variant.vehicle["battery"]["capacity_kwh"]), "strategy": case.strategy,
-           "status": STATUS_FAILED, "error": "", "plan_status": "", "distance_km": math.nan,
-           "steps": 0, "fuel_g_at_target_soc": math.nan, "fuel_g_shortfall_charged": math.nan,
-           "speed_rms_error_mps": math.nan,
-           "solve_s": math.nan, "solve_s_per_step": math.nan, "case_s": math.nan, "worker": ""}
-    row.update({k: math.nan for k in _metric_names()})
-    return row
+    """The row of a case before (or without) its result: the case's own columns, status failed."""
+    return CaseRow(case_id=case.case_id, drive=case.drive, drive_file=case.drive_file,
+                   window_start_s=case.window_start, window_s=case.window, soc_initial=case.soc_initial,
+                   soc_final_target=case.soc_final, variant=case.variant,
+                   battery_kwh=float(variant.vehicle["battery"]["capacity_kwh"]), strategy=case.strategy).to_dict()
 
 
 def run_case(case: Case, variant: Variant, solver: SolverConfig, cache_dir=None, tables_key=None) -> dict:
@@ -318,22 +332,15 @@ def run_case(case: Case, variant: Variant, solver: SolverConfig, cache_dir=None,
     except Exception as exc:     # a failing case is a result, not the end of the batch
         row.update(status=STATUS_FAILED, error=f"{type(exc).__name__}: {exc}"[:2000])
     row["case_s"] = time.perf_counter() - t0
-    return row
+    return CaseRow(**row).to_dict()          # (an unknown column fails here, not in a Parquet writer)
 
 
 # -- rows on disk --------------------------------------------------------------------------------------
 def _schema():
+    """The rows' Parquet schema, from CaseRow."""
     import pyarrow as pa
-    f64, s = pa.float64(), pa.string()
-    cols = [("case_id", s), ("drive", s), ("drive_file", s), ("window_start_s", f64), ("window_s", f64),
-            ("soc_initial", f64), ("soc_final_target", f64), ("variant", s), ("battery_kwh", f64),
-            ("strategy", s), ("status", s), ("error", s), ("plan_status", s), ("distance_km", f64),
-            ("steps", pa.int64())]
-    cols += [(k, f64) for k in _metric_names()]
-    cols += [("fuel_g_at_target_soc", f64), ("fuel_g_shortfall_charged", f64), ("speed_rms_error_mps", f64),
-             ("solve_s", f64),
-             ("solve_s_per_step", f64), ("case_s", f64), ("worker", s)]
-    return pa.schema(cols)
+    kinds = {str: pa.string(), float: pa.float64(), int: pa.int64()}
+    return pa.schema([(name, kinds[kind]) for name, kind, _ in _ROW])
 
 
 def cases_dir(out_dir) -> Path:
