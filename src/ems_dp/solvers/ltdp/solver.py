@@ -102,7 +102,8 @@ SHORTFALL_PENALTY = 100.0   # kg per node short of an unreachable target (above 
 TAIL_LOSS = 5e-6
 TAIL_LOOKBACK = 50
 MAX_TAIL_RESOLVES = 3
-# kg: a realised edge dearer than its interpolated cost by more (or by 0.1 %) is corrected and re-solved
+TAIL_GAIN = 1e-7            # kg a tail re-solve must save to be kept
+TARGET_SLACK = 1.0          # J below the target a spliced path may end and still meet it
 # Band search (replans): the lattice is restricted to +-BAND_HALF_WIDTH around a previous trajectory; a
 # path within BAND_MARGIN nodes of a band edge that is not the SOC window's may be cut off by the band,
 # and the solve is repeated on the whole lattice.
@@ -113,8 +114,19 @@ BAND_MARGIN = 2.0           # nodes
 # this), almost the band a new search would take (a band centred on an older plan can mislead a path
 # without it touching the band's edge)
 KEPT_BAND_DRIFT = 100e3     # J
+# kg: a realised edge dearer than its interpolated cost by more (or by COST_TOLERANCE_REL of it) is
+# corrected and re-solved
 COST_TOLERANCE = 1e-6
+COST_TOLERANCE_REL = 1e-3
 MAX_COST_CORRECTIONS = 8
+# nodes: a position within NODE_EPS of a node is on it (float round-off of E / de); a path ending more than
+# REACH_EPS below the target has missed it
+NODE_EPS = 1e-9
+REACH_EPS = 1e-3
+# nodes the lattice holds below the SOC window's lower and above its upper bound (room for the offsets and
+# an interpolation either side)
+LATTICE_PAD_BELOW = 2
+LATTICE_PAD_ABOVE = 3
 # floats per layer a tail re-solve's own buffers may grow to (a larger one takes the main buffers, and the
 # cost-to-go kept for replans is lost)
 TAIL_BUFFER = 1_000_000
@@ -337,8 +349,8 @@ def step_edges(power, speed, stopped, ip, fp, iv, fv, gear, m_min, de_step, dt, 
             for g in range(n_g):
                 if lo_g[g] != lo_g[g]:
                     continue
-                n_lo = int(math.ceil((lo_g[g] - s) / de_step - 1e-9))
-                n_hi = int(math.floor((hi_g[g] - s) / de_step + 1e-9))
+                n_lo = int(math.ceil((lo_g[g] - s) / de_step - NODE_EPS))
+                n_hi = int(math.floor((hi_g[g] - s) / de_step + NODE_EPS))
                 for n in range(max(n_lo, m_min), min(n_hi, m_min + n_m - 1) + 1):
                     c = eps * (n * de_step + s - ref)
                     if c < free[n - m_min]:
@@ -990,10 +1002,10 @@ class LookupDP:
             trial.splice(k_r, tail)
             if done is None:
                 done = self._finished(e, r, engine_on)
-            if not trial.energy[-1] >= r.e_target - 1.0:
+            if not trial.energy[-1] >= r.e_target - TARGET_SLACK:
                 break
             done_t = self._finished(e, trial, engine_on)
-            if not np.sum(done_t[0].fuel) < np.sum(done[0].fuel) - 1e-7:
+            if not np.sum(done_t[0].fuel) < np.sum(done[0].fuel) - TAIL_GAIN:
                 break
             r, done = trial, done_t
         return r, done, tails
@@ -1041,9 +1053,9 @@ class LookupDP:
 
     def _start_node(self, e0: float, o0: float, n_base: int) -> float:
         """Node position of battery energy e0 (J) at a boundary whose lattice offset is o0 (a node if within
-        1e-9 of one)."""
+        NODE_EPS of one)."""
         y = e0 / self.tables.energy_step - o0 - n_base
-        return float(round(y)) if abs(y - round(y)) < 1e-9 else y
+        return float(round(y)) if abs(y - round(y)) < NODE_EPS else y
 
     def _warm_start(self, e: "LatticeEdges", e0: float, e_target: float, K: int, offsets, near):
         """(kept solve, its row of this solve's first step, start node position) if the kept cost-to-go is
@@ -1091,8 +1103,8 @@ class LookupDP:
             def place(q):   # moving lattice: node n of boundary k at E = (n + n_base + o_k) de
                 base = np.floor(q)
                 o = q - base
-                return (base, o, (np.ceil(p.e_min / de - o - 1e-9) - n_base).astype(np.int64),
-                        (np.floor(p.e_max / de - o + 1e-9) - n_base).astype(np.int64))
+                return (base, o, (np.ceil(p.e_min / de - o - NODE_EPS) - n_base).astype(np.int64),
+                        (np.floor(p.e_max / de - o + NODE_EPS) - n_base).astype(np.int64))
             j0 = None
             if offsets is not None:
                 q = offsets
@@ -1107,8 +1119,8 @@ class LookupDP:
             c = (base[1:] - base[:-1]).astype(np.int64)
             if band is not None:
                 full_lo, full_hi = win_lo, win_hi
-                win_lo = np.maximum(win_lo, (np.ceil(band[0] / de - o - 1e-9) - n_base).astype(np.int64))
-                win_hi = np.minimum(win_hi, (np.floor(band[1] / de - o + 1e-9) - n_base).astype(np.int64))
+                win_lo = np.maximum(win_lo, (np.ceil(band[0] / de - o - NODE_EPS) - n_base).astype(np.int64))
+                win_hi = np.minimum(win_hi, (np.floor(band[1] / de - o + NODE_EPS) - n_base).astype(np.int64))
                 if not (win_lo[0] <= math.floor(j0) and math.ceil(j0) <= win_hi[0]) or np.any(win_lo > win_hi):
                     raise _BandMiss("the band misses the start or closes")
             d_off = (c - t.m_min).astype(np.int64)
@@ -1140,8 +1152,8 @@ class LookupDP:
         two = e.cost_e.shape[0] > 0
         z0 = 1 if engine_on else 0
         start = p.eng_start
-        n_base = math.floor(p.e_min / de) - 2
-        N = math.ceil(p.e_max / de) - n_base + 3
+        n_base = math.floor(p.e_min / de) - LATTICE_PAD_BELOW
+        N = math.ceil(p.e_max / de) - n_base + LATTICE_PAD_ABOVE
         pl = self._place(e, e0, e_target, K, z0, n_base, band, offsets, keep, tail, warm)
         lattice, q, o, d_off, y_target, keep, band = pl.lattice, pl.q, pl.o, pl.d_off, pl.y_target, pl.keep, pl.band
         (win_lo, win_hi), (full_lo, full_hi) = pl.win, pl.full
@@ -1190,11 +1202,11 @@ class LookupDP:
         followed = True          # the path of the current sweep is in path_* already
         if warm is not None:
             j_opt = path_v[0]
-        if k_fail < 0 and path_y[-1] < y_target - 1e-3:
+        if k_fail < 0 and path_y[-1] < y_target - REACH_EPS:
             # the target is out of reach: the path ends as high as it can (the penalty rules). Re-solve to
             # that end so that the cost-to-go of the states that matter is fuel, at full float32 resolution.
             lo_soc = (cone_lo[K] + n_base + o[K]) * de / p.e_cap
-            target = path_y[-1] - 1e-3
+            target = path_y[-1] - REACH_EPS
             reach = (lo_soc, (target + n_base + o[K]) * de / p.e_cap)
             msg = (f"final SOC target {e_target / p.e_cap:.4f} is unreachable from SOC {soc0:.4f} over "
                    f"{K} steps: reachable final SOC is [{reach[0]:.4f}, {reach[1]:.4f}]")
@@ -1229,7 +1241,7 @@ class LookupDP:
                 # a realised edge dearer than the cost the sweep used misled it: correct and solve again
                 lat = np.flatnonzero((path_im >= 0) & (path_on != 0))   # engine-on lattice edges (cost)
                 used = e.cost[lat, path_im[lat]]
-                bad = lat[r.fuel[lat] > used + np.maximum(COST_TOLERANCE, 1e-3 * used)]
+                bad = lat[r.fuel[lat] > used + np.maximum(COST_TOLERANCE, COST_TOLERANCE_REL * used)]
                 if bad.size == 0 or r.corrections >= MAX_COST_CORRECTIONS:
                     break
                 r.corrections += 1
