@@ -4,7 +4,7 @@ Layers, each importing only those before it (tests/test_layers.py holds this):
 
     foundation   errors, contract (messages, enums, topic names), config, maps, plan (Plan), progress
     vehicle/     model, demand, route, prediction, forward_model, metrics, validation
-    solvers/     ltdp/ (tables, table_cache, lattice, solver: LookupDP), standard_dp, ecms, rule_based,
+    solvers/     ltdp/ (tables, table_cache, edges, lattice, realise, solver: LookupDP), standard_dp, ecms, rule_based,
                  step_points, strategies, plan_check
     runtime/     planner_core, execution, prediction_trust, simulator_core, closed_loop
     recording/   bag, replay;  reporting/  figures

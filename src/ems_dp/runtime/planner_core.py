@@ -22,7 +22,8 @@ from ems_dp.errors import EmsDpError
 from ems_dp.plan import Plan, Solver
 from ems_dp.runtime.execution import Executor
 from ems_dp.runtime.prediction_trust import PredictionTrust, Trust, TrustSettings
-from ems_dp.solvers.ltdp.solver import LookupDP, lattice_offsets
+from ems_dp.solvers.ltdp.edges import lattice_offsets
+from ems_dp.solvers.ltdp.solver import LookupDP
 from ems_dp.solvers.ltdp.tables import table_axes
 from ems_dp.vehicle.demand import Demand, drive_demand
 from ems_dp.vehicle.model import MODE_HYBRID, Params

@@ -14,7 +14,7 @@ from numba import njit
 
 from ems_dp.errors import EmsDpError
 from ems_dp.plan import FLAG_BEYOND_DRIVETRAIN, FLAG_SPEED_BEYOND_TABLE, Plan
-from ems_dp.solvers.ltdp.solver import engine_starts
+from ems_dp.solvers.ltdp.realise import engine_starts
 from ems_dp.vehicle.demand import Demand
 from ems_dp.vehicle.model import (
     INF,

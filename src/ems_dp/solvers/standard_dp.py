@@ -19,7 +19,8 @@ from numba import njit
 
 from ems_dp.errors import InfeasibleError
 from ems_dp.plan import STATUS_OK, Plan, Solver
-from ems_dp.solvers.ltdp.solver import engine_starts, require_soc_window
+from ems_dp.solvers.ltdp.realise import engine_starts
+from ems_dp.solvers.ltdp.solver import require_soc_window
 from ems_dp.vehicle.demand import Demand
 from ems_dp.vehicle.model import (
     INF,
