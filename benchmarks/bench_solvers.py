@@ -12,7 +12,7 @@ from ems_dp.solvers.ltdp.table_cache import load_or_build
 from ems_dp.solvers.ltdp.tables import build_tables
 from ems_dp.solvers.standard_dp import StandardDP
 from ems_dp.vehicle.demand import drive_demand
-from ems_dp.vehicle.model import build_params
+from ems_dp.vehicle.params import build_params
 from ems_dp.vehicle.route import load_drive, shipped_drive
 
 

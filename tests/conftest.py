@@ -55,7 +55,7 @@ def solver_cfg():
 
 @pytest.fixture(scope="session")
 def params(vehicle):
-    from ems_dp.vehicle.model import build_params
+    from ems_dp.vehicle.params import build_params
     return build_params(vehicle)
 
 

@@ -18,7 +18,7 @@ from ems_dp.runtime.planner_core import (
 )
 from ems_dp.runtime.simulator_core import SimulatorCore
 from ems_dp.solvers.ltdp.solver import LookupDP
-from ems_dp.vehicle.model import MODE_ELECTRIC, MODE_HYBRID
+from ems_dp.vehicle.params import MODE_ELECTRIC, MODE_HYBRID
 
 
 @pytest.fixture

@@ -13,7 +13,7 @@ from ems_dp.solvers.ltdp.solver import LookupDP
 from ems_dp.solvers.step_points import StepPoints
 from ems_dp.vehicle.demand import drive_demand
 from ems_dp.vehicle.forward_model import simulate
-from ems_dp.vehicle.model import MODE_HYBRID
+from ems_dp.vehicle.params import MODE_HYBRID
 from ems_dp.vehicle.route import load_drive
 from ems_dp.vehicle.validation import check_setpoint
 

@@ -6,7 +6,7 @@ from ems_dp.solvers.ltdp.solver import LookupDP
 from ems_dp.vehicle.demand import drive_demand
 from ems_dp.vehicle.forward_model import EV_ENGINE_CLAMPED, ForwardModel, simulate
 from ems_dp.vehicle.metrics import consumption, relative_error_pct
-from ems_dp.vehicle.model import MODE_HYBRID
+from ems_dp.vehicle.params import MODE_HYBRID
 
 
 @pytest.fixture(scope="module")

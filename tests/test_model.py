@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from ems_dp.vehicle import model as M
+from ems_dp.vehicle import params as P
 
 
 def test_road_force_terms(params):
@@ -30,7 +31,7 @@ def test_road_force_terms(params):
 
 def test_isa_air_density(params):
     # standard atmosphere: 1.225 kg/m^3 at sea level, 0.909 at 3000 m, 0.736 at 6000 m (ICAO tables)
-    assert params.air_model == M.AIR_ISA
+    assert params.air_model == P.AIR_ISA
     assert M.air_density(0.0, params) == pytest.approx(1.2250, abs=5e-4)
     assert M.air_density(3000.0, params) == pytest.approx(0.9091, abs=5e-4)
     assert M.air_density(6000.0, params) == pytest.approx(0.6601, abs=5e-4)
@@ -47,18 +48,18 @@ def test_air_density_configurable(tmp_path):
     data = yaml.safe_load((CONFIG / "vehicle.yaml").read_text())
     data["ambient"]["sea_level_temperature"] = 303.15   # a hot day: thinner air
     (tmp_path / "v.yaml").write_text(yaml.safe_dump(data))
-    hot = M.build_params(load_vehicle_config(tmp_path / "v.yaml"))
+    hot = P.build_params(load_vehicle_config(tmp_path / "v.yaml"))
     assert M.air_density(0.0, hot) == pytest.approx(101325.0 / (287.05287 * 303.15), rel=1e-9)
     data["ambient"].update(air_density_model="constant", air_density=1.2)
     (tmp_path / "v.yaml").write_text(yaml.safe_dump(data))
-    const = M.build_params(load_vehicle_config(tmp_path / "v.yaml"))
+    const = P.build_params(load_vehicle_config(tmp_path / "v.yaml"))
     assert M.air_density(0.0, const) == M.air_density(3500.0, const) == 1.2
 
 
 def test_paper_preset_keeps_the_papers_assumptions():
     from ems_dp.config import load_vehicle_config
-    pp = M.build_params(load_vehicle_config(preset="paper"))
-    ph = M.build_params(load_vehicle_config())
+    pp = P.build_params(load_vehicle_config(preset="paper"))
+    ph = P.build_params(load_vehicle_config())
     assert M.air_density(3000.0, pp) == 1.2
     assert pp.eta_inv == 0.92 and ph.eta_inv == 1.0     # the motor map already holds the controller
     # placeholders: extrapolated (paper) vs fitted loss model (physical); measured points are the same

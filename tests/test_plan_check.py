@@ -9,7 +9,8 @@ from ems_dp.solvers.plan_check import V_BALANCE, V_ENGINE_SPEED, check_plan
 from ems_dp.solvers.standard_dp import StandardDP
 from ems_dp.vehicle.demand import drive_demand
 from ems_dp.vehicle.forward_model import simulate
-from ems_dp.vehicle.model import MODE_HYBRID, electric_range
+from ems_dp.vehicle.model import electric_range
+from ems_dp.vehicle.params import MODE_HYBRID
 from ems_dp.vehicle.route import load_drive, make_drive
 
 DRIVES = [("vail_to_golden_i70", 0.0, 1903.0, 0.9, 0.3), ("vail_to_golden_i70", 3800.0, 900.0, 0.5, 0.35),
@@ -115,7 +116,7 @@ def with_start_cost(tmp_path_factory, solver_cfg):
 
     from ems_dp.config import load_vehicle_config
     from ems_dp.solvers.ltdp.table_cache import load_or_build
-    from ems_dp.vehicle.model import build_params
+    from ems_dp.vehicle.params import build_params
     d = tmp_path_factory.mktemp("start_cost")
     shutil.copytree(CONFIG / "maps", d / "maps")
     data = yaml.safe_load((CONFIG / "vehicle.yaml").read_text())
@@ -158,7 +159,7 @@ def test_tiny_start_cost_changes_nothing(tmp_path, solver_cfg, lookup, params):
 
     from ems_dp.config import load_vehicle_config
     from ems_dp.solvers.ltdp.table_cache import load_or_build
-    from ems_dp.vehicle.model import build_params
+    from ems_dp.vehicle.params import build_params
     shutil.copytree(CONFIG / "maps", tmp_path / "maps")
     data = yaml.safe_load((CONFIG / "vehicle.yaml").read_text())
     data["engine"]["start_fuel"] = 1e-9

@@ -10,7 +10,8 @@ from ems_dp.errors import InfeasibleError
 from ems_dp.plan import STATUS_TARGET_ADJUSTED
 from ems_dp.solvers.ltdp.solver import LookupDP
 from ems_dp.vehicle.demand import step_demand
-from ems_dp.vehicle.model import MODE_HYBRID, request_torque
+from ems_dp.vehicle.model import request_torque
+from ems_dp.vehicle.params import MODE_HYBRID
 from ems_dp.vehicle.validation import check_percentage, check_route, check_setpoint
 
 floats = st.floats(allow_nan=True, allow_infinity=True, width=64)

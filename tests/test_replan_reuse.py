@@ -12,7 +12,7 @@ from ems_dp.contract import RouteUpdate
 from ems_dp.runtime.planner_core import PlannerCore, PlannerSettings
 from ems_dp.solvers.ltdp.solver import LookupDP, lattice_offsets
 from ems_dp.vehicle.demand import drive_demand
-from ems_dp.vehicle.model import Params
+from ems_dp.vehicle.params import Params
 from ems_dp.vehicle.route import load_drive
 
 DRIVES = {"vail": VAIL, "wltc": CYCLES / "wltc_class3b.csv", "udds": CYCLES / "udds.csv"}

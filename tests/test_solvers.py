@@ -11,7 +11,7 @@ from ems_dp.solvers.ltdp.solver import LookupDP
 from ems_dp.solvers.standard_dp import StandardDP, max_controls, step_controls
 from ems_dp.vehicle.demand import drive_demand, step_demand
 from ems_dp.vehicle.forward_model import simulate
-from ems_dp.vehicle.model import MODE_HYBRID
+from ems_dp.vehicle.params import MODE_HYBRID
 
 
 @pytest.mark.parametrize("seed", range(6))
@@ -194,7 +194,7 @@ def test_checkpointed_cost_to_go_gives_the_same_plan(tables, params, vail, start
     """With a memory budget far below the trip's cost-to-go, the lattice keeps checkpoint rows only and
     sweeps the rows between them again on the way forward: the very same plan (one and two layers, a
     cold plan and a band replan)."""
-    from ems_dp.vehicle.model import Params
+    from ems_dp.vehicle.params import Params
     p = Params(**params._values._replace(eng_start=start_fuel)._asdict())
     full, small = LookupDP(tables, p, cost_to_go_bytes=1e10), LookupDP(tables, p, cost_to_go_bytes=2e5)
     dem = drive_demand(vail, p).slice(0, 1500)

@@ -12,7 +12,8 @@ from ems_dp.solvers.step_points import StepPoints
 from ems_dp.solvers.strategies import make_strategy, parse_strategies
 from ems_dp.vehicle.demand import drive_demand
 from ems_dp.vehicle.forward_model import simulate
-from ems_dp.vehicle.model import MODE_HYBRID, engine_torque_max, hybrid_split, motor_nodes, request_torque, shaft_speed
+from ems_dp.vehicle.model import engine_torque_max, hybrid_split, motor_nodes, request_torque, shaft_speed
+from ems_dp.vehicle.params import MODE_HYBRID
 from ems_dp.vehicle.route import load_drive
 
 

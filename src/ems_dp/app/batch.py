@@ -43,7 +43,7 @@ from ems_dp.errors import EmsDpError
 from ems_dp.solvers.ltdp.table_cache import table_key
 from ems_dp.solvers.strategies import STRATEGIES, shortfall_charged_fuel
 from ems_dp.vehicle.metrics import METRICS, vs_optimum_pct
-from ems_dp.vehicle.model import build_params
+from ems_dp.vehicle.params import build_params
 from ems_dp.vehicle.route import load_drive
 from ems_dp.vehicle.validation import check_soc_window
 

@@ -13,7 +13,7 @@ from ems_dp.solvers.ltdp.table_cache import load_or_build
 from ems_dp.solvers.ltdp.tables import Tables
 from ems_dp.solvers.standard_dp import StandardDP
 from ems_dp.solvers.strategies import make_strategy
-from ems_dp.vehicle.model import Params, build_params
+from ems_dp.vehicle.params import Params, build_params
 from ems_dp.vehicle.route import Drive, load_drive, shipped_drive
 from ems_dp.vehicle.validation import check_soc_window
 

@@ -22,7 +22,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ems_dp.vehicle.model import MODE_HYBRID, Params  # noqa: E402
+from ems_dp.vehicle.params import MODE_HYBRID, Params  # noqa: E402
 
 DPI = 110
 

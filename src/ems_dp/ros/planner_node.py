@@ -77,7 +77,7 @@ from ems_dp.runtime.planner_core import (
 from ems_dp.runtime.prediction_trust import TrustSettings
 from ems_dp.solvers.ltdp.table_cache import load_or_build
 from ems_dp.solvers.strategies import CONTROLLERS, make_strategy
-from ems_dp.vehicle.model import build_params
+from ems_dp.vehicle.params import build_params
 
 CONFIGURE_PARAMS = (*CONFIG_PARAMS, "cache_dir", "preallocate_steps", "strategy", "execution")
 EXECUTIONS = tuple(e.value for e in Execution)

@@ -57,7 +57,7 @@ from ems_dp.runtime.loop_summary import LoopSummary
 from ems_dp.runtime.simulator_core import SimulatorCore
 from ems_dp.solvers.rule_based import ChargeDepletingSustaining
 from ems_dp.vehicle.metrics import consumption
-from ems_dp.vehicle.model import build_params
+from ems_dp.vehicle.params import build_params
 from ems_dp.vehicle.route import load_drive, shipped_drive
 
 MODES = ("lockstep", "realtime")

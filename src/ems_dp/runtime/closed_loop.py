@@ -26,7 +26,7 @@ from ems_dp.solvers.ltdp.solver import LookupDP
 from ems_dp.vehicle.demand import drive_demand
 from ems_dp.vehicle.forward_model import S_DIST, drive_with
 from ems_dp.vehicle.metrics import consumption
-from ems_dp.vehicle.model import MODE_STANDSTILL
+from ems_dp.vehicle.params import MODE_STANDSTILL
 from ems_dp.vehicle.prediction import PredictedRoute, PredictionError, predict_route
 from ems_dp.vehicle.route import Drive
 

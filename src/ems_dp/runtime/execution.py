@@ -38,7 +38,8 @@ from numba import njit
 from ems_dp.contract import Decision, DriverDemand, Mode, SetPoint
 from ems_dp.plan import Plan
 from ems_dp.solvers.step_points import WINDOW_TOL, StepPoints, least_outside
-from ems_dp.vehicle.model import INF, MODE_HYBRID, Params, motor_torque_max, shaft_speed
+from ems_dp.vehicle.model import motor_torque_max, shaft_speed
+from ems_dp.vehicle.params import INF, MODE_HYBRID, Params
 
 PRICE_DE = 5e3             # J, half-width of the difference that reports the price
 # the most a decision pays for battery energy (an equivalence factor; plans price it at ~2-3): the plan's

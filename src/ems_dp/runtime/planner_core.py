@@ -26,7 +26,7 @@ from ems_dp.solvers.ltdp.edges import lattice_offsets
 from ems_dp.solvers.ltdp.solver import LookupDP
 from ems_dp.solvers.ltdp.tables import table_axes
 from ems_dp.vehicle.demand import Demand, drive_demand
-from ems_dp.vehicle.model import MODE_HYBRID, Params
+from ems_dp.vehicle.params import MODE_HYBRID, Params
 from ems_dp.vehicle.route import make_drive
 from ems_dp.vehicle.validation import check_demand, check_percentage, check_route
 

@@ -26,7 +26,7 @@ from ems_dp.vehicle.forward_model import (
     DriverGains,
     ForwardModel,
 )
-from ems_dp.vehicle.model import MODE_HYBRID, MODE_STANDSTILL, Params
+from ems_dp.vehicle.params import MODE_HYBRID, MODE_STANDSTILL, Params
 from ems_dp.vehicle.route import Drive
 from ems_dp.vehicle.validation import check_setpoint
 

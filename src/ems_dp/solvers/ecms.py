@@ -28,7 +28,7 @@ from ems_dp.errors import InfeasibleError
 from ems_dp.plan import STATUS_OK, STATUS_TARGET_ADJUSTED, Plan, Solver
 from ems_dp.solvers.step_points import WINDOW_TOL, ENGINE_SUBDIVISIONS, StepPoints, least_outside, step_points
 from ems_dp.vehicle.demand import Demand
-from ems_dp.vehicle.model import INF, Params
+from ems_dp.vehicle.params import INF, Params
 
 
 @njit(cache=True, nogil=True)

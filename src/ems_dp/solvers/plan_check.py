@@ -17,10 +17,6 @@ from ems_dp.plan import FLAG_BEYOND_DRIVETRAIN, FLAG_SPEED_BEYOND_TABLE, Plan
 from ems_dp.solvers.ltdp.realise import engine_starts
 from ems_dp.vehicle.demand import Demand
 from ems_dp.vehicle.model import (
-    INF,
-    MODE_HYBRID,
-    MODE_STANDSTILL,
-    Params,
     engine_fuel_rate,
     engine_torque_max,
     motor_battery_power,
@@ -28,6 +24,7 @@ from ems_dp.vehicle.model import (
     request_torque,
     shaft_speed,
 )
+from ems_dp.vehicle.params import INF, MODE_HYBRID, MODE_STANDSTILL, Params
 
 # violation bits per step
 V_GEAR = 1            # gear outside 1..G for a moving step, or not 0 at standstill

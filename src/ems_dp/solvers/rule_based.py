@@ -21,7 +21,8 @@ import numpy as np
 
 from ems_dp.config import SolverConfig
 from ems_dp.solvers.step_points import StepPoints, efficient_engine_torque
-from ems_dp.vehicle.model import MODE_HYBRID, Params, shaft_speed
+from ems_dp.vehicle.model import shaft_speed
+from ems_dp.vehicle.params import MODE_HYBRID, Params
 
 RPM = 2 * math.pi / 60
 

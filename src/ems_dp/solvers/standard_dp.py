@@ -23,11 +23,6 @@ from ems_dp.solvers.ltdp.realise import engine_starts
 from ems_dp.solvers.ltdp.solver import require_soc_window
 from ems_dp.vehicle.demand import Demand
 from ems_dp.vehicle.model import (
-    INF,
-    MODE_ELECTRIC,
-    MODE_HYBRID,
-    MODE_STANDSTILL,
-    Params,
     ac_power_for_battery,
     battery_internal_power,
     engine_fuel_rate,
@@ -40,6 +35,7 @@ from ems_dp.vehicle.model import (
     request_torque,
     shaft_speed,
 )
+from ems_dp.vehicle.params import INF, MODE_ELECTRIC, MODE_HYBRID, MODE_STANDSTILL, Params
 
 
 def max_controls(p: Params, t_step: float) -> int:

@@ -15,11 +15,6 @@ import numpy as np
 from numba import njit
 
 from ems_dp.vehicle.model import (
-    INF,
-    MODE_ELECTRIC,
-    MODE_HYBRID,
-    MODE_STANDSTILL,
-    Params,
     electric_range,
     electric_torque,
     engine_fuel_rate,
@@ -28,6 +23,7 @@ from ems_dp.vehicle.model import (
     motor_nodes,
     shaft_speed,
 )
+from ems_dp.vehicle.params import INF, MODE_ELECTRIC, MODE_HYBRID, MODE_STANDSTILL, Params
 
 ENGINE_SUBDIVISIONS = 4     # engine torques per interval of the map's torque axis
 

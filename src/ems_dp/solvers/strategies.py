@@ -17,7 +17,7 @@ from ems_dp.solvers.ecms import ECMS, AdaptiveECMS
 from ems_dp.solvers.ltdp.solver import LookupDP
 from ems_dp.solvers.rule_based import ChargeDepletingSustaining
 from ems_dp.solvers.standard_dp import StandardDP
-from ems_dp.vehicle.model import Params
+from ems_dp.vehicle.params import Params
 
 PLANNERS = ("dp", "ltdp", "ecms")
 CONTROLLERS = ("aecms", "cdcs")

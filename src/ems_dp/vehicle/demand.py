@@ -12,7 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from ems_dp.vehicle.model import Params, air_density, road_force
+from ems_dp.vehicle.model import air_density, road_force
+from ems_dp.vehicle.params import Params
 from ems_dp.vehicle.route import Drive
 
 STANDSTILL_SPEED = 0.5 / 3.6  # m/s (0.5 km/h: below half the default 1 km/h table step)

@@ -26,9 +26,6 @@ from ems_dp.errors import EmsDpError
 from ems_dp.plan import Plan
 from ems_dp.vehicle.demand import drive_demand, drive_elevation
 from ems_dp.vehicle.model import (
-    INF,
-    MODE_HYBRID,
-    Params,
     air_density,
     battery_internal_power,
     engine_fuel_rate,
@@ -39,6 +36,7 @@ from ems_dp.vehicle.model import (
     request_torque,
     shaft_speed,
 )
+from ems_dp.vehicle.params import INF, MODE_HYBRID, Params
 from ems_dp.vehicle.route import Drive, distance_profile
 
 # event bits per step

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ems_dp.vehicle.model import Params
+from ems_dp.vehicle.params import Params
 
 
 def consumption(params: Params, distance: float, soc_initial: float, soc_final: float, fuel_kg: float) -> dict:

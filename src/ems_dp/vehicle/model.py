@@ -1,6 +1,6 @@
 """Quasi-static (backward) powertrain model of the parallel PHEV, paper section 2, eq. 1-15.
 
-All kernels are numba functions over a `Params` named tuple of floats and arrays (SI units).
+All kernels are numba functions over a `Params` StructRef of floats and arrays (SI units; `params.py`).
 Infeasible operating points return +inf (fuel, power) or NaN (torque), never a clamped value.
 
 Corrections of the paper's typesetting, implemented here with the correct physics:
@@ -14,173 +14,20 @@ Corrections of the paper's typesetting, implemented here with the correct physic
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
 
 import numpy as np
-from numba import njit, types
-from numba.experimental import structref
+from numba import njit
 
-from ems_dp.config import VehicleConfig
-from ems_dp.contract import Mode
-from ems_dp.maps import load_engine_map, load_motor_map
-
-# Operating modes as plain ints for the numba kernels (defined in contract.Mode)
-MODE_STANDSTILL = int(Mode.STANDSTILL)
-MODE_ELECTRIC = int(Mode.ELECTRIC)
-MODE_HYBRID = int(Mode.HYBRID)
-
-INF = math.inf
-
-# Air density models (config ambient.air_density_model)
-AIR_CONSTANT = 0
-AIR_ISA = 1
-ISA_LAPSE = 0.0065          # K/m, troposphere temperature lapse rate
-ISA_R = 287.05287           # J/(kg K), specific gas constant of dry air
-ISA_G0 = 9.80665            # m/s^2, standard gravity of the barometric formula
-
-
-class _ParamFields(NamedTuple):
-    """Model parameters in SI units (the fields of `Params`)."""
-
-    mass: float            # kg
-    gravity: float         # m/s^2
-    roll: float            # -, rolling-resistance coefficient
-    drag_area: float       # m^2, 1/2 c_w A_f (the drag force is rho * drag_area * v^2)
-    air_model: int         # AIR_CONSTANT or AIR_ISA
-    air_rho: float         # kg/m^3, density of the constant model
-    air_t0: float          # K, ISA sea-level temperature
-    air_p0: float          # Pa, ISA sea-level pressure
-    elevation_default: float  # m, elevation assumed where a drive gives none
-    mass_eff: float        # kg, m + J_wheel / r^2
-    r_wheel: float         # m
-    ratios: np.ndarray     # -, overall ratio per gear (gearbox x final drive), index gear-1
-    eta_trans: float       # -
-    eng_w: np.ndarray      # rad/s
-    eng_t: np.ndarray      # N m, starts at 0
-    eng_f: np.ndarray      # kg/s [w, t]
-    eng_curve: np.ndarray  # N m full-load curve on eng_w
-    eng_kinks: np.ndarray  # int, indices into eng_t of the columns where the fuel rate's slope increases
-    eng_tmax: float        # N m
-    eng_pmax: float        # W
-    eng_wmin: float        # rad/s, lowest coupled speed
-    eng_wmax: float        # rad/s
-    eng_start: float       # kg of fuel charged per engine start (0: starts are free)
-    mot_w: np.ndarray      # rad/s, starts at 0
-    mot_t: np.ndarray      # N m, starts at 0
-    mot_loss: np.ndarray   # W [w, t], symmetric in torque sign
-    mot_curve: np.ndarray  # N m limit on mot_w
-    mot_tmax: float        # N m
-    mot_pmax: float        # W
-    mot_wmax: float        # rad/s
-    eta_inv: float         # -
-    v0: float              # V, open-circuit voltage
-    r_batt: float          # ohm
-    p_batt_max: float      # W, internal (chemical) power limit, discharge (V0 * I_max)
-    p_batt_min: float      # W, internal power limit, charge (negative)
-    e_cap: float           # J, nominal battery energy
-    e_min: float           # J, usable window low
-    e_max: float           # J, usable window high
-    lhv: float             # J/kg
-    fuel_density: float    # kg/m^3
-    co2_el: float          # kg CO2 per J electricity
-    co2_fuel: float        # kg CO2 per kg fuel
-
-
-@structref.register
-class ParamsType(types.StructRef):
-    def preprocess_fields(self, fields):
-        return tuple((name, types.unliteral(typ)) for name, typ in fields)
-
-
-class Params(structref.StructRefProxy):
-    """Model parameters in SI units (fields: see `_ParamFields`), for the numba kernels.
-
-    A numba structure passed by reference: a kernel taking `p` costs one reference count per call,
-    where a tuple holding these arrays would cost one per array (~0.1 us a call on the hot paths).
-    Python code reads the fields as attributes; the object pickles.
-    """
-
-    def __new__(cls, **fields):
-        values = _ParamFields(**fields)._replace(
-            ratios=np.ascontiguousarray(fields["ratios"], np.float64),
-            eng_f=np.ascontiguousarray(fields["eng_f"], np.float64),
-            mot_loss=np.ascontiguousarray(fields["mot_loss"], np.float64),
-            eng_kinks=np.ascontiguousarray(fields["eng_kinks"], np.int64),
-            air_model=int(fields["air_model"]))
-        self = structref.StructRefProxy.__new__(cls, *values)
-        self._values = values
-        return self
-
-    def __getattr__(self, name):
-        try:
-            return getattr(self.__dict__["_values"], name)
-        except (KeyError, AttributeError):
-            raise AttributeError(name) from None
-
-    def __reduce__(self):
-        return (_params_from_fields, (self._values._asdict(),))
-
-
-def _params_from_fields(fields: dict) -> Params:
-    return Params(**fields)
-
-
-structref.define_proxy(Params, ParamsType, list(_ParamFields._fields))
-
-
-@njit(cache=True)
-def _new_params(*values):
-    return Params(*values)
-
-
-# The proxy's own constructor is compiled anew in every process (~0.5 s and ~55 MB of compiler memory that
-# stays resident); this one comes from numba's cache.
-Params._StructRefProxy__numba_ctor = _new_params
-
-
-def engine_kinks(torque: np.ndarray, fuel_rate: np.ndarray, rel: float = 1e-3) -> np.ndarray:
-    """Indices of the torque columns of a fuel map where the fuel rate's slope in torque increases at
-    some speed.
-
-    The map is linear in torque between columns, so at a fixed battery-energy price the best engine
-    torque of a step is one of these columns or the full-load torque; solvers add them as extra edges.
-    """
-    slope = np.diff(fuel_rate, axis=1) / np.diff(torque)[None, :]
-    kink = np.any(slope[:, 1:] > slope[:, :-1] * (1.0 + rel) + 1e-15, axis=0)
-    return np.ascontiguousarray(np.flatnonzero(kink) + 1, dtype=np.int64)
-
-
-def build_params(cfg: VehicleConfig) -> Params:
-    """Assemble `Params` from a validated vehicle config (loads and scales the maps)."""
-    b, body, tr, amb = cfg["battery"], cfg["body"], cfg["transmission"], cfg["ambient"]
-    em, mm = load_engine_map(cfg), load_motor_map(cfg)
-    r = body["wheel_radius"]
-    cap = cfg.battery_capacity
-    return Params(
-        mass=body["mass"], gravity=body["gravity"], roll=body["rolling_resistance"],
-        drag_area=0.5 * body["drag_coefficient"] * body["frontal_area"],
-        air_model=AIR_ISA if amb["air_density_model"] == "isa" else AIR_CONSTANT, air_rho=amb["air_density"],
-        air_t0=amb["sea_level_temperature"], air_p0=amb["sea_level_pressure"],
-        elevation_default=amb["default_elevation"],
-        mass_eff=body["mass"] + body["wheel_inertia"] / r ** 2, r_wheel=r,
-        ratios=np.array([g * f for g, f in zip(tr["gear_ratios"], tr["final_drive"])]),
-        eta_trans=tr["efficiency"],
-        eng_w=em.speed, eng_t=em.torque, eng_f=np.ascontiguousarray(em.fuel_rate), eng_curve=em.max_torque,
-        eng_kinks=engine_kinks(em.torque, em.fuel_rate),
-        eng_tmax=em.torque_max, eng_pmax=em.power_max, eng_wmin=em.speed_min, eng_wmax=em.speed_max,
-        eng_start=cfg["engine"]["start_fuel"],
-        mot_w=mm.speed, mot_t=mm.torque, mot_loss=np.ascontiguousarray(mm.loss), mot_curve=mm.max_torque,
-        mot_tmax=mm.torque_max, mot_pmax=mm.power_max, mot_wmax=mm.speed_max,
-        # the motor map's losses are of motor + controller: the inverter is applied on top only if not in it
-        eta_inv=1.0 if cfg["inverter"]["included_in_motor_map"] else cfg["inverter"]["efficiency"],
-        v0=b["open_circuit_voltage"], r_batt=b["internal_resistance"],
-        p_batt_max=b["open_circuit_voltage"] * b["current_max_discharge"],
-        p_batt_min=-b["open_circuit_voltage"] * b["current_max_charge"],
-        e_cap=cap, e_min=b["soc_min"] * cap, e_max=b["soc_max"] * cap,
-        lhv=cfg["engine"]["lower_heating_value"], fuel_density=cfg["engine"]["fuel_density"],
-        co2_el=cfg["emissions"]["co2_electricity_g_per_mj"] * 1e-3 / 1e6,
-        co2_fuel=cfg["emissions"]["co2_per_fuel_mass"],
-    )
+from ems_dp.vehicle.params import (
+    AIR_CONSTANT,
+    INF,
+    ISA_G0,
+    ISA_LAPSE,
+    ISA_R,
+)
+# numba's on-disk cache of a kernel compiled before params.py existed names the type by this module: with the
+# name here it loads (and is recompiled where stale) instead of failing to unpickle
+from ems_dp.vehicle.params import ParamsType  # noqa: E402,F401
 
 
 # ---------------------------------------------------------------------------------------------

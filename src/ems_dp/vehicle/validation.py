@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 
-from ems_dp.vehicle.model import MODE_ELECTRIC, MODE_HYBRID, MODE_STANDSTILL, Params
+from ems_dp.vehicle.params import MODE_ELECTRIC, MODE_HYBRID, MODE_STANDSTILL, Params
 from ems_dp.vehicle.route import MAX_SIN_SLOPE
 
 MAX_ROUTE_SAMPLES = 200_000

@@ -24,7 +24,6 @@ import numpy as np
 from numba import njit
 
 from ems_dp.vehicle.model import (
-    INF,
     ac_power_for_battery,
     battery_internal_power,
     engine_fuel_row,
@@ -38,6 +37,7 @@ from ems_dp.vehicle.model import (
     split_start,
     split_walk,
 )
+from ems_dp.vehicle.params import INF
 
 # nodes: a position within NODE_EPS of a node is on it (float round-off of E / de)
 NODE_EPS = 1e-9

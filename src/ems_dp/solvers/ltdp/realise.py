@@ -8,17 +8,8 @@ import numpy as np
 from numba import njit
 
 from ems_dp.solvers.ltdp.edges import _gear_mask
-from ems_dp.vehicle.model import (
-    INF,
-    MODE_ELECTRIC,
-    MODE_HYBRID,
-    MODE_STANDSTILL,
-    electric_range,
-    electric_torque,
-    hybrid_point,
-    motor_torque_max,
-    shaft_speed,
-)
+from ems_dp.vehicle.model import electric_range, electric_torque, hybrid_point, motor_torque_max, shaft_speed
+from ems_dp.vehicle.params import INF, MODE_ELECTRIC, MODE_HYBRID, MODE_STANDSTILL
 
 
 @njit(cache=True, nogil=True)

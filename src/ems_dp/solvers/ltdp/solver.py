@@ -70,7 +70,7 @@ from ems_dp.solvers.ltdp.lattice import (
 from ems_dp.solvers.ltdp.realise import engine_starts, realise_path, spend_leftover
 from ems_dp.solvers.ltdp.tables import Tables
 from ems_dp.vehicle.demand import Demand
-from ems_dp.vehicle.model import MODE_HYBRID, Params
+from ems_dp.vehicle.params import MODE_HYBRID, Params
 from ems_dp.vehicle.validation import check_soc_window
 
 # kg of fuel per J of braking energy left to the friction brakes beyond the most regeneration: far below

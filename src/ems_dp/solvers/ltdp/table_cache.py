@@ -18,7 +18,7 @@ import numpy as np
 from ems_dp.config import SolverConfig, VehicleConfig, config_hash
 from ems_dp.errors import CacheError
 from ems_dp.solvers.ltdp.tables import TABLE_ARRAYS, TABLE_FORMAT, Tables, build_tables
-from ems_dp.vehicle.model import Params, build_params
+from ems_dp.vehicle.params import Params, build_params
 
 
 def table_modules(root: str = "ems_dp.solvers.ltdp.tables") -> list[str]:

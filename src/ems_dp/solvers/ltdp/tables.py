@@ -21,8 +21,6 @@ from numba import njit
 
 from ems_dp.config import SolverConfig
 from ems_dp.vehicle.model import (
-    INF,
-    Params,
     ac_power_for_battery,
     electric_range,
     engine_fuel_row,
@@ -32,6 +30,7 @@ from ems_dp.vehicle.model import (
     split_start,
     split_walk,
 )
+from ems_dp.vehicle.params import INF, Params
 
 TABLE_FORMAT = 3
 TABLE_ARRAYS = ("gear", "feasible")   # the arrays a Tables holds per cell (saved by table_cache)
