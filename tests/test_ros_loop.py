@@ -154,12 +154,13 @@ def test_planner_killed_and_restarted(tmp_path, vail, tables):
     assert summary["fallback_steps"] > 0            # it kept driving on the fallback
     rec = load_recording(tmp_path / "bag")
     assert len(rec.plans) >= 2
-    # the restarted planner numbers its plans from 1 again: its first set-points (plan 1, an initial plan;
-    # the recorder may match the new plan publisher only after that latched message was superseded)
-    # come after the kill, from a step the old planner never served
+    # the restarted planner's set-points resume after a gap the simulator drove on its fallback (the
+    # recorder may match the new plan publisher only after its first, latched plan was superseded, and
+    # the new planner numbers its plans from 1 again: neither says where it took over)
     sp_sorted = sorted(rec.setpoints, key=lambda m: m.step)
-    restart = next(m.step for a, m in zip(sp_sorted, sp_sorted[1:]) if m.plan_id < a.plan_id)
-    assert restart > last and min(m.step for m in sp_sorted if m.step >= restart and m.plan_id == 1) == restart
+    resumed = [b for a, b in zip(sp_sorted, sp_sorted[1:]) if b.step > a.step + 1 and b.step > last]
+    assert resumed, [m.step for m in sp_sorted][:80]
+    restart = resumed[0].step
     after = [p for p in rec.plans if p.start_step >= restart]
     assert after, [(p.start_step, p.trigger) for p in rec.plans]
     p = after[0]
