@@ -35,7 +35,11 @@ from rclpy.signals import SignalHandlerOptions
 from ems_dp.errors import EmsDpError
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_CONFIG = 0, 1, 2
-ACK_TIMEOUT = 5.0       # s, the most a stopping node waits for its subscribers to acknowledge
+# s, the most a stopping node waits for its subscribers to acknowledge: a recorder that resumes after a
+# stall gets its backlog by DDS repair, paced by the writer's heartbeats; with 5 s the simulator once (of
+# four full runs here) exited before a recorder frozen for the whole drive had caught up, and the bag
+# lost what it had not yet received
+ACK_TIMEOUT = 20.0
 QUIET = 0.3             # s without a new message: a draining node has taken what was sent to it
 DRAIN_MAX = 10.0        # s, the most a node drains
 MMAP_THRESHOLD = 256 * 1024     # bytes: larger blocks are mapped on their own and go back to the OS when freed
