@@ -2,15 +2,7 @@
 module orchestrates a solve (its phases: LookupDP.solve); the edges are built in `edges.py`, swept and
 followed in `lattice.py`, realised in `realise.py`.
 
-For each step, at the step's own wheel power and speed (eq. 30-33), with no rounding of P or v:
-- the fuel-free (electric) edges are evaluated exactly, one motor evaluation per gear, and the best of
-  them sets the step's lattice offset E_shift (eq. 25), so that it lies exactly on the lattice;
-- the engine-on edges on the lattice nodes are evaluated exactly too, in the gears that the tables name
-  around the step (eq. 35-36: the table's entries at the two neighbouring power and speed rows and dE
-  columns), one walk along the nodes per gear;
-- the engine at each kink of its fuel map and at full load, where the best split at a given battery
-  energy price lies, are extra edges between the nodes; a step keeps only the edges on the lower convex
-  hull of its (dE, fuel) points.
+Each step's edges (edges.py) are exact at the step's own wheel power and speed, E_shift(k) its offset.
 Because every lattice edge of step k changes the battery energy by m * energy_step + E_shift(k), the nodes
 of step k+1 are the nodes of step k moved by E_shift(k): the lattice moves with the cumulative shift and
 lattice edges land exactly on a node; extra edges land between two, whose cost-to-go is interpolated.
@@ -31,9 +23,7 @@ the kept band's centre, where the state or the path comes within 2 nodes of that
 edge of the path has to be corrected: then it sweeps a band of its own. The plan is the one a sweep of
 those rows gives.
 
-Ties: a fuel-free braking edge that leaves more than the most regeneration to the friction brakes costs
-FRICTION_TIE_BREAK per joule not recovered, so that at equal fuel the plan regenerates (the SOC window's
-upper bound still makes it brake by friction when the battery is full).
+Ties between friction and regenerative braking: FRICTION_TIE_BREAK (see edges.py).
 """
 from __future__ import annotations
 
