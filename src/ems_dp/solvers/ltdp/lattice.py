@@ -1,5 +1,5 @@
 """Shortest path over the moving battery-energy lattice: the min-plus sweep, its storage and the forward
-path (the kernels of LT-DP's online solve; see shortest_path for the edges and the lattice itself).
+path (the kernels of LT-DP's online solve; edges.py builds the edges, solver.py places the lattice).
 
 Step k's lattice edge im leads from node j to node j + d_off[k] - im and costs cost[k, im] (kg, +inf
 where infeasible; cols = (ptr, idx): step k's columns that may be finite are idx[ptr[k]: ptr[k + 1]], a
@@ -21,6 +21,7 @@ the one a full store gives, at a fraction of the memory.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -29,6 +30,48 @@ PAD_EXTRA = 4                # nodes of margin either side of a stored row
 # follow_path's value window when none is wanted
 NO_WINDOW = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 0)), np.zeros((0, 0)))
 COST_TO_GO_BYTES = 16e6      # default memory budget of one lattice's cost-to-go (all layers)
+
+
+class StepRows(NamedTuple):
+    """A lattice's per-step arrays (module doc), as the kernels take them (a tuple numba unpacks)."""
+
+    cost: np.ndarray          # (K, M) float32, kg: engine-on (or only) lattice edges
+    cols: tuple               # (ptr, idx): finite columns of cost per step (finite_columns)
+    xn: np.ndarray            # (K,) extra edges per step
+    xim: np.ndarray           # (K, X) fractional column of each extra edge
+    xcost: np.ndarray         # (K, X) kg
+    cost_e: np.ndarray        # (K, M) fuel-free edges, or (0, M) with one layer
+    cols_e: tuple             # finite columns of cost_e
+    im_lo: np.ndarray         # (K,) lowest and highest column any edge of the step uses (edge_span)
+    im_hi: np.ndarray
+    d_off: np.ndarray         # (K,) node shift of each step
+    win_lo: np.ndarray        # (K + 1,) SOC window per step boundary, node positions
+    win_hi: np.ndarray
+
+    def after(self, i: int) -> "StepRows":
+        """The rows of steps i.. (the rest of the trip from boundary i)."""
+        (ptr, idx), (ptr_e, idx_e) = self.cols, self.cols_e
+        two = self.cost_e.shape[0] > 0
+        return StepRows(self.cost[i:], (ptr[i:], idx), self.xn[i:], self.xim[i:], self.xcost[i:],
+                        self.cost_e[i:] if two else self.cost_e, (ptr_e[i:] if two else ptr_e, idx_e),
+                        self.im_lo[i:], self.im_hi[i:], self.d_off[i:], self.win_lo[i:], self.win_hi[i:])
+
+
+class RowLayout(NamedTuple):
+    """Where each row of the cost-to-go lives in a flat buffer (row_layout)."""
+
+    ro: np.ndarray            # (K + 1,) row k at flat[ro[k]: ro[k] + rw[k]]
+    pk: np.ndarray            # (K + 1,) node j of row k at index pk[k] + j
+    rw: np.ndarray            # (K + 1,) row widths
+    stored: np.ndarray        # (K + 1,) bool: the row is kept after the sweep
+    seg_base: int             # where the rows swept again by follow_path start
+    seg_w: int                # their width
+    size: int                 # floats per layer in all
+
+    def after(self, i: int) -> "RowLayout":
+        """The layout of rows i.., with its own copy of ro (follow_path places re-swept rows in it)."""
+        return RowLayout(self.ro[i:].copy(), self.pk[i:], self.rw[i:], self.stored[i:], self.seg_base, self.seg_w,
+                         self.size)
 
 
 def edge_span(cost: np.ndarray, cost_e: np.ndarray, xn: np.ndarray, xim: np.ndarray):
@@ -293,9 +336,8 @@ def _value(c, pos, last, row, p, y_target, penalty, lo_K, hi_K):
 
 
 @njit(cache=True, nogil=True)
-def follow_path(cost, cols, xn, xim, xcost, cost_e, cols_e, im_lo, im_hi, f_on, f_off, ro, pk, rw, stored, seg_base,
-                seg_w, d_off, win_lo, win_hi, cone_lo, cone_hi, sub_lo, sub_hi, j0, z0, start, y_target, penalty, tmp,
-                path_im, path_x, path_y, path_on, path_v, spread, v_off, v_base, v_on_rows, v_off_rows):
+def follow_path(rows, lay, f_on, f_off, cone_lo, cone_hi, sub_lo, sub_hi, j0, z0, start, y_target, penalty, tmp,
+                path, spread, window):
     """The optimal edges, forward from node position j0 (a node, or between two) against the cost-to-go of
     the last sweep.
 
@@ -314,11 +356,16 @@ def follow_path(cost, cols, xn, xim, xcost, cost_e, cols_e, im_lo, im_hi, f_on, 
     v_base[k] the node at or below the path; +inf outside the computed rows (cone, window, band). A
     re-swept row's cone starts `spread` nodes either side of the path's state (the first rows are as wide
     as the sweep's: see Lattice's spread).
+    rows: the lattice's StepRows; lay: its RowLayout (lay.ro is changed: pass a copy); path: (path_im,
+    path_x, path_y, path_on, path_v); window: (v_off, v_base, v_on_rows, v_off_rows), or NO_WINDOW.
     One numba kernel of ~110 lines: the step loop carries the state between nodes, the engine layer and
-    the re-swept segment from one step to the next; the positional arrays are the lattice's rows
-    (Lattice.follow passes them; bundling them as one structref is open work).
+    the re-swept segment from one step to the next.
     Returns the first step with no finite edge, or -1.
     """
+    cost, cols, xn, xim, xcost, cost_e, cols_e, im_lo, im_hi, d_off, win_lo, win_hi = rows
+    ro, pk, rw, stored, seg_base, seg_w, _ = lay
+    path_im, path_x, path_y, path_on, path_v = path
+    v_off, v_base, v_on_rows, v_off_rows = window
     K = cost.shape[0]
     two = cost_e.shape[0] > 0
     y = float(j0)
@@ -430,9 +477,9 @@ def row_layout(cone_lo: np.ndarray, cone_hi: np.ndarray, d_off: np.ndarray, im_l
     """Where each row of the cost-to-go lives in a flat buffer, for a cone, the steps' edge spans and a
     budget (floats per layer).
 
-    Returns (ro, pk, rw, stored, seg_base, seg_w, size): row k at flat[ro[k]: ro[k] + rw[k]], node j at
-    index pk[k] + j; stored[k]: the row is kept after the sweep (the others share two rolling rows during
-    the sweep and are swept again by follow_path into seg_w-wide rows from seg_base); size: floats in all.
+    Returns a RowLayout: row k at flat[ro[k]: ro[k] + rw[k]], node j at index pk[k] + j; stored[k]: the
+    row is kept after the sweep (the others share two rolling rows during the sweep and are swept again
+    by follow_path into seg_w-wide rows from seg_base); size: floats in all.
     Row K is never read (the last step meets the exact terminal cost).
     """
     K = d_off.shape[0]
@@ -460,7 +507,7 @@ def row_layout(cone_lo: np.ndarray, cone_hi: np.ndarray, d_off: np.ndarray, im_l
         rolling = np.flatnonzero(~stored[:K])
         ro[rolling] = seg_base + (rolling % 2) * seg_w
     size = seg_base + (max(2, every - 1) * seg_w if every > 1 else 0)
-    return ro, pk, rw, stored, seg_base, seg_w, size
+    return RowLayout(ro, pk, rw, stored, seg_base, seg_w, size)
 
 
 class Lattice:
@@ -494,8 +541,8 @@ class Lattice:
         self.K = K
         self.cone_lo = np.empty(K + 1, np.int64)
         self.cone_hi = np.empty(K + 1, np.int64)
-        self._sub_lo = np.empty(K + 1, np.int64)
-        self._sub_hi = np.empty(K + 1, np.int64)
+        self.sub_lo = np.empty(K + 1, np.int64)        # follow_path's cones of the re-swept rows
+        self.sub_hi = np.empty(K + 1, np.int64)
         self.layout = None
         self.stored_rows = 0
 
@@ -510,9 +557,8 @@ class Lattice:
                           self.cone_lo, self.cone_hi)
         if k_bad >= 0:
             return np.inf, k_bad
-        ro, pk, rw, stored, seg_base, seg_w, size = lay = row_layout(self.cone_lo, self.cone_hi, self.d_off,
-                                                                     self.im_lo, self.im_hi, self.budget)
-        self.layout = lay
+        self.layout = lay = row_layout(self.cone_lo, self.cone_hi, self.d_off, self.im_lo, self.im_hi, self.budget)
+        ro, pk, rw, stored, seg_w, size = lay.ro, lay.pk, lay.rw, lay.stored, lay.seg_w, lay.size
         self.stored_rows = int(stored[:K].sum())
         self.f_on = self._alloc(size, 0)
         self.f_off = self._alloc(size, 1) if self.two else self.f_on
@@ -528,16 +574,18 @@ class Lattice:
         f = self.f_on if (self.z0 or not self.two) else self.f_off
         return float(_interp_row(f[ro[0]: ro[0] + rw[0]], pk[0] + self.y0)), -1
 
+    def rows(self) -> StepRows:
+        """The lattice's per-step arrays (its edge costs as they are now)."""
+        return StepRows(self.cost, self.cols, self.xn, self.xim, self.xcost, self.cost_e, self.cols_e, self.im_lo,
+                        self.im_hi, self.d_off, self.win_lo, self.win_hi)
+
     def follow(self, y_target: float, penalty: float, path_im, path_x, path_y, path_on, path_v, window=None) -> int:
         """The path against the last sweep (same target and penalty; see follow_path for the arrays;
         window: (v_off, v_base, v_on_rows, v_off_rows), the value window to fill, or None).
         Returns the first step with no finite edge, or -1."""
-        ro, pk, rw, stored, seg_base, seg_w, _ = self.layout
-        return follow_path(self.cost, self.cols, self.xn, self.xim, self.xcost, self.cost_e, self.cols_e, self.im_lo,
-                           self.im_hi, self.f_on, self.f_off, ro.copy(), pk, rw, stored, seg_base, seg_w, self.d_off,
-                           self.win_lo, self.win_hi, self.cone_lo, self.cone_hi, self._sub_lo, self._sub_hi, self.y0,
-                           self.z0, self.start, y_target, penalty, self.tmp, path_im, path_x, path_y, path_on, path_v,
-                           self.spread, *(window or NO_WINDOW))
+        return follow_path(self.rows(), self.layout.after(0), self.f_on, self.f_off, self.cone_lo, self.cone_hi,
+                           self.sub_lo, self.sub_hi, self.y0, self.z0, self.start, y_target, penalty, self.tmp,
+                           (path_im, path_x, path_y, path_on, path_v), self.spread, window or NO_WINDOW)
 
 
 def path_losses(path_v: np.ndarray, fuel: np.ndarray, loss: np.ndarray, path_on=None, z0: int = 0,
@@ -581,12 +629,7 @@ class LatticeView:
     def follow(self, y_target: float, penalty: float, path_im, path_x, path_y, path_on, path_v, window=None) -> int:
         """As Lattice.follow, on rows i.. from y0."""
         lat, i = self.base, self.i
-        ro, pk, rw, stored, seg_base, seg_w, _ = lat.layout
-        (ptr, idx), (ptr_e, idx_e) = lat.cols, lat.cols_e
-        cost_e = lat.cost_e[i:] if lat.two else lat.cost_e
-        return follow_path(lat.cost[i:], (ptr[i:], idx), lat.xn[i:], lat.xim[i:], lat.xcost[i:], cost_e,
-                           (ptr_e[i:] if lat.two else ptr_e, idx_e), lat.im_lo[i:], lat.im_hi[i:], lat.f_on, lat.f_off,
-                           ro[i:].copy(), pk[i:], rw[i:], stored[i:], seg_base, seg_w, lat.d_off[i:], lat.win_lo[i:],
-                           lat.win_hi[i:], lat.cone_lo[i:], lat.cone_hi[i:], lat._sub_lo[i:], lat._sub_hi[i:], self.y0,
-                           self.z0, lat.start, y_target, penalty, lat.tmp, path_im, path_x, path_y, path_on, path_v,
-                           lat.spread, *(window or NO_WINDOW))
+        return follow_path(lat.rows().after(i), lat.layout.after(i), lat.f_on, lat.f_off, lat.cone_lo[i:],
+                           lat.cone_hi[i:], lat.sub_lo[i:], lat.sub_hi[i:], self.y0, self.z0, lat.start, y_target,
+                           penalty, lat.tmp, (path_im, path_x, path_y, path_on, path_v), lat.spread,
+                           window or NO_WINDOW)
