@@ -52,9 +52,9 @@ def test_metrics_eq41_eq42_corrected(params):
     # 33.1 km, SOC 0.9 -> 0.3 on 4 kWh, 0.83 kg fuel
     m = consumption(params, 33.1e3, 0.9, 0.3, 0.83)
     e_el = 0.6 * 4 * 3.6e6
-    assert m["battery_kwh_per_100km"] == pytest.approx(0.6 * 4 / 33.1 * 100)
-    assert m["total_energy_mj"] == pytest.approx((e_el + 0.83 * 42.6e6) / 1e6)
-    assert m["co2_g_per_km"] == pytest.approx((110 * e_el / 1e6 + 3170 * 0.83) / 33.1)
-    assert m["fuel_l_per_100km"] == pytest.approx(0.83 / 0.749 / 33.1 * 100)
-    assert m["fuel_g"] == pytest.approx(830.0)
+    assert m.battery_kwh_per_100km == pytest.approx(0.6 * 4 / 33.1 * 100)
+    assert m.total_energy_mj == pytest.approx((e_el + 0.83 * 42.6e6) / 1e6)
+    assert m.co2_g_per_km == pytest.approx((110 * e_el / 1e6 + 3170 * 0.83) / 33.1)
+    assert m.fuel_l_per_100km == pytest.approx(0.83 / 0.749 / 33.1 * 100)
+    assert m.fuel_g == pytest.approx(830.0)
     assert relative_error_pct(101.0, 100.0) == pytest.approx(1.0)

@@ -21,8 +21,8 @@ def test_sample_bag_is_small_and_complete():
 
 def test_replay_reproduces_the_recorded_setpoints(tables, params, solver_cfg):
     out = replay(load_recording(SAMPLE), LookupDP.from_config(tables, params, solver_cfg))
-    assert out["setpoints_compared"] >= 1903
-    assert out["identical"], out
+    assert out.setpoints_compared >= 1903
+    assert out.identical, out
 
 
 def test_replay_cli(capsys):

@@ -126,7 +126,7 @@ def test_replay_of_this_run_is_identical(loop_run, tables, params, solver_cfg):
     from ems_dp.recording.replay import replay
     d, _ = loop_run
     out = replay(load_recording(d / "bag"), LookupDP.from_config(tables, params, solver_cfg))
-    assert out["identical"] and out["setpoints_compared"] >= DURATION
+    assert out.identical and out.setpoints_compared >= DURATION
 
 
 def test_planner_killed_and_restarted(tmp_path, vail, tables):
@@ -524,4 +524,4 @@ def test_noisy_predictions_over_dds_decide_as_in_process(tmp_path, vail, tables,
     rec = load_recording(tmp_path / "bag")
     assert len(rec.plans) == ref.replans
     out = replay(rec, lookup, trust=trust)
-    assert out["identical"] and out["setpoints_compared"] == DURATION and out["execution"] == "demand", out
+    assert out.identical and out.setpoints_compared == DURATION and out.execution == "demand", out

@@ -67,7 +67,7 @@ def simulate_plan(setup: Setup, drive: Drive, plan: Plan, soc_initial: float | N
 
 def simulation_result(setup: Setup, drive: Drive, sim: SimResult, soc_initial: float) -> SimulationResult:
     """A forward simulation from soc_initial with its Table IV figures."""
-    m = consumption(setup.params, drive.distance, soc_initial, sim.soc_final, sim.fuel_total)
+    m = consumption(setup.params, drive.distance, soc_initial, sim.soc_final, sim.fuel_total).to_dict()
     m["speed_rms_error_mps"] = sim.speed_rms_error
     m["speed_max_error_mps"] = sim.speed_max_error
     return SimulationResult(simulation=sim, metrics=m)

@@ -6,37 +6,12 @@ from dataclasses import dataclass
 from ems_dp.app.setup import Setup
 from ems_dp.errors import EmsDpError
 from ems_dp.recording.bag import repair
-from ems_dp.recording.replay import Recording, load_recording, recorded_drive, replay, summarize
+from ems_dp.recording.replay import Recording, ReplayResult, load_recording, recorded_drive, replay, summarize
 from ems_dp.runtime.closed_loop import InProcessResult, run_inprocess
 from ems_dp.runtime.planner_core import PlannerSettings
 from ems_dp.runtime.prediction_trust import TrustSettings
 from ems_dp.vehicle.metrics import consumption
 from ems_dp.vehicle.route import Drive
-
-
-@dataclass(frozen=True)
-class ReplayResult:
-    """Every recorded plan re-solved and every step re-decided from the recorded inputs, compared with the
-    recording.
-
-    identical: every compared set-point matches (gear, mode and plan id equal, torques within 1e-9 N m).
-    """
-
-    plans: int
-    setpoints_recorded: int
-    setpoints_compared: int
-    setpoints_differing: int
-    gear_mismatches: int
-    engine_torque_max_abs_diff: float    # N m
-    motor_torque_max_abs_diff: float     # N m
-    plan_diff: dict                      # largest plan-to-plan differences (gear steps, torques, SOC)
-    execution: str                       # how the set-points were re-decided: demand (at the recorded
-                                         # driver demands) or plan (the planned ones; a bag without demands)
-    identical: bool
-
-    def to_dict(self) -> dict:
-        """`ems-dp replay --json`."""
-        return dict(self.__dict__)
 
 
 @dataclass(frozen=True)
@@ -74,10 +49,9 @@ def replay_bag(setup: Setup, bag) -> ReplayResult:
     rec = _load(bag)
     lt = setup.lookup()
     try:
-        out = replay(rec, lt, progress=setup.progress("replay"), trust=TrustSettings.from_config(setup.solver))
+        return replay(rec, lt, progress=setup.progress("replay"), trust=TrustSettings.from_config(setup.solver))
     except EmsDpError as exc:
         raise EmsDpError(f"{bag}: {exc}") from None
-    return ReplayResult(**out)
 
 
 def resimulate_bag(setup: Setup, bag, soc_final: float | None = None, soc_drift: float = 0.01,
@@ -100,7 +74,7 @@ def resimulate_bag(setup: Setup, bag, soc_final: float | None = None, soc_drift:
     settings = PlannerSettings(soc_target=target, soc_drift=soc_drift, replan_period=replan_period)
     new = run_inprocess(setup.lookup(), drive, soc0, settings, trust=TrustSettings.from_config(setup.solver))
     recorded.update(consumption(setup.params, drive.distance, soc0, recorded.get("soc_final", soc0),
-                                recorded.get("fuel_g", 0.0) / 1e3))
+                                recorded.get("fuel_g", 0.0) / 1e3).to_dict())
     return ResimulationResult(drive=drive, soc_initial=soc0, recorded=recorded, resimulated=new)
 
 

@@ -10,7 +10,7 @@ planned set-points. No ROS needed.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
@@ -194,7 +194,42 @@ def _accept_route(core: PlannerCore, route) -> None:
         raise EmsDpError(f"recorded route rejected: {why}")
 
 
-def replay(rec: Recording, lookup: LookupDP, progress=None, trust: TrustSettings | None = None) -> dict:
+@dataclass(frozen=True)
+class PlanDiff:
+    """The largest differences between the recorded plans and their re-solves."""
+
+    gear_mismatch_steps: int = 0         # planned steps whose gear differs, over all plans
+    t_ice_max_abs: float = 0.0           # N m
+    t_em_max_abs: float = 0.0            # N m
+    soc_max_abs: float = 0.0             # -
+
+
+@dataclass(frozen=True)
+class ReplayResult:
+    """Every recorded plan re-solved and every step re-decided from the recorded inputs, compared with the
+    recording.
+
+    identical: every compared set-point matches (gear, mode and plan id equal, torques within 1e-9 N m).
+    """
+
+    plans: int
+    setpoints_recorded: int
+    setpoints_compared: int
+    setpoints_differing: int
+    gear_mismatches: int
+    engine_torque_max_abs_diff: float    # N m
+    motor_torque_max_abs_diff: float     # N m
+    plan_diff: PlanDiff
+    execution: str                       # how the set-points were re-decided: demand (at the recorded
+                                         # driver demands) or plan (the planned ones; a bag without demands)
+    identical: bool
+
+    def to_dict(self) -> dict:
+        """`ems-dp replay --json`."""
+        return asdict(self)
+
+
+def replay(rec: Recording, lookup: LookupDP, progress=None, trust: TrustSettings | None = None) -> ReplayResult:
     """Feed the recording's inputs to a planner core step by step, re-solve every recorded plan where it
     was made and decide every recorded step again; compare both with the recording (see the module doc).
     trust: the solver configuration's `prediction` settings. progress(done, total) after each plan."""
@@ -223,7 +258,7 @@ def replay(rec: Recording, lookup: LookupDP, progress=None, trust: TrustSettings
                        trust=trust)
     last = max([*recorded, *at, *demands]) if recorded or demands else max(at)
     new_plans, decided = {}, {}
-    plan_diff = {"gear_mismatch_steps": 0, "t_ice_max_abs": 0.0, "t_em_max_abs": 0.0, "soc_max_abs": 0.0}
+    plan_diff = asdict(PlanDiff())
 
     def solve(p) -> None:
         if progress:
@@ -279,7 +314,8 @@ def replay(rec: Recording, lookup: LookupDP, progress=None, trust: TrustSettings
         sp_max["motor_torque"] = max(sp_max["motor_torque"], float(dtm))
         if dg or dti > 1e-9 or dtm > 1e-9 or int(new.plan_id) != int(sp.plan_id):
             differ += 1
-    return {"plans": len(rec.plans), "setpoints_recorded": len(rec.setpoints), "setpoints_compared": compared,
-            "setpoints_differing": differ, "gear_mismatches": sp_max["gear"],
-            "engine_torque_max_abs_diff": sp_max["engine_torque"], "motor_torque_max_abs_diff": sp_max["motor_torque"],
-            "plan_diff": plan_diff, "execution": str(execution), "identical": differ == 0 and compared > 0}
+    return ReplayResult(plans=len(rec.plans), setpoints_recorded=len(rec.setpoints), setpoints_compared=compared,
+                        setpoints_differing=differ, gear_mismatches=sp_max["gear"],
+                        engine_torque_max_abs_diff=sp_max["engine_torque"],
+                        motor_torque_max_abs_diff=sp_max["motor_torque"], plan_diff=PlanDiff(**plan_diff),
+                        execution=str(execution), identical=differ == 0 and compared > 0)

@@ -246,7 +246,7 @@ class PowertrainSimNode(Node):
 
     def _write_summary(self, wall: float) -> None:
         m = self.sim.model
-        res = consumption(self.params, self.drive.distance, self.soc0, m.soc, m.fuel)
+        res = consumption(self.params, self.drive.distance, self.soc0, m.soc, m.fuel).to_dict()
         waits = sorted(self._wait_s)
         summary = LoopSummary(
             **res, steps=self.sim.step, fallback_steps=self.sim.fallback_steps,

@@ -168,7 +168,7 @@ def run_inprocess(lookup: LookupDP, drive: Drive, soc_initial: float, settings: 
             replan(k)
     m = sim.model
     return InProcessResult(
-        **consumption(params, drive.distance, soc_initial, m.soc, m.fuel), steps=sim.step,
+        **consumption(params, drive.distance, soc_initial, m.soc, m.fuel).to_dict(), steps=sim.step,
         fallback_steps=sim.fallback_steps, distance_km=drive.distance / 1e3,
         triggers={t: triggers.count(t) for t in sorted(set(triggers))}, replans_failed=failed,
         band_searches=bands.count(Band.USED), band_fallbacks=bands.count(Band.FALLBACK), cost_to_go_reused=reused,

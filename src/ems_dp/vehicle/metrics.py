@@ -9,26 +9,42 @@ Electricity is counted at the battery (charging losses neglected, as in the pape
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 from ems_dp.vehicle.params import Params
 
 
-def consumption(params: Params, distance: float, soc_initial: float, soc_final: float, fuel_kg: float) -> dict:
-    """Table IV figures for a drive of `distance` metres. Keys are the `compare --json` names."""
+@dataclass(frozen=True)
+class Consumption:
+    """Table IV figures of a drive (field names are the `compare --json` keys)."""
+
+    soc_final: float                 # -
+    fuel_g: float                    # g
+    fuel_l_per_100km: float          # L / 100 km (nan for a drive of no distance, as the two below)
+    battery_kwh_per_100km: float     # kWh / 100 km, from the battery
+    total_energy_mj: float           # MJ, eq. 41 corrected
+    co2_g_per_km: float              # g / km, eq. 42 corrected
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def consumption(params: Params, distance: float, soc_initial: float, soc_final: float,
+                fuel_kg: float) -> Consumption:
+    """Table IV figures for a drive of `distance` m from soc_initial to soc_final (-) on fuel_kg (kg)."""
     km = distance / 1e3
     e_el = (soc_initial - soc_final) * params.e_cap               # J, from the battery
     fuel_l = fuel_kg / params.fuel_density * 1e3                    # L
     e_total = e_el + fuel_kg * params.lhv                          # J, eq. 41 corrected
     co2 = params.co2_el * e_el + params.co2_fuel * fuel_kg         # kg, eq. 42 corrected
-    return {
-        "soc_final": soc_final,
-        "fuel_g": fuel_kg * 1e3,
-        "fuel_l_per_100km": fuel_l / km * 100.0 if km > 0 else float("nan"),
-        "battery_kwh_per_100km": e_el / 3.6e6 / km * 100.0 if km > 0 else float("nan"),
-        "total_energy_mj": e_total / 1e6,
-        "co2_g_per_km": co2 * 1e3 / km if km > 0 else float("nan"),
-    }
+    return Consumption(
+        soc_final=soc_final,
+        fuel_g=fuel_kg * 1e3,
+        fuel_l_per_100km=fuel_l / km * 100.0 if km > 0 else float("nan"),
+        battery_kwh_per_100km=e_el / 3.6e6 / km * 100.0 if km > 0 else float("nan"),
+        total_energy_mj=e_total / 1e6,
+        co2_g_per_km=co2 * 1e3 / km if km > 0 else float("nan"),
+    )
 
 
 def relative_error_pct(a: float, ref: float) -> float:
