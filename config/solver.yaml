@@ -26,12 +26,13 @@ ltdp:
 prediction:
   # What the planner makes of a route prediction before planning on it (ems_dp/prediction_trust.py). Not
   # part of the table key. Each new prediction is averaged with the earlier ones of the same steps (the
-  # newest weighs ensemble_weight): noise that is new at every update shrinks, a prediction that agrees
-  # with itself is unchanged. Its fast part (speed minus its slow_window_s moving average) is weighed by
-  # how well the fast parts predicted trust_lead_s ahead matched what was then driven, and the variance
-  # it leaves unexplained is made up with the fast part of the last replay_s driven (a smoothed
-  # navigation-grade prediction gets the road's stops and accelerations back; a perfect one is used as
-  # it is). Chosen on the prediction-error study's five cases (benchmarks/prediction_error.py).
+  # newest weighs ensemble_weight, the first few evenly): noise that is new at every update shrinks, a
+  # prediction that agrees with itself is unchanged. Its fast part (speed minus its slow_window_s moving
+  # average) is weighed by how well the fast parts predicted trust_lead_s ahead matched what was then
+  # driven, and the variance it leaves unexplained is made up with the fast part of the last replay_s
+  # driven (a smoothed navigation-grade prediction gets the road's stops and accelerations back; a
+  # perfect one is used as it is). Chosen on the prediction-error study's five cases
+  # (benchmarks/prediction_error.py).
   ensemble_weight: 0.15       # -, 1 = the newest prediction alone
   slow_window_s: 40.0         # s
   trust_lead_s: 60.0          # s

@@ -53,18 +53,26 @@ def test_value_window_is_the_cost_to_go(lookup, params, plan_and_drive):
     assert 1.5 < s_here < 3.5 and s_rich <= s_here + 1e-6
 
 
-def _brute_force(pts, n, e, params, row_on, row_off, base, offsets, engine_on, speed):
-    """The least fuel + cost-to-go among the points in the SOC window, those that keep the motor's torque
-    reserve (>= 10 N m and 15 % of its limit) first."""
+def _keeps_reserve(params, gear, mode, t_em, speed, power, dt):
+    """The motor keeps >= 10 N m and 15 % of its limit beyond |t_em| at the step's mean speed and at the
+    speed the step ends at (mean + half a step at the power's acceleration), and a running engine stays
+    below its top speed there."""
     from ems_dp.vehicle.model import motor_torque_max, shaft_speed
-    inside = [i for i in range(n) if params.e_min - 1e-6 <= e - pts.de[i] <= params.e_max + 1e-6]
+    if gear < 1:
+        return True
+    v_end = speed + 0.5 * dt * power / (params.mass_eff * speed) if power > 0 else speed
+    ratio = params.ratios[gear - 1]
+    tmax = motor_torque_max(shaft_speed(speed, ratio, params.r_wheel), params)
+    need = abs(t_em) + max(10.0, 0.15 * tmax)
+    engine_ok = mode != MODE_HYBRID or shaft_speed(v_end, ratio, params.r_wheel) <= params.eng_wmax
+    return tmax >= need and motor_torque_max(shaft_speed(v_end, ratio, params.r_wheel), params) >= need and engine_ok
 
-    def reserve(i):
-        if pts.gear[i] < 1:
-            return True
-        tmax = motor_torque_max(shaft_speed(speed, params.ratios[pts.gear[i] - 1], params.r_wheel), params)
-        return tmax - abs(pts.t_em[i]) >= max(10.0, 0.15 * tmax)
-    ok = [i for i in inside if reserve(i)]
+
+def _brute_force(pts, n, e, params, row_on, row_off, base, offsets, engine_on, speed, power, dt):
+    """The least fuel + cost-to-go among the points in the SOC window, those that keep the motor's torque
+    reserve (_keeps_reserve) first."""
+    inside = [i for i in range(n) if params.e_min - 1e-6 <= e - pts.de[i] <= params.e_max + 1e-6]
+    ok = [i for i in inside if _keeps_reserve(params, pts.gear[i], pts.mode[i], pts.t_em[i], speed, power, dt)]
     best, ib = np.inf, -1
     for i in (ok or inside):
         e1 = e - pts.de[i]
@@ -109,13 +117,38 @@ def test_each_decision_is_the_best_point_at_the_measured_demand(params, plan_and
         n = pts.fill(power, speed, False, d.dt)
         k = i + 1
         base = w.base[k] - ex.kinetic_credit(plan, i, speed)    # the state valued with its kinetic energy
-        best, ib = _brute_force(pts, n, e, params, w.on[k], w.on[k], base, w.offsets, bool(i % 2), speed)
+        best, ib = _brute_force(pts, n, e, params, w.on[k], w.on[k], base, w.offsets, bool(i % 2), speed, power, d.dt)
         j = next(j for j in range(n) if (pts.gear[j], pts.mode[j], pts.t_ice[j], pts.t_em[j])
                  == (sp.gear, int(sp.mode), sp.t_ice, sp.t_em))
         got = pts.fuel[j] + np.interp(e - pts.de[j] - base, w.offsets, w.on[k])
         assert got == pytest.approx(best, abs=1e-9) or ib == j
         checked += 1
     assert checked > 250
+
+
+def test_the_motor_keeps_its_reserve_to_the_end_of_an_accelerating_step(params):
+    """The step of the 2 h drive where the car fell 0.43 m/s behind its trace (20.9 kW at a mean 10.64 m/s,
+    energy worth nothing): gear 1's motor reaches its top speed (10.9 m/s) before the step ends, so the
+    decision takes another gear; among the electric points, which all cost no fuel, the one that uses the
+    least battery energy."""
+    from ems_dp.runtime.execution import choose, step_end_speed, torque_reserve
+    pts = StepPoints(params)
+    power, speed = 20936.0, 10.638
+    n = pts.fill(power, speed, False, 1.0)
+    v_end = step_end_speed(power, speed, 1.0, params)
+    assert v_end > params.mot_wmax * params.r_wheel / params.ratios[0] > speed
+    ok = np.ones(n, np.bool_)
+    torque_reserve(pts.gear, pts.t_em, pts.mode, n, speed, v_end, params, ok)
+    electric = [i for i in range(n) if pts.mode[i] != MODE_HYBRID]
+    assert not any(ok[i] for i in electric if pts.gear[i] == 1)
+    assert all(ok[i] for i in electric if pts.gear[i] in (2, 3))
+    none = np.zeros(1)
+    e = 0.5 * (params.e_min + params.e_max)
+    j = choose(pts.fuel, pts.de, pts.mode, n, e, params.e_min, params.e_max, 0.0, none, none, none, False,
+               params.eng_start, 0.0, np.inf, ok)
+    assert pts.mode[j] != MODE_HYBRID and pts.de[j] == min(pts.de[i] for i in electric)
+    for i in range(n):      # the brute-force rule agrees point by point
+        assert ok[i] == _keeps_reserve(params, pts.gear[i], pts.mode[i], pts.t_em[i], speed, power, 1.0), i
 
 
 def test_a_demand_beyond_the_drivetrain_is_met_as_far_as_it_goes(params, plan_and_drive):

@@ -60,6 +60,15 @@ def test_blending_removes_fresh_noise_only():
         out = t.blend(k, base[k:] + rng.normal(0, 2.0, base.size - k))
     err = (out - base[590:])[40:150]
     assert np.std(err) < 2.0 * np.sqrt(0.15 / 1.85) * 1.5        # the EWMA's variance factor a / (2 - a)
+    # the first predictions of a step are averaged evenly (an average from the first alone would keep
+    # most of its noise): after three, each weighs a third beyond the near-future ramp
+    t = PredictionTrust(1.0, TrustSettings(ensemble_weight=0.15))
+    preds = [base[k:] + rng.normal(0, 2.0, base.size - k) for k in (0, 10, 20)]
+    for k, p in zip((0, 10, 20), preds):
+        out = t.blend(k, p)
+    far = slice(100, 400)      # steps 120.. of the trip, well past every ramp
+    mean = (preds[0][20:][far] + preds[1][10:][far] + preds[2][far]) / 3
+    assert np.allclose(out[far], mean, atol=1e-12)
     # a new trip starts from nothing
     t.reset()
     assert np.array_equal(t.blend(0, base), base)

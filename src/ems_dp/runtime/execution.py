@@ -47,7 +47,10 @@ PRICE_DE = 5e3             # J, half-width of the difference that reports the pr
 PRICE_MAX = 10.0
 # torque the motor keeps in reserve where it can (the set-point is for the step's mean demand; within the
 # step the driver corrects the speed error and the demand changes): without it, points at the motor's
-# limit (a low gear near its top speed) left 1-4 steps of traction unmet on the 2 h drive
+# limit (a low gear near its top speed) left 1-4 steps of traction unmet on the 2 h drive. The reserve
+# holds up to the speed the step ends at, not only at its mean: a gear whose motor reaches its top speed
+# within an accelerating step (gear 1 above ~10 m/s) loses its torque there, and the car fell 0.43 m/s
+# behind its trace on the 2 h drive under a grade-biased prediction
 RESERVE_NM = 10.0          # N m
 RESERVE_SHARE = 0.15       # of the limit at the step's speed
 # battery joules a joule of kinetic energy above the plan's is worth (see kinetic_credit): it comes back
@@ -108,16 +111,31 @@ def value_at(x, offsets, row, cap=INF):
 
 
 @njit(cache=True, nogil=True)
-def torque_reserve(gear, t_em, n, speed, p, out):
+def step_end_speed(power, speed, dt, p):
+    """Upper estimate of the speed (m/s) an accelerating step of mean wheel power `power` (W) and mean
+    speed `speed` (m/s) ends at: the mean plus half a step at the acceleration the power alone gives
+    (road load neglected, so it is an upper bound on level and uphill roads); `speed` when braking."""
+    if power <= 0.0 or speed <= 0.0:
+        return speed
+    return speed + 0.5 * dt * power / (p.mass_eff * speed)
+
+
+@njit(cache=True, nogil=True)
+def torque_reserve(gear, t_em, mode, n, speed, v_end, p, out):
     """out[i]: point i leaves the motor a reserve for the driver's correction within the step (at least
-    RESERVE_NM and RESERVE_SHARE of its torque limit at the step's speed, either direction)."""
+    RESERVE_NM and RESERVE_SHARE of its torque limit, either direction) at the step's mean speed and at
+    the speed it ends at, `v_end` (m/s), and a hybrid point's engine stays below its top speed there."""
     for i in range(n):
         g = gear[i]
         if g < 1:
             out[i] = True
             continue
-        tmax = motor_torque_max(shaft_speed(speed, p.ratios[g - 1], p.r_wheel), p)
-        out[i] = tmax - abs(t_em[i]) >= max(RESERVE_NM, RESERVE_SHARE * tmax)
+        ratio = p.ratios[g - 1]
+        w_end = shaft_speed(v_end, ratio, p.r_wheel)
+        tmax = motor_torque_max(shaft_speed(speed, ratio, p.r_wheel), p)
+        need = abs(t_em[i]) + max(RESERVE_NM, RESERVE_SHARE * tmax)
+        out[i] = (tmax >= need and motor_torque_max(w_end, p) >= need
+                  and (mode[i] != MODE_HYBRID or w_end <= p.eng_wmax))
 
 
 @njit(cache=True, nogil=True)
@@ -125,8 +143,8 @@ def choose(fuel, de, mode, n, e, e_min, e_max, base, offsets, v_on, v_off, engin
     """Index of the point minimising fuel + V(e - de) (against the value row v_on / v_off by the point's
     engine state, its slope capped at `cap` kg/J, plus `start` kg for an engine start) or, with lam >= 0,
     fuel + lam * de (kg/J), among the points that keep e - de inside [e_min, e_max] (J) and have ok[i]
-    (a torque reserve; if none has, among all); if none keeps the window, the one that leaves it least;
-    -1 if n == 0."""
+    (a torque reserve; if none has, among all), the one with the least de at equal cost; if none keeps the
+    window, the one that leaves it least; -1 if n == 0."""
     best, ib = INF, -1
     any_ok = False
     for i in range(n):
@@ -144,7 +162,10 @@ def choose(fuel, de, mode, n, e, e_min, e_max, base, offsets, v_on, v_off, engin
             c += lam * de[i]
         else:
             c += value_at(e1 - base, offsets, v_on if on else v_off, cap)
-        if c < best:
+        # at equal cost the point that uses less battery energy: with energy worth nothing (a surplus no
+        # later step can use) every electric point costs 0, and the first, the lowest gear, is the least
+        # efficient, at its motor's top speed
+        if c < best or (c == best and ib >= 0 and de[i] < de[ib]):
             best, ib = c, i
     if ib >= 0 or n == 0:
         return ib
@@ -188,7 +209,7 @@ class Executor:
         row = np.zeros(3)
         choose(pts.fuel, pts.de, pts.mode, n, 0.5 * (self.params.e_min + self.params.e_max), self.params.e_min,
                self.params.e_max, 0.0, np.array([-1.0, 0.0, 1.0]), row, row, False, 0.0, -1.0, self._cap, self._ok)
-        torque_reserve(pts.gear, pts.t_em, n, 10.0, self.params, self._ok)
+        torque_reserve(pts.gear, pts.t_em, pts.mode, n, 10.0, 10.5, self.params, self._ok)
 
     def kinetic_credit(self, plan: Plan, i: int, speed: float) -> float:
         """J of battery energy the car's state is worth beyond its battery at plan step i, at mean speed
@@ -228,7 +249,8 @@ class Executor:
         if n == 0:
             return None
         ok = self._ok
-        torque_reserve(pts.gear, pts.t_em, n, float(demand.speed), p, ok)
+        v = float(demand.speed)
+        torque_reserve(pts.gear, pts.t_em, pts.mode, n, v, step_end_speed(float(demand.power), v, self.dt, p), p, ok)
         if inside and w is not None and trusted:
             k = i + 1
             off = w.off if w.off is not None else w.on

@@ -7,11 +7,11 @@ much as on its slow part (the speed level, the road). Navigation-grade predictio
 for it (a price too high early charges the battery with fuel that a later price of zero wastes).
 
 Two things are done to each prediction before it is planned on. First it is blended with the earlier
-predictions of the same steps (an exponential average with weight `ensemble_weight` for the newest,
-aligned by drive step, after the first RAMP[0] s): a source whose errors are independent from one
-update to the next (noise) loses most of its noise, one that agrees with itself (a perfect or a
-navigation-grade prediction, renewed from the same map) is unchanged; real news in a prediction takes
-a few updates to weigh fully.
+predictions of the same steps (aligned by drive step, after the first RAMP[0] s: the n-th prediction of
+a step weighs 1/n until that falls to `ensemble_weight`, an exponential average from then on): a source
+whose errors are independent from one update to the next (noise) loses most of its noise, one that
+agrees with itself (a perfect or a navigation-grade prediction, renewed from the same map) is
+unchanged; real news in a prediction takes a few updates to weigh fully.
 
 Then its speed is split into a slow part (a centred moving average over `slow_window` s) and a
 fast part, and the planner plans on
@@ -101,6 +101,7 @@ class PredictionTrust:
         self.driven = np.full(n, np.nan)      # m/s, mean speed of each step driven
         self.pred_fast = np.full(n, np.nan)   # m/s, predicted fast part `lead` ahead of each step
         self.ensemble = np.full(n, np.nan)    # m/s, the blended prediction of each step boundary
+        self.count = np.zeros(n)              # predictions blended into each step boundary
         self._sxy = self._sxx = self._syy = 0.0
         self._n = 0
         self._done = 0                        # steps whose comparison is in the sums
@@ -108,9 +109,9 @@ class PredictionTrust:
     def _grow(self, n: int) -> None:
         if n > self.driven.size:
             m = max(n, 2 * self.driven.size)
-            for name in ("driven", "pred_fast", "ensemble"):
+            for name in ("driven", "pred_fast", "ensemble", "count"):
                 a = getattr(self, name)
-                b = np.full(m, np.nan)
+                b = np.full(m, 0.0 if name == "count" else np.nan)
                 b[:a.size] = a
                 setattr(self, name, b)
 
@@ -141,11 +142,18 @@ class PredictionTrust:
         n = v.size
         self._grow(start_step + n + 1)
         old = self.ensemble[start_step:start_step + n]
-        a = self.settings.ensemble_weight
-        w = np.where(np.isfinite(old), self._ramp(n, ends_trip) * (1.0 - a), 0.0)
-        out = v + w * (np.where(np.isfinite(old), old, v) - v)
+        have = np.isfinite(old)
+        count = np.where(have, self.count[start_step:start_step + n], 0.0)
+        # the newest weighs 1 / (predictions of the step so far) until that falls to ensemble_weight: the
+        # first predictions of a step are averaged evenly (an exponential average from the first alone
+        # keeps 0.85 of its noise after the second and 0.2 after ten)
+        a = np.maximum(self.settings.ensemble_weight, 1.0 / (count + 1.0))
+        w = np.where(have, self._ramp(n, ends_trip) * (1.0 - a), 0.0)
+        out = v + w * (np.where(have, old, v) - v)
         self.ensemble[start_step:start_step + n] = out
+        self.count[start_step:start_step + n] = count + 1.0
         self.ensemble[start_step + n:] = np.nan         # beyond the newest prediction's end: not predicted
+        self.count[start_step + n:] = 0.0
         self._record(start_step, out)
         return out
 
