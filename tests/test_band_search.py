@@ -61,9 +61,9 @@ def test_band_replan_equals_the_exact_solve(lookup, demands, params, drive, star
                         edges=edges.slice(k))
     exact = lookup.solve(dem.slice(k), soc, target, start_step=k, on_unreachable="nearest")
     if near is None:        # the plan did not end at its target: no band (the planner's rule)
-        assert fast.stats["band"] is Band.OFF
+        assert fast.stats.band is Band.OFF
     else:
-        assert fast.stats["band"] in (Band.USED, Band.FALLBACK)
+        assert fast.stats.band in (Band.USED, Band.FALLBACK)
     assert fast.fuel_total == pytest.approx(exact.fuel_total, rel=5e-5, abs=1e-6)     # 0.005 %
     assert fast.soc_final == pytest.approx(exact.soc_final, abs=1e-6) and fast.status == exact.status
 
@@ -78,7 +78,7 @@ def test_band_far_from_the_optimum_falls_back(lookup, demands, params):
     high[0] = plan.soc[0] * params.e_cap                     # the start inside, the rest far off
     for near in (high, plan.soc * params.e_cap + 2 * BAND_HALF_WIDTH):
         fast = lookup.solve(dem, 0.9, 0.7, near=near)
-        assert fast.stats["band"] is Band.FALLBACK and fast.stats["band_reason"], fast.stats["band"]
+        assert fast.stats.band is Band.FALLBACK and fast.stats.band_reason, fast.stats.band
         assert fast.fuel_total == pytest.approx(exact.fuel_total, rel=1e-9) and np.array_equal(fast.gear, exact.gear)
     ok = lookup.solve(dem, 0.9, 0.7, near=plan.soc * params.e_cap)
-    assert ok.stats["band"] is Band.USED and ok.fuel_total == pytest.approx(exact.fuel_total, rel=1e-9)
+    assert ok.stats.band is Band.USED and ok.fuel_total == pytest.approx(exact.fuel_total, rel=1e-9)

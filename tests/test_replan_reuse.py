@@ -88,9 +88,9 @@ def test_a_replan_follows_the_kept_cost_to_go_with_the_plan_of_a_sweep(tables, s
         req = core.request(k, float(core.plan.soc[k - core.plan.start_step] + drift))
         fast = core.solve_request(req)
         ex = exact(ref, core, dem, req)
-        reused += fast.stats["reused_cost_to_go"]
-        if fast.stats["reused_cost_to_go"]:
-            assert fast.stats["sweep_s"] < ex.stats["sweep_s"] / 10     # no sweep of its own (a tail's at most)
+        reused += fast.stats.reused_cost_to_go
+        if fast.stats.reused_cost_to_go:
+            assert fast.stats.sweep_s < ex.stats.sweep_s / 10     # no sweep of its own (a tail's at most)
         assert fast.fuel_total == pytest.approx(ex.fuel_total, rel=1e-9, abs=1e-9)
         assert np.array_equal(fast.gear, ex.gear) and np.allclose(fast.soc, ex.soc, atol=1e-9)
         core.install(fast, "periodic", 0.0)
@@ -111,7 +111,7 @@ def test_the_kept_cost_to_go_is_refused_where_it_cannot_stand(solvers, drives, p
     def replan(k, soc, target=None, expect=False):
         req = core.request(k, soc, target=target)
         fast = core.solve_request(req)
-        assert expect is None or fast.stats["reused_cost_to_go"] is expect, (k, soc, target)
+        assert expect is None or fast.stats.reused_cost_to_go is expect, (k, soc, target)
         ex = exact(ref, core, dem, req)
         assert fast.fuel_total == pytest.approx(ex.fuel_total, rel=5e-5, abs=1e-6)
         core.install(fast, "periodic", 0.0)
@@ -160,6 +160,6 @@ def test_a_replan_within_a_node_of_the_soc_window_plans_on_the_lattice_through_i
     fast = core.solve_request(req)
     ex = exact(ref, core, dem, req)
     through = ref.solve(dem.slice(200), req.soc, req.target, start_step=200, on_unreachable="nearest")
-    assert not fast.stats["reused_cost_to_go"]
+    assert not fast.stats.reused_cost_to_go
     assert fast.fuel_total == pytest.approx(ex.fuel_total, rel=1e-9, abs=1e-9) == through.fuel_total
     assert np.array_equal(fast.gear, through.gear)

@@ -208,5 +208,5 @@ def test_checkpointed_cost_to_go_gives_the_same_plan(tables, params, vail, start
     for x, y in zip(*plans):
         for f in ("gear", "mode", "t_ice", "t_em", "soc", "fuel"):
             assert np.array_equal(getattr(x, f), getattr(y, f)), f
-    assert plans[0][0].stats["stored_rows"] == 1500
-    assert plans[1][0].stats["stored_rows"] < 150 and plans[1][1].stats["band"] is Band.USED
+    assert plans[0][0].stats.stored_rows == 1500
+    assert plans[1][0].stats.stored_rows < 150 and plans[1][1].stats.band is Band.USED

@@ -58,7 +58,7 @@ def test_ecms_factor_is_bisected_to_the_target(params, solver_cfg, udds):
     ec = make_strategy("ecms", params, solver_cfg)
     demand = drive_demand(udds, params)
     plan = ec.solve(demand, 0.6, 0.5)
-    s = plan.stats["equivalence_factor"]
+    s = plan.stats.equivalence_factor
     step = params.p_batt_max * 1.0 / params.e_cap
     assert 0.5 - 1e-4 <= plan.soc_final <= 0.5 + step
     final = lambda factor: ec.run(demand, 0.6, factor)[5][-1] / params.e_cap  # noqa: E731

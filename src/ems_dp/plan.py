@@ -8,7 +8,7 @@ from __future__ import annotations
 import enum
 import json
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -52,12 +52,63 @@ SOLVER_ALIASES = {"lookup": "ltdp", "standard": "dp"}      # deprecated spelling
 
 
 class Band(str, enum.Enum):
-    """How a replan searched near the previous trajectory (Plan.stats["band"]; a str, so JSON and the
-    plan files carry its value)."""
+    """How a replan searched near the previous trajectory (PlanStats.band; a str, so JSON and the plan
+    files carry its value)."""
 
     OFF = "off"              # no band: a first solve, or a solver without one
     USED = "used"            # the optimum lies inside the band (or the kept cost-to-go was followed)
-    FALLBACK = "fallback"    # the band could not hold it: the whole lattice decided (stats["band_reason"])
+    FALLBACK = "fallback"    # the band could not hold it: the whole lattice decided (PlanStats.band_reason)
+
+
+@dataclass(frozen=True)
+class PlanStats:
+    """What a solve reports beside its plan; None where its solver does not report it (and then it is not
+    in the plan's JSON either). Seconds, counts, kg, J."""
+
+    # LT-DP (solvers.ltdp.solver)
+    sweep_s: float | None = None              # s in min-plus sweeps
+    edges_s: float | None = None              # s building the edges
+    nodes: int | None = None                  # lattice (or DP grid) nodes per step boundary
+    edges_per_step: int | None = None
+    extra_edges_per_step: float | None = None
+    extra_edges_used: int | None = None
+    cone_nodes: int | None = None
+    stored_rows: int | None = None            # cost-to-go rows kept (the others swept again when followed)
+    realise_retries: int | None = None        # edges with no exact realisation, dropped
+    cost_corrections: int | None = None       # sweeps again after a realised edge came out dearer
+    tail_resolves: int | None = None
+    leftover_spent_j: float | None = None     # J above the target spent at the end
+    cost_to_go_kg: float | None = None
+    band: Band | None = None                  # how a replan used the band around the previous trajectory
+    band_reason: str | None = None            # why the band did not hold (Band.FALLBACK)
+    reused_cost_to_go: bool | None = None     # followed the kept cost-to-go instead of sweeping
+    brake_below_table_steps: int | None = None
+    # standard DP
+    max_controls: int | None = None
+    # ECMS
+    equivalence_factor: float | None = None   # -, its constant factor
+    bisection_passes: int | None = None
+    # set where the plan is used
+    prediction_trusted: bool | None = None    # the planner core: the prediction was planned on as it is
+    solve_cpu_s: float | None = None          # the planner node: CPU time of the solve's thread
+    cycle: str | None = None                  # `ems-dp plan`: the drive planned
+    distance_m: float | None = None
+
+    def to_dict(self) -> dict:
+        """The reported fields (JSON values: the band as its string)."""
+        return {k: (v.value if isinstance(v, Band) else v) for k, v in asdict(self).items() if v is not None}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "PlanStats":
+        """From to_dict's output; EmsDpError naming an unknown field."""
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - names)
+        if unknown:
+            raise EmsDpError(f"plan stats: unknown field {', '.join(unknown)}")
+        d = dict(d)
+        if d.get("band") is not None:
+            d["band"] = Band(d["band"])
+        return cls(**d)
 
 
 @dataclass(frozen=True)
@@ -99,7 +150,7 @@ class Plan:
     solve_seconds: float = 0.0  # s, wall time of the solve
     status: PlanStatus = STATUS_OK
     message: str = ""
-    stats: dict = field(default_factory=dict)
+    stats: PlanStats = field(default_factory=PlanStats)
     power: np.ndarray | None = None    # W, wheel power each step was planned for (the predicted demand)
     speed: np.ndarray | None = None    # m/s, its mean speed
     value: ValueWindow | None = None   # the cost-to-go near the trajectory (LT-DP)
@@ -127,7 +178,7 @@ class Plan:
             "solver": self.solver.value, "start_step": self.start_step, "dt": self.dt,
             "soc_target": self.soc_target, "soc_target_used": self.soc_target_used,
             "solve_seconds": self.solve_seconds, "status": str(self.status), "message": self.message,
-            "stats": self.stats,
+            "stats": self.stats.to_dict(),
             "gear": self.gear.tolist(), "mode": self.mode.tolist(), "t_ice": self.t_ice.tolist(),
             "t_em": self.t_em.tolist(), "soc": self.soc.tolist(), "fuel": self.fuel.tolist(),
             "flags": self.flags.tolist(),
@@ -143,7 +194,7 @@ class Plan:
         return cls(solver=Solver.parse(d["solver"]), start_step=int(d["start_step"]), dt=float(d["dt"]),
                    soc_target=float(d["soc_target"]), soc_target_used=float(d["soc_target_used"]),
                    solve_seconds=float(d.get("solve_seconds", 0.0)), status=PlanStatus(d.get("status", "ok")),
-                   message=d.get("message", ""), stats=d.get("stats", {}),
+                   message=d.get("message", ""), stats=PlanStats.from_dict(d.get("stats", {})),
                    gear=arr["gear"].astype(int), mode=arr["mode"].astype(int),
                    t_ice=arr["t_ice"].astype(float), t_em=arr["t_em"].astype(float),
                    soc=arr["soc"].astype(float), fuel=arr["fuel"].astype(float),

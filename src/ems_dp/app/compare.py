@@ -193,7 +193,7 @@ def compare(setup: Setup, drive: Drive, soc_initial: float, soc_final: float,
                 ec = make_strategy("ecms", p, setup.solver)
                 ec.warm_up()
                 plan = ec.solve(demand, soc_initial, soc_final, on_unreachable="nearest")
-                solve_s, stats = plan.solve_seconds, dict(plan.stats)
+                solve_s, stats = plan.solve_seconds, plan.stats.to_dict()
             run = simulate_plan(setup, drive, plan, soc_initial)
         m = run.metrics
         runs[name] = SolverRun(name=name, plan=plan, solve_seconds=solve_s, run=run, steps=drive.n_steps,

@@ -1,6 +1,7 @@
 """Jobs: plan a drive with either solver; forward-simulate a plan."""
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 from ems_dp.app.setup import Setup
@@ -52,8 +53,7 @@ def plan_drive(setup: Setup, drive: Drive, soc_initial: float, soc_final: float,
         plan = setup.lookup().solve(demand, soc_initial, soc_final)
     else:
         plan = setup.standard().solve(demand, soc_initial, soc_final, progress=setup.progress("standard DP"))
-    plan.stats["cycle"] = drive.name
-    plan.stats["distance_m"] = drive.distance
+    plan.stats = dataclasses.replace(plan.stats, cycle=drive.name, distance_m=drive.distance)
     return PlanResult(plan=plan, drive=drive)
 
 

@@ -19,6 +19,7 @@ drive the transitions through the standard lifecycle services.
 """
 from __future__ import annotations
 
+import dataclasses
 import queue
 import sys
 import time
@@ -380,7 +381,7 @@ class PlannerNode(LifecycleNode):
         c0 = time.thread_time()
         try:
             plan, error = core.solve_request(req), None
-            plan.stats["solve_cpu_s"] = time.thread_time() - c0
+            plan.stats = dataclasses.replace(plan.stats, solve_cpu_s=time.thread_time() - c0)
         except Exception as exc:  # noqa: BLE001 - reported on the executor thread, the last plan stays
             plan, error = None, exc
         self._results.put((config_id, req, plan, error))
@@ -419,10 +420,10 @@ class PlannerNode(LifecycleNode):
         plan_id = core.install(plan, req.trigger, req.route.stamp)
         self._solve_times.append(plan.solve_seconds)
         self._replans += 1
-        band = plan.stats.get("band", Band.OFF)
+        band = plan.stats.band or Band.OFF
         if band != Band.OFF:
             self._band[band] += 1
-        self._reused += bool(plan.stats.get("reused_cost_to_go", False))
+        self._reused += bool(plan.stats.reused_cost_to_go)
         msg = plan_to_msg(plan, plan_id, core.route.route_id, req.trigger, time.time(), req.route.stamp,
                           core.executor.path_prices(plan))
         if self._active:
@@ -432,8 +433,8 @@ class PlannerNode(LifecycleNode):
             self._plan_msg = msg      # published at activation
         self.get_logger().info(f"plan {plan_id} ({req.trigger}) from step {plan.start_step}: "
                                f"{plan.n_steps} steps in {plan.solve_seconds * 1e3:.0f} ms "
-                               f"(cpu {plan.stats.get('solve_cpu_s', 0) * 1e3:.0f} ms, "
-                               f"sweep {plan.stats.get('sweep_s', 0) * 1e3:.0f} ms), "
+                               f"(cpu {(plan.stats.solve_cpu_s or 0.0) * 1e3:.0f} ms, "
+                               f"sweep {(plan.stats.sweep_s or 0.0) * 1e3:.0f} ms), "
                                f"fuel {plan.fuel_total * 1e3:.1f} g, status {plan.status}")
 
     def _publish_setpoint(self, step: int) -> None:

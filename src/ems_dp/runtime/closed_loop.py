@@ -140,9 +140,9 @@ def run_inprocess(lookup: LookupDP, drive: Drive, soc_initial: float, settings: 
         core.install(plan, trigger, req.route.stamp)
         times.append(plan.solve_seconds)
         triggers.append(trigger)
-        bands.append(plan.stats.get("band", Band.OFF))
+        bands.append(plan.stats.band or Band.OFF)
         nonlocal reused
-        reused += bool(plan.stats.get("reused_cost_to_go", False))
+        reused += bool(plan.stats.reused_cost_to_go)
 
     d = sim.demand
     while not sim.done:

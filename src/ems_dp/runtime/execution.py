@@ -183,6 +183,12 @@ def _path_prices(e, base, offsets, on, off, h, cap, lhv, out):
         out[i] = (a - b) / (2 * h) * lhv if (a < INF and b < INF) else np.nan
 
 
+def _factor(plan: Plan, default: float = float("nan")) -> float:
+    """The constant equivalence factor of a plan without a value window (ECMS), or `default`."""
+    f = plan.stats.equivalence_factor
+    return float(f) if f is not None else default
+
+
 class Executor:
     """Decides the set-point of each step at the measured demand from the current plan (see the module
     doc). One per planner; remembers the price of its last decision (held past a plan's end)."""
@@ -260,7 +266,7 @@ class Executor:
         else:       # a constant price: the window's slope here, the plan's factor, or past the end the last price
             price = self.price(plan, i, e + credit) if inside else self.last_price
             if not price == price:
-                price = float(plan.stats.get("equivalence_factor", 0.0))
+                price = _factor(plan, 0.0)
             none = np.zeros(1)
             j = choose(pts.fuel, pts.de, pts.mode, n, e, p.e_min, p.e_max, 0.0, none, none, none, bool(engine_on),
                        p.eng_start, min(max(price, 0.0), self.price_max) / p.lhv, self._cap, ok)
@@ -280,7 +286,7 @@ class Executor:
         constant factor of a plan without a window (ECMS); nan where the window holds no value there."""
         w = plan.value
         if w is None:
-            return float(plan.stats.get("equivalence_factor", float("nan")))
+            return _factor(plan)
         k = min(max(i + 1, 0), w.rows - 1)
         x = e - w.base[k]
         off = w.off if w.off is not None else w.on
@@ -296,7 +302,7 @@ class Executor:
         (nan where the window holds none); a plan without a window: its constant factor."""
         w = plan.value
         if w is None:
-            return np.full(plan.n_steps, float(plan.stats.get("equivalence_factor", float("nan"))))
+            return np.full(plan.n_steps, _factor(plan))
         off = w.off if w.off is not None else w.on
         out = np.empty(plan.n_steps)
         _path_prices(plan.soc * self.params.e_cap, w.base, w.offsets, w.on, off, PRICE_DE, self._cap,

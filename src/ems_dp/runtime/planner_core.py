@@ -361,12 +361,13 @@ class PlannerCore:
         return self.request(step, self.soc, trigger=trigger)
 
     def solve_request(self, req: "SolveRequest") -> Plan:
-        """Solve `req` (the plan's stats["prediction_trusted"]: whether its prediction was used as it is,
+        """Solve `req` (the plan's stats.prediction_trusted: whether its prediction was used as it is,
         see prediction_trust). Reads only `req` and the lookup DP, never this core's changing state, so a
         worker thread may run it while the core takes new inputs (one solve at a time: the DP's buffers
         are shared)."""
         plan = self._solve_request(req)
-        plan.stats["prediction_trusted"] = req.route.trust is None or req.route.trust.exact
+        trusted = req.route.trust is None or req.route.trust.exact
+        plan.stats = dataclasses.replace(plan.stats, prediction_trusted=trusted)
         return plan
 
     def _solve_request(self, req: "SolveRequest") -> Plan:
@@ -450,7 +451,7 @@ class PlannerCore:
             return None
         out = self.executor.decide(self.plan, d, self.soc, self.engine_running(step), plan_id=self.plan_id,
                                    route_id=self.route.route_id if self.route else 0,
-                                   trusted=bool(self.plan.stats.get("prediction_trusted", True)))
+                                   trusted=self.plan.stats.prediction_trusted is not False)
         sp = out.setpoint if out is not None else None
         if sp is not None:
             self.engine_on = sp.mode == Mode.HYBRID

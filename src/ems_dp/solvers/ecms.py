@@ -25,7 +25,7 @@ from numba import njit
 
 from ems_dp.config import SolverConfig
 from ems_dp.errors import InfeasibleError
-from ems_dp.plan import STATUS_OK, STATUS_TARGET_ADJUSTED, Plan, Solver
+from ems_dp.plan import STATUS_OK, STATUS_TARGET_ADJUSTED, Plan, PlanStats, Solver
 from ems_dp.solvers.step_points import WINDOW_TOL, ENGINE_SUBDIVISIONS, StepPoints, least_outside, step_points
 from ems_dp.vehicle.demand import Demand
 from ems_dp.vehicle.params import INF, Params
@@ -183,7 +183,7 @@ class ECMS:
                     soc=energy / p.e_cap, fuel=fuel, flags=flags, soc_target=soc_final,
                     soc_target_used=float(energy[-1] / p.e_cap) if status != STATUS_OK else soc_final,
                     status=status, message=message,
-                    stats={"equivalence_factor": factor, "bisection_passes": runs})
+                    stats=PlanStats(equivalence_factor=factor, bisection_passes=runs))
         plan.solve_seconds = time.perf_counter() - t0
         return plan
 

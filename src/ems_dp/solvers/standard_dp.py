@@ -18,7 +18,7 @@ import numpy as np
 from numba import njit
 
 from ems_dp.errors import InfeasibleError
-from ems_dp.plan import STATUS_OK, Plan, Solver
+from ems_dp.plan import STATUS_OK, Plan, PlanStats, Solver
 from ems_dp.solvers.ltdp.realise import engine_starts
 from ems_dp.solvers.ltdp.solver import require_soc_window
 from ems_dp.vehicle.demand import Demand
@@ -348,7 +348,7 @@ class StandardDP:
         plan = Plan(solver=Solver.DP, start_step=start_step, dt=dt, gear=gear, mode=mode, t_ice=t_ice,
                     t_em=t_em, soc=e / p.e_cap, fuel=fuel, flags=np.zeros(K, np.int64),
                     soc_target=soc_final, soc_target_used=soc_final, status=STATUS_OK,
-                    stats={"nodes": int(N), "max_controls": int(n_ctrl)})
+                    stats=PlanStats(nodes=int(N), max_controls=int(n_ctrl)))
         plan.solve_seconds = time.perf_counter() - t0
         return plan
 

@@ -44,6 +44,7 @@ from ems_dp.plan import (
     STATUS_TARGET_ADJUSTED,
     Band,
     Plan,
+    PlanStats,
     Solver,
     ValueWindow,
 )
@@ -343,12 +344,12 @@ class LookupDP:
         runs before the first step (with `engine.start_fuel` > 0, starting it costs that fuel).
         near: battery energy (J, per step boundary, K + 1) of a trajectory the optimum is expected close
         to (a replan): the lattice is first searched within +-BAND_HALF_WIDTH of it, and on the whole
-        lattice only if the path found touches the band (or the band has no plan); stats["band"] says
+        lattice only if the path found touches the band (or the band has no plan); stats.band says
         which. edges: this demand's `edges` if already known (e.g. a slice of the route's; not modified).
         offsets: the lattice to plan on (lattice_offsets per step boundary, K + 1; default: the one with a
         node at the initial state): a replan on its route's lattice starts between two nodes, and a solve
         with edges given keeps its cost-to-go, so that the next replan on the same lattice, route and
-        target follows it again instead of sweeping (stats["reused_cost_to_go"]; the same plan a sweep
+        target follows it again instead of sweeping (stats.reused_cost_to_go; the same plan a sweep
         of the same band would give). A start within a node of the SOC window's bounds plans on the
         lattice through the initial state instead.
         """
@@ -480,13 +481,13 @@ class LookupDP:
         plan = Plan(solver=Solver.LTDP, start_step=start_step, dt=t.dt, gear=r.gear, mode=r.mode, t_ice=r.t_ice,
                     t_em=r.t_em, soc=soc, fuel=r.fuel, flags=flags, soc_target=soc_final,
                     soc_target_used=float(soc_used), status=status, message=message,
-                    stats={"sweep_s": r.sweep_s, "edges_s": t_edges, "nodes": r.nodes, "edges_per_step": int(t.n_m),
-                           "extra_edges_per_step": float(np.mean(e.xn)), "extra_edges_used": r.extras_used,
-                           "cone_nodes": r.cone_nodes, "stored_rows": r.stored_rows, "realise_retries": r.retries,
-                           "cost_corrections": r.corrections, "tail_resolves": tails, "leftover_spent_j": spent,
-                           "cost_to_go_kg": r.j_opt, "band": band, "band_reason": band_reason,
-                           "reused_cost_to_go": reused,
-                           "brake_below_table_steps": int(np.count_nonzero(flags & FLAG_BRAKE_BELOW_TABLE))},
+                    stats=PlanStats(sweep_s=r.sweep_s, edges_s=t_edges, nodes=r.nodes, edges_per_step=int(t.n_m),
+                                    extra_edges_per_step=float(np.mean(e.xn)), extra_edges_used=r.extras_used,
+                                    cone_nodes=r.cone_nodes, stored_rows=r.stored_rows, realise_retries=r.retries,
+                                    cost_corrections=r.corrections, tail_resolves=tails, leftover_spent_j=spent,
+                                    cost_to_go_kg=r.j_opt, band=band, band_reason=band_reason,
+                                    reused_cost_to_go=reused,
+                                    brake_below_table_steps=int(np.count_nonzero(flags & FLAG_BRAKE_BELOW_TABLE))),
                     power=np.asarray(demand.power, float), speed=np.asarray(demand.speed, float), value=r.value)
         return plan
 
