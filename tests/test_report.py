@@ -49,9 +49,19 @@ def test_axes_carry_the_data_ranges(report, vail):
     lo, hi = d["elevation_time"]["ylim"]
     assert lo <= seg.elevation.min() and hi >= seg.elevation.max()
     assert d["speed_distance"]["xlim"][1] >= seg.distance / 1e3
+    # what is drawn: the trace itself, and each strategy's SOC from 0.9 to the recorded / planned end
+    spd = d["speed_time"]["data"][0]
+    assert spd["n"] == seg.speed.size and spd["y"][3] == pytest.approx(seg.speed.max() * 3.6)
+    assert spd["x"] == pytest.approx([0.0, 1903.0])
     s = figs["soc"]
     assert s["lines"] == 4                                      # standard, LT-DP, closed loop, target
     assert s["ylim"][0] <= 0.3 and s["ylim"][1] >= 0.9
+    soc = {ln["label"]: ln for ln in s["data"]}
+    assert set(soc) == {"standard DP", "LT-DP", "closed loop", "target 0.3"}
+    for name in ("standard DP", "LT-DP"):
+        assert soc[name]["y"][0] == pytest.approx(0.9) and soc[name]["y"][1] == pytest.approx(0.3, abs=2e-3)
+        assert soc[name]["n"] == seg.speed.size
+    assert soc["target 0.3"]["y"][2] == soc["target 0.3"]["y"][3] == 0.3
     t = figs["torques"]
     assert t["t_em"]["ylim"][0] < -50 and t["t_ice"]["ylim"][1] > 60
     assert t["gear"]["ylim"][1] >= 7
@@ -65,6 +75,7 @@ def test_axes_carry_the_data_ranges(report, vail):
     loop = (out / "index.html").read_text().split("<h2>Closed loop</h2>", 1)[1].split("</table>", 1)[0]
     from ems_dp.recording.replay import summarize
     sm = summarize(rec)
+    assert soc["closed loop"]["y"][1] == pytest.approx(sm["soc_final"], abs=1e-6)
     assert f"<td>final SOC</td><td>{sm['soc_final']:.4g}</td><td>-</td>" in loop, loop
     assert f"<td>steps driven</td><td>{sm['steps']}</td>" in loop
     assert "soc_final" not in loop and "_ms" not in loop

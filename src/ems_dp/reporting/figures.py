@@ -65,8 +65,18 @@ def _save(fig, path: Path) -> Path:
 
 
 def _ranges(ax) -> dict:
+    """An axes' limits, labels and what each line draws (label, points, first / last / least / largest y,
+    first / last x), for figures.json: what a reader or a test can check against the data."""
+    def line(ln) -> dict:
+        x = np.asarray(ln.get_xdata(), float)
+        y = np.asarray(ln.get_ydata(), float)
+        ok = np.isfinite(y)
+        yy = y[ok] if ok.any() else np.array([np.nan])
+        return {"label": str(ln.get_label()), "n": int(y.size), "x": [float(x[0]), float(x[-1])] if x.size else [],
+                "y": [float(yy[0]), float(yy[-1]), float(yy.min()), float(yy.max())]}
     return {"xlim": [float(v) for v in ax.get_xlim()], "ylim": [float(v) for v in ax.get_ylim()],
-            "xlabel": ax.get_xlabel(), "ylabel": ax.get_ylabel(), "lines": len(ax.lines)}
+            "xlabel": ax.get_xlabel(), "ylabel": ax.get_ylabel(), "lines": len(ax.lines),
+            "data": [line(ln) for ln in ax.lines]}
 
 
 def fig_drive(d: ReportData, out: Path) -> dict:
