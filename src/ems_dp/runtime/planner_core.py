@@ -21,13 +21,14 @@ from ems_dp.contract import Decision, DriverDemand, Execution, Mode, RouteUpdate
 from ems_dp.errors import EmsDpError
 from ems_dp.plan import Plan, Solver
 from ems_dp.runtime.execution import Executor
+from ems_dp.runtime.grade_bias import GradeBias
 from ems_dp.runtime.prediction_trust import PredictionTrust, Trust, TrustSettings
 from ems_dp.solvers.ltdp.edges import lattice_offsets
 from ems_dp.solvers.ltdp.solver import LookupDP
 from ems_dp.solvers.ltdp.tables import table_axes
-from ems_dp.vehicle.demand import Demand, drive_demand
+from ems_dp.vehicle.demand import Demand, drive_demand, drive_elevation
 from ems_dp.vehicle.params import MODE_HYBRID, Params
-from ems_dp.vehicle.route import make_drive
+from ems_dp.vehicle.route import MAX_SIN_SLOPE, make_drive
 from ems_dp.vehicle.validation import check_demand, check_percentage, check_route
 
 TRIGGER_INITIAL = Trigger.INITIAL
@@ -133,6 +134,8 @@ class PlannerCore:
         self.settings = settings or PlannerSettings()
         self.executor = Executor(self.params, self.limits.dt)
         self.trust = PredictionTrust(self.limits.dt, trust)
+        self.grade = GradeBias(self.params, self.limits.dt) if self.params is not None else None
+        self.grade_bias = 0.0         # -, sin: the route source's grade bias, added to its slopes
         self.route: Route | None = None
         self.soc: float | None = None
         self.soc_stamp: float | None = None
@@ -176,6 +179,15 @@ class PlannerCore:
         if new_trip or old is None:
             self.trust.reset()
             self.executor.reset()
+            if self.grade is not None:
+                self.grade.reset()
+        if self.grade is not None:
+            self.grade_bias = self.grade.bias(int(r.start_step))
+            self.grade.record_route(int(r.start_step), drive.speed, drive.sin_slope,
+                                    drive_elevation(drive, self.params))
+            if self.grade_bias:
+                slope_fixed = np.clip(drive.sin_slope + self.grade_bias, -MAX_SIN_SLOPE, MAX_SIN_SLOPE)
+                drive = self._route_drive(r.route_id, speed, elevation, slope_fixed, float(r.time_step))
         blended = self.trust.blend(int(r.start_step), drive.speed, ends_trip=bool(r.ends_trip))
         if not np.array_equal(blended, drive.speed):
             drive = self._route_drive(r.route_id, blended, elevation, drive.sin_slope, float(r.time_step))
@@ -213,6 +225,8 @@ class PlannerCore:
             return f"step {step} goes backwards (the last demand was for step {self.demand.step})"
         self.demand = DriverDemand(step=int(step), power=float(power), speed=float(speed), stopped=bool(stopped))
         self.trust.record_speed(int(step), float(speed))
+        if self.grade is not None:
+            self.grade.record_demand(int(step), float(power), float(speed))
         return None
 
     def route_due(self, step: int) -> bool:
