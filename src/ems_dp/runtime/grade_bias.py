@@ -20,6 +20,7 @@ loop measures exactly as in process.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from ems_dp.vehicle.model import air_density, road_force
 from ems_dp.vehicle.params import Params
@@ -46,14 +47,22 @@ class GradeBias:
         n = 1024
         self.power = np.full(n, np.nan)       # W, driver's demand per step
         self.speed = np.full(n, np.nan)       # m/s, its mean speed
+        # cumulative over the measured steps 0..k-1: work beyond the level-road losses (J), distance (m),
+        # the climb the predictions in effect promised (m)
+        self.work = np.zeros(n + 1)
+        self.dist = np.zeros(n + 1)
+        self.promised = np.zeros(n + 1)
         self.routes = []                      # (first step, distance axis m, promised climb m, elevation m)
+        self._done = 0                        # steps measured
+        self._s = 0.0                         # m from the first sample of the prediction in effect at _done
 
     def _grow(self, n: int) -> None:
         if n > self.power.size:
             m = max(n, 2 * self.power.size)
-            for name in ("power", "speed"):
+            for name, fill in (("power", np.nan), ("speed", np.nan), ("work", 0.0), ("dist", 0.0),
+                               ("promised", 0.0)):
                 a = getattr(self, name)
-                b = np.full(m, np.nan)
+                b = np.full(m + (name not in ("power", "speed")), fill)
                 b[:a.size] = a
                 setattr(self, name, b)
 
@@ -75,54 +84,62 @@ class GradeBias:
         ds = 0.5 * (v[1:] + v[:-1]) * self.dt
         dist = np.concatenate([[0.0], np.cumsum(ds)])
         h = np.concatenate([[0.0], np.cumsum(0.5 * (s[1:] + s[:-1]) * ds)])
-        # earlier predictions of steps from here on are no longer in effect, and one whose successor
-        # started before the longest window a later measurement reads is of no more use
-        routes = [r for r in self.routes if r[0] < start_step] + [(int(start_step), dist, h,
-                                                                    np.asarray(elevation, float))]
-        cut = start_step - SETTLE - self.window - 1
-        self.routes = [r for i, r in enumerate(routes) if i + 1 == len(routes) or routes[i + 1][0] > cut]
+        # earlier predictions of steps from here on are no longer in effect
+        self.routes = [r for r in self.routes if r[0] < start_step]
+        self.routes.append((int(start_step), dist, h, np.asarray(elevation, float)))
+
+    def _measure(self, hi: int) -> None:
+        """Measure the steps _done..hi-1 against the predictions in effect at each."""
+        rs = self.routes
+        while self._done < hi:
+            k = self._done
+            i = max((j for j, r in enumerate(rs) if r[0] <= k), default=-1)
+            if i < 0:
+                return                                   # no prediction of this step
+            k0, dist, h, h_abs = rs[i]
+            if k == k0:
+                self._s = 0.0
+            k1 = min(rs[i + 1][0] if i + 1 < len(rs) else hi, hi)
+            v = self.speed[k:k1]
+            if not (np.isfinite(v).all() and np.isfinite(self.power[k:k1]).all()):
+                return
+            s_end = self._s + np.cumsum(v) * self.dt       # after each step
+            mid = s_end - 0.5 * v * self.dt
+            work = np.empty(v.size)
+            _level_work(v, self.power[k:k1], np.interp(mid, dist, h_abs), self.dt, self.params, work)
+            climb = np.diff(np.interp(np.concatenate([[self._s], s_end]), dist, h))
+            self.work[k + 1:k1 + 1] = self.work[k] + np.cumsum(work)
+            self.dist[k + 1:k1 + 1] = self.dist[k] + np.cumsum(v) * self.dt
+            self.promised[k + 1:k1 + 1] = self.promised[k] + np.cumsum(climb)
+            self._s = float(s_end[-1])
+            self._done = k1
+            del rs[:i]                                   # predictions before the one in effect: done
 
     def bias(self, before: int, deadband: float = DEADBAND) -> float:
         """The source's grade bias (sin, true minus predicted) measured over the steps of the last WINDOW s
         before step `before` - SETTLE; 0 inside `deadband` or on less than MIN_DISTANCE driven."""
         hi = min(before - SETTLE, self.power.size - 1)     # steps lo..hi-1 measured, hi's speed for the end
+        self._grow(hi + 2)
+        self._measure(hi)
+        hi = min(hi, self._done)
         lo = max(hi - self.window, 1)
-        if hi - lo < 2 or not self.routes:
+        if hi - lo < 2 or not np.isfinite(self.speed[hi]):
             return 0.0
-        v = self.speed[lo - 1:hi + 1]
-        pw = self.power[lo:hi]
-        if not (np.isfinite(v).all() and np.isfinite(pw).all()):
-            return 0.0
-        vk = v[1:-1]
-        driven = float(np.sum(vk)) * self.dt
-        if driven < MIN_DISTANCE or self.routes[0][0] > lo:     # (steps no recorded prediction covers)
+        driven = float(self.dist[hi] - self.dist[lo])
+        if driven < MIN_DISTANCE:
             return 0.0
         p = self.params
-        promised = 0.0
-        rho = np.empty(vk.size)
-        starts = [r[0] for r in self.routes]
-        for j, (k0, dist, h, elev) in enumerate(self.routes):
-            k1 = starts[j + 1] if j + 1 < len(starts) else hi
-            a, b = max(k0, lo), min(k1, hi)
-            if b <= a:
-                continue
-            # the car's distance from the prediction's first sample at each step's middle, a's start, b's end
-            s_a = float(np.sum(self.speed[k0:a])) * self.dt
-            mid = s_a + (np.cumsum(self.speed[a:b]) - 0.5 * self.speed[a:b]) * self.dt
-            s_b = s_a + float(np.sum(self.speed[a:b])) * self.dt
-            promised += float(np.interp(s_b, dist, h) - np.interp(s_a, dist, h))
-            rho[a - lo:b - lo] = _air_density(np.interp(mid, dist, elev), p)
-        v0, v1 = 0.5 * (v[0] + v[1]), 0.5 * (v[-2] + v[-1])
-        work = float(np.sum((pw - _level_force(vk, rho, p) * vk) * self.dt)) - 0.5 * p.mass_eff * (v1 * v1 - v0 * v0)
-        b = (work / (p.mass * p.gravity) - promised) / driven
+        v0 = 0.5 * (self.speed[lo - 1] + self.speed[lo])
+        v1 = 0.5 * (self.speed[hi - 1] + self.speed[hi])
+        work = float(self.work[hi] - self.work[lo]) - 0.5 * p.mass_eff * (v1 * v1 - v0 * v0)
+        b = (work / (p.mass * p.gravity) - float(self.promised[hi] - self.promised[lo])) / driven
         return b if abs(b) > deadband else 0.0
 
 
-def _air_density(elevation: np.ndarray, p: Params) -> np.ndarray:
-    return np.array([air_density(float(h), p) for h in elevation])
-
-
-def _level_force(v: np.ndarray, rho: np.ndarray, p: Params) -> np.ndarray:
-    """N, the road force at speeds v (m/s) and air densities rho on a level road without acceleration
-    (rolling and air)."""
-    return np.array([road_force(float(x), 0.0, 0.0, float(r), p) for x, r in zip(v, rho)])
+@njit(cache=True, nogil=True)
+def _level_work(v, power, elevation, dt, p, out):
+    """out[k], J: step k's demand (power W over dt s) beyond the rolling and air losses of a level road at
+    its speed v (m/s) and the air density of its elevation (m)."""
+    for k in range(v.shape[0]):
+        f0 = road_force(v[k], 0.0, 0.0, air_density(elevation[k], p), p)
+        out[k] = (power[k] - f0 * v[k]) * dt
