@@ -138,7 +138,7 @@ def test_the_motor_keeps_its_reserve_to_the_end_of_an_accelerating_step(params):
     v_end = step_end_speed(power, speed, 1.0, params)
     assert v_end > params.mot_wmax * params.r_wheel / params.ratios[0] > speed
     ok = np.ones(n, np.bool_)
-    torque_reserve(pts.gear, pts.t_em, pts.mode, n, speed, v_end, params, ok)
+    torque_reserve(pts.gear, pts.t_em, pts.mode, n, speed, power, 1.0, params, ok)
     electric = [i for i in range(n) if pts.mode[i] != MODE_HYBRID]
     assert not any(ok[i] for i in electric if pts.gear[i] == 1)
     assert all(ok[i] for i in electric if pts.gear[i] in (2, 3))

@@ -121,10 +121,12 @@ def step_end_speed(power, speed, dt, p):
 
 
 @njit(cache=True, nogil=True)
-def torque_reserve(gear, t_em, mode, n, speed, v_end, p, out):
+def torque_reserve(gear, t_em, mode, n, speed, power, dt, p, out):
     """out[i]: point i leaves the motor a reserve for the driver's correction within the step (at least
-    RESERVE_NM and RESERVE_SHARE of its torque limit, either direction) at the step's mean speed and at
-    the speed it ends at, `v_end` (m/s), and a hybrid point's engine stays below its top speed there."""
+    RESERVE_NM and RESERVE_SHARE of its torque limit, either direction) at the step's mean speed (m/s) and
+    at the speed it ends at (step_end_speed of its mean wheel power, W, over dt s), and a hybrid point's
+    engine stays below its top speed there."""
+    v_end = step_end_speed(power, speed, dt, p)
     for i in range(n):
         g = gear[i]
         if g < 1:
@@ -215,7 +217,7 @@ class Executor:
         row = np.zeros(3)
         choose(pts.fuel, pts.de, pts.mode, n, 0.5 * (self.params.e_min + self.params.e_max), self.params.e_min,
                self.params.e_max, 0.0, np.array([-1.0, 0.0, 1.0]), row, row, False, 0.0, -1.0, self._cap, self._ok)
-        torque_reserve(pts.gear, pts.t_em, pts.mode, n, 10.0, 10.5, self.params, self._ok)
+        torque_reserve(pts.gear, pts.t_em, pts.mode, n, 10.0, 1e4, self.dt, self.params, self._ok)
 
     def kinetic_credit(self, plan: Plan, i: int, speed: float) -> float:
         """J of battery energy the car's state is worth beyond its battery at plan step i, at mean speed
@@ -255,8 +257,7 @@ class Executor:
         if n == 0:
             return None
         ok = self._ok
-        v = float(demand.speed)
-        torque_reserve(pts.gear, pts.t_em, pts.mode, n, v, step_end_speed(float(demand.power), v, self.dt, p), p, ok)
+        torque_reserve(pts.gear, pts.t_em, pts.mode, n, float(demand.speed), float(demand.power), self.dt, p, ok)
         if inside and w is not None and trusted:
             k = i + 1
             off = w.off if w.off is not None else w.on

@@ -142,8 +142,8 @@ class PredictionTrust:
         n = v.size
         self._grow(start_step + n + 1)
         old = self.ensemble[start_step:start_step + n]
-        have = np.isfinite(old)
-        count = np.where(have, self.count[start_step:start_step + n], 0.0)
+        count = self.count[start_step:start_step + n].copy()
+        have = count > 0                                # (a step with no prediction yet: nan in ensemble)
         # the newest weighs 1 / (predictions of the step so far) until that falls to ensemble_weight: the
         # first predictions of a step are averaged evenly (an exponential average from the first alone
         # keeps 0.85 of its noise after the second and 0.2 after ten)
