@@ -92,3 +92,24 @@ def test_the_trip_end_is_kept_as_predicted():
             cond, tr = trust.condition(k, trust.blend(k, r.speed, ends_trip=ends_trip), ends_trip=ends_trip)
         assert tr.beta > 0.5 and r.speed[-1] == 0.0
         assert np.array_equal(cond[-6:], r.speed[-6:]) == keeps and (cond[-1] == 0.0) == keeps
+
+
+def test_a_smoothed_prediction_is_recognised_before_the_fast_parts_can_be_compared():
+    """In the first ~140 s no prediction's fast part has been compared with what was driven yet: a
+    segment-mean prediction, whose fast part is far weaker than the one driven so far, gets the missing
+    variance replayed already; the trace itself and a noisy prediction are left as they are."""
+    from conftest import ROOT
+
+    from ems_dp.vehicle.route import load_drive
+    d = load_drive(ROOT / "data" / "cycles" / "udds.csv")
+    for err, smoothed in ((PredictionError(profile="segment_mean", segment_length=1000), True),
+                          (PredictionError(), False), (PredictionError(noise_std=2.0), False)):
+        k, raw, blended, cond, tr = _drive_through(PredictionTrust(d.dt), d, err, until=101)
+        assert tr.evidence < 60                               # before the regression's judgement
+        assert (tr.beta > 0.5) == smoothed, err
+        assert np.array_equal(cond, blended) != smoothed
+    # before slow_window / 2 s of the driven fast part are settled there is nothing to compare with: as
+    # predicted
+    err = PredictionError(profile="segment_mean", segment_length=1000)
+    k, raw, blended, cond, tr = _drive_through(PredictionTrust(d.dt), d, err, until=41)
+    assert tr.exact and cond is blended

@@ -23,7 +23,9 @@ steps (`lead` s ahead), over the trip so far: 1 for a perfect prediction, var_a 
 noise (Wiener shrinkage), ~0 where the prediction has no fast part. beta makes up the variance the
 prediction leaves unexplained with the fast part of the last `replay` s driven, so that the planned
 future is as lively as the road has been. A perfect prediction is planned on unchanged (alpha 1,
-beta 0); until `min_evidence` s of steps have been compared the prediction is trusted as it is. The first
+beta 0). Until `min_evidence` s of steps have been compared the prediction is trusted as it is, unless
+its fast part is far weaker than the one driven so far (SMOOTH_SHARE of its variance): a smoothed
+prediction then gets the missing variance replayed from the first slow_window s driven on. The first
 RAMP[0] s of a prediction (the car's own state, the near future) are always kept, blending to the
 conditioned profile by RAMP[1] s, and so are the last ones of a prediction that ends the trip (the
 destination's stop: replaced by a replay or by earlier predictions that reached it at other steps, the
@@ -39,6 +41,13 @@ import numpy as np
 
 RAMP = (5.0, 30.0)   # s of lead: the prediction as it is before the first, conditioned after the second
 TRUSTED = 0.999      # alpha above this and beta below 1 - this: the prediction is used unchanged
+# before min_evidence, a prediction whose fast part has less than this share of the variance of the fast
+# part driven so far is taken for a smoothed one (segment means, speed limits), and the replay makes up the
+# rest: the first ~140 s of a trip are otherwise planned on a profile without stops, whose energy price is
+# too high (UDDS under 1 km segment means: 2.79 against 2.38 once judged; +0.75 -> +0.52 % fuel). 0.25
+# keeps every perfect and noisy prediction of the study as it is; 0.5 gave the same on UDDS and was worse
+# on HWFET (speed limits +0.73 -> +1.12 %)
+SMOOTH_SHARE = 0.25
 
 
 @dataclass(frozen=True)
@@ -105,6 +114,18 @@ class PredictionTrust:
         self._sxy = self._sxx = self._syy = 0.0
         self._n = 0
         self._done = 0                        # steps whose comparison is in the sums
+
+    def forget_predictions(self) -> None:
+        """The predictions so far no longer describe what the source's new ones do (they are re-timed from
+        now on, speed_bias): blending and the fast-part comparison start over; the speeds driven stay."""
+        self.pred_fast[:] = np.nan
+        self.ensemble[:] = np.nan
+        self.count[:] = 0.0
+        # the judgement so far stays, weighing as min_evidence steps: the new predictions' own comparisons
+        # decide from then on
+        keep = min(1.0, max(self.min_evidence, 1) / self._n) if self._n else 1.0
+        self._sxy, self._sxx, self._syy = keep * self._sxy, keep * self._sxx, keep * self._syy
+        self._n = int(round(keep * self._n))
 
     def _grow(self, n: int) -> None:
         if n > self.driven.size:
@@ -194,6 +215,26 @@ class PredictionTrust:
         beta = min(float(np.sqrt(unexplained / self._syy)), 1.0)
         return Trust(alpha, beta, self._n)
 
+    def _smooth_prior(self, start_step: int, v: np.ndarray, tr: Trust) -> Trust:
+        """Before the fast parts can be compared (`trust` has too little evidence): `tr` with beta making up
+        the variance of the driven fast part that the prediction's own fast part lacks, if that lacks more
+        than 1 - SMOOTH_SHARE of it (see SMOOTH_SHARE); `tr` unchanged otherwise, or before slow_window / 2 s
+        of the driven fast part are settled. (The replay itself needs slow_window s: until then such a
+        prediction is only not trusted, its plan priced, not followed, see execution.)"""
+        h = self.width // 2
+        end = min(start_step - h - 1, self.driven.size - h)
+        if end <= h or v.size <= self.width:
+            return tr
+        d = self.driven[:end + h]
+        if not np.isfinite(d).all():
+            return tr
+        var_driven = float(np.mean(((d - slow_part(d, self.width))[h:end]) ** 2))
+        m = 0.5 * (v[1:] + v[:-1])                  # step means, as the speeds driven
+        var_pred = float(np.mean(((m - slow_part(m, self.width))[:self.replay]) ** 2))
+        if not var_driven > 0.0 or var_pred >= SMOOTH_SHARE * var_driven:
+            return tr
+        return Trust(tr.alpha, float(np.sqrt(1.0 - var_pred / var_driven)), tr.evidence)
+
     def condition(self, start_step: int, speed: np.ndarray, max_speed: float = np.inf,
                   ends_trip: bool = False) -> tuple[np.ndarray, Trust]:
         """The speed samples (m/s) the planner plans on for a prediction from start_step (see the module
@@ -201,6 +242,8 @@ class PredictionTrust:
         kept as predicted (_ramp)."""
         v = np.asarray(speed, float)
         tr = self.trust(start_step)
+        if tr.evidence < max(self.min_evidence, 1):
+            tr = self._smooth_prior(start_step, v, tr)
         if tr.exact or v.size < 3:
             return v, tr
         slow = slow_part(v, self.width)
