@@ -463,7 +463,7 @@ class PlannerNode(LifecycleNode):
                   "rejected_driver_demand": self._rejected["driver_demand"],
                   "prediction_trust": (f"alpha {core.route.trust.alpha:.2f} beta {core.route.trust.beta:.2f}"
                                        if core.route is not None and core.route.trust is not None else "none"),
-                  "grade_bias": f"{core.grade_bias:.4f}",
+                  "grade_bias": f"{core.grade_bias:.4f}", "speed_bias": f"{core.speed_bias:.4f}",
                   "band_searches": self._band[Band.USED], "band_fallbacks": self._band[Band.FALLBACK],
                   "cost_to_go_reused": self._reused,
                   "solving": self._solving is not None,

@@ -23,6 +23,7 @@ from ems_dp.plan import Plan, Solver
 from ems_dp.runtime.execution import Executor
 from ems_dp.runtime.grade_bias import GradeBias
 from ems_dp.runtime.prediction_trust import PredictionTrust, Trust, TrustSettings
+from ems_dp.runtime.speed_bias import RESTART, SpeedBias, retime
 from ems_dp.solvers.ltdp.edges import lattice_offsets
 from ems_dp.solvers.ltdp.solver import LookupDP
 from ems_dp.solvers.ltdp.tables import table_axes
@@ -136,6 +137,9 @@ class PlannerCore:
         self.trust = PredictionTrust(self.limits.dt, trust)
         self.grade = GradeBias(self.params, self.limits.dt) if self.params is not None else None
         self.grade_bias = 0.0         # -, sin: the route source's grade bias, added to its slopes
+        self.pace = SpeedBias(self.limits.dt)
+        self.speed_bias = 0.0         # -, the route source's pace bias: its predictions re-timed by it
+        self._retimed = 0.0           # the bias the blended predictions were re-timed with
         self.route: Route | None = None
         self.soc: float | None = None
         self.soc_stamp: float | None = None
@@ -179,8 +183,19 @@ class PlannerCore:
         if new_trip or old is None:
             self.trust.reset()
             self.executor.reset()
+            self.pace.reset()
+            self._retimed = 0.0
             if self.grade is not None:
                 self.grade.reset()
+        self.speed_bias = self.pace.bias(int(r.start_step))
+        self.pace.record_route(int(r.start_step), speed)
+        if abs(self.speed_bias - self._retimed) > RESTART:
+            self.trust.forget_predictions()
+            self._retimed = self.speed_bias
+        if self.speed_bias:
+            speed, slope, elevation = retime(speed, slope, elevation, self.speed_bias, float(r.time_step),
+                                             self.limits.max_speed)
+            drive = self._route_drive(r.route_id, speed, elevation, slope, float(r.time_step))
         if self.grade is not None:
             self.grade_bias = self.grade.bias(int(r.start_step))
             self.grade.record_route(int(r.start_step), drive.speed, drive.sin_slope,
@@ -205,7 +220,7 @@ class PlannerCore:
                            time_step=float(r.time_step), speed=drive.speed, sin_slope=drive.sin_slope,
                            ends_trip=bool(r.ends_trip), stamp=float(r.stamp), demand=demand,
                            trip_distance=float(r.trip_distance), elevation=elevation if elevation.size else None,
-                           raw_speed=speed, next_update_step=int(r.next_update_step))
+                           raw_speed=np.asarray(r.speed, dtype=float), next_update_step=int(r.next_update_step))
         self._route_pending = True
         return None
 
@@ -225,6 +240,7 @@ class PlannerCore:
             return f"step {step} goes backwards (the last demand was for step {self.demand.step})"
         self.demand = DriverDemand(step=int(step), power=float(power), speed=float(speed), stopped=bool(stopped))
         self.trust.record_speed(int(step), float(speed))
+        self.pace.record_speed(int(step), float(speed))
         if self.grade is not None:
             self.grade.record_demand(int(step), float(power), float(speed))
         return None
