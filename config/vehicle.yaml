@@ -81,6 +81,8 @@ motor:
   # fit: a physical loss model fitted to the measured points by non-negative least squares,
   #      P_loss = c0 + c1 w + c2 w^2 + c3 w^3 + c4 T^2 + c5 T^2 w  (W; copper ~ T^2, iron / friction /
   #      windage ~ w, w^2, w^3), evaluated at the placeholders; measured points are kept as they are.
+  #      The filled cells are then made non-decreasing in torque at every speed (the fit's no-load loss
+  #      is capped by the measured 25 N m loss less the model's own rise to it).
   # extrapolate: linear extrapolation of the two nearest measured rows / columns (clipped at >= 0), which
   #      makes the no-load loss 0.6-5.7 kW at 1000-5600 rpm (the `paper` preset).
   placeholder_losses: fit

@@ -193,9 +193,31 @@ def test_fitted_motor_losses(vehicle):
     assert np.all(fit.coef >= 0)
     assert fit.rel_rms < 0.08 and fit.eff_rms < 0.012      # RMS relative loss / efficiency error
     w = m.speed[1:]
-    # zero-torque losses are the model's, rising with speed
-    assert np.allclose(m.loss[1:, 0], fit.loss(np.zeros_like(w), w))
+    # zero-torque losses: the model's, or, where that lay above the measured loss at the first torque
+    # column, that loss less the model's own rise to it; rising with speed
+    model0 = fit.loss(np.zeros_like(w), w)
+    anchored = m.loss[1:, 1] - (fit.loss(np.full_like(w, m.torque[1]), w) - model0)
+    assert np.allclose(m.loss[1:-1, 0], np.minimum(model0, anchored)[:-1])    # (the top row: no data)
+    assert np.sum(anchored < model0 - 1.0) >= 8          # where the fit alone broke monotonicity
     assert np.all(np.diff(m.loss[:, 0]) > 0)
+
+
+@pytest.mark.parametrize("preset", [None, "paper"])
+def test_motor_losses_do_not_fall_as_torque_rises(preset):
+    """Over the whole map, at every speed, the loss is non-decreasing in |torque|: an extra shaft watt
+    never costs less than a watt of electric power (the fitted no-load loss had lain above the measured
+    25 N m loss in 10 of 15 speed rows)."""
+    from ems_dp.app.setup import Setup
+    from ems_dp.maps import load_motor_map
+    m = load_motor_map(Setup.load(preset=preset).vehicle)
+    assert np.all(np.diff(m.loss, axis=1) >= 0.0)
+    # and between the map's points, as the model interpolates them (motoring and generating)
+    p = Setup.load(preset=preset).params
+    t = np.linspace(0.0, p.mot_t[-1], 321)
+    for w in np.linspace(0.0, p.mot_wmax, 41):
+        for sign in (1.0, -1.0):
+            loss = np.array([M.motor_loss(sign * x, w, p) for x in t])
+            assert np.all(np.diff(loss) >= -1e-9), (w, sign)
 
 
 def test_engine_kinks_are_slope_increases(params):

@@ -2,9 +2,9 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 16049017678
+    nanoseconds: 16004087789
   starting_time:
-    nanoseconds_since_epoch: 1797479721518132988
+    nanoseconds_since_epoch: 1797507121720741275
   message_count: 9594
   topics_with_message_count:
   - topic_metadata:
@@ -102,9 +102,9 @@ rosbag2_bagfile_information:
   files:
   - path: vail_to_golden_1903s_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797479721518132988
+      nanoseconds_since_epoch: 1797507121720741275
     duration:
-      nanoseconds: 16049017678
+      nanoseconds: 16004087789
     message_count: 9594
   custom_data:
     mcap_compression: zstd

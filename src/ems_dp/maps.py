@@ -190,6 +190,26 @@ def fit_motor_losses(speed, torque, loss, measured) -> LossFit:
                    n_points=int(y.size))
 
 
+def monotone_fill(loss: np.ndarray, model: np.ndarray, measured: np.ndarray) -> np.ndarray:
+    """The filled cells of a loss map [speed, torque] (W) made non-decreasing in torque at every speed,
+    measured cells kept: a fill below a row's first measured torque is at most the loss above it less the
+    model's own rise between the two (the fit's no-load loss lay above the map's measured 25 N m loss in
+    10 of 15 speed rows, up to 0.6 kW: an extra shaft watt would have cost less than a watt), and a fill
+    above a measured torque at least the loss below it. Rows without a measured cell keep the model,
+    which rises with |torque| (non-negative coefficients of T^2 terms)."""
+    out = np.array(loss, dtype=float)
+    for i in range(out.shape[0]):
+        m = np.flatnonzero(measured[i])
+        if m.size == 0:
+            continue
+        for j in range(m[0] - 1, -1, -1):
+            out[i, j] = max(min(out[i, j], out[i, j + 1] - (model[i, j + 1] - model[i, j])), 0.0)
+        for j in range(m[0] + 1, out.shape[1]):
+            if not measured[i, j]:
+                out[i, j] = max(out[i, j], out[i, j - 1])
+    return out
+
+
 def load_motor_map(cfg) -> MotorMap:
     m = cfg["motor"]
     raw = read_map_csv(cfg.map_path("motor"), "efficiency")
@@ -222,7 +242,8 @@ def load_motor_map(cfg) -> MotorMap:
         measured = ~placeholder & ~beyond
         fit = fit_motor_losses(speed, torque, loss, measured)
         w, t = np.meshgrid(speed, torque, indexing="ij")
-        loss = np.where(measured, loss, fit.loss(t, w))
+        model = fit.loss(t, w)
+        loss = monotone_fill(np.where(measured, loss, model), model, measured)
     else:
         for j in bad_cols:
             loss[:, j] = _extrapolate(loss, torque, j, good_cols, axis=1)
