@@ -103,6 +103,8 @@ def test_rows_and_summary(reference):
     p, d, ref, rows = reference
     assert ref.total == ref.ran == len(rows) == 20 and ref.skipped == 0 and ref.failed == 0
     assert all(r["status"] == STATUS_OK and r["fuel_g"] >= 0 and r["distance_km"] > 0 for r in rows)
+    assert all(r["gear_shifts"] >= 0 and r["engine_starts"] >= 0 for r in rows)      # drivability, every row
+    assert sum(r["gear_shifts"] > 0 for r in rows) >= 4
     assert sum(r["fuel_g"] > 0 for r in rows) >= 4       # some windows need the engine
     assert all(abs(r["soc_final"] - 0.55) < 0.05 for r in rows)
     assert ref.summary["ltdp"]["ok"] == ref.summary["cdcs"]["ok"] == 10

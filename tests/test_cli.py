@@ -29,7 +29,8 @@ def test_compare_json_contract(capsys):
     assert set(d["cycle"]) >= {"name", "duration_s", "distance_km"}
     for s in ("dp", "ltdp"):
         assert set(d[s]) >= {"solve_s", "soc_final", "fuel_g", "fuel_l_per_100km", "battery_kwh_per_100km",
-                             "total_energy_mj", "co2_g_per_km"}
+                             "total_energy_mj", "co2_g_per_km", "engine_starts", "gear_shifts"}
+        assert d[s]["gear_shifts"] > 0 and d[s]["engine_starts"] >= 0
     assert set(d["error_pct"]) >= {"fuel_l_per_100km", "battery_kwh_per_100km", "total_energy_mj",
                                    "co2_g_per_km"}
     assert d["cycle"]["duration_s"] == 240

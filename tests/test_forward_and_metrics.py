@@ -58,3 +58,17 @@ def test_metrics_eq41_eq42_corrected(params):
     assert m.fuel_l_per_100km == pytest.approx(0.83 / 0.749 / 33.1 * 100)
     assert m.fuel_g == pytest.approx(830.0)
     assert relative_error_pct(101.0, 100.0) == pytest.approx(1.0)
+
+
+def test_drivability_counts():
+    """Engine starts: a hybrid step after a non-hybrid one (the first too, from an engine that was off);
+    gear shifts: changes between two engaged gears, neutral in between counting as no gear."""
+    from ems_dp.vehicle.metrics import drivability, is_gear_shift
+    from ems_dp.vehicle.params import MODE_ELECTRIC, MODE_STANDSTILL
+    H, E, S = MODE_HYBRID, MODE_ELECTRIC, MODE_STANDSTILL
+    mode = [H, H, E, S, H, E, H]
+    gear = [1, 2, 2, 0, 2, 3, 0]
+    assert drivability(gear, mode) == {"engine_starts": 3, "gear_shifts": 2}      # 1->2, 2->(N)->2 none, 2->3
+    assert drivability(gear, mode, engine_on=True)["engine_starts"] == 2
+    assert drivability([0, 0], [S, S]) == {"engine_starts": 0, "gear_shifts": 0}
+    assert is_gear_shift(2, 1) and not is_gear_shift(0, 1) and not is_gear_shift(2, 0) and not is_gear_shift(3, 3)

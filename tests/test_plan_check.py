@@ -131,7 +131,7 @@ def with_start_cost(tmp_path_factory, solver_cfg):
 def test_engine_start_cost(with_start_cost, lookup, params, solver_cfg):
     """With a cost per start both solvers carry the engine state: the plans start the engine less, match
     each other, and their fuel holds every start, as the forward model burns it."""
-    from ems_dp.solvers.ltdp.solver import engine_starts
+    from ems_dp.vehicle.metrics import engine_starts
     p, lt = with_start_cost
     d = load_drive(CYCLES / "udds.csv").segment(0, 600)
     dem = drive_demand(d, p)

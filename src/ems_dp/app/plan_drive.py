@@ -9,7 +9,7 @@ from ems_dp.errors import EmsDpError
 from ems_dp.plan import Plan, Solver
 from ems_dp.vehicle.demand import drive_demand
 from ems_dp.vehicle.forward_model import SimResult, simulate
-from ems_dp.vehicle.metrics import consumption
+from ems_dp.vehicle.metrics import consumption, drivability
 from ems_dp.vehicle.route import Drive
 
 SOLVERS = tuple(s.value for s in (Solver.LTDP, Solver.DP))      # what `ems-dp plan` plans with
@@ -34,7 +34,8 @@ class PlanResult:
 class SimulationResult:
     """A plan driven by the forward model: the trajectory and its Table IV figures.
 
-    metrics: the `metrics.consumption` keys plus speed_rms_error_mps and speed_max_error_mps.
+    metrics: the `metrics.consumption` keys, engine_starts and gear_shifts (metrics.drivability), plus
+    speed_rms_error_mps and speed_max_error_mps.
     """
 
     simulation: SimResult
@@ -68,6 +69,7 @@ def simulate_plan(setup: Setup, drive: Drive, plan: Plan, soc_initial: float | N
 def simulation_result(setup: Setup, drive: Drive, sim: SimResult, soc_initial: float) -> SimulationResult:
     """A forward simulation from soc_initial with its Table IV figures."""
     m = consumption(setup.params, drive.distance, soc_initial, sim.soc_final, sim.fuel_total).to_dict()
+    m.update(drivability(sim.gear, sim.mode))
     m["speed_rms_error_mps"] = sim.speed_rms_error
     m["speed_max_error_mps"] = sim.speed_max_error
     return SimulationResult(simulation=sim, metrics=m)

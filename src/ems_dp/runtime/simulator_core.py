@@ -26,6 +26,7 @@ from ems_dp.vehicle.forward_model import (
     DriverGains,
     ForwardModel,
 )
+from ems_dp.vehicle.metrics import is_gear_shift
 from ems_dp.vehicle.params import MODE_HYBRID, MODE_STANDSTILL, Params
 from ems_dp.vehicle.route import Drive
 from ems_dp.vehicle.validation import check_setpoint
@@ -143,7 +144,7 @@ class SimulatorCore:
         self.speed_max_error = max(self.speed_max_error, float(out[O_ERRMAX]))
         self._err2 += float(out[O_ERR2])
         if gear > 0:
-            self.gear_shifts += self._gear > 0 and gear != self._gear
+            self.gear_shifts += is_gear_shift(self._gear, gear)
             self._gear = gear
         self.last = StepReport(step=k, fallback=bool(reason), reason=reason, gear=gear, mode=mode,
                                out=out.tolist())

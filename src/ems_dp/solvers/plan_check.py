@@ -14,8 +14,8 @@ from numba import njit
 
 from ems_dp.errors import EmsDpError
 from ems_dp.plan import FLAG_BEYOND_DRIVETRAIN, FLAG_SPEED_BEYOND_TABLE, Plan
-from ems_dp.solvers.ltdp.realise import engine_starts
 from ems_dp.vehicle.demand import Demand
+from ems_dp.vehicle.metrics import engine_starts
 from ems_dp.vehicle.model import (
     engine_fuel_rate,
     engine_torque_max,

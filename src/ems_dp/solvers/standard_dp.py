@@ -19,9 +19,9 @@ from numba import njit
 
 from ems_dp.errors import InfeasibleError
 from ems_dp.plan import STATUS_OK, Plan, PlanStats, Solver
-from ems_dp.solvers.ltdp.realise import engine_starts
 from ems_dp.solvers.ltdp.solver import require_soc_window
 from ems_dp.vehicle.demand import Demand
+from ems_dp.vehicle.metrics import engine_starts
 from ems_dp.vehicle.model import (
     ac_power_for_battery,
     battery_internal_power,

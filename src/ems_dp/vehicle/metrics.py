@@ -11,7 +11,9 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
-from ems_dp.vehicle.params import Params
+import numpy as np
+
+from ems_dp.vehicle.params import MODE_HYBRID, Params
 
 
 @dataclass(frozen=True)
@@ -45,6 +47,32 @@ def consumption(params: Params, distance: float, soc_initial: float, soc_final: 
         total_energy_mj=e_total / 1e6,
         co2_g_per_km=co2 * 1e3 / km if km > 0 else float("nan"),
     )
+
+
+def engine_starts(mode: np.ndarray, engine_on: bool = False) -> np.ndarray:
+    """1 where the engine starts (a hybrid step after a non-hybrid one, or the first step if the engine was
+    off before it), else 0, per step of `mode`."""
+    on = np.asarray(mode) == MODE_HYBRID
+    before = np.concatenate([[engine_on], on[:-1]])
+    return (on & ~before).astype(float)
+
+
+def is_gear_shift(last_gear: int, gear: int) -> bool:
+    """A shift between two gears: `gear` (0 = neutral) differs from the last gear engaged before it;
+    into and out of neutral are no shifts (a stop in 2nd that pulls away in 1st is one)."""
+    return last_gear > 0 and gear > 0 and gear != last_gear
+
+
+def gear_shifts(gear: np.ndarray) -> int:
+    """Shifts (is_gear_shift) over a sequence of gears per step."""
+    g = np.asarray(gear, dtype=int)
+    g = g[g > 0]
+    return int(np.count_nonzero(g[1:] != g[:-1]))
+
+
+def drivability(gear: np.ndarray, mode: np.ndarray, engine_on: bool = False) -> dict:
+    """Engine starts and gear shifts of a drive's steps (the `engine_starts` and `gear_shifts` metrics)."""
+    return {"engine_starts": int(engine_starts(mode, engine_on).sum()), "gear_shifts": gear_shifts(gear)}
 
 
 def relative_error_pct(a: float, ref: float) -> float:
@@ -83,6 +111,8 @@ METRICS = (
     Metric("battery_kwh_per_100km", "E_battery / kWh/100km", "{:.3f}"),
     Metric("total_energy_mj", "E_total / MJ", "{:.3f}"),
     Metric("co2_g_per_km", "m_CO2 / g/km", "{:.2f}"),
+    Metric("engine_starts", "engine starts", "{:.0f}", compared=False),
+    Metric("gear_shifts", "gear shifts", "{:.0f}", compared=False),
 )
 
 

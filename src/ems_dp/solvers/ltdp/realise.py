@@ -115,14 +115,6 @@ def _realise_step(k, power, speed, ip, fp, iv, fv, gear_tab, m_min, de_step, dt,
     return not best < np.inf
 
 
-def engine_starts(mode: np.ndarray, engine_on: bool = False) -> np.ndarray:
-    """1 where the engine starts (a hybrid step after a non-hybrid one, or the first step if the engine was
-    off), else 0."""
-    on = np.asarray(mode) == MODE_HYBRID
-    before = np.concatenate([[engine_on], on[:-1]])
-    return (on & ~before).astype(float)
-
-
 @njit(cache=True, nogil=True)
 def spend_leftover(power, speed, gear, mode, t_ice, t_em, fuel, energy, leftover, dt, p, engine):
     """Spend the battery energy a path leaves above its final target (the lattice ends on a node, up to

@@ -58,9 +58,10 @@ from ems_dp.solvers.ltdp.lattice import (
     finite_columns,
     path_losses,
 )
-from ems_dp.solvers.ltdp.realise import engine_starts, realise_path, spend_leftover
+from ems_dp.solvers.ltdp.realise import realise_path, spend_leftover
 from ems_dp.solvers.ltdp.tables import Tables
 from ems_dp.vehicle.demand import Demand
+from ems_dp.vehicle.metrics import engine_starts
 from ems_dp.vehicle.params import MODE_HYBRID, Params
 from ems_dp.vehicle.validation import check_soc_window
 
