@@ -37,6 +37,13 @@ transmission:
   final_drive: [4.438, 4.438, 4.438, 4.438, 3.227, 3.227, 3.227]
   # -, constant gearbox + final drive efficiency (assumption: typical dry DCT incl. final drive).
   efficiency: 0.95
+  # efficiency: the constant above, both directions (the paper's model; the default).
+  # table: loss torque at the gearbox input per gear over input speed x signed input torque from
+  #   `loss_table` (maps/PROVENANCE.md: a manual VW transaxle's published loss regression, spin and
+  #   load-dependent losses, 85-97 % efficient), for this file's ratios. Not the default: it was
+  #   measured on another gearbox, up to 87.5 N m input, and this drivetrain puts up to 510 N m in.
+  losses: efficiency
+  loss_table: maps/transmission_loss_vw.csv
 
 engine:
   # Honda Insight 1.0 L fuel-rate map (ANL data via ADVISOR), see maps/PROVENANCE.md.

@@ -88,7 +88,8 @@ def test_slack_target_regenerates_instead_of_friction_braking(lookup, params):
     for k in range(dem.n_steps):
         if dem.stopped[k]:
             continue
-        des = [electric_range(dem.power[k], dem.speed[k], r, dem.dt, params, tk, pk)[0] for r in params.ratios]
+        des = [electric_range(dem.power[k], dem.speed[k], g, dem.dt, params, tk, pk)[0]
+               for g in range(len(params.ratios))]
         e = min(e - min(x for x in des if x == x), params.e_max)
     assert plan.soc[-1] * params.e_cap >= e - 1e3          # within one lattice step (1 kJ)
     # the standard DP's tie-break is not held to this (its interpolated cost-to-go decides ties)

@@ -17,7 +17,7 @@ def _cell_fuel(tables, params, ip, iv, im, g):
     n = 2 * params.mot_t.shape[0] - 1
     tk, pk = np.empty(n), np.empty(n)
     de = (tables.m_min + im) * tables.energy_step
-    return M.hybrid_point(tables.power[ip], tables.speed[iv], params.ratios[g - 1], de, tables.dt, params, tk,
+    return M.hybrid_point(tables.power[ip], tables.speed[iv], g - 1, de, tables.dt, params, tk,
                           pk)[0]
 
 

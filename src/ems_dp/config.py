@@ -57,6 +57,8 @@ VEHICLE_SCHEMA: dict[str, dict[str, tuple]] = {
         "gear_ratios": ("floatlist", 0.1, 10.0),
         "final_drive": ("floatlist", 0.5, 20.0),
         "efficiency": (_F, 0.5, 1.0),
+        "losses": ("choice", ("efficiency", "table"), None),
+        "loss_table": ("str", None, None),
     },
     "engine": {
         "map": ("str", None, None),
@@ -214,6 +216,10 @@ class VehicleConfig:
     def map_path(self, which: str) -> Path:
         return (self.base_dir / self.data[which]["map"]).resolve()
 
+    def transmission_table_path(self) -> Path:
+        """The transmission loss table (used with `transmission.losses: table`)."""
+        return (self.base_dir / self.data["transmission"]["loss_table"]).resolve()
+
 
 @dataclass(frozen=True)
 class SolverConfig:
@@ -239,7 +245,10 @@ def physics_summary(vehicle: "VehicleConfig") -> dict:
             "sea_level_temperature_k": amb["sea_level_temperature"],
             "inverter_in_motor_map": vehicle["inverter"]["included_in_motor_map"],
             "inverter_efficiency": vehicle["inverter"]["efficiency"],
-            "motor_placeholder_losses": vehicle["motor"]["placeholder_losses"]}
+            "motor_placeholder_losses": vehicle["motor"]["placeholder_losses"],
+            "transmission_losses": (f"table {vehicle['transmission']['loss_table']}"
+                                    if vehicle["transmission"]["losses"] == "table"
+                                    else f"efficiency {vehicle['transmission']['efficiency']:g}")}
 
 
 def describe_physics(ph: dict) -> str:
@@ -250,7 +259,8 @@ def describe_physics(ph: dict) -> str:
            else f"inverter {ph['inverter_efficiency']:g} on top of the motor map")
     loss = ("fitted motor loss model at the map's placeholders" if ph["motor_placeholder_losses"] == "fit"
             else "extrapolated motor losses at the map's placeholders")
-    return f"preset {ph['preset']} ({air}; {inv}; {loss})"
+    gearbox = ph.get("transmission_losses")
+    return f"preset {ph['preset']} ({air}; {inv}; {loss}" + (f"; gearbox {gearbox})" if gearbox else ")")
 
 
 def _merge(base: Any, over: Any, src: str, prefix: str = "") -> Any:
@@ -365,4 +375,6 @@ def config_hash(vehicle: VehicleConfig, solver: SolverConfig, extra: dict | None
     h.update(json.dumps(payload, sort_keys=True).encode())
     for which in ("engine", "motor"):
         h.update(vehicle.map_path(which).read_bytes())
+    if vehicle["transmission"]["losses"] == "table":
+        h.update(vehicle.transmission_table_path().read_bytes())
     return h.hexdigest()

@@ -255,3 +255,60 @@ def load_motor_map(cfg) -> MotorMap:
     return MotorMap(speed=speed, torque=torque, loss=loss, max_torque=raw.max_torque * m["torque_scale"],
                     torque_max=m["torque_max"], power_max=m["power_max"], speed_max=m["speed_max"],
                     loss_fit=fit)
+
+
+@dataclass(frozen=True)
+class TransmissionLoss:
+    """Gearbox + final drive loss torque at the input (N m) per gear, over input speed x signed input
+    torque: the output torque is ratio * (T_in - loss) in either direction of power."""
+
+    speed: np.ndarray        # rad/s, input, starts at 0
+    torque: np.ndarray       # N m, input, signed, increasing
+    loss: np.ndarray         # N m [gear, speed, torque], >= 0
+
+
+def load_transmission_loss(cfg, ratios) -> TransmissionLoss:
+    """The `transmission.loss_table` CSV (columns gear, ratio, input_speed_rad_s, then one per signed input
+    torque; a block of speed rows per gear), checked against the configured overall `ratios`: every gear,
+    the same speed rows, finite losses >= 0 that rise more slowly than the torque (so that the output
+    torque rises with the input torque and the backward model's inversion is unique)."""
+    path = cfg.transmission_table_path()
+    src = str(path)
+    try:
+        lines = [ln.strip() for ln in path.read_text().splitlines() if ln.strip() and not ln.startswith("#")]
+    except OSError as exc:
+        raise ConfigError(f"{src}: cannot read the transmission loss table ({exc.strerror})") from None
+    head = lines[0].split(",")
+    if head[:3] != ["gear", "ratio", "input_speed_rad_s"] or len(head) < 5:
+        raise ConfigError(f"{src}: expected a header 'gear,ratio,input_speed_rad_s,<input torques>'")
+    try:
+        torque = np.array([float(x) for x in head[3:]])
+        rows = np.array([[float(x) for x in ln.split(",")] for ln in lines[1:]])
+    except ValueError as exc:
+        raise ConfigError(f"{src}: not a numeric table ({exc})") from None
+    if rows.ndim != 2 or rows.shape[1] != torque.size + 3:
+        raise ConfigError(f"{src}: every row needs {torque.size + 3} values")
+    if np.any(np.diff(torque) <= 0) or torque[0] >= 0 or torque[-1] <= 0:
+        raise ConfigError(f"{src}: input torques must increase and span both signs")
+    n_g = len(ratios)
+    gears = rows[:, 0].astype(int)
+    if sorted(set(gears)) != list(range(1, n_g + 1)):
+        raise ConfigError(f"{src}: gears {sorted(set(gears))} in the table, the vehicle has 1..{n_g}")
+    speed = rows[gears == 1, 2]
+    if speed[0] != 0.0 or np.any(np.diff(speed) <= 0):
+        raise ConfigError(f"{src}: input speeds must start at 0 rad/s and increase")
+    loss = np.empty((n_g, speed.size, torque.size))
+    for g in range(1, n_g + 1):
+        block = rows[gears == g]
+        if block.shape[0] != speed.size or not np.array_equal(block[:, 2], speed):
+            raise ConfigError(f"{src}: gear {g} has other speed rows than gear 1")
+        if not np.allclose(block[:, 1], ratios[g - 1], rtol=1e-5):
+            raise ConfigError(f"{src}: gear {g} ratio {block[0, 1]:g} is not the vehicle's overall "
+                              f"{ratios[g - 1]:g} (regenerate the table for these ratios)")
+        loss[g - 1] = block[:, 3:]
+    if not np.all(np.isfinite(loss)) or np.any(loss < 0):
+        raise ConfigError(f"{src}: losses must be finite and >= 0")
+    if np.any(np.diff(loss, axis=2) / np.diff(torque) >= 1.0):
+        raise ConfigError(f"{src}: a loss rising as fast as the torque: the output would not rise with "
+                          f"the input")
+    return TransmissionLoss(speed=speed, torque=torque, loss=np.ascontiguousarray(loss))

@@ -19,9 +19,9 @@ from ems_dp.vehicle.metrics import engine_starts
 from ems_dp.vehicle.model import (
     engine_fuel_rate,
     engine_torque_max,
+    gearbox_input_torque,
     motor_battery_power,
     motor_torque_max,
-    request_torque,
     shaft_speed,
 )
 from ems_dp.vehicle.params import INF, MODE_HYBRID, MODE_STANDSTILL, Params
@@ -57,7 +57,7 @@ def _check_kernel(power, speed, stopped, gear, mode, t_ice, t_em, dt, p, tol, ou
         ratio = p.ratios[g - 1]
         v = speed[k]
         w = shaft_speed(v, ratio, p.r_wheel)
-        t_req = request_torque(power[k] / v * p.r_wheel, ratio, p.eta_trans)
+        t_req = gearbox_input_torque(power[k] / v * p.r_wheel, g - 1, w, p)
         te = t_ice[k]
         tm = t_em[k]
         if mode[k] == MODE_HYBRID:

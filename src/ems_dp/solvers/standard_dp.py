@@ -27,12 +27,12 @@ from ems_dp.vehicle.model import (
     battery_internal_power,
     engine_fuel_rate,
     engine_torque_max,
+    gearbox_input_torque,
     hybrid_at_engine_torque,
     invert_p_ac,
     inverter_dc_power,
     motor_nodes,
     nodes_eval,
-    request_torque,
     shaft_speed,
 )
 from ems_dp.vehicle.params import INF, MODE_ELECTRIC, MODE_HYBRID, MODE_STANDSTILL, Params
@@ -75,7 +75,7 @@ def step_controls(P, v, stopped, dt, p, t_step, tk, pk, o_de, o_fuel, o_gear, o_
         tmax_m = motor_nodes(w, p, tk, pk)
         if tmax_m < 0.0:
             continue
-        t_req = request_torque(t_wheel, ratio, p.eta_trans)
+        t_req = gearbox_input_torque(t_wheel, g, w, p)
         if t_req >= 0.0:
             if t_req <= tmax_m:
                 pb = battery_internal_power(inverter_dc_power(nodes_eval(t_req, tk, pk), p.eta_inv), p)

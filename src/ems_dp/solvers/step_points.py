@@ -61,7 +61,7 @@ def step_points(P, v, stopped, dt, p, n_sub, gear, mode, t_ice, t_em, fuel, de):
     n_e = p.eng_t.shape[0]
     for g in range(p.ratios.shape[0]):
         ratio = p.ratios[g]
-        lo, _hi, t_req = electric_range(P, v, ratio, dt, p, tk, pk)      # fills tk/pk at this speed
+        lo, _hi, t_req = electric_range(P, v, g, dt, p, tk, pk)      # fills tk/pk at this speed
         w = shaft_speed(v, ratio, p.r_wheel)
         tm_max = motor_nodes(w, p, tk, pk)
         if lo == lo:

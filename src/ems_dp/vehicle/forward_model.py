@@ -33,7 +33,8 @@ from ems_dp.vehicle.model import (
     inverter_dc_power,
     motor_loss,
     motor_torque_max,
-    request_torque,
+    gearbox_input_torque,
+    gearbox_output_torque,
     shaft_speed,
 )
 from ems_dp.vehicle.params import INF, MODE_HYBRID, Params
@@ -169,11 +170,15 @@ def advance(state, v_cyc0, v_cyc1, gear, mode, t_ice_plan, t_em_plan, t_brake_pl
             rest -= extra
         t_gb = t_ice + t_em
         t_fric = 0.0
+        t_wheel = gearbox_output_torque(t_gb, g - 1, w, p)
         if rest < 0.0:
-            t_fric = rest * ratio / p.eta_trans          # at the wheel
+            # at the wheel: the braking the request at the input leaves beyond engine + motor
+            if p.trans_table == 0:
+                t_fric = rest * ratio / p.eta_trans
+            else:
+                t_fric = gearbox_output_torque(t_gb + rest, g - 1, w, p) - t_wheel
         elif rest > 1e-6 and sat:
             events |= EV_UNMET_TRACTION
-        t_wheel = t_gb * ratio * p.eta_trans if t_gb > 0.0 else t_gb * ratio / p.eta_trans
         f_wheel = (t_wheel + t_fric) / p.r_wheel
         f_const = (p.roll * p.mass * p.gravity * cos_a if v > 0.0 else 0.0) + p.mass * p.gravity * sin_a
         # drag at the predicted mean speed of the internal step (second order in h)
@@ -267,7 +272,8 @@ class ForwardModel:
         d, p = self.demand, self.params
         if d.stopped[k] or d.power[k] >= 0.0 or not 1 <= gear <= len(p.ratios):
             return 0.0
-        t_req = request_torque(d.power[k] / d.speed[k] * p.r_wheel, p.ratios[gear - 1], p.eta_trans)
+        t_req = gearbox_input_torque(d.power[k] / d.speed[k] * p.r_wheel, gear - 1,
+                                     shaft_speed(d.speed[k], p.ratios[gear - 1], p.r_wheel), p)
         return min(0.0, t_req - t_ice - t_em)
 
     def step(self, gear: int, mode: int, t_ice: float, t_em: float) -> np.ndarray:

@@ -65,6 +65,47 @@ def request_torque(t_wheel, ratio, eta):
 
 
 @njit(cache=True, nogil=True)
+def gearbox_input_torque(t_wheel, g, w, p):
+    """Torque at the gearbox input (N m) that gives wheel torque t_wheel (N m) in gear index g (0-based) at
+    input speed w (rad/s): losses against the power flow. With a loss table, the input torque T solving
+    ratio (T - loss(w, T)) = t_wheel (the loss is piecewise linear in T at a given speed and rises more
+    slowly than T, so the solution is unique; beyond the table's torques its end segments extend);
+    otherwise the constant efficiency (eq. 6)."""
+    ratio = p.ratios[g]
+    if p.trans_table == 0:
+        return request_torque(t_wheel, ratio, p.eta_trans)
+    y = t_wheel / ratio
+    tt = p.trans_t
+    n = tt.shape[0]
+    i, f = _cell(min(max(w, 0.0), p.trans_w[-1]), p.trans_w)
+    lo_h = tt[0] - (p.trans_loss[g, i, 0] + f * (p.trans_loss[g, i + 1, 0] - p.trans_loss[g, i, 0]))
+    for j in range(1, n):
+        hi_h = tt[j] - (p.trans_loss[g, i, j] + f * (p.trans_loss[g, i + 1, j] - p.trans_loss[g, i, j]))
+        if y <= hi_h or j == n - 1:
+            return tt[j - 1] + (y - lo_h) * (tt[j] - tt[j - 1]) / (hi_h - lo_h)
+        lo_h = hi_h
+    return np.nan
+
+
+@njit(cache=True, nogil=True)
+def gearbox_output_torque(t_in, g, w, p):
+    """Wheel torque (N m) from torque t_in (N m) at the gearbox input in gear index g at input speed w
+    (rad/s): the inverse of gearbox_input_torque."""
+    ratio = p.ratios[g]
+    if p.trans_table == 0:
+        return t_in * ratio * p.eta_trans if t_in > 0.0 else t_in * ratio / p.eta_trans
+    tt = p.trans_t
+    tc = min(max(t_in, tt[0]), tt[-1])
+    i, f = _cell(min(max(w, 0.0), p.trans_w[-1]), p.trans_w)
+    j, h = _cell(tc, tt)
+    a = p.trans_loss[g, i, j] + f * (p.trans_loss[g, i + 1, j] - p.trans_loss[g, i, j])
+    b = p.trans_loss[g, i, j + 1] + f * (p.trans_loss[g, i + 1, j + 1] - p.trans_loss[g, i, j + 1])
+    slope = (b - a) / (tt[j + 1] - tt[j])
+    loss = a + slope * (t_in - tt[j])          # (beyond the table: its end segment extended)
+    return ratio * (t_in - loss)
+
+
+@njit(cache=True, nogil=True)
 def shaft_speed(v, ratio, r_wheel):
     """Motor / coupled engine speed, rad/s (eq. 7 corrected: omega = v / r_wheel * g_r)."""
     return v / r_wheel * ratio
@@ -293,8 +334,8 @@ def regen_max_power(t_req, tmax, p, tk, pk):
 
 
 @njit(cache=True, nogil=True)
-def electric_range(P, v, ratio, dt, p, tk, pk):
-    """Fuel-free edges of one gear at wheel power P (W) and speed v > 0 (m/s), clutch open.
+def electric_range(P, v, g, dt, p, tk, pk):
+    """Fuel-free edges of gear index g (0-based) at wheel power P (W) and speed v > 0 (m/s), clutch open.
 
     Returns (de_lo, de_hi, t_req): the battery-energy changes (J) reachable without fuel and the request
     torque (N m). Traction: the motor alone, de_lo == de_hi. Braking: from the most regeneration (motor
@@ -302,8 +343,8 @@ def electric_range(P, v, ratio, dt, p, tk, pk):
     is reachable by blending friction brakes. NaN if the motor cannot do it in this gear. Fills tk/pk
     with the motor nodes at this gear's speed.
     """
-    w = shaft_speed(v, ratio, p.r_wheel)
-    t_req = request_torque(P / v * p.r_wheel, ratio, p.eta_trans)
+    w = shaft_speed(v, p.ratios[g], p.r_wheel)
+    t_req = gearbox_input_torque(P / v * p.r_wheel, g, w, p)
     tmax = motor_nodes(w, p, tk, pk)
     if tmax < 0.0:
         return np.nan, np.nan, t_req
@@ -354,11 +395,12 @@ def hybrid_split(t_req, w, de, dt, t_ice_max, t_em_max, p, tk, pk):
 
 
 @njit(cache=True, nogil=True)
-def hybrid_point(P, v, ratio, de, dt, p, tk, pk):
-    """Engine-on operating point in one gear at wheel power P (W), speed v (m/s), realising battery-energy
-    change de (J), with the limits at exactly this speed. Returns (fuel kg, t_ice, t_em, t_req)."""
-    w = shaft_speed(v, ratio, p.r_wheel)
-    t_req = request_torque(P / v * p.r_wheel, ratio, p.eta_trans)
+def hybrid_point(P, v, g, de, dt, p, tk, pk):
+    """Engine-on operating point in gear index g (0-based) at wheel power P (W), speed v (m/s), realising
+    battery-energy change de (J), with the limits at exactly this speed. Returns (fuel kg, t_ice, t_em,
+    t_req)."""
+    w = shaft_speed(v, p.ratios[g], p.r_wheel)
+    t_req = gearbox_input_torque(P / v * p.r_wheel, g, w, p)
     tmax_e = engine_torque_max(w, p)
     tmax_m = motor_nodes(w, p, tk, pk)
     if tmax_e < 0.0 or tmax_m < 0.0:

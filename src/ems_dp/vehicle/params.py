@@ -13,7 +13,7 @@ from numba.experimental import structref
 
 from ems_dp.config import VehicleConfig
 from ems_dp.contract import Mode
-from ems_dp.maps import load_engine_map, load_motor_map
+from ems_dp.maps import load_engine_map, load_motor_map, load_transmission_loss
 
 # Operating modes as plain ints for the numba kernels (defined in contract.Mode)
 MODE_STANDSTILL = int(Mode.STANDSTILL)
@@ -45,7 +45,11 @@ class _ParamFields(NamedTuple):
     mass_eff: float        # kg, m + J_wheel / r^2
     r_wheel: float         # m
     ratios: np.ndarray     # -, overall ratio per gear (gearbox x final drive), index gear-1
-    eta_trans: float       # -
+    eta_trans: float       # -, constant efficiency (used unless trans_table)
+    trans_table: int       # 1: losses from the table below (transmission.losses: table), 0: eta_trans
+    trans_w: np.ndarray    # rad/s, table input speeds (starts at 0)
+    trans_t: np.ndarray    # N m, table input torques (signed, increasing)
+    trans_loss: np.ndarray # N m [gear, w, t], loss torque at the input
     eng_w: np.ndarray      # rad/s
     eng_t: np.ndarray      # N m, starts at 0
     eng_f: np.ndarray      # kg/s [w, t]
@@ -96,6 +100,9 @@ class Params(structref.StructRefProxy):
             ratios=np.ascontiguousarray(fields["ratios"], np.float64),
             eng_f=np.ascontiguousarray(fields["eng_f"], np.float64),
             mot_loss=np.ascontiguousarray(fields["mot_loss"], np.float64),
+            trans_loss=np.ascontiguousarray(fields["trans_loss"], np.float64),
+            trans_w=np.ascontiguousarray(fields["trans_w"], np.float64),
+            trans_t=np.ascontiguousarray(fields["trans_t"], np.float64), trans_table=int(fields["trans_table"]),
             eng_kinks=np.ascontiguousarray(fields["eng_kinks"], np.int64),
             air_model=int(fields["air_model"]))
         self = structref.StructRefProxy.__new__(cls, *values)
@@ -146,6 +153,13 @@ def build_params(cfg: VehicleConfig) -> Params:
     b, body, tr, amb = cfg["battery"], cfg["body"], cfg["transmission"], cfg["ambient"]
     em, mm = load_engine_map(cfg), load_motor_map(cfg)
     r = body["wheel_radius"]
+    ratios = np.array([g * f for g, f in zip(tr["gear_ratios"], tr["final_drive"])])
+    if tr["losses"] == "table":
+        tl = load_transmission_loss(cfg, ratios)
+        trans = dict(trans_table=1, trans_w=tl.speed, trans_t=tl.torque, trans_loss=tl.loss)
+    else:       # (placeholders of the right types: the kernels read them only with trans_table)
+        trans = dict(trans_table=0, trans_w=np.zeros(2), trans_t=np.array([-1.0, 1.0]),
+                     trans_loss=np.zeros((len(ratios), 2, 2)))
     cap = cfg.battery_capacity
     return Params(
         mass=body["mass"], gravity=body["gravity"], roll=body["rolling_resistance"],
@@ -154,8 +168,7 @@ def build_params(cfg: VehicleConfig) -> Params:
         air_t0=amb["sea_level_temperature"], air_p0=amb["sea_level_pressure"],
         elevation_default=amb["default_elevation"],
         mass_eff=body["mass"] + body["wheel_inertia"] / r ** 2, r_wheel=r,
-        ratios=np.array([g * f for g, f in zip(tr["gear_ratios"], tr["final_drive"])]),
-        eta_trans=tr["efficiency"],
+        ratios=ratios, eta_trans=tr["efficiency"], **trans,
         eng_w=em.speed, eng_t=em.torque, eng_f=np.ascontiguousarray(em.fuel_rate), eng_curve=em.max_torque,
         eng_kinks=engine_kinks(em.torque, em.fuel_rate),
         eng_tmax=em.torque_max, eng_pmax=em.power_max, eng_wmin=em.speed_min, eng_wmax=em.speed_max,

@@ -28,11 +28,11 @@ from ems_dp.vehicle.model import (
     battery_internal_power,
     engine_fuel_row,
     engine_torque_max,
+    gearbox_input_torque,
     inverter_dc_power,
     motor_nodes,
     nodes_eval,
     regen_max_power,
-    request_torque,
     shaft_speed,
     split_start,
     split_walk,
@@ -210,7 +210,7 @@ def step_edges(power, speed, stopped, ip, fp, iv, fv, gear, m_min, de_step, dt, 
         for g in range(n_g):
             ratio = p.ratios[g]
             w = shaft_speed(v, ratio, p.r_wheel)
-            t_req = request_torque(P / v * p.r_wheel, ratio, p.eta_trans)
+            t_req = gearbox_input_torque(P / v * p.r_wheel, g, w, p)
             treq_g[g] = t_req
             tmax = motor_nodes(w, p, tk[g], pk[g])
             tmax_g[g] = tmax

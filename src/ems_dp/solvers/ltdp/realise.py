@@ -83,7 +83,7 @@ def _realise_step(k, power, speed, ip, fp, iv, fv, gear_tab, m_min, de_step, dt,
     tol = 1e-6 * (1.0 + abs(de))
     best_lo = np.inf
     for g in range(n_g if path_on[k] != 1 else 0):
-        lo, hi, t_req = electric_range(P, v, p.ratios[g], dt, p, tk, pk)
+        lo, hi, t_req = electric_range(P, v, g, dt, p, tk, pk)
         if lo == lo and lo - tol <= de <= hi + tol and lo < best_lo:
             tm = electric_torque(de, t_req, motor_torque_max(shaft_speed(v, p.ratios[g], p.r_wheel), p), dt, p,
                                  tk, pk)
@@ -102,7 +102,7 @@ def _realise_step(k, power, speed, ip, fp, iv, fv, gear_tab, m_min, de_step, dt,
         for g in range(1, n_g + 1):
             if attempt == 0 and not (mask >> (g - 1)) & 1:
                 continue
-            f, te, tm, _ = hybrid_point(P, v, p.ratios[g - 1], de, dt, p, tk, pk)
+            f, te, tm, _ = hybrid_point(P, v, g - 1, de, dt, p, tk, pk)
             if f < best:
                 best = f
                 out_gear[k] = g
@@ -139,7 +139,7 @@ def spend_leftover(power, speed, gear, mode, t_ice, t_em, fuel, energy, leftover
         if mode[k] != MODE_HYBRID or low[k + 1] - leftover < p.e_min:
             continue
         de = energy[k] - energy[k + 1]
-        f, te, tm, _ = hybrid_point(power[k], speed[k], p.ratios[gear[k] - 1], de + leftover, dt, p, tk, pk)
+        f, te, tm, _ = hybrid_point(power[k], speed[k], gear[k] - 1, de + leftover, dt, p, tk, pk)
         if f < INF and engine[k] - f > best:
             best = engine[k] - f
             bk = k

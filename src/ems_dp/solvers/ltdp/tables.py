@@ -99,7 +99,7 @@ def build_cell(P, v, dt, de_step, m_min, p, tk, pk, frow, best, gear):
     feasible = False
     for g in range(p.ratios.shape[0]):
         ratio = p.ratios[g]
-        lo_e, _, t_req = electric_range(P, v, ratio, dt, p, tk, pk)   # fills tk/pk at this gear's speed
+        lo_e, _, t_req = electric_range(P, v, g, dt, p, tk, pk)   # fills tk/pk at this gear's speed
         if lo_e == lo_e:
             feasible = True
         w = shaft_speed(v, ratio, p.r_wheel)
