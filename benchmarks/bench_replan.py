@@ -62,8 +62,8 @@ def replans(setup, lt, ref, drive, s0, s1, n, rng):
         req = core.request(k, soc)
         b, ms = timed(lambda: core.solve_request(req))
         out["fast"].append(ms)
-        out["reused"] += bool(b.stats["reused_cost_to_go"])
-        out["fallbacks"] += b.stats["band"] is not Band.USED
+        out["reused"] += bool(b.stats.reused_cost_to_go)
+        out["fallbacks"] += b.stats.band is not Band.USED
         offsets = core.lattice_offsets(k)
         ref.forget()
         _, ms = timed(lambda: ref.solve(demand.slice(k), req.soc, req.target, start_step=k, on_unreachable="nearest",
