@@ -240,7 +240,7 @@ PRESETS = ("physical", "paper")
 def physics_summary(vehicle: "VehicleConfig") -> dict:
     """The physics assumptions of a configuration: its preset and the fields the presets differ in."""
     amb = vehicle["ambient"]
-    return {"preset": vehicle.preset, "air_density_model": amb["air_density_model"],
+    return {"vehicle": vehicle.source, "preset": vehicle.preset, "air_density_model": amb["air_density_model"],
             "air_density": amb["air_density"] if amb["air_density_model"] == "constant" else None,
             "sea_level_temperature_k": amb["sea_level_temperature"],
             "inverter_in_motor_map": vehicle["inverter"]["included_in_motor_map"],

@@ -22,6 +22,7 @@ setup(
         ("share/ems_dp/config", files("config/*.yaml")),
         ("share/ems_dp/config/maps", files("config/maps/*")),
         ("share/ems_dp/config/presets", files("config/presets/*.yaml")),
+        ("share/ems_dp/config/vehicles/phev_1900_6spd", files("config/vehicles/phev_1900_6spd/*")),
         ("share/ems_dp/launch", files("launch/*.launch.py")),
         ("share/ems_dp/data/cycles", files("data/cycles/*.csv")),
         ("share/ems_dp/data", files("data/PROVENANCE.md")),

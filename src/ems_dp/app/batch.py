@@ -49,7 +49,7 @@ from ems_dp.vehicle.validation import check_soc_window
 
 MANIFEST_FIELDS = ("drives", "soc_pairs", "variants", "strategies", "vehicle_config", "preset", "solver_config")
 DRIVE_FIELDS = ("path", "window_s", "stride_s", "min_window_s")
-VARIANT_FIELDS = ("name", "overrides")
+VARIANT_FIELDS = ("name", "vehicle_config", "overrides")
 STATUS_OK, STATUS_FAILED = "ok", "failed"
 SCHEDULERS = ("local", "none")     # or a scheduler address tcp://host:port
 
@@ -165,8 +165,9 @@ def load_manifest(path) -> Manifest:
     Fields: drives (list of file paths / globs relative to the manifest, or mappings {path, window_s,
     stride_s, min_window_s} cutting each drive into windows: window_s long, every stride_s (default
     window_s), the last one kept if at least min_window_s long, default window_s), soc_pairs (list of
-    [initial, final target]), variants (list of {name, overrides}: overrides are vehicle.yaml fields;
-    default one variant 'base' without overrides), strategies (list of names, or comma-separated),
+    [initial, final target]), variants (list of {name, vehicle_config, overrides}: vehicle_config another
+    vehicle file than the manifest's, overrides vehicle.yaml fields on top; default one variant 'base'
+    without overrides), strategies (list of names, or comma-separated),
     vehicle_config, preset, solver_config (default the shipped ones; paths relative to the manifest).
     """
     src = str(path)
@@ -209,8 +210,9 @@ def load_manifest(path) -> Manifest:
         if not isinstance(over, dict):
             raise ManifestError(f"{src}: '{p}.overrides' must be a mapping of vehicle.yaml fields")
         try:
-            veh = load_vehicle_config(rel(raw.get("vehicle_config")), raw.get("preset"), overrides=over,
-                                      overrides_source=f"{src} {p}.overrides")
+            # a variant may be another vehicle (its own vehicle file, relative to the manifest)
+            veh = load_vehicle_config(rel(v.get("vehicle_config") or raw.get("vehicle_config")), raw.get("preset"),
+                                      overrides=over, overrides_source=f"{src} {p}.overrides")
         except ConfigError as exc:
             raise ManifestError(f"{src}: '{p}': {exc}") from None
         variants[name] = Variant(name=name, overrides=over, vehicle=veh, digest=_config_digest(veh, solver))

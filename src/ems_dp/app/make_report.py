@@ -10,7 +10,7 @@ import numpy as np
 
 from ems_dp.app.compare import CompareResult, compare
 from ems_dp.app.setup import Setup
-from ems_dp.config import PACKAGE_ROOT
+from ems_dp.config import PACKAGE_ROOT, describe_physics, physics_summary
 from ems_dp.errors import EmsDpError
 from ems_dp.recording.replay import Recording, load_recording, recorded_drive, summarize, summary_rows
 from ems_dp.reporting.figures import ReportData, Series, write_report
@@ -108,7 +108,8 @@ def make_report(setup: Setup, drive: Drive | None, soc_initial: float, soc_final
         series.append(loop_ser)
     data = ReportData(drive_name=drive.name, time=drive.time, speed=drive.speed, elevation=drive.elevation,
                       distance=distance_profile(drive.speed, drive.dt), soc_target=soc_final, series=series,
-                      table3=t3, table4=t4, loop=loop, strategies=fuel)
+                      table3=t3, table4=t4, loop=loop, strategies=fuel,
+                      vehicle=f"{setup.vehicle.source}, {describe_physics(physics_summary(setup.vehicle))}")
     outdir = Path(out_dir) if out_dir else PACKAGE_ROOT / "reports" / time.strftime("report_%Y%m%d_%H%M%S")
     out = write_report(data, setup.params, outdir)
     return ReportResult(index=Path(out["index"]), figures=out["figures"], comparison=res)

@@ -55,6 +55,7 @@ class ReportData:
     loop: dict | None = None      # closed-loop extras: plans, solve times, fallback steps, summary rows
     #                               (label, value, unit; replay.summary_rows)
     strategies: dict | None = None    # {drive name: {strategy label: (fuel g, fuel g at the target SOC)}}
+    vehicle: str = ""             # the vehicle configuration and physics it shows (config.describe_physics)
 
 
 def _save(fig, path: Path) -> Path:
@@ -271,6 +272,8 @@ def write_report(d: ReportData, params: Params, out_dir) -> dict:
     figs = {k: v for k, v in figs.items() if v}
     parts = [f"<h1>ems_dp report: {html.escape(d.drive_name)}</h1>",
              f"<p>{d.time[-1]:.0f} s, {d.distance[-1] / 1e3:.2f} km, final-SOC target {d.soc_target:g}.</p>"]
+    if d.vehicle:
+        parts.append(f"<p>Vehicle: {html.escape(d.vehicle)}.</p>")
     if d.table3:
         t = d.table3
         parts.append("<h2>Calculation time (paper Table III)</h2>" + _table(
