@@ -44,7 +44,7 @@ TRUSTED = 0.999      # alpha above this and beta below 1 - this: the prediction 
 # before min_evidence, a prediction whose fast part has less than this share of the variance of the fast
 # part driven so far is taken for a smoothed one (segment means, speed limits), and the replay makes up the
 # rest: the first ~140 s of a trip are otherwise planned on a profile without stops, whose energy price is
-# too high (UDDS under 1 km segment means: 2.79 against 2.38 once judged; +0.75 -> +0.52 % fuel). 0.25
+# too high (UDDS under 1 km segment means: 2.79 against 2.38 once judged; +0.75 -> +0.48 % fuel). 0.25
 # keeps every perfect and noisy prediction of the study as it is; 0.5 gave the same on UDDS and was worse
 # on HWFET (speed limits +0.73 -> +1.12 %)
 SMOOTH_SHARE = 0.25

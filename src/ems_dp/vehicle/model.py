@@ -65,6 +65,13 @@ def request_torque(t_wheel, ratio, eta):
 
 
 @njit(cache=True, nogil=True)
+def _trans_loss(g, i, f, j, p):
+    """Loss torque (N m) of gear index g in the table's torque column j, between its speed rows i and
+    i + 1 at fraction f."""
+    return p.trans_loss[g, i, j] + f * (p.trans_loss[g, i + 1, j] - p.trans_loss[g, i, j])
+
+
+@njit(cache=True, nogil=True)
 def gearbox_input_torque(t_wheel, g, w, p):
     """Torque at the gearbox input (N m) that gives wheel torque t_wheel (N m) in gear index g (0-based) at
     input speed w (rad/s): losses against the power flow. With a loss table, the input torque T solving
@@ -76,15 +83,15 @@ def gearbox_input_torque(t_wheel, g, w, p):
         return request_torque(t_wheel, ratio, p.eta_trans)
     y = t_wheel / ratio
     tt = p.trans_t
-    n = tt.shape[0]
     i, f = _cell(min(max(w, 0.0), p.trans_w[-1]), p.trans_w)
-    lo_h = tt[0] - (p.trans_loss[g, i, 0] + f * (p.trans_loss[g, i + 1, 0] - p.trans_loss[g, i, 0]))
-    for j in range(1, n):
-        hi_h = tt[j] - (p.trans_loss[g, i, j] + f * (p.trans_loss[g, i + 1, j] - p.trans_loss[g, i, j]))
-        if y <= hi_h or j == n - 1:
-            return tt[j - 1] + (y - lo_h) * (tt[j] - tt[j - 1]) / (hi_h - lo_h)
-        lo_h = hi_h
-    return np.nan
+    # output per unit ratio, T - loss(T), on the columns: the segment holding y (or the end one)
+    j = 1
+    lo_h = tt[0] - _trans_loss(g, i, f, 0, p)
+    hi_h = tt[1] - _trans_loss(g, i, f, 1, p)
+    while y > hi_h and j < tt.shape[0] - 1:
+        j += 1
+        lo_h, hi_h = hi_h, tt[j] - _trans_loss(g, i, f, j, p)
+    return tt[j - 1] + (y - lo_h) * (tt[j] - tt[j - 1]) / (hi_h - lo_h)
 
 
 @njit(cache=True, nogil=True)
@@ -95,13 +102,10 @@ def gearbox_output_torque(t_in, g, w, p):
     if p.trans_table == 0:
         return t_in * ratio * p.eta_trans if t_in > 0.0 else t_in * ratio / p.eta_trans
     tt = p.trans_t
-    tc = min(max(t_in, tt[0]), tt[-1])
     i, f = _cell(min(max(w, 0.0), p.trans_w[-1]), p.trans_w)
-    j, h = _cell(tc, tt)
-    a = p.trans_loss[g, i, j] + f * (p.trans_loss[g, i + 1, j] - p.trans_loss[g, i, j])
-    b = p.trans_loss[g, i, j + 1] + f * (p.trans_loss[g, i + 1, j + 1] - p.trans_loss[g, i, j + 1])
-    slope = (b - a) / (tt[j + 1] - tt[j])
-    loss = a + slope * (t_in - tt[j])          # (beyond the table: its end segment extended)
+    j, _ = _cell(min(max(t_in, tt[0]), tt[-1]), tt)
+    a, b = _trans_loss(g, i, f, j, p), _trans_loss(g, i, f, j + 1, p)
+    loss = a + (b - a) * (t_in - tt[j]) / (tt[j + 1] - tt[j])     # (beyond the table: its end segment)
     return ratio * (t_in - loss)
 
 
