@@ -14,6 +14,13 @@ tables:
   power_step: 1000.0          # W (paper: 1 kW)
   speed_max_kmh: 160.0        # km/h (paper: 0..160)
   speed_step_kmh: 1.0         # km/h (paper: 1 km/h)
+  # m, elevation axis of the tables where the engine's full load falls with altitude
+  # (engine.full_load_altitude: air_density): the gear named per cell at the air density of each elevation
+  # 0, step, .. max. The online solve evaluates every edge exactly at the step's own air density, and
+  # takes the tables' gears of the two elevation rows around it (above max: the top row). Without derating
+  # (or with the constant air model) the tables have one row.
+  elevation_max: 5000.0
+  elevation_step: 1000.0
   # Battery-energy change per step is covered from the largest charge to the largest discharge the
   # battery current limits allow; the axis is derived from vehicle.yaml, not set here.
 

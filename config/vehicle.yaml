@@ -67,6 +67,16 @@ engine:
   # 0 (starts are free) is the paper's problem. Above 0 the solvers carry the engine state (on/off) as a
   # second dimension, and the forward model burns it at every start.
   start_fuel: 0.0
+  # Full load at altitude. The map's full-load curve was measured near sea level; a naturally aspirated
+  # engine's full-load torque falls with the density of the air it breathes (at 3000 m ISA the density is
+  # 0.74 of sea level's, and so is the torque: the SAE J1349 / DIN 70020 corrections).
+  # air_density: full-load torque x rho(h) / rho(0) (never above the map), rho from `ambient` above, in
+  #   planning, in the tables (an axis over elevation, solver.yaml) and in the forward model. With the
+  #   constant air model rho(h) = rho(0): no derating.
+  # none: the map's full load at any elevation (the paper's model; the `paper` preset).
+  # Part load is taken from the map as it is: a throttled engine meets a torque below full load with the
+  # throttle further open, at about the same fuel.
+  full_load_altitude: air_density
   lower_heating_value: 4.26e+7 # J/kg, ADVISOR gasoline
   fuel_density: 749.0         # kg/m^3, ADVISOR gasoline
 

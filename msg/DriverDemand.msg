@@ -8,3 +8,5 @@ uint32 step                   # drive step index the demand is for
 float64 wheel_power           # W at the wheels, mean over the step (traction > 0, braking < 0)
 float64 speed                 # m/s, mean vehicle speed over the step (>= 0)
 bool stopped                  # standstill step: the brakes hold the car, no traction
+float64 air_density           # kg/m^3, ambient air density in the step (the engine's full load depends
+                              # on it); 0: not measured, the planner takes its route prediction's

@@ -134,10 +134,10 @@ def test_fallback_rule_is_the_cdcs_strategy(params, seg):
     sim = SimulatorCore(params, seg, 0.9, fallback_soc_target=0.3)
     rule = sim.fallback
     assert rule.name == "cdcs" and rule.soc_target == 0.3
-    assert rule.decide(8e3, 15.0, False, 0.8)[1] == MODE_ELECTRIC
-    g, mode, t_ice, t_em = rule.decide(8e3, 15.0, False, 0.25)
+    assert rule.decide(8e3, 15.0, False, 0.8, air_density=1.2)[1] == MODE_ELECTRIC
+    g, mode, t_ice, t_em = rule.decide(8e3, 15.0, False, 0.25, air_density=1.2)
     assert mode == MODE_HYBRID and t_ice > 0 and t_em <= 0     # below the target: engine on, charging
-    assert rule.decide(0.0, 0.0, True, 0.5)[0] == 0
+    assert rule.decide(0.0, 0.0, True, 0.5, air_density=1.2)[0] == 0
 
 
 def test_inprocess_loop_tracks_the_target(lookup, seg):

@@ -114,7 +114,7 @@ def test_each_decision_is_the_best_point_at_the_measured_demand(params, plan_and
         sp = out.setpoint
         assert sp.decision == Decision.VALUE
         assert check_setpoint(sp.gear, int(sp.mode), sp.t_ice, sp.t_em, params) is None
-        n = pts.fill(power, speed, False, d.dt)
+        n = pts.fill(power, speed, False, d.dt, float(plan.air_density[i]))
         k = i + 1
         base = w.base[k] - ex.kinetic_credit(plan, i, speed)    # the state valued with its kinetic energy
         best, ib = _brute_force(pts, n, e, params, w.on[k], w.on[k], base, w.offsets, bool(i % 2), speed, power, d.dt)
@@ -134,7 +134,7 @@ def test_the_motor_keeps_its_reserve_to_the_end_of_an_accelerating_step(params):
     from ems_dp.runtime.execution import choose, step_end_speed, torque_reserve
     pts = StepPoints(params)
     power, speed = 20936.0, 10.638
-    n = pts.fill(power, speed, False, 1.0)
+    n = pts.fill(power, speed, False, 1.0, params.eng_rho_ref)
     v_end = step_end_speed(power, speed, 1.0, params)
     assert v_end > params.mot_wmax * params.r_wheel / params.ratios[0] > speed
     ok = np.ones(n, np.bool_)

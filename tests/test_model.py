@@ -6,6 +6,7 @@ import pytest
 
 from ems_dp.vehicle import model as M
 from ems_dp.vehicle import params as P
+from ems_dp.vehicle.params import AIR_CONSTANT, Params
 
 
 def test_road_force_terms(params):
@@ -144,15 +145,39 @@ def test_motor_losses_always_cost(params):
 
 
 def test_engine_map_infeasible_outside(params):
-    assert M.engine_fuel_rate(50.0, 50.0, params) == math.inf       # below coupled speed
-    assert M.engine_fuel_rate(50.0, 700.0, params) == math.inf      # above top speed
-    assert M.engine_fuel_rate(200.0, 300.0, params) == math.inf     # above full load
-    assert M.engine_fuel_rate(-1.0, 300.0, params) == math.inf      # no negative engine torque
-    f0 = M.engine_fuel_rate(0.0, 300.0, params)
-    f1 = M.engine_fuel_rate(50.0, 300.0, params)
+    rho = params.eng_rho_ref
+    assert M.engine_fuel_rate(50.0, 50.0, rho, params) == math.inf       # below coupled speed
+    assert M.engine_fuel_rate(50.0, 700.0, rho, params) == math.inf      # above top speed
+    assert M.engine_fuel_rate(200.0, 300.0, rho, params) == math.inf     # above full load
+    assert M.engine_fuel_rate(-1.0, 300.0, rho, params) == math.inf      # no negative engine torque
+    f0 = M.engine_fuel_rate(0.0, 300.0, rho, params)
+    f1 = M.engine_fuel_rate(50.0, 300.0, rho, params)
     assert 0 < f0 < f1
     # power cap 51 kW at 6000 rpm
-    assert M.engine_torque_max(628.0, params) * 628.0 == pytest.approx(51e3, rel=1e-3)
+    assert M.engine_torque_max(628.0, rho, params) * 628.0 == pytest.approx(51e3, rel=1e-3)
+
+
+def test_full_load_falls_with_air_density_at_the_drives_highest_point(params, vail):
+    """Naturally aspirated: the full load at the shipped drive's highest point (ISA, ~3400 m) is the map's
+    times rho(h) / rho(0) at every speed, part load keeps the map's fuel, and the constant air model (or
+    `none`) does not derate."""
+    from ems_dp.vehicle.demand import drive_elevation
+    h = float(drive_elevation(vail, params).max())
+    assert 3300.0 < h < 3500.0
+    rho = M.air_density(h, params)
+    ratio = rho / params.eng_rho_ref
+    assert ratio == pytest.approx(0.71, abs=0.01)       # ISA: 1.225 -> ~0.87 kg/m^3
+    flat = Params(**params._values._replace(eng_derate=0)._asdict())
+    for w in np.linspace(params.eng_wmin, params.eng_wmax, 25):
+        full = M.engine_torque_max(w, params.eng_rho_ref, params)
+        assert M.engine_torque_max(w, rho, params) == pytest.approx(full * ratio, rel=1e-12)
+        assert M.engine_torque_max(w, rho, flat) == full
+        assert M.engine_torque_max(w, 1.4, params) == full        # denser air: never above the map
+        t = 0.5 * full * ratio
+        assert M.engine_fuel_rate(t, w, rho, params) == M.engine_fuel_rate(t, w, params.eng_rho_ref, params)
+        assert M.engine_fuel_rate(0.9 * full, w, rho, params) == math.inf
+    const = Params(**params._values._replace(air_model=AIR_CONSTANT, air_rho=1.2, eng_rho_ref=1.2)._asdict())
+    assert M.full_load_factor(M.air_density(h, const), const) == 1.0
 
 
 def test_energy_balance_of_a_hybrid_step(params):
@@ -181,7 +206,7 @@ def test_energy_balance_of_a_hybrid_step(params):
     assert lhs == pytest.approx(rhs, rel=1e-12)
     assert min(loss_gear, loss_motor, loss_inv, loss_batt) >= 0
     # and the engine burns more fuel energy than it delivers
-    assert M.engine_fuel_rate(t_ice, w, params) * params.lhv > t_ice * w
+    assert M.engine_fuel_rate(t_ice, w, params.eng_rho_ref, params) * params.lhv > t_ice * w
 
 
 def test_fitted_motor_losses(vehicle):
@@ -242,7 +267,7 @@ def test_split_walk_equals_exact_inversion(params):
         P = rng.uniform(-20e3, 60e3)
         ratio = params.ratios[g - 1]
         w = v / params.r_wheel * ratio
-        te_max = M.engine_torque_max(w, params)
+        te_max = M.engine_torque_max(w, params.eng_rho_ref, params)
         tm_max = M.motor_nodes(w, params, tk, pk)
         if te_max < 0 or tm_max < 0:
             continue

@@ -5,12 +5,13 @@ import pytest
 from conftest import CYCLES
 
 from ems_dp.solvers.ltdp.solver import LookupDP
-from ems_dp.solvers.plan_check import V_BALANCE, V_ENGINE_SPEED, check_plan
+from ems_dp.solvers.ltdp.tables import build_tables
+from ems_dp.solvers.plan_check import V_BALANCE, V_ENGINE_ALTITUDE, V_ENGINE_SPEED, V_ENGINE_TORQUE, check_plan
 from ems_dp.solvers.standard_dp import StandardDP
 from ems_dp.vehicle.demand import drive_demand
 from ems_dp.vehicle.forward_model import simulate
 from ems_dp.vehicle.model import electric_range
-from ems_dp.vehicle.params import MODE_HYBRID
+from ems_dp.vehicle.params import MODE_HYBRID, Params
 from ems_dp.vehicle.route import load_drive, make_drive
 
 DRIVES = [("vail_to_golden_i70", 0.0, 1903.0, 0.9, 0.3), ("vail_to_golden_i70", 3800.0, 900.0, 0.5, 0.35),
@@ -37,6 +38,31 @@ def test_every_ltdp_step_is_exact_and_feasible(lookup, params, name, start, dura
     assert abs(c.energy_error_total) < 2e3                       # J, the issue's bound; here ~0
     np.testing.assert_allclose(c.fuel, plan.fuel, rtol=1e-9, atol=1e-12)
     assert plan.soc[-1] >= soc1 - 1e-9
+
+
+def test_plans_keep_the_full_load_at_altitude(lookup, params, solver_cfg):
+    """A plan made with the sea-level full load runs the engine above what it delivers at 2500-3400 m on
+    half of its engine-on steps (plan_check counts them); the plan made with derating on, none; and the
+    forward model holds such a set-point to the derated full load."""
+    d = load_drive(CYCLES / "vail_to_golden_i70.csv").segment(0, 600)
+    dem = drive_demand(d, params)
+    assert dem.air_density.max() < 0.96
+    flat = Params(**params._values._replace(eng_derate=0)._asdict())
+    flat_plan = LookupDP(build_tables(flat, solver_cfg), flat).solve(dem, 0.9, 0.75)
+    c = check_plan(params, dem, flat_plan)
+    on = np.count_nonzero(flat_plan.mode == MODE_HYBRID)
+    assert c.count(V_ENGINE_ALTITUDE) > 0.3 * on > 0
+    assert c.count(V_ENGINE_TORQUE) == 0 and check_plan(flat, dem, flat_plan).n_violations == 0
+    plan = lookup.solve(dem, 0.9, 0.75)
+    c = check_plan(params, dem, plan)
+    assert c.n_violations == 0, c.describe_violations()
+    # driven, the sea-level plan's engine is held to the derated full load (N m short of its plan); the
+    # derated plan's gets its torque but for the full-load curve's change with speed within a step
+    def short(pl):
+        on = pl.mode == MODE_HYBRID
+        return pl.t_ice[on] - simulate(params, d, pl, 0.9).t_ice[on]
+    assert np.count_nonzero(short(flat_plan) > 1.0) > 0.2 * on
+    assert short(plan).max() < 0.2
 
 
 def test_standard_dp_steps_are_exact_too(params, solver_cfg):

@@ -97,7 +97,8 @@ def test_standard_dp_against_brute_force(params):
     for k in range(dem.n_steps):
         bufs = [np.empty(n_ctrl), np.empty(n_ctrl), np.empty(n_ctrl, np.int64), np.empty(n_ctrl),
                 np.empty(n_ctrl)]
-        m = step_controls(dem.power[k], dem.speed[k], dem.stopped[k], 1.0, params, 20.0, tk, pk, *bufs)
+        m = step_controls(dem.power[k], dem.speed[k], dem.stopped[k], dem.air_density[k], 1.0, params, 20.0, tk, pk,
+                          *bufs)
         steps.append((bufs[0][:m].copy(), bufs[1][:m].copy()))
     e0 = 0.5 * params.e_cap
     e_target = e0 - 40e3      # end at or above e0 - 40 kJ
@@ -210,3 +211,15 @@ def test_checkpointed_cost_to_go_gives_the_same_plan(tables, params, vail, start
             assert np.array_equal(getattr(x, f), getattr(y, f)), f
     assert plans[0][0].stats.stored_rows == 1500
     assert plans[1][0].stats.stored_rows < 150 and plans[1][1].stats.band is Band.USED
+
+
+@pytest.mark.parametrize("energy_step", [5000.0, 9000.0, 1e5])
+def test_standard_dp_on_a_coarse_grid_reaches_a_lower_target(params, vail, energy_step):
+    """A grid far coarser than a step's battery-energy change (the declared range goes to 1e5 J) still
+    plans to a target below the start: a state between two nodes is valued from both, so the cone of
+    needed nodes widens at every step (it was the cumulated change alone, and lost every finite value
+    within a few slow steps: "target unreachable")."""
+    dem = drive_demand(vail.segment(0.0, 600.0), params)
+    plan = StandardDP(params, energy_step=energy_step, motor_torque_step=5.0).solve(dem, 0.9, 0.8)
+    assert plan.soc[-1] >= 0.8 - 1e-9 and plan.soc[-1] < 0.8 + energy_step / params.e_cap + 1e-9
+    assert np.isfinite(plan.fuel).all()

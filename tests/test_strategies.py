@@ -32,7 +32,7 @@ def test_operating_points_are_the_exact_model(params):
     checked = 0
     for _ in range(60):
         P, v = rng.uniform(-40e3, 60e3), rng.uniform(2.0, 35.0)
-        n = pts.fill(P, v, False, 1.0)
+        n = pts.fill(P, v, False, 1.0, params.eng_rho_ref)
         assert n > 0 and (P > 0 or not pts.best_effort)
         for i in range(n):
             g = pts.gear[i]
@@ -44,9 +44,10 @@ def test_operating_points_are_the_exact_model(params):
                 assert pts.fuel[i] == 0.0 and pts.t_ice[i] == 0.0
                 continue
             assert pts.t_ice[i] + pts.t_em[i] == pytest.approx(t_req, abs=1e-9)
-            assert 0.0 <= pts.t_ice[i] <= engine_torque_max(w, params) + 1e-9
+            assert 0.0 <= pts.t_ice[i] <= engine_torque_max(w, params.eng_rho_ref, params) + 1e-9
             tm_max = motor_nodes(w, params, tk, pk)
-            f, te, tm = hybrid_split(t_req, w, pts.de[i], 1.0, engine_torque_max(w, params), tm_max, params, tk, pk)
+            te_max = engine_torque_max(w, params.eng_rho_ref, params)
+            f, te, tm = hybrid_split(t_req, w, pts.de[i], 1.0, te_max, tm_max, params, tk, pk)
             assert f == pytest.approx(pts.fuel[i], rel=1e-6, abs=1e-12) and te == pytest.approx(pts.t_ice[i], abs=1e-4)
             checked += 1
     assert checked > 1000
@@ -93,7 +94,7 @@ def test_cdcs_depletes_electric_first(params, solver_cfg):
     engine_cd = 0
     for k in np.flatnonzero(sim.mode == MODE_HYBRID):
         if sim.soc[k] > 0.4 + rule.band:
-            n = pts.fill(demand.power[k], demand.speed[k], demand.stopped[k], 1.0)
+            n = pts.fill(demand.power[k], demand.speed[k], demand.stopped[k], 1.0, demand.air_density[k])
             assert not np.any(pts.mode[:n] != MODE_HYBRID), k      # no electric way to drive step k
             engine_cd += 1
     assert engine_cd > 0 and not unmet

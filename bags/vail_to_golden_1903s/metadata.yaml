@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 16004087789
+    nanoseconds: 17999815784
   starting_time:
-    nanoseconds_since_epoch: 1797507121720741275
-  message_count: 9594
+    nanoseconds_since_epoch: 1797515711799518381
+  message_count: 9599
   topics_with_message_count:
   - topic_metadata:
       name: /ems/route
@@ -28,7 +28,7 @@ rosbag2_bagfile_information:
         \    sec: 2147483647\n    nsec: 4294967295\n  avoid_ros_namespace_conventions:\
         \ false\n"
       type_description_hash: ''
-    message_count: 1904
+    message_count: 1905
   - topic_metadata:
       name: /ems/setpoint
       type: ems_dp_msgs/msg/SetPoint
@@ -50,7 +50,7 @@ rosbag2_bagfile_information:
         \    sec: 2147483647\n    nsec: 4294967295\n  avoid_ros_namespace_conventions:\
         \ false\n"
       type_description_hash: ''
-    message_count: 1903
+    message_count: 1904
   - topic_metadata:
       name: /ems/plan
       type: ems_dp_msgs/msg/Plan
@@ -72,7 +72,7 @@ rosbag2_bagfile_information:
         \    sec: 2147483647\n    nsec: 4294967295\n  avoid_ros_namespace_conventions:\
         \ false\n"
       type_description_hash: ''
-    message_count: 1904
+    message_count: 1905
   - topic_metadata:
       name: /clock
       type: rosgraph_msgs/msg/Clock
@@ -83,7 +83,7 @@ rosbag2_bagfile_information:
         \    sec: 2147483647\n    nsec: 4294967295\n  avoid_ros_namespace_conventions:\
         \ false\n"
       type_description_hash: ''
-    message_count: 1904
+    message_count: 1905
   - topic_metadata:
       name: /diagnostics
       type: diagnostic_msgs/msg/DiagnosticArray
@@ -94,7 +94,7 @@ rosbag2_bagfile_information:
         \    sec: 2147483647\n    nsec: 4294967295\n  avoid_ros_namespace_conventions:\
         \ false\n"
       type_description_hash: ''
-    message_count: 43
+    message_count: 44
   compression_format: ''
   compression_mode: ''
   relative_file_paths:
@@ -102,10 +102,10 @@ rosbag2_bagfile_information:
   files:
   - path: vail_to_golden_1903s_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797507121720741275
+      nanoseconds_since_epoch: 1797515711799518381
     duration:
-      nanoseconds: 16004087789
-    message_count: 9594
+      nanoseconds: 17999815784
+    message_count: 9599
   custom_data:
     mcap_compression: zstd
     writer: ems_dp

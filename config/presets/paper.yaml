@@ -5,6 +5,8 @@ overrides:
   ambient:
     air_density_model: constant   # 1.2 kg/m^3 at any elevation
     air_density: 1.2
+  engine:
+    full_load_altitude: none      # the map's full load at any elevation
   motor:
     placeholder_losses: extrapolate
   inverter:

@@ -70,6 +70,7 @@ VEHICLE_SCHEMA: dict[str, dict[str, tuple]] = {
         "speed_min_coupled": (_F, 0.0, 2000.0),
         "speed_max": (_F, 10.0, 2000.0),
         "start_fuel": (_F, 0.0, 0.01),
+        "full_load_altitude": ("choice", ("air_density", "none"), None),
         "lower_heating_value": (_F, 1e7, 1e8),
         "fuel_density": (_F, 500.0, 1000.0),
     },
@@ -108,6 +109,8 @@ SOLVER_SCHEMA: dict[str, Any] = {
         "power_step": (_F, 10.0, 1e5),
         "speed_max_kmh": (_F, 10.0, 400.0),
         "speed_step_kmh": (_F, 0.05, 10.0),
+        "elevation_max": (_F, 0.0, 9000.0),
+        "elevation_step": (_F, 100.0, 9000.0),
     },
     "ltdp": {"cost_to_go_mb": (_F, 0.001, 1e6)},
     "prediction": {"ensemble_weight": (_F, 0.01, 1.0), "slow_window_s": (_F, 2.0, 600.0),
@@ -246,6 +249,7 @@ def physics_summary(vehicle: "VehicleConfig") -> dict:
             "inverter_in_motor_map": vehicle["inverter"]["included_in_motor_map"],
             "inverter_efficiency": vehicle["inverter"]["efficiency"],
             "motor_placeholder_losses": vehicle["motor"]["placeholder_losses"],
+            "engine_full_load_altitude": vehicle["engine"]["full_load_altitude"],
             "transmission_losses": (f"table {vehicle['transmission']['loss_table']}"
                                     if vehicle["transmission"]["losses"] == "table"
                                     else f"efficiency {vehicle['transmission']['efficiency']:g}")}
@@ -260,7 +264,10 @@ def describe_physics(ph: dict) -> str:
     loss = ("fitted motor loss model at the map's placeholders" if ph["motor_placeholder_losses"] == "fit"
             else "extrapolated motor losses at the map's placeholders")
     gearbox = ph.get("transmission_losses")
-    return f"preset {ph['preset']} ({air}; {inv}; {loss}" + (f"; gearbox {gearbox})" if gearbox else ")")
+    full = {"air_density": "engine full load scaled by air density", "none": "engine full load at any altitude"
+            }.get(ph.get("engine_full_load_altitude"))
+    return (f"preset {ph['preset']} ({air}; {inv}; {loss}" + (f"; gearbox {gearbox}" if gearbox else "")
+            + (f"; {full})" if full else ")"))
 
 
 def _merge(base: Any, over: Any, src: str, prefix: str = "") -> Any:

@@ -140,6 +140,7 @@ class DriverDemand:
     power: float              # W at the wheels, mean over the step (< 0 braking)
     speed: float              # m/s, mean vehicle speed over the step
     stopped: bool = False     # standstill step: the brakes hold the car
+    air_density: float = 0.0  # kg/m^3 the engine breathes in the step (its full load); 0: not measured
 
 
 # Topics, relative to the node's namespace

@@ -153,6 +153,7 @@ class Plan:
     stats: PlanStats = field(default_factory=PlanStats)
     power: np.ndarray | None = None    # W, wheel power each step was planned for (the predicted demand)
     speed: np.ndarray | None = None    # m/s, its mean speed
+    air_density: np.ndarray | None = None  # kg/m^3, its air density (the engine's full load)
     value: ValueWindow | None = None   # the cost-to-go near the trajectory (LT-DP)
 
     @property

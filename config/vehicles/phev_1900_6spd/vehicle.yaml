@@ -34,6 +34,7 @@ engine:
   speed_min_coupled: 104.72   # rad/s, 1000 rpm
   speed_max: 575.95           # rad/s, 5500 rpm: top row of the map
   start_fuel: 0.0             # kg per start (0: free, as for the first vehicle)
+  full_load_altitude: air_density   # naturally aspirated: full load x rho(h) / rho(0) (see config/vehicle.yaml)
   lower_heating_value: 4.26e+7 # J/kg, ADVISOR gasoline
   fuel_density: 749.0         # kg/m^3
 motor:

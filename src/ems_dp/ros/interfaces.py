@@ -183,6 +183,7 @@ def demand_to_msg(d: DriverDemandData, route_id: int, stamp: float) -> DriverDem
     m.wheel_power = float(d.power)
     m.speed = float(d.speed)
     m.stopped = bool(d.stopped)
+    m.air_density = float(d.air_density)
     return m
 
 

@@ -203,7 +203,7 @@ class PlannerNode(LifecycleNode):
                 planner.warm_up()
             elif strategy in CONTROLLERS:
                 controller = make_strategy(strategy, params, solver)
-                controller.decide(1e3, 10.0, False, 0.5, 0.0)     # JIT
+                controller.decide(1e3, 10.0, False, 0.5, 0.0, air_density=params.eng_rho_ref)     # JIT
             self.get_logger().info(f"strategy {strategy}: {'tables ready and ' if lookup else ''}JIT warm in "
                                    f"{time.perf_counter() - t0:.1f} s")
         except EmsDpError as exc:
@@ -317,7 +317,7 @@ class PlannerNode(LifecycleNode):
         if core.route is not None and m.route_id != core.route.route_id:
             self._reject("driver_demand", f"route_id {m.route_id} is not the route's {core.route.route_id}")
             return
-        why = core.accept_demand(int(m.step), m.wheel_power, m.speed, bool(m.stopped))
+        why = core.accept_demand(int(m.step), m.wheel_power, m.speed, bool(m.stopped), m.air_density)
         if why:
             self._reject("driver_demand", why)
             return

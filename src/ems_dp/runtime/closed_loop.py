@@ -154,7 +154,8 @@ def run_inprocess(lookup: LookupDP, drive: Drive, soc_initial: float, settings: 
             raise EmsDpError("the predictor gave no route at step 0")
         # the SOC as the battery state carries it (sensor_msgs/BatteryState.percentage is a float32)
         core.accept_soc(float(np.float32(sim.model.soc)), k * drive.dt)
-        why = core.accept_demand(k, float(d.power[k]), float(d.speed[k]), bool(d.stopped[k]))
+        why = core.accept_demand(k, float(d.power[k]), float(d.speed[k]), bool(d.stopped[k]),
+                                 float(d.air_density[k]))
         if why:
             raise EmsDpError(f"demand rejected: {why}")
         first = core.plan is None and core.controller is None
@@ -192,7 +193,7 @@ def run_controller(params, drive: Drive, controller, soc_initial: float, soc_tar
     def choose(k, fm):
         t0 = time.perf_counter()
         sp = controller.decide(float(demand.power[k]), float(demand.speed[k]), bool(demand.stopped[k]), fm.soc,
-                               float(fm.state[S_DIST]) / total)
+                               float(fm.state[S_DIST]) / total, air_density=float(demand.air_density[k]))
         times.append(time.perf_counter() - t0)
         if sp is None:
             unmet.append(k)

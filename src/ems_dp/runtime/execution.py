@@ -213,7 +213,7 @@ class Executor:
     def warm_up(self) -> None:
         """Compile the kernels."""
         pts = self.points
-        n = pts.fill(1e4, 10.0, False, self.dt)
+        n = pts.fill(1e4, 10.0, False, self.dt, self.params.eng_rho_ref)
         row = np.zeros(3)
         choose(pts.fuel, pts.de, pts.mode, n, 0.5 * (self.params.e_min + self.params.e_max), self.params.e_min,
                self.params.e_max, 0.0, np.array([-1.0, 0.0, 1.0]), row, row, False, 0.0, -1.0, self._cap, self._ok)
@@ -253,7 +253,11 @@ class Executor:
         w = plan.value
         credit = self.kinetic_credit(plan, i, float(demand.speed)) if inside else 0.0
         pts = self.points
-        n = pts.fill(demand.power, demand.speed, demand.stopped, self.dt)
+        rho = demand.air_density
+        if not rho > 0.0:       # not measured: the plan's (its prediction's, the nearest step), else the map's own
+            a = plan.air_density
+            rho = float(a[min(max(i, 0), a.size - 1)]) if a is not None and a.size else p.eng_rho_ref
+        n = pts.fill(demand.power, demand.speed, demand.stopped, self.dt, rho)
         if n == 0:
             return None
         ok = self._ok

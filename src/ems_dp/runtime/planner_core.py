@@ -28,6 +28,7 @@ from ems_dp.solvers.ltdp.edges import lattice_offsets
 from ems_dp.solvers.ltdp.solver import LookupDP
 from ems_dp.solvers.ltdp.tables import table_axes
 from ems_dp.vehicle.demand import Demand, drive_demand, drive_elevation
+from ems_dp.vehicle.model import air_density
 from ems_dp.vehicle.params import MODE_HYBRID, Params
 from ems_dp.vehicle.route import MAX_SIN_SLOPE, make_drive
 from ems_dp.vehicle.validation import check_demand, check_percentage, check_route
@@ -230,15 +231,18 @@ class PlannerCore:
         return make_drive(t, speed, elevation=elevation if elevation.size else None,
                           sin_slope=slope if slope.size else None, name=f"route {route_id}")
 
-    def accept_demand(self, step: int, power: float, speed: float, stopped: bool) -> str | None:
+    def accept_demand(self, step: int, power: float, speed: float, stopped: bool,
+                      air_density: float = 0.0) -> str | None:
         """Validate and take the driver's demand for drive step `step` (W at the wheels, mean speed m/s,
-        standstill); returns the rejection reason or None. Steps go forward only."""
-        why = check_demand(power, speed, bool(stopped))
+        standstill, the measured air density kg/m^3 or 0 if not measured); returns the rejection reason or
+        None. Steps go forward only."""
+        why = check_demand(power, speed, bool(stopped), air_density=air_density)
         if why:
             return why
         if self.demand is not None and step < self.demand.step:
             return f"step {step} goes backwards (the last demand was for step {self.demand.step})"
-        self.demand = DriverDemand(step=int(step), power=float(power), speed=float(speed), stopped=bool(stopped))
+        self.demand = DriverDemand(step=int(step), power=float(power), speed=float(speed), stopped=bool(stopped),
+                                   air_density=float(air_density))
         self.trust.record_speed(int(step), float(speed))
         self.pace.record_speed(int(step), float(speed))
         if self.grade is not None:
@@ -489,6 +493,14 @@ class PlannerCore:
         self._decided = (step, sp)
         return sp
 
+    def _predicted_air_density(self, step: int) -> float:
+        """kg/m^3 at `step` as the route predicts it (where the demand carries no measurement); outside the
+        route the configured atmosphere's at the default elevation."""
+        r = self.route
+        if r is not None and r.start_step <= step < r.end_step:
+            return float(r.demand.air_density[step - r.start_step])
+        return float(air_density(self.params.elevation_default, self.params))
+
     def setpoint(self, step: int) -> SetPoint | None:
         """Set-point for `step` from the current plan as planned (for the predicted demand), or None if the
         plan does not cover it. With a controller: as `decide`."""
@@ -536,10 +548,13 @@ class PlannerCore:
         m = self.demand
         if m is not None and m.step == step:       # the driver's demand, as measured
             power, speed, stopped = m.power, m.speed, m.stopped
+            rho = m.air_density if m.air_density > 0.0 else self._predicted_air_density(step)
         else:                                      # no demand input: the route's prediction of it
             d = r.demand
             power, speed, stopped = float(d.power[i]), float(d.speed[i]), bool(d.stopped[i])
-        sp = self.controller.decide(power, speed, stopped, self.soc, driven / total if total > 0 else 0.0)
+            rho = float(d.air_density[i])
+        sp = self.controller.decide(power, speed, stopped, self.soc, driven / total if total > 0 else 0.0,
+                                    air_density=rho)
         out = None
         if sp is not None:
             gear, mode, t_ice, t_em = sp

@@ -106,7 +106,8 @@ class SimulatorCore:
         mean speed over the step, what the powertrain must deliver (the PI driver corrects only the gap)."""
         k = self.model.k if step is None else int(step)
         d = self.demand
-        return DriverDemand(step=k, power=float(d.power[k]), speed=float(d.speed[k]), stopped=bool(d.stopped[k]))
+        return DriverDemand(step=k, power=float(d.power[k]), speed=float(d.speed[k]), stopped=bool(d.stopped[k]),
+                            air_density=float(d.air_density[k]))
 
     @property
     def step(self) -> int:
@@ -133,7 +134,8 @@ class SimulatorCore:
         if reason:
             d = self.demand
             sp = self.fallback.decide(float(d.power[k]), float(d.speed[k]), bool(d.stopped[k]), self.model.soc,
-                                      float(self.model.state[S_DIST]) / max(self.drive.distance, 1e-9))
+                                      float(self.model.state[S_DIST]) / max(self.drive.distance, 1e-9),
+                                      air_density=float(d.air_density[k]))
             gear, mode, t_ice, t_em = sp if sp is not None else (0, MODE_STANDSTILL, 0.0, 0.0)
             self.fallback_steps += 1
         else:

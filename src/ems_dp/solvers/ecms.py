@@ -49,7 +49,7 @@ def pick(fuel, de, n, lam, e, e_min, e_max):
 
 
 @njit(cache=True, nogil=True)
-def ecms_pass(power, speed, stopped, dt, p, n_sub, lam, e0, g, md, te, tm, f, d, out_gear, out_mode, out_tice,
+def ecms_pass(power, speed, stopped, rho, dt, p, n_sub, lam, e0, g, md, te, tm, f, d, out_gear, out_mode, out_tice,
               out_tem, out_fuel, energy):
     """Drive the demand steps with lam[k] (kg/J) on the backward model; fills the set-points, fuel per
     step (kg) and the battery energy at each step boundary (J, length K + 1). g..d: the point buffers
@@ -58,7 +58,7 @@ def ecms_pass(power, speed, stopped, dt, p, n_sub, lam, e0, g, md, te, tm, f, d,
     energy[0] = e0
     bad = -1
     for k in range(m):
-        n = step_points(power[k], speed[k], stopped[k], dt, p, n_sub, g, md, te, tm, f, d)
+        n = step_points(power[k], speed[k], stopped[k], rho[k], dt, p, n_sub, g, md, te, tm, f, d)
         i = pick(f, d, n, lam[k], energy[k], p.e_min, p.e_max)
         if i < 0:
             if bad < 0:
@@ -108,7 +108,8 @@ class ECMS:
         if factor_after is not None:
             lam[switch:] = factor_after / self.params.lhv
         bad = ecms_pass(np.ascontiguousarray(demand.power, float), np.ascontiguousarray(demand.speed, float),
-                        np.ascontiguousarray(demand.stopped), self.dt, self.params, ENGINE_SUBDIVISIONS,
+                        np.ascontiguousarray(demand.stopped), np.ascontiguousarray(demand.air_density, float),
+                        self.dt, self.params, ENGINE_SUBDIVISIONS,
                         lam, soc_initial * self.params.e_cap, *self._scratch, *out)
         return (*out, bad)
 
@@ -218,14 +219,16 @@ class AdaptiveECMS:
         """SOC reference at `progress` (distance driven / trip distance, 0..1)."""
         return self.soc_initial - (self.soc_initial - self.soc_target) * min(max(progress, 0.0), 1.0)
 
-    def decide(self, power: float, speed: float, stopped: bool, soc: float, progress: float = 0.0):
-        """(gear, mode, t_ice N m, t_em N m) for one step, or None if no point meets the demand."""
+    def decide(self, power: float, speed: float, stopped: bool, soc: float, progress: float = 0.0, *,
+               air_density: float):
+        """(gear, mode, t_ice N m, t_em N m) for one step, or None if no point meets the demand (air_density:
+        kg/m^3, the engine's full load)."""
         err = self.soc_reference(progress) - soc
         self.integral += err * self.dt
         s = self.s0 + self.kp * err + self.ki * self.integral
         self.factor = min(max(s, self.s_min), self.s_max)
         pts = self.points
-        n = pts.fill(power, speed, stopped, self.dt)
+        n = pts.fill(power, speed, stopped, self.dt, air_density)
         p = self.params
         i = pick(pts.fuel, pts.de, n, self.factor / p.lhv, soc * p.e_cap, p.e_min, p.e_max)
         return pts.setpoint(i) if i >= 0 else None

@@ -33,10 +33,11 @@ V_ENGINE_TORQUE = 4   # engine torque below 0 or above full load (or non-zero wi
 V_MOTOR = 8           # motor above its speed or torque limit, or the battery beyond a power limit
 V_BALANCE = 16        # engine + motor torque differs from the request (traction), or exceeds it (braking)
 V_MODE = 32           # mode inconsistent with the step (driving at standstill, standstill while moving)
+V_ENGINE_ALTITUDE = 64    # engine torque within the map's full load but above the one at the step's air density
 
 
 @njit(cache=True, nogil=True)
-def _check_kernel(power, speed, stopped, gear, mode, t_ice, t_em, dt, p, tol, out_de, out_fuel, out_res,
+def _check_kernel(power, speed, stopped, rho, gear, mode, t_ice, t_em, dt, p, tol, out_de, out_fuel, out_res,
                   out_viol):
     for k in range(power.shape[0]):
         out_de[k] = 0.0
@@ -61,12 +62,15 @@ def _check_kernel(power, speed, stopped, gear, mode, t_ice, t_em, dt, p, tol, ou
         te = t_ice[k]
         tm = t_em[k]
         if mode[k] == MODE_HYBRID:
-            tmax_e = engine_torque_max(w, p)
+            tmax_e = engine_torque_max(w, rho[k], p)
             if tmax_e < 0.0:
                 out_viol[k] |= V_ENGINE_SPEED
-            elif te < -tol or te > tmax_e + tol:
+            elif te < -tol or te > engine_torque_max(w, p.eng_rho_ref, p) + tol:
                 out_viol[k] |= V_ENGINE_TORQUE
-            f = engine_fuel_rate(min(max(te, 0.0), max(tmax_e, 0.0)), min(max(w, p.eng_wmin), p.eng_wmax), p)
+            elif te > tmax_e + tol:
+                out_viol[k] |= V_ENGINE_ALTITUDE
+            f = engine_fuel_rate(min(max(te, 0.0), max(tmax_e, 0.0)), min(max(w, p.eng_wmin), p.eng_wmax), rho[k],
+                                 p)
             out_fuel[k] = f * dt if f < INF else INF
         elif te != 0.0:
             out_viol[k] |= V_ENGINE_TORQUE
@@ -88,7 +92,8 @@ def _check_kernel(power, speed, stopped, gear, mode, t_ice, t_em, dt, p, tol, ou
 
 
 VIOLATIONS = {V_GEAR: "gear", V_ENGINE_SPEED: "engine speed", V_ENGINE_TORQUE: "engine torque",
-              V_MOTOR: "motor/battery limit", V_BALANCE: "torque balance", V_MODE: "mode"}
+              V_MOTOR: "motor/battery limit", V_BALANCE: "torque balance", V_MODE: "mode",
+              V_ENGINE_ALTITUDE: "engine torque above the full load at altitude"}
 
 
 @dataclass
@@ -116,6 +121,10 @@ class PlanCheck:
     def n_violations(self) -> int:
         return int(np.count_nonzero(self.violations))
 
+    def count(self, bit: int) -> int:
+        """Steps with violation `bit` (V_*)."""
+        return int(np.count_nonzero(self.violations & bit))
+
     def describe_violations(self, limit: int = 5) -> str:
         bad = np.flatnonzero(self.violations)
         parts = []
@@ -142,7 +151,8 @@ def check_plan(params: Params, demand: Demand, plan: Plan, torque_tol: float = 1
     res = np.empty(n)
     viol = np.empty(n, np.int64)
     _check_kernel(np.ascontiguousarray(demand.power, float), np.ascontiguousarray(demand.speed, float),
-                  np.ascontiguousarray(demand.stopped), np.ascontiguousarray(plan.gear, np.int64),
+                  np.ascontiguousarray(demand.stopped), np.ascontiguousarray(demand.air_density, float),
+                  np.ascontiguousarray(plan.gear, np.int64),
                   np.ascontiguousarray(plan.mode, np.int64), np.ascontiguousarray(plan.t_ice, float),
                   np.ascontiguousarray(plan.t_em, float), demand.dt, params, torque_tol, de, fuel, res, viol)
     fuel += params.eng_start * engine_starts(plan.mode, engine_on)   # each start's fuel, in its step

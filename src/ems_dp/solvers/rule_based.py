@@ -56,10 +56,12 @@ class ChargeDepletingSustaining:
         """Whether the rule is in charge depletion at this SOC."""
         return soc > self.soc_target + self.band
 
-    def decide(self, power: float, speed: float, stopped: bool, soc: float, progress: float = 0.0):
-        """(gear, mode, t_ice N m, t_em N m) for one step, or None if no point meets the demand."""
+    def decide(self, power: float, speed: float, stopped: bool, soc: float, progress: float = 0.0, *,
+               air_density: float):
+        """(gear, mode, t_ice N m, t_em N m) for one step, or None if no point meets the demand (air_density:
+        kg/m^3, the engine's full load)."""
         pts = self.points
-        n = pts.fill(power, speed, stopped, self.dt)
+        n = pts.fill(power, speed, stopped, self.dt, air_density)
         if n == 0:
             return None
         fuel, de, mode = pts.fuel[:n], pts.de[:n], pts.mode[:n]
@@ -79,9 +81,9 @@ class ChargeDepletingSustaining:
         hybrid = np.flatnonzero(mode == MODE_HYBRID)
         if hybrid.size == 0:
             return pts.setpoint(ev) if ev >= 0 else None
-        return pts.setpoint(self._efficient_point(hybrid, float(speed), soc < self.soc_target))
+        return pts.setpoint(self._efficient_point(hybrid, float(speed), soc < self.soc_target, air_density))
 
-    def _efficient_point(self, hybrid: np.ndarray, v: float, sustain: bool) -> int:
+    def _efficient_point(self, hybrid: np.ndarray, v: float, sustain: bool, rho: float) -> int:
         """The engine-on point nearest the efficient torque line (sustain: not below the request, and only
         gears where the engine can cover it, if any), in the highest gear at or above the minimum engine
         speed (else the fastest-turning gear available)."""
@@ -95,7 +97,7 @@ class ChargeDepletingSustaining:
         fast = [g for g, w in speeds.items() if w >= self.w_min]
         g = max(fast) if fast else max(speeds, key=speeds.get)
         cand = hybrid[gears == g]
-        t_eff = efficient_engine_torque(speeds[g], p)
+        t_eff = efficient_engine_torque(speeds[g], rho, p)
         if sustain:     # the motor does not discharge: engine torque >= request (t_ice + t_em)
             t_eff = max(t_eff, float(np.max(pts.t_ice[cand] + pts.t_em[cand])))
         return int(cand[np.argmin(np.abs(pts.t_ice[cand] - t_eff))])

@@ -62,8 +62,9 @@ def _add(n, de, fuel, gear, tice, tem, o_de, o_fuel, o_gear, o_tice, o_tem):
 
 
 @njit(cache=True, nogil=True)
-def step_controls(P, v, stopped, dt, p, t_step, tk, pk, o_de, o_fuel, o_gear, o_tice, o_tem):
-    """Enumerate the feasible controls of one step: battery dE (J), fuel (kg), gear, T_ice, T_em."""
+def step_controls(P, v, stopped, rho, dt, p, t_step, tk, pk, o_de, o_fuel, o_gear, o_tice, o_tem):
+    """Enumerate the feasible controls of one step (air density rho kg/m^3): battery dE (J), fuel (kg), gear,
+    T_ice, T_em."""
     n = 0
     if stopped:
         return _add(n, 0.0, 0.0, 0, 0.0, 0.0, o_de, o_fuel, o_gear, o_tice, o_tem)
@@ -99,7 +100,7 @@ def step_controls(P, v, stopped, dt, p, t_step, tk, pk, o_de, o_fuel, o_gear, o_
                 if pb < INF:
                     n = _add(n, pb * dt, 0.0, g + 1, 0.0, tm, o_de, o_fuel, o_gear, o_tice, o_tem)
                 i += 1
-        tmax_e = engine_torque_max(w, p)
+        tmax_e = engine_torque_max(w, rho, p)
         if tmax_e < 0.0:
             continue
         lo = max(t_req - tmax_e, -tmax_m)
@@ -125,7 +126,7 @@ def step_controls(P, v, stopped, dt, p, t_step, tk, pk, o_de, o_fuel, o_gear, o_
             pb = battery_internal_power(inverter_dc_power(nodes_eval(tm, tk, pk), p.eta_inv), p)
             if pb == INF:
                 continue
-            f = engine_fuel_rate(te, w, p)
+            f = engine_fuel_rate(te, w, rho, p)
             if f == INF:
                 continue
             n = _add(n, pb * dt, f * dt, g + 1, te, tm, o_de, o_fuel, o_gear, o_tice, o_tem)
@@ -133,8 +134,10 @@ def step_controls(P, v, stopped, dt, p, t_step, tk, pk, o_de, o_fuel, o_gear, o_
 
 
 @njit(cache=True, nogil=True)
-def _interp_grid(J, x):
-    """Linear interpolation of J at fractional index x; +inf outside the grid or next to +inf."""
+def _interp_grid(J, x, xb):
+    """Linear interpolation of J at fractional index x; +inf outside the grid or next to +inf, but for a
+    state at or above the feasibility bound xb (fractional index) next to an infeasible node below it:
+    there the values above are extrapolated down (`_edge_value`)."""
     n = J.shape[0]
     if x < -1e-9 or x > n - 1 + 1e-9:
         return INF
@@ -148,17 +151,42 @@ def _interp_grid(J, x):
         return J[j]
     a = J[j]
     b = J[j + 1]
-    if a == INF or b == INF:
+    if b == INF:
         return INF
+    if a == INF:
+        return _edge_value(J, j, w) if x >= xb - 1e-9 else INF
     return (1.0 - w) * a + w * b
 
 
 @njit(cache=True, nogil=True)
-def control_bounds(power, speed, stopped, dt, p, t_step, de_min, de_max, n_ctrl):
+def _edge_value(J, j, w):
+    """Cost-to-go between node j (infeasible) and node j + 1 at fraction w, for a state known to be
+    feasible: J[j + 1] extrapolated linearly from the two nodes above (J[j + 1] alone at the grid's top)."""
+    b = J[j + 1]
+    if j + 2 < J.shape[0] and J[j + 2] < INF:
+        return b + (b - J[j + 2]) * (1.0 - w)
+    return b
+
+
+def feasibility_bound(e_target: float, de_min: np.ndarray, e_lo: float, de: float) -> np.ndarray:
+    """Fractional grid index, per step boundary, of the least battery energy from which the target e_target
+    (J) is reachable: the target, plus the least battery-energy change of every step to the end (de_min, J;
+    the step's controls do not depend on the state). Interpolating the cost-to-go next to an infeasible node
+    treated every state there as infeasible, which moved the boundary up by one node per step: on a grid
+    coarser than a step's energy it emptied the feasible set within a few steps."""
+    xb = np.empty(len(de_min) + 1)
+    xb[-1] = (e_target - e_lo) / de
+    for k in range(len(de_min) - 1, -1, -1):
+        xb[k] = max(xb[k + 1] + de_min[k] / de, 0.0)
+    return xb
+
+
+@njit(cache=True, nogil=True)
+def control_bounds(power, speed, stopped, rho, dt, p, t_step, de_min, de_max, n_ctrl):
     """Per-step least and largest dE over the feasible controls (for the reachable cone)."""
     tk, pk, o_de, o_fuel, o_gear, o_tice, o_tem = control_scratch(p, n_ctrl)
     for k in range(power.shape[0]):
-        n = step_controls(power[k], speed[k], stopped[k], dt, p, t_step, tk, pk, o_de, o_fuel, o_gear,
+        n = step_controls(power[k], speed[k], stopped[k], rho[k], dt, p, t_step, tk, pk, o_de, o_fuel, o_gear,
                           o_tice, o_tem)
         if n == 0:
             de_min[k] = np.nan
@@ -168,10 +196,26 @@ def control_bounds(power, speed, stopped, dt, p, t_step, de_min, de_max, n_ctrl)
             de_max[k] = o_de[:n].max()
 
 
+def reachable_cone(j0: float, s_min: np.ndarray, s_max: np.ndarray, n: int):
+    """Grid nodes (lo, hi per step boundary, clipped to 0..n-1) whose cost-to-go the solve needs, from the
+    start at fractional node j0, with each step's battery-energy change between s_min and s_max nodes.
+    A state between two nodes is valued from both, so the cone widens to the next nodes at every step (with
+    changes far below one node, a cone of the cumulated changes alone lost its finite values within a few
+    steps: every target "unreachable" at 5 kJ), plus one node of margin."""
+    lo = np.empty(len(s_min) + 1)
+    hi = np.empty(len(s_min) + 1)
+    lo[0], hi[0] = math.floor(j0 + 1e-9), math.ceil(j0 - 1e-9)
+    for k in range(len(s_min)):
+        lo[k + 1] = max(math.floor(lo[k] - s_max[k] - 1e-9), -1.0)
+        hi[k + 1] = min(math.ceil(hi[k] - s_min[k] + 1e-9), float(n))
+    return (np.clip(lo - 1, 0, n - 1).astype(np.int64), np.clip(hi + 1, 0, n - 1).astype(np.int64))
+
+
 @njit(cache=True, nogil=True)
-def backward_chunk(k_hi, k_lo, power, speed, stopped, dt, p, t_step, de_step, J, J_off, start, cone_lo, cone_hi,
-                   n_ctrl, tmp):
-    """Cost-to-go J[k] for k = k_hi-1 down to k_lo, given J[k_hi] (rows outside the cone are +inf).
+def backward_chunk(k_hi, k_lo, power, speed, stopped, rho, dt, p, t_step, de_step, J, J_off, start, cone_lo, cone_hi,
+                   xb, n_ctrl, tmp):
+    """Cost-to-go J[k] for k = k_hi-1 down to k_lo, given J[k_hi] (rows outside the cone are +inf; xb: the
+    feasibility bound per step boundary, `feasibility_bound`).
 
     With engine states (J_off has rows) J is the cost-to-go with the engine running at the start of a
     step and J_off with it off; an engine-on control from the off state costs `start` (kg) more.
@@ -185,7 +229,7 @@ def backward_chunk(k_hi, k_lo, power, speed, stopped, dt, p, t_step, de_step, J,
         for i in range(N):
             row[i] = INF
             tmp[i] = INF
-        n = step_controls(power[k], speed[k], stopped[k], dt, p, t_step, tk, pk, o_de, o_fuel, o_gear,
+        n = step_controls(power[k], speed[k], stopped[k], rho[k], dt, p, t_step, tk, pk, o_de, o_fuel, o_gear,
                           o_tice, o_tem)
         lo_k = cone_lo[k]
         hi_k = cone_hi[k]
@@ -214,9 +258,12 @@ def backward_chunk(k_hi, k_lo, power, speed, stopped, dt, p, t_step, de_step, J,
             else:
                 b = nxt[i_lo + jf + 1: i_hi + jf + 2]
                 w0 = 1.0 - w
+                x_lo = i_lo + s - xb[k + 1]      # successor index above the feasibility bound, at t = 0
                 for t in range(i_hi - i_lo + 1):
-                    # +inf neighbours stay +inf (w0, w > 0 so no 0 * inf)
+                    # +inf neighbours stay +inf (w0, w > 0 so no 0 * inf), but next to the bound
                     c = f + w0 * a[t] + w * b[t]
+                    if c == INF and b[t] < INF and x_lo + t >= -1e-9:
+                        c = f + _edge_value(nxt, i_lo + t + jf, w)
                     if c < dst[t]:
                         dst[t] = c
         if two:
@@ -227,7 +274,7 @@ def backward_chunk(k_hi, k_lo, power, speed, stopped, dt, p, t_step, de_step, J,
 
 
 @njit(cache=True, nogil=True)
-def forward_pass(power, speed, stopped, dt, p, t_step, de_step, e_lo, J, J_off, start, z0, e0, n_ctrl,
+def forward_pass(power, speed, stopped, rho, dt, p, t_step, de_step, e_lo, J, J_off, start, z0, e0, xb, n_ctrl,
                  out_gear, out_tice, out_tem, out_fuel, out_e):
     """Optimal controls from the exact initial energy e0 against the stored cost-to-go (engine state
     z0 before the first step, with engine states; see backward_chunk)."""
@@ -237,7 +284,7 @@ def forward_pass(power, speed, stopped, dt, p, t_step, de_step, e_lo, J, J_off, 
     e = e0
     out_e[0] = e
     for k in range(power.shape[0]):
-        n = step_controls(power[k], speed[k], stopped[k], dt, p, t_step, tk, pk, o_de, o_fuel, o_gear,
+        n = step_controls(power[k], speed[k], stopped[k], rho[k], dt, p, t_step, tk, pk, o_de, o_fuel, o_gear,
                           o_tice, o_tem)
         best = INF
         bu = -1
@@ -245,7 +292,7 @@ def forward_pass(power, speed, stopped, dt, p, t_step, de_step, e_lo, J, J_off, 
             on = o_fuel[u] > 0.0
             x = (e - o_de[u] - e_lo) / de_step
             row = J[k + 1] if (on or not two) else J_off[k + 1]
-            c = o_fuel[u] + (start if (two and on and z == 0) else 0.0) + _interp_grid(row, x)
+            c = o_fuel[u] + (start if (two and on and z == 0) else 0.0) + _interp_grid(row, x, xb[k + 1])
             if c < best:
                 best = c
                 bu = u
@@ -293,9 +340,10 @@ class StandardDP:
         power = np.ascontiguousarray(demand.power, dtype=np.float64)
         speed = np.ascontiguousarray(demand.speed, dtype=np.float64)
         stopped = np.ascontiguousarray(demand.stopped)
+        rho = np.ascontiguousarray(demand.air_density, dtype=np.float64)
         de_min = np.empty(K)
         de_max = np.empty(K)
-        control_bounds(power, speed, stopped, dt, p, self.t_step, de_min, de_max, n_ctrl)
+        control_bounds(power, speed, stopped, rho, dt, p, self.t_step, de_min, de_max, n_ctrl)
         bad = np.flatnonzero(~np.isfinite(de_min))
         if bad.size:
             k = int(bad[0])
@@ -304,11 +352,9 @@ class StandardDP:
         e_lo = p.e_min
         N = int(math.floor((p.e_max - p.e_min) / de + 1e-9)) + 1
         e0 = soc_initial * p.e_cap
-        # reachable cone (superset) of grid indices, one node of margin for the interpolation
-        cum_lo = e0 - np.concatenate([[0.0], np.cumsum(de_max)])
+        cone_lo, cone_hi = reachable_cone((e0 - e_lo) / de, de_min / de, de_max / de, N)
+        xb = feasibility_bound(soc_final * p.e_cap, de_min, e_lo, de)
         cum_hi = e0 - np.concatenate([[0.0], np.cumsum(de_min)])
-        cone_lo = np.clip(np.floor((cum_lo - e_lo) / de) - 1, 0, N - 1).astype(np.int64)
-        cone_hi = np.clip(np.ceil((cum_hi - e_lo) / de) + 1, 0, N - 1).astype(np.int64)
         two = p.eng_start > 0.0
         J = np.empty((K + 1, N), np.float32)
         J_off = np.empty((K + 1 if two else 0, N), np.float32)
@@ -321,13 +367,13 @@ class StandardDP:
         k = K
         while k > 0:
             k_lo = max(0, k - chunk)
-            backward_chunk(k, k_lo, power, speed, stopped, dt, p, self.t_step, de, J, J_off, p.eng_start, cone_lo,
-                           cone_hi, n_ctrl, tmp)
+            backward_chunk(k, k_lo, power, speed, stopped, rho, dt, p, self.t_step, de, J, J_off, p.eng_start, cone_lo,
+                           cone_hi, xb, n_ctrl, tmp)
             k = k_lo
             if progress:
                 progress(K - k, K)
         j0 = (e0 - e_lo) / de
-        if not np.isfinite(_interp_grid(J_off[0] if two and not engine_on else J[0], j0)):
+        if not np.isfinite(_interp_grid(J_off[0] if two and not engine_on else J[0], j0, xb[0])):
             # reachable final range: the highest grid node with finite cost is not tracked here;
             # report the cone bound, which LT-DP refines.
             hi_soc = min(p.e_max, cum_hi[-1]) / p.e_cap
@@ -339,8 +385,8 @@ class StandardDP:
         t_em = np.zeros(K)
         fuel = np.zeros(K)
         e = np.zeros(K + 1)
-        k_fail = forward_pass(power, speed, stopped, dt, p, self.t_step, de, e_lo, J, J_off, p.eng_start,
-                              1 if engine_on else 0, e0, n_ctrl, gear, t_ice, t_em, fuel, e)
+        k_fail = forward_pass(power, speed, stopped, rho, dt, p, self.t_step, de, e_lo, J, J_off, p.eng_start,
+                              1 if engine_on else 0, e0, xb, n_ctrl, gear, t_ice, t_em, fuel, e)
         if k_fail >= 0:
             raise InfeasibleError(f"standard DP forward pass found no control at step {start_step + k_fail}")
         mode = np.where(gear == 0, MODE_STANDSTILL, np.where(fuel > 0, MODE_HYBRID, MODE_ELECTRIC))

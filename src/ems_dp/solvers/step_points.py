@@ -40,11 +40,12 @@ def max_points(params: Params) -> int:
 
 
 @njit(cache=True, nogil=True)
-def step_points(P, v, stopped, dt, p, n_sub, gear, mode, t_ice, t_em, fuel, de):
+def step_points(P, v, stopped, rho, dt, p, n_sub, gear, mode, t_ice, t_em, fuel, de):
     """Fill the arrays with the feasible operating points of one step; returns how many.
 
-    P: W wheel power, v: m/s mean speed, dt: s. Arrays of length `max_points`. A standstill step has
-    one point (neutral, nothing drawn); a moving step no point if the drivetrain cannot meet it.
+    P: W wheel power, v: m/s mean speed, rho: kg/m^3 air density (the engine's full load), dt: s. Arrays of
+    length `max_points`. A standstill step has one point (neutral, nothing drawn); a moving step no point if
+    the drivetrain cannot meet it.
     """
     if stopped or v <= 0.0:
         gear[0] = 0
@@ -76,7 +77,7 @@ def step_points(P, v, stopped, dt, p, n_sub, gear, mode, t_ice, t_em, fuel, de):
                 n += 1
         if P <= 0.0:
             continue      # braking: the engine stays off
-        te_max = engine_torque_max(w, p)
+        te_max = engine_torque_max(w, rho, p)
         if te_max < 0.0 or tm_max < 0.0:
             continue
         n_grid = n_sub * (n_e - 1) + 1       # the map's torque axis, each interval cut n_sub times
@@ -117,10 +118,10 @@ def least_outside(de, n, e, e_min, e_max):
 
 
 @njit(cache=True, nogil=True)
-def efficient_engine_torque(w, p):
+def efficient_engine_torque(w, rho, p):
     """Engine torque (N m) of the least brake-specific fuel consumption at shaft speed w (rad/s) on the
-    map's torque columns up to full load; -1 if the engine cannot run at w."""
-    te_max = engine_torque_max(w, p)
+    map's torque columns up to full load in air of density rho (kg/m^3); -1 if the engine cannot run at w."""
+    te_max = engine_torque_max(w, rho, p)
     if te_max <= 0.0:
         return -1.0
     best, t_best = INF, -1.0
@@ -128,7 +129,7 @@ def efficient_engine_torque(w, p):
         te = p.eng_t[j] if j < p.eng_t.shape[0] else te_max
         if te > te_max:
             te = te_max
-        bsfc = engine_fuel_rate(te, w, p) / (te * w)
+        bsfc = engine_fuel_rate(te, w, rho, p) / (te * w)
         if bsfc < best:
             best, t_best = bsfc, te
         if te >= te_max:
@@ -150,10 +151,11 @@ class StepPoints:
         self.de = np.empty(m)
         self.n = 0
 
-    def fill(self, power: float, speed: float, stopped: bool, dt: float) -> int:
-        """The points of a step (see `step_points`). A traction demand beyond the drivetrain gets the
-        points of the highest power it meets at that speed (best effort, `self.best_effort` True)."""
-        args = (float(speed), bool(stopped), float(dt), self.params, ENGINE_SUBDIVISIONS,
+    def fill(self, power: float, speed: float, stopped: bool, dt: float, air_density: float) -> int:
+        """The points of a step (see `step_points`; air_density kg/m^3). A traction demand beyond the
+        drivetrain gets the points of the highest power it meets at that speed (best effort,
+        `self.best_effort` True)."""
+        args = (float(speed), bool(stopped), float(air_density), float(dt), self.params, ENGINE_SUBDIVISIONS,
                 self.gear, self.mode, self.t_ice, self.t_em, self.fuel, self.de)
         self.n = step_points(float(power), *args)
         self.best_effort = False

@@ -100,8 +100,11 @@ def _on_axis(s, axis, values):
 
 @njit(cache=True, nogil=True)
 def advance(state, v_cyc0, v_cyc1, gear, mode, t_ice_plan, t_em_plan, t_brake_plan, dist_axis, slope_axis,
-            rho_axis, dt, n_sub, kp, ki, i_lim, p, out):
+            rho_axis, rho_engine, dt, n_sub, kp, ki, i_lim, p, out):
     """Advance the vehicle by one plan step of dt seconds in n_sub internal steps.
+
+    rho_engine (kg/m^3): the air density the engine's full load is set from for the step (the step's, as the
+    planner has it: within a step it changes by < 0.05 %, the drag takes it at the car's position).
 
     t_brake_plan (N m, <= 0, at the gearbox input): the friction braking the plan leaves to the brakes,
     applied as feed-forward. Each internal step holds the torques constant; the drag is taken at the
@@ -153,7 +156,7 @@ def advance(state, v_cyc0, v_cyc1, gear, mode, t_ice_plan, t_em_plan, t_brake_pl
                 t_ice = 0.0
                 events |= EV_ENGINE_CLAMPED
             else:
-                tmax_e = engine_torque_max(w_e, p)
+                tmax_e = engine_torque_max(w_e, rho_engine, p)
                 if t_ice > tmax_e:
                     t_ice = tmax_e
                     events |= EV_ENGINE_CLAMPED
@@ -165,7 +168,7 @@ def advance(state, v_cyc0, v_cyc1, gear, mode, t_ice_plan, t_em_plan, t_brake_pl
             events |= EV_MOTOR_SATURATED
         rest = t_brake_plan + t_em_plan + t_corr - t_em
         if rest > 0.0 and mode == MODE_HYBRID and w_e <= p.eng_wmax:
-            extra = min(rest, max(engine_torque_max(w_e, p) - t_ice, 0.0))
+            extra = min(rest, max(engine_torque_max(w_e, rho_engine, p) - t_ice, 0.0))
             t_ice += extra
             rest -= extra
         t_gb = t_ice + t_em
@@ -195,7 +198,7 @@ def advance(state, v_cyc0, v_cyc1, gear, mode, t_ice_plan, t_em_plan, t_brake_pl
         fr = 0.0
         if mode == MODE_HYBRID:
             w_f = min(max(w_mean, p.eng_wmin), p.eng_wmax)   # a slipping clutch holds the engine speed
-            fr = engine_fuel_rate(min(t_ice, engine_torque_max(w_f, p)), w_f, p)
+            fr = engine_fuel_rate(min(t_ice, engine_torque_max(w_f, rho_engine, p)), w_f, rho_engine, p)
             if not fr < INF:
                 fr = 0.0
         state[S_SPEED] = v_new
@@ -284,7 +287,8 @@ class ForwardModel:
         g = self.gains
         advance(self.state, float(self.drive.speed[k]), float(self.drive.speed[k + 1]), int(gear), int(mode),
                 float(t_ice), float(t_em), self.planned_friction(k, int(gear), float(t_ice), float(t_em)),
-                self.dist_axis, self.slope_axis, self.rho_axis, self.drive.dt, self.substeps,
+                self.dist_axis, self.slope_axis, self.rho_axis, float(self.demand.air_density[k]), self.drive.dt,
+                self.substeps,
                 g.kp, g.ki, g.integral_limit, self.params, self._out)
         on = int(mode) == MODE_HYBRID
         if on and not self.engine_on:

@@ -151,13 +151,23 @@ def interp1(x, xs, ys):
 # ---------------------------------------------------------------------------------------------
 
 @njit(cache=True, nogil=True)
-def engine_torque_max(w, p):
-    """Full-load engine torque at speed w, N m; -1 where the coupled engine cannot run."""
+def full_load_factor(rho, p):
+    """Share (0..1] of the map's full load a naturally aspirated engine delivers in air of density rho
+    (kg/m^3): rho / rho_ref with derating on (never above the map), else 1."""
+    if p.eng_derate == 0 or rho >= p.eng_rho_ref:
+        return 1.0
+    return max(rho, 0.0) / p.eng_rho_ref
+
+
+@njit(cache=True, nogil=True)
+def engine_torque_max(w, rho, p):
+    """Full-load engine torque at speed w (rad/s) in air of density rho (kg/m^3), N m; -1 where the
+    coupled engine cannot run."""
     if w < p.eng_wmin - 1e-9 or w > p.eng_wmax + 1e-9:
         return -1.0
     wc = min(max(w, p.eng_w[0]), p.eng_w[-1])
     t = interp1(wc, p.eng_w, p.eng_curve)
-    return min(t, p.eng_tmax, p.eng_pmax / w, p.eng_t[-1])
+    return min(t, p.eng_tmax, p.eng_pmax / w, p.eng_t[-1]) * full_load_factor(rho, p)
 
 
 @njit(cache=True, nogil=True)
@@ -169,14 +179,21 @@ def engine_fuel_row(w, p, out):
 
 
 @njit(cache=True, nogil=True)
-def engine_fuel_rate(t, w, p):
-    """Fuel mass flow, kg/s, at engine torque t (N m) and speed w (rad/s); +inf if infeasible."""
-    tmax = engine_torque_max(w, p)
+def engine_fuel_rate(t, w, rho, p):
+    """Fuel mass flow, kg/s, at engine torque t (N m) and speed w (rad/s) in air of density rho (kg/m^3);
+    +inf if infeasible."""
+    tmax = engine_torque_max(w, rho, p)
     if tmax < 0.0 or t < -1e-9 or t > tmax + 1e-9:
         return INF
+    return engine_fuel_map(t, w, p)
+
+
+@njit(cache=True, nogil=True)
+def engine_fuel_map(t, w, p):
+    """Fuel mass flow, kg/s, of the map at torque t (N m) and speed w (rad/s), both held inside the map;
+    the caller has checked the engine's limits."""
     i, f = _cell(min(max(w, p.eng_w[0]), p.eng_w[-1]), p.eng_w)
-    tc = min(max(t, 0.0), p.eng_t[-1])
-    j, g = _cell(tc, p.eng_t)
+    j, g = _cell(min(max(t, 0.0), p.eng_t[-1]), p.eng_t)
     return _bilinear(p.eng_f, i, f, j, g)
 
 
@@ -395,17 +412,19 @@ def hybrid_split(t_req, w, de, dt, t_ice_max, t_em_max, p, tk, pk):
     if tm != tm:
         return INF, np.nan, np.nan
     te = max(t_req - tm, 0.0)
-    return engine_fuel_rate(te, w, p) * dt, te, tm
+    if te > t_ice_max + 1e-9:
+        return INF, np.nan, np.nan
+    return engine_fuel_map(te, w, p) * dt, te, tm
 
 
 @njit(cache=True, nogil=True)
-def hybrid_point(P, v, g, de, dt, p, tk, pk):
+def hybrid_point(P, v, g, de, dt, rho, p, tk, pk):
     """Engine-on operating point in gear index g (0-based) at wheel power P (W), speed v (m/s), realising
-    battery-energy change de (J), with the limits at exactly this speed. Returns (fuel kg, t_ice, t_em,
-    t_req)."""
+    battery-energy change de (J), with the limits at exactly this speed and air density rho (kg/m^3).
+    Returns (fuel kg, t_ice, t_em, t_req)."""
     w = shaft_speed(v, p.ratios[g], p.r_wheel)
     t_req = gearbox_input_torque(P / v * p.r_wheel, g, w, p)
-    tmax_e = engine_torque_max(w, p)
+    tmax_e = engine_torque_max(w, rho, p)
     tmax_m = motor_nodes(w, p, tk, pk)
     if tmax_e < 0.0 or tmax_m < 0.0:
         return INF, np.nan, np.nan, t_req
@@ -425,7 +444,7 @@ def hybrid_at_engine_torque(t_req, w, te, dt, t_ice_max, t_em_max, p, tk, pk):
     pb = battery_internal_power(inverter_dc_power(nodes_eval(tm, tk, pk), p.eta_inv), p)
     if pb == INF:
         return INF, np.nan, np.nan
-    return engine_fuel_rate(te, w, p) * dt, pb * dt, tm
+    return engine_fuel_map(te, w, p) * dt, pb * dt, tm
 
 
 @njit(cache=True, nogil=True)

@@ -60,6 +60,8 @@ class _ParamFields(NamedTuple):
     eng_wmin: float        # rad/s, lowest coupled speed
     eng_wmax: float        # rad/s
     eng_start: float       # kg of fuel charged per engine start (0: starts are free)
+    eng_derate: int        # 1: full load x air density / eng_rho_ref (engine.full_load_altitude), 0: none
+    eng_rho_ref: float     # kg/m^3, air density the map's full load holds at (sea level of the atmosphere)
     mot_w: np.ndarray      # rad/s, starts at 0
     mot_t: np.ndarray      # N m, starts at 0
     mot_loss: np.ndarray   # W [w, t], symmetric in torque sign
@@ -104,7 +106,7 @@ class Params(structref.StructRefProxy):
             trans_w=np.ascontiguousarray(fields["trans_w"], np.float64),
             trans_t=np.ascontiguousarray(fields["trans_t"], np.float64), trans_table=int(fields["trans_table"]),
             eng_kinks=np.ascontiguousarray(fields["eng_kinks"], np.int64),
-            air_model=int(fields["air_model"]))
+            air_model=int(fields["air_model"]), eng_derate=int(fields["eng_derate"]))
         self = structref.StructRefProxy.__new__(cls, *values)
         self._values = values
         return self
@@ -148,6 +150,13 @@ def engine_kinks(torque: np.ndarray, fuel_rate: np.ndarray, rel: float = 1e-3) -
     return np.ascontiguousarray(np.flatnonzero(kink) + 1, dtype=np.int64)
 
 
+def sea_level_air_density(amb: dict) -> float:
+    """kg/m^3 at 0 m of the configured atmosphere (ambient section): ISA p0 / (R T0), or the constant."""
+    if amb["air_density_model"] == "constant":
+        return float(amb["air_density"])
+    return float(amb["sea_level_pressure"] / (ISA_R * amb["sea_level_temperature"]))
+
+
 def build_params(cfg: VehicleConfig) -> Params:
     """Assemble `Params` from a validated vehicle config (loads and scales the maps)."""
     b, body, tr, amb = cfg["battery"], cfg["body"], cfg["transmission"], cfg["ambient"]
@@ -173,6 +182,8 @@ def build_params(cfg: VehicleConfig) -> Params:
         eng_kinks=engine_kinks(em.torque, em.fuel_rate),
         eng_tmax=em.torque_max, eng_pmax=em.power_max, eng_wmin=em.speed_min, eng_wmax=em.speed_max,
         eng_start=cfg["engine"]["start_fuel"],
+        eng_derate=int(cfg["engine"]["full_load_altitude"] == "air_density"),
+        eng_rho_ref=sea_level_air_density(amb),
         mot_w=mm.speed, mot_t=mm.torque, mot_loss=np.ascontiguousarray(mm.loss), mot_curve=mm.max_torque,
         mot_tmax=mm.torque_max, mot_pmax=mm.power_max, mot_wmax=mm.speed_max,
         # the motor map's losses are of motor + controller: the inverter is applied on top only if not in it

@@ -114,10 +114,14 @@ def check_setpoint(gear: int, mode: int, engine_torque: float, motor_torque: flo
 MAX_WHEEL_POWER = 5e6   # W, plausibility bound of a driver's wheel-power request
 
 
-def check_demand(power, speed, stopped, max_speed: float = MAX_SPEED) -> str | None:
+AIR_DENSITY_RANGE = (0.05, 2.0)     # kg/m^3 of a measured ambient air density: 0 .. ~20 km up to -60 C at sea level
+
+
+def check_demand(power, speed, stopped, max_speed: float = MAX_SPEED, air_density: float = 0.0) -> str | None:
     """A driver demand (DriverDemand.msg): finite wheel power (W) within +-MAX_WHEEL_POWER, mean speed
-    (m/s) finite in [0, max_speed], a standstill without traction."""
-    for name, x in (("wheel_power", power), ("speed", speed)):
+    (m/s) finite in [0, max_speed], a standstill without traction, the air density (kg/m^3) 0 (not
+    measured) or within AIR_DENSITY_RANGE."""
+    for name, x in (("wheel_power", power), ("speed", speed), ("air_density", air_density)):
         if isinstance(x, bool) or not isinstance(x, (int, float, np.floating, np.integer)) or not math.isfinite(x):
             return f"{name} must be a finite number, got {x!r}"
     if abs(power) > MAX_WHEEL_POWER:
@@ -126,4 +130,7 @@ def check_demand(power, speed, stopped, max_speed: float = MAX_SPEED) -> str | N
         return f"speed {speed:g} m/s is outside [0, {max_speed:g}]"
     if stopped and power > 1e-6:
         return f"wheel_power {power:g} W at standstill"
+    if air_density != 0.0 and not AIR_DENSITY_RANGE[0] <= air_density <= AIR_DENSITY_RANGE[1]:
+        return (f"air_density {air_density:g} kg/m^3 is outside [{AIR_DENSITY_RANGE[0]:g}, {AIR_DENSITY_RANGE[1]:g}]"
+                f" (0: not measured)")
     return None

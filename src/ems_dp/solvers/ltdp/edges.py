@@ -52,21 +52,37 @@ def lattice_offsets(shift: np.ndarray, e0: float, de: float) -> np.ndarray:
 
 
 @njit(cache=True, nogil=True)
-def _gear_mask(gear, ip, fp, iv, fv, x):
-    """Bit mask (bit g-1 for gear g) of the table's gears around power rows ip (ip + 1 if fp > 0), speed
-    rows iv (iv + 1 if fv > 0) and the columns next to fractional column x."""
-    n_m = gear.shape[2]
+def _gear_mask(gear, ir, fr, ip, fp, iv, fv, x):
+    """Bit mask (bit g-1 for gear g) of the table's gears around air-density rows ir (ir + 1 if fr > 0),
+    power rows ip (ip + 1 if fp > 0), speed rows iv (iv + 1 if fv > 0) and the columns next to fractional
+    column x."""
+    n_m = gear.shape[3]
     ix = int(math.floor(x))
     mask = 0
-    for r in range(2 if fp > 0.0 else 1):
-        for q in range(2 if fv > 0.0 else 1):
-            for c in range(2):
-                j = ix + c
-                if 0 <= j < n_m:
-                    g = gear[ip + r, iv + q, j]
-                    if g > 0:
-                        mask |= 1 << (g - 1)
+    for a in range(2 if fr > 0.0 else 1):
+        for r in range(2 if fp > 0.0 else 1):
+            for q in range(2 if fv > 0.0 else 1):
+                for c in range(2):
+                    j = ix + c
+                    if 0 <= j < n_m:
+                        g = gear[ir + a, ip + r, iv + q, j]
+                        if g > 0:
+                            mask |= 1 << (g - 1)
     return mask
+
+
+def air_density_rows(rho_axis: np.ndarray, rho: np.ndarray):
+    """Table rows (ir, fr) around each step's air density rho (kg/m^3) on the falling axis rho_axis: rows ir,
+    ir + 1 with weight fr towards ir + 1. Beyond the axis the nearest row (the gears named there; every edge
+    is still evaluated at the step's own density)."""
+    n = len(rho_axis)
+    if n == 1:
+        return np.zeros(len(rho), np.int64), np.zeros(len(rho))
+    x = np.interp(-np.asarray(rho, float), -rho_axis, np.arange(n, dtype=float))   # (interp clamps)
+    ir = np.minimum(np.floor(x).astype(np.int64), n - 2)
+    fr = x - ir
+    fr[fr < 1e-12] = 0.0
+    return ir, fr
 
 
 @njit(cache=True, nogil=True)
@@ -152,10 +168,11 @@ def _hull_prune(k, row, im_end, xn, xim, xcost, xgear, xte, xtm, hx, hc, hid, st
 
 
 @njit(cache=True, nogil=True)
-def step_edges(power, speed, stopped, ip, fp, iv, fv, gear, m_min, de_step, dt, p, eps, cost, cost_e, shift,
-               xn, xim, xcost, xgear, xte, xtm):
+def step_edges(power, speed, stopped, rho, irho, frho, ip, fp, iv, fv, gear, m_min, de_step, dt, p, eps, cost, cost_e,
+               shift, xn, xim, xcost, xgear, xte, xtm):
     """Edge costs (kg, +inf = none), lattice offsets E_shift (J) and extra edges of every step (see the
-    module doc). Node im of step k stands for dE = (m_min + im) * de_step + shift[k].
+    module doc). Node im of step k stands for dE = (m_min + im) * de_step + shift[k]. rho: the step's air
+    density (kg/m^3), irho / frho its table rows (air_density_rows).
 
     If cost_e has rows (engine states, see lattice.sweep_rows2), the fuel-free edges go to cost_e and cost
     holds the engine-on edges only, over the whole dE range: with a cost per start, running the engine
@@ -259,7 +276,7 @@ def step_edges(power, speed, stopped, ip, fp, iv, fv, gear, m_min, de_step, dt, 
             pb = ((m_min + im) * de_step + s) / dt
             if pb > p.p_batt_max or pb < p.p_batt_min:
                 continue
-            mask = _gear_mask(gear, ip[k], fp[k], iv[k], fv[k], im + s / de_step)
+            mask = _gear_mask(gear, irho[k], frho[k], ip[k], fp[k], iv[k], fv[k], im + s / de_step)
             if mask != 0:
                 mrow[im] = mask
                 used |= mask
@@ -274,7 +291,7 @@ def step_edges(power, speed, stopped, ip, fp, iv, fv, gear, m_min, de_step, dt, 
             if tmax_g[g] < 0.0 or not (used >> g) & 1:
                 continue
             w = shaft_speed(v, p.ratios[g], p.r_wheel)
-            te_max = engine_torque_max(w, p)
+            te_max = engine_torque_max(w, rho[k], p)
             if te_max < 0.0:
                 continue
             lo = max(treq_g[g] - te_max, -tmax_g[g])
@@ -378,6 +395,9 @@ class LatticeEdges:
     xgear: np.ndarray    # [K, MX]
     xte: np.ndarray      # N m [K, MX]
     xtm: np.ndarray      # N m [K, MX]
+    rho: np.ndarray      # kg/m^3, air density of each step (the engine's full load)
+    irho: np.ndarray     # table air-density row of each step (and irho + 1 with weight frho)
+    frho: np.ndarray
     ip: np.ndarray       # table power row of each step (and ip + 1 with weight fp)
     fp: np.ndarray
     iv: np.ndarray       # table speed row (and iv + 1 with weight fv)

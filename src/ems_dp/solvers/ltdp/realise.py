@@ -13,7 +13,7 @@ from ems_dp.vehicle.params import INF, MODE_ELECTRIC, MODE_HYBRID, MODE_STANDSTI
 
 
 @njit(cache=True, nogil=True)
-def realise_path(power, speed, stopped, ip, fp, iv, fv, gear_tab, m_min, de_step, dt, p, path_de,
+def realise_path(power, speed, stopped, rho, irho, frho, ip, fp, iv, fv, gear_tab, m_min, de_step, dt, p, path_de,
                  path_x, path_on, xgear, xte, xtm, xcost, out_gear, out_mode, out_tice, out_tem, out_fuel,
                  cache, cache_i, c0):
     """Exact gear and torques of each planned step: an extra edge as it was evaluated; the fuel-free
@@ -21,8 +21,9 @@ def realise_path(power, speed, stopped, ip, fp, iv, fv, gear_tab, m_min, de_step
     the table's candidate gears (then of all gears) evaluated exactly. Returns the first step that
     cannot be realised, or -1.
 
-    cache [n, 7] (power, speed, dE, t_ice, t_em, fuel, gear) and cache_i [n, 3] (edge x, path_on, mode),
-    indexed by c0 + k (a replan: the step's index in the route): a step whose power, speed and edge are
+    cache [n, 8] (power, speed, dE, t_ice, t_em, fuel, gear, air density) and cache_i [n, 3] (edge x,
+    path_on, mode), indexed by c0 + k (a replan: the step's index in the route): a step whose power, speed,
+    air density and edge are
     the cached ones takes the cached result (the realisation is a function of them), and every step
     realised here is cached. cache_i[:, 0] == -2 marks an empty entry."""
     K = power.shape[0]
@@ -40,15 +41,17 @@ def realise_path(power, speed, stopped, ip, fp, iv, fv, gear_tab, m_min, de_step
             continue
         c = c0 + k
         if 0 <= c < n_c and cache_i[c, 0] == path_x[k] and cache_i[c, 1] == path_on[k] \
-                and cache[c, 0] == power[k] and cache[c, 1] == speed[k] and cache[c, 2] == path_de[k]:
+                and cache[c, 0] == power[k] and cache[c, 1] == speed[k] and cache[c, 2] == path_de[k] \
+                and cache[c, 7] == rho[k]:
             out_tice[k] = cache[c, 3]
             out_tem[k] = cache[c, 4]
             out_fuel[k] = cache[c, 5]
             out_gear[k] = int(cache[c, 6])
             out_mode[k] = cache_i[c, 2]
             continue
-        if _realise_step(k, power, speed, ip, fp, iv, fv, gear_tab, m_min, de_step, dt, p, path_de, path_x,
-                         path_on, xgear, xte, xtm, xcost, out_gear, out_mode, out_tice, out_tem, out_fuel, tk, pk):
+        if _realise_step(k, power, speed, rho, irho, frho, ip, fp, iv, fv, gear_tab, m_min, de_step, dt, p, path_de,
+                         path_x, path_on, xgear, xte, xtm, xcost, out_gear, out_mode, out_tice, out_tem, out_fuel, tk,
+                         pk):
             return k
         if 0 <= c < n_c:
             cache[c, 0] = power[k]
@@ -58,6 +61,7 @@ def realise_path(power, speed, stopped, ip, fp, iv, fv, gear_tab, m_min, de_step
             cache[c, 4] = out_tem[k]
             cache[c, 5] = out_fuel[k]
             cache[c, 6] = out_gear[k]
+            cache[c, 7] = rho[k]
             cache_i[c, 0] = path_x[k]
             cache_i[c, 1] = path_on[k]
             cache_i[c, 2] = out_mode[k]
@@ -65,8 +69,8 @@ def realise_path(power, speed, stopped, ip, fp, iv, fv, gear_tab, m_min, de_step
 
 
 @njit(cache=True, nogil=True)
-def _realise_step(k, power, speed, ip, fp, iv, fv, gear_tab, m_min, de_step, dt, p, path_de, path_x, path_on,
-                  xgear, xte, xtm, xcost, out_gear, out_mode, out_tice, out_tem, out_fuel, tk, pk):
+def _realise_step(k, power, speed, rho, irho, frho, ip, fp, iv, fv, gear_tab, m_min, de_step, dt, p, path_de, path_x,
+                  path_on, xgear, xte, xtm, xcost, out_gear, out_mode, out_tice, out_tem, out_fuel, tk, pk):
     """Realise step k of the path (see realise_path) into the out_* arrays; True if it cannot be."""
     n_g = p.ratios.shape[0]
     x = path_x[k]
@@ -96,13 +100,13 @@ def _realise_step(k, power, speed, ip, fp, iv, fv, gear_tab, m_min, de_step, dt,
         return False
     if path_on[k] == 0:
         return True
-    mask = _gear_mask(gear_tab, ip[k], fp[k], iv[k], fv[k], de / de_step - m_min)
+    mask = _gear_mask(gear_tab, irho[k], frho[k], ip[k], fp[k], iv[k], fv[k], de / de_step - m_min)
     best = np.inf
     for attempt in range(2):
         for g in range(1, n_g + 1):
             if attempt == 0 and not (mask >> (g - 1)) & 1:
                 continue
-            f, te, tm, _ = hybrid_point(P, v, g - 1, de, dt, p, tk, pk)
+            f, te, tm, _ = hybrid_point(P, v, g - 1, de, dt, rho[k], p, tk, pk)
             if f < best:
                 best = f
                 out_gear[k] = g
@@ -116,7 +120,7 @@ def _realise_step(k, power, speed, ip, fp, iv, fv, gear_tab, m_min, de_step, dt,
 
 
 @njit(cache=True, nogil=True)
-def spend_leftover(power, speed, gear, mode, t_ice, t_em, fuel, energy, leftover, dt, p, engine):
+def spend_leftover(power, speed, rho, gear, mode, t_ice, t_em, fuel, energy, leftover, dt, p, engine):
     """Spend the battery energy a path leaves above its final target (the lattice ends on a node, up to
     one energy step above the target) in the engine-on step where it saves the most fuel, the gear kept
     and the SOC window respected. Updates the step's torques and fuel and the energies after it in place;
@@ -139,7 +143,7 @@ def spend_leftover(power, speed, gear, mode, t_ice, t_em, fuel, energy, leftover
         if mode[k] != MODE_HYBRID or low[k + 1] - leftover < p.e_min:
             continue
         de = energy[k] - energy[k + 1]
-        f, te, tm, _ = hybrid_point(power[k], speed[k], gear[k] - 1, de + leftover, dt, p, tk, pk)
+        f, te, tm, _ = hybrid_point(power[k], speed[k], gear[k] - 1, de + leftover, dt, rho[k], p, tk, pk)
         if f < INF and engine[k] - f > best:
             best = engine[k] - f
             bk = k

@@ -48,7 +48,7 @@ from ems_dp.plan import (
     Solver,
     ValueWindow,
 )
-from ems_dp.solvers.ltdp.edges import NODE_EPS, LatticeEdges, lattice_offsets, step_edges
+from ems_dp.solvers.ltdp.edges import NODE_EPS, LatticeEdges, air_density_rows, lattice_offsets, step_edges
 from ems_dp.solvers.ltdp.lattice import (
     COST_TO_GO_BYTES,
     Lattice,
@@ -168,7 +168,8 @@ class LookupDP:
         self._dp = float(t.power[1] - t.power[0])
         self._dv = float(t.speed[1] - t.speed[0])
         # per speed: the highest power row that some edge meets (for best-effort planning)
-        self._top_row = np.array([np.flatnonzero(t.feasible[:, iv]).max() if t.feasible[:, iv].any() else -1
+        # (at the densest air: at altitude a step above what its exact edges meet is bisected, _best_effort)
+        self._top_row = np.array([np.flatnonzero(t.feasible[0, :, iv]).max() if t.feasible[0, :, iv].any() else -1
                                   for iv in range(len(t.speed))])
 
     def _realised(self, steps: int):
@@ -177,7 +178,7 @@ class LookupDP:
         c = self._rcache
         if c is None or c[0].shape[0] < steps:
             n = max(steps, 2 * (c[0].shape[0] if c is not None else 0))
-            new = (np.zeros((n, 7)), np.full((n, 3), -2, np.int64))
+            new = (np.zeros((n, 8)), np.full((n, 3), -2, np.int64))
             if c is not None:
                 new[0][: c[0].shape[0]] = c[0]
                 new[1][: c[1].shape[0]] = c[1]
@@ -245,7 +246,7 @@ class LookupDP:
         """
         t = self.tables
         K = demand.n_steps
-        n_p, n_v = t.gear.shape[:2]
+        n_p, n_v = t.gear.shape[1:3]
         power = demand.power.astype(np.float64).copy()
         speed = demand.speed.astype(np.float64).copy()
         flags = np.zeros(K, np.int64)
@@ -279,17 +280,19 @@ class LookupDP:
         t, p = self.tables, self.params
         K = demand.n_steps
         ip, fp, iv, fv, power, speed, flags = self.lookup(demand)
+        rho = np.ascontiguousarray(demand.air_density, np.float64)
+        irho, frho = air_density_rows(t.air_density, rho)
         mx = len(p.ratios) * (len(p.eng_kinks) + 1)
         two = p.eng_start > 0.0       # a cost per engine start: the engine state becomes a dimension
         e = LatticeEdges(cost=np.empty((K, t.n_m), np.float32),
                          cost_e=np.empty((K if two else 0, t.n_m), np.float32), shift=np.empty(K),
                          xn=np.empty(K, np.int64),
                          xim=np.empty((K, mx)), xcost=np.empty((K, mx)), xgear=np.empty((K, mx), np.int64),
-                         xte=np.empty((K, mx)), xtm=np.empty((K, mx)), ip=ip, fp=fp, iv=iv, fv=fv, power=power,
-                         speed=speed, flags=flags, im_lo=np.empty(K, np.int64), im_hi=np.empty(K, np.int64),
-                         col_ptr=None, col_idx=None, col_ptr_e=None, col_idx_e=None)
-        step_edges(power, speed, demand.stopped, ip, fp, iv, fv, t.gear, t.m_min, t.energy_step, t.dt, p,
-                   FRICTION_TIE_BREAK, e.cost, e.cost_e, e.shift, e.xn, e.xim, e.xcost, e.xgear, e.xte, e.xtm)
+                         xte=np.empty((K, mx)), xtm=np.empty((K, mx)), rho=rho, irho=irho, frho=frho, ip=ip, fp=fp,
+                         iv=iv, fv=fv, power=power, speed=speed, flags=flags, im_lo=np.empty(K, np.int64),
+                         im_hi=np.empty(K, np.int64), col_ptr=None, col_idx=None, col_ptr_e=None, col_idx_e=None)
+        step_edges(power, speed, demand.stopped, rho, irho, frho, ip, fp, iv, fv, t.gear, t.m_min, t.energy_step, t.dt,
+                   p, FRICTION_TIE_BREAK, e.cost, e.cost_e, e.shift, e.xn, e.xim, e.xcost, e.xgear, e.xte, e.xtm)
         e.im_lo[:], e.im_hi[:] = edge_span(e.cost, e.cost_e, e.xn, e.xim)
         self._best_effort(e, demand.stopped)
         (e.col_ptr, e.col_idx), (e.col_ptr_e, e.col_idx_e) = finite_columns(e.cost), finite_columns(e.cost_e)
@@ -322,16 +325,16 @@ class LookupDP:
     def _step_edges_at(self, e: "LatticeEdges", k: int, power: float, stopped) -> bool:
         """Step k's edges at wheel power `power` (W) into e; whether it has one."""
         t = self.tables
-        x = min(max((power - self._p0) / self._dp, 0.0), t.gear.shape[0] - 1)
-        ip = min(int(math.floor(x)), t.gear.shape[0] - 2)
+        x = min(max((power - self._p0) / self._dp, 0.0), t.gear.shape[1] - 1)
+        ip = min(int(math.floor(x)), t.gear.shape[1] - 2)
         fp = x - ip if x - ip >= 1e-12 else 0.0
         e.ip[k], e.fp[k] = ip, fp
         s = slice(k, k + 1)
         two = e.cost_e.shape[0] > 0
-        step_edges(np.array([power]), e.speed[s], np.asarray(stopped)[s], e.ip[s], e.fp[s], e.iv[s], e.fv[s], t.gear,
-                   t.m_min, t.energy_step, t.dt, self.params, FRICTION_TIE_BREAK, e.cost[s],
-                   e.cost_e[s] if two else e.cost_e, e.shift[s], e.xn[s], e.xim[s], e.xcost[s], e.xgear[s], e.xte[s],
-                   e.xtm[s])
+        step_edges(np.array([power]), e.speed[s], np.asarray(stopped)[s], e.rho[s], e.irho[s], e.frho[s], e.ip[s],
+                   e.fp[s], e.iv[s], e.fv[s], t.gear, t.m_min, t.energy_step, t.dt, self.params, FRICTION_TIE_BREAK,
+                   e.cost[s], e.cost_e[s] if two else e.cost_e, e.shift[s], e.xn[s], e.xim[s], e.xcost[s], e.xgear[s],
+                   e.xte[s], e.xtm[s])
         return bool(np.isfinite(e.cost[k]).any() or (two and np.isfinite(e.cost_e[k]).any()) or e.xn[k] > 0)
 
     # -- the solve --------------------------------------------------------------------------
@@ -489,7 +492,8 @@ class LookupDP:
                                     cost_to_go_kg=r.j_opt, band=band, band_reason=band_reason,
                                     reused_cost_to_go=reused,
                                     brake_below_table_steps=int(np.count_nonzero(flags & FLAG_BRAKE_BELOW_TABLE))),
-                    power=np.asarray(demand.power, float), speed=np.asarray(demand.speed, float), value=r.value)
+                    power=np.asarray(demand.power, float), speed=np.asarray(demand.speed, float),
+                    air_density=np.asarray(demand.air_density, float), value=r.value)
         return plan
 
     def _finished(self, e: "LatticeEdges", r: "_LatticeResult", engine_on: bool):
@@ -500,7 +504,7 @@ class LookupDP:
         if leftover <= 1.0:
             return c, 0.0
         engine = c.fuel - self.params.eng_start * engine_starts(c.mode, engine_on)
-        spent = spend_leftover(e.power, e.speed, c.gear, c.mode, c.t_ice, c.t_em, c.fuel, c.energy, leftover,
+        spent = spend_leftover(e.power, e.speed, e.rho, c.gear, c.mode, c.t_ice, c.t_em, c.fuel, c.energy, leftover,
                                self.tables.dt, self.params, engine)
         return c, spent
 
@@ -680,7 +684,8 @@ class LookupDP:
                 raise InfeasibleError(f"no feasible edge from the planned state at step {start_step + k_fail}")
             pos = path_y[:-1] + d_off - path_y[1:]            # column index of each step's edge
             path_de = (t.m_min + pos) * de + e.shift
-            k_fail = realise_path(e.power, e.speed, stopped, e.ip, e.fp, e.iv, e.fv, t.gear, t.m_min,
+            k_fail = realise_path(e.power, e.speed, stopped, e.rho, e.irho, e.frho, e.ip, e.fp, e.iv, e.fv, t.gear,
+                                  t.m_min,
                                   de, t.dt, p, path_de, path_x, path_on, e.xgear, e.xte, e.xtm, e.xcost, r.gear, r.mode,
                                   r.t_ice, r.t_em, r.fuel, *self._realised(start_step + K), start_step)
             if k_fail >= 0:

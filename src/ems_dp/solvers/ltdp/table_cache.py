@@ -17,7 +17,7 @@ import numpy as np
 
 from ems_dp.config import SolverConfig, VehicleConfig, config_hash
 from ems_dp.errors import CacheError
-from ems_dp.solvers.ltdp.tables import TABLE_ARRAYS, TABLE_FORMAT, Tables, build_tables
+from ems_dp.solvers.ltdp.tables import AXES, TABLE_ARRAYS, TABLE_FORMAT, Tables, build_tables
 from ems_dp.vehicle.params import Params, build_params
 
 
@@ -80,9 +80,7 @@ def _checksum(arrays: dict) -> str:
 
 def save_tables(tab: Tables, path: Path) -> None:
     """Write atomically (temp file + rename) with metadata and a checksum."""
-    arrays = {a: getattr(tab, a) for a in TABLE_ARRAYS}
-    arrays["power"] = tab.power
-    arrays["speed"] = tab.speed
+    arrays = {a: getattr(tab, a) for a in (*TABLE_ARRAYS, *AXES)}
     meta = {"format": TABLE_FORMAT, "key": tab.key, "m_min": tab.m_min, "energy_step": tab.energy_step,
             "dt": tab.dt, "build_seconds": tab.build_seconds, "checksum": _checksum(arrays)}
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -104,8 +102,10 @@ def load_tables_file(path: Path, expected_key: str | None = None) -> Tables:
     try:
         with np.load(path, allow_pickle=False) as z:
             meta = json.loads(bytes(z["meta"]).decode())
-            arrays = {name: z[name] for name in (*TABLE_ARRAYS, "power", "speed")}
-    except FileNotFoundError:
+            if meta.get("format") != TABLE_FORMAT:      # (an older format may lack arrays)
+                raise CacheError(f"{path}: table cache format {meta.get('format')} != {TABLE_FORMAT}")
+            arrays = {name: z[name] for name in (*TABLE_ARRAYS, *AXES)}
+    except (FileNotFoundError, CacheError):
         raise
     except Exception as exc:  # zip/npy errors of a damaged file
         raise CacheError(f"{path}: table cache is corrupt or truncated ({type(exc).__name__})") from None
@@ -116,9 +116,8 @@ def load_tables_file(path: Path, expected_key: str | None = None) -> Tables:
                          f"(key {str(meta.get('key'))[:12]}, expected {expected_key[:12]})")
     if _checksum(arrays) != meta.get("checksum"):
         raise CacheError(f"{path}: table cache checksum mismatch (file damaged)")
-    return Tables(power=arrays["power"], speed=arrays["speed"], m_min=int(meta["m_min"]),
-                  energy_step=float(meta["energy_step"]), dt=float(meta["dt"]),
-                  **{a: arrays[a] for a in TABLE_ARRAYS}, key=meta["key"],
+    return Tables(m_min=int(meta["m_min"]), energy_step=float(meta["energy_step"]), dt=float(meta["dt"]),
+                  **{a: arrays[a] for a in (*TABLE_ARRAYS, *AXES)}, key=meta["key"],
                   build_seconds=float(meta.get("build_seconds", 0.0)))
 
 

@@ -13,6 +13,7 @@ Storing and reusing built tables is table_cache.py's job.
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -22,6 +23,7 @@ from numba import njit
 from ems_dp.config import SolverConfig
 from ems_dp.vehicle.model import (
     ac_power_for_battery,
+    air_density,
     electric_range,
     engine_fuel_row,
     engine_torque_max,
@@ -30,18 +32,21 @@ from ems_dp.vehicle.model import (
     split_start,
     split_walk,
 )
-from ems_dp.vehicle.params import INF, Params
+from ems_dp.vehicle.params import AIR_CONSTANT, INF, Params
 
-TABLE_FORMAT = 3
+TABLE_FORMAT = 4
 TABLE_ARRAYS = ("gear", "feasible")   # the arrays a Tables holds per cell (saved by table_cache)
+AXES = ("power", "speed", "air_density")   # and its axes
 
 
 @dataclass
 class Tables:
-    """LT-DP lookup tables. `gear` is indexed [power, speed, m], `feasible` [power, speed]."""
+    """LT-DP lookup tables. `gear` is indexed [air density, power, speed, m], `feasible` [air density, power,
+    speed]."""
 
     power: np.ndarray      # W, wheel-power axis
     speed: np.ndarray      # m/s, speed axis (index 0 = standstill)
+    air_density: np.ndarray  # kg/m^3, falling: the engine's full load at each row (one row: no derating)
     m_min: int             # dE index of the m = 0 column: dE = (m_min + im) * energy_step
     energy_step: float     # J
     dt: float              # s
@@ -52,7 +57,7 @@ class Tables:
 
     @property
     def n_m(self) -> int:
-        return self.gear.shape[2]
+        return self.gear.shape[3]
 
     @property
     def nbytes(self) -> int:
@@ -60,7 +65,9 @@ class Tables:
 
     def describe(self) -> str:
         mb = self.nbytes / 1e6
-        return (f"tables {self.gear.shape[0]} power x {self.gear.shape[1]} speed x {self.n_m} dE "
+        rho = (f" x {len(self.air_density)} air density ({self.air_density[0]:.3g}..{self.air_density[-1]:.3g}"
+               f" kg/m^3)" if len(self.air_density) > 1 else "")
+        return (f"tables {self.gear.shape[1]} power x {self.gear.shape[2]} speed x {self.n_m} dE{rho} "
                 f"({self.power[0] / 1e3:g}..{self.power[-1] / 1e3:g} kW, 0..{self.speed[-1] * 3.6:g} km/h, "
                 f"dE {self.m_min * self.energy_step / 1e3:g}..{(self.m_min + self.n_m - 1) * self.energy_step / 1e3:g}"
                 f" kJ), {mb:.1f} MB, key {self.key[:12]}")
@@ -75,6 +82,16 @@ def table_axes(solver: SolverConfig):
     return power, speed
 
 
+def air_density_axis(params: Params, solver: SolverConfig) -> np.ndarray:
+    """Air densities (kg/m^3, falling) of the tables' rows: those of 0, step, .. >= elevation_max m where the
+    engine's full load falls with altitude, else the one density at which it holds everywhere."""
+    if params.eng_derate == 0 or params.air_model == AIR_CONSTANT:
+        return np.array([params.eng_rho_ref])
+    t = solver["tables"]
+    n = int(math.ceil(t["elevation_max"] / t["elevation_step"] - 1e-9)) + 1
+    return np.array([air_density(i * t["elevation_step"], params) for i in range(n)])
+
+
 def energy_axis(params: Params, dt: float, de: float):
     """m range covering the battery's largest charge to largest discharge in one step (+1 margin)."""
     m_min = int(np.floor(params.p_batt_min * dt / de)) - 1
@@ -87,9 +104,9 @@ def energy_axis(params: Params, dt: float, de: float):
 # ---------------------------------------------------------------------------------------------
 
 @njit(cache=True, nogil=True)
-def build_cell(P, v, dt, de_step, m_min, p, tk, pk, frow, best, gear):
-    """Fill one (P, v) cell with the gear of the least-fuel engine-on edge per m; returns whether any
-    edge (engine-on or electric) meets the demand. best: scratch of length n_m."""
+def build_cell(P, v, rho, dt, de_step, m_min, p, tk, pk, frow, best, gear):
+    """Fill one (P, v) cell at air density rho (kg/m^3) with the gear of the least-fuel engine-on edge per m;
+    returns whether any edge (engine-on or electric) meets the demand. best: scratch of length n_m."""
     n_m = gear.shape[0]
     for im in range(n_m):
         best[im] = INF
@@ -103,7 +120,7 @@ def build_cell(P, v, dt, de_step, m_min, p, tk, pk, frow, best, gear):
         if lo_e == lo_e:
             feasible = True
         w = shaft_speed(v, ratio, p.r_wheel)
-        te_max = engine_torque_max(w, p)
+        te_max = engine_torque_max(w, rho, p)
         tm_max = motor_torque_max(w, p)
         if te_max < 0.0 or tm_max < 0.0:
             continue
@@ -128,16 +145,17 @@ def build_cell(P, v, dt, de_step, m_min, p, tk, pk, frow, best, gear):
 
 
 @njit(cache=True, nogil=True)
-def build_kernel(power, speed, dt, de_step, m_min, p, gear, feasible):
+def build_kernel(power, speed, rho, dt, de_step, m_min, p, gear, feasible):
     n_t = p.mot_t.shape[0]
     tk = np.empty(2 * n_t - 1)
     pk = np.empty(2 * n_t - 1)
     frow = np.empty(p.eng_t.shape[0])
-    best = np.empty(gear.shape[2])
-    for iv in range(speed.shape[0]):
-        for ip in range(power.shape[0]):
-            feasible[ip, iv] = build_cell(power[ip], speed[iv], dt, de_step, m_min, p, tk, pk, frow, best,
-                                          gear[ip, iv])
+    best = np.empty(gear.shape[3])
+    for ir in range(rho.shape[0]):
+        for iv in range(speed.shape[0]):
+            for ip in range(power.shape[0]):
+                feasible[ir, ip, iv] = build_cell(power[ip], speed[iv], rho[ir], dt, de_step, m_min, p, tk, pk,
+                                                  frow, best, gear[ir, ip, iv])
 
 
 def build_tables(params: Params, solver: SolverConfig, key: str = "", progress=None) -> Tables:
@@ -145,14 +163,15 @@ def build_tables(params: Params, solver: SolverConfig, key: str = "", progress=N
     t0 = time.perf_counter()
     power, speed = table_axes(solver)
     dt, de = solver["time_step"], solver["energy_step"]
+    rho = air_density_axis(params, solver)
     m_min, n_m = energy_axis(params, dt, de)
-    n_p, n_v = len(power), len(speed)
-    gear = np.empty((n_p, n_v, n_m), np.int8)
-    feasible = np.zeros((n_p, n_v), np.bool_)
+    n_r, n_p, n_v = len(rho), len(power), len(speed)
+    gear = np.empty((n_r, n_p, n_v, n_m), np.int8)
+    feasible = np.zeros((n_r, n_p, n_v), np.bool_)
     if progress:
-        progress(f"building lookup tables {n_p} x {n_v} x {n_m} ...")
-    build_kernel(power, speed, dt, de, m_min, params, gear, feasible)
-    tab = Tables(power=power, speed=speed, m_min=m_min, energy_step=de, dt=dt, gear=gear, feasible=feasible,
-                 key=key)
+        progress(f"building lookup tables {n_r} x {n_p} x {n_v} x {n_m} ...")
+    build_kernel(power, speed, rho, dt, de, m_min, params, gear, feasible)
+    tab = Tables(power=power, speed=speed, air_density=rho, m_min=m_min, energy_step=de, dt=dt, gear=gear,
+                 feasible=feasible, key=key)
     tab.build_seconds = time.perf_counter() - t0
     return tab

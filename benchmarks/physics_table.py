@@ -1,0 +1,65 @@
+"""The README's physics table: fuel of the forward-simulated LT-DP plan with one assumption of the physical
+preset changed at a time (and the paper preset), with each variant's table build time and size.
+
+Usage: python benchmarks/physics_table.py [variant ...]   (all variants by default; a few minutes)
+"""
+import copy
+import dataclasses
+import sys
+import time
+from pathlib import Path
+
+from ems_dp.config import load_solver_config, load_vehicle_config
+from ems_dp.solvers.ltdp.solver import LookupDP
+from ems_dp.solvers.ltdp.tables import build_tables
+from ems_dp.vehicle.demand import drive_demand
+from ems_dp.vehicle.forward_model import simulate
+from ems_dp.vehicle.params import build_params
+from ems_dp.vehicle.route import load_drive
+
+CYCLES = Path(__file__).resolve().parents[1] / "data" / "cycles"
+DRIVES = [("Vail 1903 s", "vail_to_golden_i70.csv", 1903.0, 0.9, 0.3), ("UDDS", "udds.csv", None, 0.6, 0.5),
+          ("HWFET", "hwfet.csv", None, 0.9, 0.5)]
+
+
+def variant(base, **fields):
+    """base with fields section__name = value replaced."""
+    data = copy.deepcopy(base.data)
+    for key, value in fields.items():
+        section, name = key.split("__")
+        data[section][name] = value
+    return dataclasses.replace(base, data=data)
+
+
+def main(names):
+    solver = load_solver_config()
+    base = load_vehicle_config()
+    variants = {"physical": base,
+                "air density 1.2 everywhere": variant(base, ambient__air_density_model="constant",
+                                                      ambient__air_density=1.2),
+                "inverter on top of the map": variant(base, inverter__included_in_motor_map=False),
+                "motor losses extrapolated": variant(base, motor__placeholder_losses="extrapolate"),
+                "full load at any elevation": variant(base, engine__full_load_altitude="none"),
+                "paper preset": load_vehicle_config(None, "paper"),
+                "hot day (30 C)": variant(base, ambient__sea_level_temperature=303.15)}
+    drives = [(load_drive(CYCLES / f).segment(0.0, dur), s0, s1) for _, f, dur, s0, s1 in DRIVES]
+    print(f"{'variant':28s} {'build':>7s} {'size':>8s}  " + "  ".join(f"{n:>18s}" for n, *_ in DRIVES))
+    ref = None
+    for name in names or list(variants):
+        params = build_params(variants[name])
+        t0 = time.perf_counter()
+        tables = build_tables(params, solver)
+        build = time.perf_counter() - t0
+        lookup = LookupDP(tables, params)
+        fuel = []
+        for drive, s0, s1 in drives:
+            plan = lookup.solve(drive_demand(drive, params), s0, s1)
+            fuel.append(simulate(params, drive, plan, s0).fuel_total * 1e3)
+        ref = ref or (fuel if name == "physical" else None)
+        cells = [f"{f:7.1f} g" + (f" {(f / r - 1) * 100:+6.2f} %" if ref else "") for f, r in zip(fuel, ref or fuel)]
+        print(f"{name:28s} {build:5.1f} s {tables.nbytes / 1e6:5.1f} MB  " + "  ".join(f"{c:>18s}" for c in cells),
+              flush=True)
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
