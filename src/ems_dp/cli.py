@@ -265,6 +265,8 @@ def cmd_replay(args) -> int:
                   f"(gear mismatches {res.gear_mismatches}, max |dT_ice| {res.engine_torque_max_abs_diff:.3g} N m, "
                   f"max |dT_em| {res.motor_torque_max_abs_diff:.3g} N m)")
             print("identical to the recording" if res.identical else "differs from the recording")
+            if res.bag_damage:
+                print(f"the bag is damaged: {res.bag_damage}; compared what it holds")
         return 0 if res.identical or args.allow_differences else EXIT_DIFFERENT
     res = resimulate_bag(setup, args.bag, soc_final=args.soc_final, soc_drift=args.soc_drift,
                          replan_period=args.replan_period, soc_initial=args.soc_initial)

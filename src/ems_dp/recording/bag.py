@@ -6,6 +6,7 @@ A bag is a directory with `metadata.yaml` and one `<name>_0.mcap` file: profile 
 """
 from __future__ import annotations
 
+import io
 import os
 import re
 import struct
@@ -210,25 +211,96 @@ def _complete(path: Path) -> bool:
         return fh.read(8) == b"\x89MCAP0\r\n"
 
 
-def recover(path: Path):
-    """Schemas, channels and messages of an MCAP file up to its last complete record (crash-safe)."""
+# the errors a damaged file raises while it is parsed or decompressed (zstandard's ZstdError included)
+def _damage_errors():
     from mcap.exceptions import McapError
+    errors = [McapError, EOFError, ValueError, OSError, struct.error, KeyError, IndexError]
+    try:
+        import zstandard
+        errors.append(zstandard.ZstdError)
+    except ImportError:
+        pass
+    return tuple(errors)
+
+
+def _chunk_records(chunk, errors):
+    """The records of a chunk, and whether the chunk is damaged. A damaged chunk's messages are none of
+    them trusted, as a corruption that decompresses without an error decodes into wrong values (a step
+    index of 4e9): only its schemas and channels are kept, as far as they parse."""
+    import zlib
     from mcap.records import Channel, Message
+    from mcap.stream_reader import ReadDataStream
+    data = b""
+    damaged = False
+    if chunk.compression == "zstd":
+        import zstandard
+        d = zstandard.ZstdDecompressor().decompressobj()
+        try:
+            for i in range(0, len(chunk.data), 1 << 14):
+                data += d.decompress(chunk.data[i:i + (1 << 14)])
+        except errors:
+            damaged = True
+    elif chunk.compression in ("", "none"):
+        data = chunk.data
+    else:
+        return [], True
+    damaged = damaged or len(data) != chunk.uncompressed_size or (
+        chunk.uncompressed_crc != 0 and zlib.crc32(data) != chunk.uncompressed_crc)
+    stream = ReadDataStream(io.BytesIO(data))
+    out = []
+    try:
+        while stream.count + 9 <= len(data):
+            opcode, length = stream.read1(), stream.read8()
+            if stream.count + length > len(data):
+                damaged = True
+                break
+            if opcode == 0x03:          # schema
+                out.append(Schema.read(stream))
+            elif opcode == 0x04:        # channel
+                out.append(Channel.read(stream))
+            elif opcode == 0x05:
+                out.append(Message.read(stream, length))
+            else:
+                stream.read(length)
+    except errors:
+        damaged = True
+    if damaged:
+        out = [r for r in out if not isinstance(r, Message)]
+    return out, damaged
+
+
+def recover(path: Path):
+    """Schemas, channels and messages of an MCAP file, as far as it can be read: up to its last complete
+    record (a recorder that was killed), and past a damaged chunk (a corrupted file: the messages of the
+    chunks before and after it). Returns (schemas, channels, messages, truncated, damaged_chunks)."""
+    from mcap.records import Channel, Chunk, Message
     from mcap.stream_reader import StreamReader
+    errors = _damage_errors()
     schemas, channels, messages = {}, {}, []
     truncated = False
+    damaged_chunks = 0
     with open(path, "rb") as fh:
-        try:
-            for rec in StreamReader(fh).records:
-                if isinstance(rec, Schema):
-                    schemas[rec.id] = rec
-                elif isinstance(rec, Channel):
-                    channels[rec.id] = rec
-                elif isinstance(rec, Message):
-                    messages.append(rec)
-        except (McapError, EOFError, ValueError, OSError, struct.error):
-            truncated = True
-    return schemas, channels, messages, truncated
+        records = iter(StreamReader(fh, emit_chunks=True).records)
+        while True:
+            try:
+                rec = next(records)
+            except StopIteration:
+                break
+            except errors:
+                truncated = True
+                break
+            inner = [rec]
+            if isinstance(rec, Chunk):
+                inner, bad = _chunk_records(rec, errors)
+                damaged_chunks += bad
+            for r in inner:
+                if isinstance(r, Schema):
+                    schemas[r.id] = r
+                elif isinstance(r, Channel):
+                    channels[r.id] = r
+                elif isinstance(r, Message):
+                    messages.append(r)
+    return schemas, channels, messages, truncated, damaged_chunks
 
 
 def topic_matches(name: str, wanted: str) -> bool:
@@ -239,43 +311,60 @@ def topic_matches(name: str, wanted: str) -> bool:
     return name == "/" + wanted or name.endswith("/" + wanted)
 
 
-def read_messages(bag, topics=None):
+def read_messages(bag, topics=None, damage: dict | None = None):
     """Yield (topic, decoded message, log_time_ns) from a bag, decoding CDR from the stored schemas.
 
     topics: names to read (see topic_matches), None = all. Needs no ROS installation (mcap-ros2-support's
     dynamic decoder). A file that was not closed (the recorder was killed) is read up to its last
-    complete chunk.
+    complete chunk; a damaged one as far as `recover` can. damage (a dict): filled with `truncated`,
+    `damaged_chunks` and `undecodable` (messages whose data did not decode) where the file was not read
+    whole through its index.
     """
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
     path = mcap_file(bag)
+    errors = _damage_errors()
+    damage = {} if damage is None else damage
+    damage.update(truncated=False, damaged_chunks=0, undecodable=0)
 
     def wanted(name: str) -> bool:
         return topics is None or any(topic_matches(name, w) for w in topics)
 
     if _complete(path):
-        with open(path, "rb") as fh:
-            reader = make_reader(fh, decoder_factories=[DecoderFactory()])
-            summary = reader.get_summary()
-            names = None
-            if topics is not None and summary is not None:
-                names = [ch.topic for ch in summary.channels.values() if wanted(ch.topic)]
-                if not names:
-                    return
-            for _schema, channel, message, decoded in reader.iter_decoded_messages(topics=names):
-                if wanted(channel.topic):
-                    yield channel.topic, decoded, message.log_time
-        return
-    schemas, channels, messages, _ = recover(path)
+        # all or nothing through the index (decoded before any is handed out): a file that fails is damaged
+        try:
+            with open(path, "rb") as fh:
+                reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+                summary = reader.get_summary()
+                names = None
+                if topics is not None and summary is not None:
+                    names = [ch.topic for ch in summary.channels.values() if wanted(ch.topic)]
+                    if not names:
+                        return
+                got = [(channel.topic, decoded, message.log_time)
+                       for _schema, channel, message, decoded in reader.iter_decoded_messages(topics=names)
+                       if wanted(channel.topic)]
+        except errors:
+            got = None
+        if got is not None:
+            yield from got
+            return
+    schemas, channels, messages, truncated, bad = recover(path)
+    damage.update(truncated=truncated, damaged_chunks=bad)
     factory = DecoderFactory()
     decoders = {}
     for m in messages:
         ch = channels.get(m.channel_id)
-        if ch is None or not wanted(ch.topic):
+        if ch is None or not wanted(ch.topic) or ch.schema_id not in schemas:
             continue
-        if ch.id not in decoders:
-            decoders[ch.id] = factory.decoder_for(ch.message_encoding, schemas[ch.schema_id])
-        yield ch.topic, decoders[ch.id](m.data), m.log_time
+        try:
+            if ch.id not in decoders:
+                decoders[ch.id] = factory.decoder_for(ch.message_encoding, schemas[ch.schema_id])
+            decoded = decoders[ch.id](m.data)
+        except errors:
+            damage["undecodable"] += 1
+            continue
+        yield ch.topic, decoded, m.log_time
 
 
 def repair(bag) -> dict:
@@ -287,7 +376,7 @@ def repair(bag) -> dict:
     bag = Path(bag)
     path = mcap_file(bag)
     was_closed = _complete(path)
-    schemas, channels, messages, truncated = recover(path)
+    schemas, channels, messages, truncated, damaged_chunks = recover(path)
     if not channels:
         raise EmsDpError(f"{path}: no channel could be recovered")
     damaged = path.with_name(path.name + ".damaged")
@@ -314,5 +403,6 @@ def repair(bag) -> dict:
     if bag.is_dir():
         write_metadata(bag, [path.name], topics, t_min, t_max)
     return {"messages": len(messages), "was_closed": was_closed, "truncated": truncated,
+            "damaged_chunks": damaged_chunks,
             "topics": {t[0]: t[3] for t in topics},
             "damaged_copy": str(damaged)}

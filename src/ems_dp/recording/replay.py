@@ -56,12 +56,25 @@ class Recording:
     demands: list = field(default_factory=list)      # DriverDemand messages
     counts: dict = field(default_factory=dict)       # topic -> messages
     log_times: dict = field(default_factory=dict)    # topic -> [log time ns] in bag order
+    damage: dict = field(default_factory=dict)       # what could not be read (bag.read_messages)
+
+    @property
+    def damaged(self) -> bool:
+        return bool(self.damage.get("truncated") or self.damage.get("damaged_chunks") or self.damage.get("undecodable"))
+
+    def describe_damage(self) -> str:
+        """One line on what of the bag could not be read ('' if it was read whole)."""
+        d = self.damage
+        parts = [f"{d['damaged_chunks']} damaged chunk(s) skipped"] if d.get("damaged_chunks") else []
+        parts += [f"{d['undecodable']} message(s) that do not decode dropped"] if d.get("undecodable") else []
+        parts += ["it ends inside a record (read up to there)"] if d.get("truncated") else []
+        return "; ".join(parts)
 
 
 def load_recording(bag, topics=None) -> Recording:
     """The messages of a bag (or of its `topics` only, contract names), decoded, in bag order."""
     rec = Recording()
-    for topic, m, t_ns in read_messages(bag, topics):
+    for topic, m, t_ns in read_messages(bag, topics, rec.damage):
         rec.counts[topic] = rec.counts.get(topic, 0) + 1
         rec.log_times.setdefault(topic, []).append(t_ns)
         if topic_matches(topic, TOPIC_ROUTE):
@@ -112,6 +125,8 @@ def summary_rows(summary: dict) -> list[tuple[str, str, str]]:
 def summarize(rec: Recording) -> dict:
     """Closed-loop figures of a recorded drive (from the last powertrain state and the plans)."""
     out = {"messages": dict(rec.counts)}
+    if rec.damaged:
+        out["damage"] = rec.describe_damage()
     if rec.states:
         last = rec.states[-1]
         out.update({"steps": int(last.step), "soc_final": float(last.soc), "fuel_g": float(last.fuel_used) * 1e3,
@@ -223,6 +238,7 @@ class ReplayResult:
     execution: str                       # how the set-points were re-decided: demand (at the recorded
                                          # driver demands) or plan (the planned ones; a bag without demands)
     identical: bool
+    bag_damage: str = ""                 # what of the bag could not be read ('' = read whole)
 
     def to_dict(self) -> dict:
         """`ems-dp replay --json`."""
@@ -256,6 +272,14 @@ def replay(rec: Recording, lookup: LookupDP, progress=None, trust: TrustSettings
         at.setdefault(int(p.start_step), []).append(p)
     core = PlannerCore(lookup, PlannerSettings(soc_target=float(plans[0].soc_target), execution=execution),
                        trust=trust)
+    # a step beyond every route's end belongs to no plan: a message that says so is no input (a value a
+    # damaged bag decoded wrongly)
+    end = max(int(r.start_step) + len(_arr(r.speed)) for rs in routes.values() for r in rs)
+    recorded = {k: m for k, m in recorded.items() if 0 <= k <= end}
+    demands = {k: m for k, m in demands.items() if 0 <= k <= end}
+    at = {k: ps for k, ps in at.items() if 0 <= k <= end}
+    if not at:
+        raise EmsDpError("the bag holds no plan inside its route")
     last = max([*recorded, *at, *demands]) if recorded or demands else max(at)
     new_plans, decided = {}, {}
     plan_diff = asdict(PlanDiff())
@@ -288,7 +312,9 @@ def replay(rec: Recording, lookup: LookupDP, progress=None, trust: TrustSettings
             core.accept_soc(soc[k], k * dt)
         d = demands.get(k)
         if d is not None:
-            core.accept_demand(k, float(d.wheel_power), float(d.speed), bool(d.stopped))
+            # (bags recorded before the demand carried the air density: not measured)
+            core.accept_demand(k, float(d.wheel_power), float(d.speed), bool(d.stopped),
+                               float(getattr(d, "air_density", 0.0)))
         todo = at.get(k, [])
         if todo and core.plan is None:          # the trip's first plan, before the step's set-point
             solve(todo[0])
@@ -318,4 +344,5 @@ def replay(rec: Recording, lookup: LookupDP, progress=None, trust: TrustSettings
                         setpoints_differing=differ, gear_mismatches=sp_max["gear"],
                         engine_torque_max_abs_diff=sp_max["engine_torque"],
                         motor_torque_max_abs_diff=sp_max["motor_torque"], plan_diff=PlanDiff(**plan_diff),
-                        execution=str(execution), identical=differ == 0 and compared > 0)
+                        execution=str(execution), identical=differ == 0 and compared > 0,
+                        bag_damage=rec.describe_damage())
