@@ -96,6 +96,8 @@ def loop_checks(p, out):
     out["int_for_float"] = p.set(planner, "stale_limit", 20)
     out["int_for_float_get"] = p.get(planner, "stale_limit")
     out["out_of_range"] = refused(p.set(planner, "soc_target", 1.5))
+    # inside the declared 0..1 but outside the vehicle's usable window: refused with the window named
+    out["outside_window"] = refused(p.set(planner, "soc_target", 0.05), "usable SOC window [0.15, 0.95]")
     out["wrong_type"] = refused(p.set(planner, "soc_drift_threshold", "big"))
     # -- planner, read at configure: refused while configured; read-only: refused always
     out["configure_time"] = refused(p.set(planner, "vehicle_config", "/tmp/other.yaml"), "vehicle_config",

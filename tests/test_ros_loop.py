@@ -226,6 +226,7 @@ def test_bad_and_stale_inputs_are_rejected_with_diagnostics(tmp_path):
 @pytest.mark.parametrize("params, needle", [
     ({"vehicle_config": "@bad"}, "missing field 'battery.internal_resistance'"),
     ({"soc_target": 1.5}, "soc_target"),
+    ({"soc_target": 0.05}, "soc_target 0.05 is outside the vehicle's usable SOC window [0.15, 0.95]"),
 ])
 def test_planner_refuses_bad_configuration(tmp_path, params, needle):
     import shutil
@@ -444,7 +445,8 @@ def test_live_and_read_only_parameters(tmp_path, part):
         assert out["parameter_plan"] and out["later_plans_target"] == [0.5], out
         assert out["int_for_float"][0] and out["int_for_float_get"] == 20.0 and isinstance(
             out["int_for_float_get"], float), out
-        for key in ("out_of_range", "wrong_type", "configure_time", "configure_time_cache", "planner_read_only"):
+        for key in ("out_of_range", "outside_window", "wrong_type", "configure_time", "configure_time_cache",
+                    "planner_read_only"):
             assert out[key][0], (key, out[key])
         # simulator: the drive is fixed, the stepping rate follows max_rate at once
         assert out["sim_read_only"] == [True] * 4, out

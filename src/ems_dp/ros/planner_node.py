@@ -79,6 +79,7 @@ from ems_dp.runtime.prediction_trust import TrustSettings
 from ems_dp.solvers.ltdp.table_cache import load_or_build
 from ems_dp.solvers.strategies import CONTROLLERS, make_strategy
 from ems_dp.vehicle.params import build_params
+from ems_dp.vehicle.validation import check_soc_target
 
 CONFIGURE_PARAMS = (*CONFIG_PARAMS, "cache_dir", "preallocate_steps", "strategy", "execution")
 EXECUTIONS = tuple(e.value for e in Execution)
@@ -167,6 +168,11 @@ class PlannerNode(LifecycleNode):
         if late and self.core is not None:
             return SetParametersResult(successful=False, reason=(
                 f"{', '.join(late)}: read at configure; deactivate and clean up the node first"))
+        for p in params:
+            if p.name == "soc_target" and self.core is not None and self.core.params is not None:
+                why = check_soc_target(self.core.params, p.value)
+                if why:
+                    return SetParametersResult(successful=False, reason=why)
         return SetParametersResult(successful=True)
 
     def _apply_parameters(self, params) -> None:
@@ -190,6 +196,9 @@ class PlannerNode(LifecycleNode):
             self._execution = choice(self, "execution", EXECUTIONS)
             vehicle, solver = load_node_config(self)
             params = build_params(vehicle)
+            why = check_soc_target(params, gp("soc_target"))
+            if why:
+                raise EmsDpError(f"{why} ({vehicle.source})")
             t0 = time.perf_counter()
             lookup = planner = controller = None
             if strategy == "ltdp":      # (the other strategies need no tables)

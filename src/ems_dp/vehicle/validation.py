@@ -77,6 +77,15 @@ def check_soc_window(params: Params, soc_initial, soc_final) -> str | None:
     return None
 
 
+def check_soc_target(params: Params, soc_target) -> str | None:
+    """A final-SOC target set as a parameter: inside the loaded vehicle's usable window (the parameter's
+    declared range, 0..1, knows no vehicle)."""
+    lo, hi = params.e_min / params.e_cap, params.e_max / params.e_cap
+    if not lo - 1e-12 <= soc_target <= hi + 1e-12:
+        return f"soc_target {soc_target:g} is outside the vehicle's usable SOC window [{lo:g}, {hi:g}]"
+    return None
+
+
 def check_percentage(soc) -> str | None:
     """A measured SOC (sensor_msgs/BatteryState.percentage, 0..1): a finite number in [0, 1]."""
     if isinstance(soc, bool) or not isinstance(soc, (int, float, np.floating, np.integer)):
