@@ -6,6 +6,8 @@ from pathlib import Path
 
 import pytest
 
+import ems_dp  # noqa: F401 - first, so that numba's cache is the source-keyed one (ems_dp/__init__.py)
+
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
 CYCLES = ROOT / "data" / "cycles"

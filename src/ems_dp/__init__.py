@@ -19,13 +19,51 @@ same module objects, with a DeprecationWarning; they go in 0.3.
 """
 from __future__ import annotations
 
+import hashlib
 import importlib
 import importlib.abc
 import importlib.util
+import os
+import shutil
 import sys
 import warnings
+from pathlib import Path
 
 __version__ = "0.1.0"
+
+JIT_CACHES_KEPT = 3     # source versions whose compiled kernels are kept
+
+
+def _source_keyed_jit_cache() -> None:
+    """Point numba's cache at a directory keyed by the package's sources.
+
+    numba keys a cached kernel by its own file only, and a kernel inlines the kernels it calls from other
+    files (every solver inlines vehicle/model.py): after model.py changes, a solver's cached kernel kept the
+    old model (a plan check went on rejecting a limit that model.py no longer had). Keyed by every source
+    file, a change compiles everything once. Not where the user chose a cache (NUMBA_CACHE_DIR) or numba is
+    loaded already; the oldest directories beyond JIT_CACHES_KEPT are removed.
+    """
+    if "NUMBA_CACHE_DIR" in os.environ or "numba" in sys.modules:
+        return
+    root = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for f in sorted(root.rglob("*.py")):
+        h.update(f.relative_to(root).as_posix().encode())
+        h.update(f.read_bytes())
+    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "ems_dp" / "numba"
+    here = base / h.hexdigest()[:16]
+    try:
+        here.mkdir(parents=True, exist_ok=True)
+        os.utime(here)
+        old = sorted((d for d in base.iterdir() if d.is_dir() and d != here), key=lambda d: d.stat().st_mtime)
+        for d in old[:max(len(old) - (JIT_CACHES_KEPT - 1), 0)]:
+            shutil.rmtree(d, ignore_errors=True)
+    except OSError:
+        return      # (no writable cache: numba's default, beside the sources)
+    os.environ["NUMBA_CACHE_DIR"] = str(here)
+
+
+_source_keyed_jit_cache()
 
 # former name -> module (0.1 layout -> 0.2)
 MOVED = {

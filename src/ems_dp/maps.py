@@ -222,8 +222,11 @@ def load_motor_map(cfg) -> MotorMap:
     speed = raw.speed * m["speed_scale"]
     torque = raw.torque * m["torque_scale"]
     ph = m["efficiency_placeholder"]
-    bad_rows = [i for i in range(len(speed)) if _is_placeholder(eff[i], ph)]
-    bad_cols = [j for j in range(len(torque)) if _is_placeholder(eff[:, j], ph)]
+    # an efficiency at zero shaft power (standstill, zero torque) measures no loss: a placeholder whatever
+    # its value (with `efficiency_placeholder` 0 these were taken as zero losses, and the fit's relative
+    # errors divided by them)
+    bad_rows = [i for i in range(len(speed)) if _is_placeholder(eff[i], ph) or speed[i] == 0.0]
+    bad_cols = [j for j in range(len(torque)) if _is_placeholder(eff[:, j], ph) or torque[j] == 0.0]
     good_rows = [i for i in range(len(speed)) if i not in bad_rows]
     good_cols = [j for j in range(len(torque)) if j not in bad_cols]
     if len(good_rows) < 2 or len(good_cols) < 2:
@@ -239,7 +242,7 @@ def load_motor_map(cfg) -> MotorMap:
         placeholder[bad_rows, :] = True
         placeholder[:, bad_cols] = True
         beyond = torque[None, :] > raw.max_torque[:, None] * m["torque_scale"] + 1e-9
-        measured = ~placeholder & ~beyond
+        measured = ~placeholder & ~beyond & (loss > 0.0)     # (an efficiency of 1 gives no loss to fit)
         fit = fit_motor_losses(speed, torque, loss, measured)
         w, t = np.meshgrid(speed, torque, indexing="ij")
         model = fit.loss(t, w)

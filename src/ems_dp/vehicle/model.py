@@ -237,6 +237,9 @@ def inverter_ac_power(p_dc, eta_inv):
     return p_dc / eta_inv
 
 
+BATTERY_LIMIT_TOL = 1e-5     # -, relative: what a battery power may exceed its limit by (0.6 W of 60 kW)
+
+
 @njit(cache=True, nogil=True)
 def battery_internal_power(p_dc, p):
     """Internal (chemical) battery power, W, delivering p_dc at the terminals (eq. 12).
@@ -247,7 +250,9 @@ def battery_internal_power(p_dc, p):
     if disc < 0.0:
         return INF
     p_batt = 2.0 * p.v0 * p_dc / (p.v0 + math.sqrt(disc))
-    if p_batt > p.p_batt_max + 1e-6 or p_batt < p.p_batt_min - 1e-6:
+    # the limits to the tolerance of the inversions: a point planned at a limit is realised by invert_p_ac
+    # within 1e-6 of its AC power, which the battery's resistance amplifies up to ~2x at its current limit
+    if p_batt > p.p_batt_max * (1.0 + BATTERY_LIMIT_TOL) or p_batt < p.p_batt_min * (1.0 + BATTERY_LIMIT_TOL):
         return INF
     return p_batt
 

@@ -241,8 +241,9 @@ class LookupDP:
 
         Returns (ip, fp, iv, fv, power, speed, flags): the power rows ip, ip + 1 and the speed rows iv,
         iv + 1 around the step's demand with the interpolation weights fp, fv towards the upper ones, and
-        the wheel power (W) and speed (m/s) planned for; these equal the demand except where it is beyond
-        the drivetrain or the tables (flagged, best effort).
+        the wheel power (W) and speed (m/s) planned for; the speed is the demand's, the power too except
+        where it is beyond the drivetrain or the tables (flagged, best effort; a speed beyond the tables is
+        flagged and takes the gears of their top row).
         """
         t = self.tables
         K = demand.n_steps
@@ -251,9 +252,10 @@ class LookupDP:
         speed = demand.speed.astype(np.float64).copy()
         flags = np.zeros(K, np.int64)
         moving = ~demand.stopped
+        # beyond the tables' top speed: their top row names the gears, the edges are still evaluated at the
+        # step's own speed (planned at the top row's speed, a set-point broke the limits at its own)
         fast = moving & (speed > t.speed[-1])
         flags[fast] |= FLAG_SPEED_BEYOND_TABLE
-        speed[fast] = t.speed[-1]
         y = np.clip(speed / self._dv, 0.0, n_v - 1)
         iv = np.minimum(np.floor(y).astype(np.int64), n_v - 2)
         fv = y - iv
