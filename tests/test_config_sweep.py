@@ -10,8 +10,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 import config_sweep  # noqa: E402
 
 FIELDS = [
-    ("solver", "energy_step"), ("solver", "dp.energy_step"), ("solver", "tables.power_step"),
-    ("solver", "tables.speed_max_kmh"), ("solver", "tables.speed_step_kmh"), ("solver", "tables.elevation_step"),
+    ("solver", "dp.energy_step"), ("solver", "tables.speed_max_kmh"), ("solver", "tables.elevation_step"),
     ("vehicle", "motor.efficiency_placeholder"), ("vehicle", "body.mass"), ("vehicle", "battery.soc_min"),
 ]
 

@@ -40,7 +40,9 @@ EXIT_OK, EXIT_FAILED, EXIT_BAD_CONFIG = 0, 1, 2
 # four full runs here) exited before a recorder frozen for the whole drive had caught up, and the bag
 # lost what it had not yet received
 ACK_TIMEOUT = 20.0
-QUIET = 0.3             # s without a new message: a draining node has taken what was sent to it
+# s without a new message: a draining node has taken what was sent to it (0.3 s lost the last /clock of an
+# unthrottled 5905 s drive once, with both cores busy with another process besides the loop)
+QUIET = 1.0
 DRAIN_MAX = 10.0        # s, the most a node drains
 MMAP_THRESHOLD = 256 * 1024     # bytes: larger blocks are mapped on their own and go back to the OS when freed
 EXECUTORS = ("events", "single")
