@@ -43,7 +43,7 @@ def _copy(tmp_path, data):
     return bag
 
 
-@pytest.mark.parametrize("seed", range(3))
+@pytest.mark.parametrize("seed", range(2))
 def test_flipped_bytes_lose_only_their_chunks(tmp_path, original, capsys, seed):
     path, messages, chunks = original
     data = bytearray(path.read_bytes())

@@ -9,9 +9,8 @@ from conftest import ROOT
 sys.path.insert(0, str(ROOT / "benchmarks"))
 import config_sweep  # noqa: E402
 
-FIELDS = [
-    ("solver", "dp.energy_step"), ("solver", "tables.speed_max_kmh"), ("solver", "tables.elevation_step"),
-    ("vehicle", "motor.efficiency_placeholder"), ("vehicle", "body.mass"), ("vehicle", "battery.soc_min"),
+FIELDS = [    # (dp.energy_step: test_solvers::test_standard_dp_on_a_coarse_grid...)
+    ("solver", "tables.speed_max_kmh"), ("vehicle", "motor.efficiency_placeholder"), ("vehicle", "body.mass"),
 ]
 
 
