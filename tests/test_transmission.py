@@ -80,17 +80,39 @@ def test_a_wrong_table_is_refused_at_load(tmp_path, edit, needle):
         build_params(load_vehicle_config(_table_config(tmp_path, edit)))
 
 
+@pytest.mark.parametrize("body, needle", [
+    ("\n", "needs a header and at least two rows"),          # (was an IndexError, found by test_fuzz_files)
+    (None, "a NaN or infinite value"),
+    ("gear", "whole numbers 1..7"),                         # (a gear of 1e300 was cast to an int)
+])
+def test_a_damaged_table_is_refused_at_load(tmp_path, body, needle):
+    src = (ROOT / "config" / "maps" / "transmission_loss_vw.csv").read_text().splitlines()
+    head = next(i for i, ln in enumerate(src) if ln and not ln.startswith("#"))
+    if body is None:
+        src[head + 3] = src[head + 3].rsplit(",", 1)[0] + ",nan"
+    elif body == "gear":
+        src[head + 1] = "1e300" + src[head + 1][1:]
+    else:
+        src = [ln for ln in src if ln.startswith("#")] + [body]
+    (tmp_path / "tx.csv").write_text("\n".join(src) + "\n")
+    with pytest.raises(ConfigError, match=needle):
+        build_params(load_vehicle_config(_table_config(tmp_path, lambda d: d["transmission"].__setitem__(
+            "loss_table", str(tmp_path / "tx.csv")))))
+
+
 @pytest.mark.long      # two standard DPs
 def test_ltdp_stays_exact_with_the_table(tmp_path):
-    """UDDS and HWFET with the gearbox table: LT-DP within 0.03 % of the standard DP, no plan_check
-    violation, both at the target."""
+    """UDDS and HWFET (their first minutes) with the gearbox table: LT-DP within 0.03 % of the standard DP,
+    no plan_check violation, both at the target."""
     from ems_dp.app.compare import compare
     from ems_dp.solvers.plan_check import check_plan
     from ems_dp.vehicle.demand import drive_demand
     from ems_dp.vehicle.route import load_drive
     setup = Setup.load(vehicle_config=_table_config(tmp_path), cache_dir=tmp_path / "cache")
-    for cycle, s0, s1 in (("udds", 0.6, 0.5), ("hwfet", 0.9, 0.5)):
-        d = load_drive(ROOT / "data" / "cycles" / f"{cycle}.csv")
+    # (the first 600 / 400 s: the standard DP is what the test pays for; the whole cycles are in the README
+    # physics table, benchmarks/physics_table.py)
+    for cycle, dur, s0, s1 in (("udds", 600, 0.6, 0.55), ("hwfet", 400, 0.9, 0.8)):
+        d = load_drive(ROOT / "data" / "cycles" / f"{cycle}.csv").segment(0, dur)
         res = compare(setup, d, s0, s1)
         assert abs(res.error_pct["fuel_l_per_100km"]) < 0.03, cycle
         plan = res.ltdp.plan

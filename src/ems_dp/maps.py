@@ -281,6 +281,8 @@ def load_transmission_loss(cfg, ratios) -> TransmissionLoss:
         lines = [ln.strip() for ln in path.read_text().splitlines() if ln.strip() and not ln.startswith("#")]
     except OSError as exc:
         raise ConfigError(f"{src}: cannot read the transmission loss table ({exc.strerror})") from None
+    if len(lines) < 3:
+        raise ConfigError(f"{src}: the transmission loss table needs a header and at least two rows")
     head = lines[0].split(",")
     if head[:3] != ["gear", "ratio", "input_speed_rad_s"] or len(head) < 5:
         raise ConfigError(f"{src}: expected a header 'gear,ratio,input_speed_rad_s,<input torques>'")
@@ -291,6 +293,10 @@ def load_transmission_loss(cfg, ratios) -> TransmissionLoss:
         raise ConfigError(f"{src}: not a numeric table ({exc})") from None
     if rows.ndim != 2 or rows.shape[1] != torque.size + 3:
         raise ConfigError(f"{src}: every row needs {torque.size + 3} values")
+    if not (np.all(np.isfinite(torque)) and np.all(np.isfinite(rows))):
+        raise ConfigError(f"{src}: a NaN or infinite value")
+    if np.any(rows[:, 0] != np.round(rows[:, 0])) or np.any(rows[:, 0] < 1) or np.any(rows[:, 0] > len(ratios)):
+        raise ConfigError(f"{src}: the gear column must hold whole numbers 1..{len(ratios)}")
     if np.any(np.diff(torque) <= 0) or torque[0] >= 0 or torque[-1] <= 0:
         raise ConfigError(f"{src}: input torques must increase and span both signs")
     n_g = len(ratios)

@@ -29,6 +29,8 @@ def sin_from_grade(grade):
 
 
 MAX_SIN_SLOPE = float(sin_from_grade(MAX_GRADE))   # the same limit as sin(alpha), 0.447
+MAX_SPEED = 100.0       # m/s, plausibility bound of a drive's or a prediction's speed (360 km/h)
+MAX_ELEVATION = 10000.0  # m, plausibility bound of |elevation| above sea level
 
 
 def shipped_drive() -> Path:
@@ -90,6 +92,9 @@ def validate_arrays(time, speed, *, name="drive", dt_expected=None, min_samples=
     bad = np.flatnonzero(speed < 0)
     if bad.size:
         raise DriveError(f"{name}: row {bad[0] + 1}: speed_mps is negative ({speed[bad[0]]})")
+    bad = np.flatnonzero(speed > MAX_SPEED)
+    if bad.size:
+        raise DriveError(f"{name}: row {bad[0] + 1}: speed_mps {speed[bad[0]]:g} is above {MAX_SPEED:g} m/s")
     d = np.diff(time)
     bad = np.flatnonzero(d <= 0)
     if bad.size:
@@ -163,9 +168,10 @@ def make_drive(time, speed, *, elevation=None, grade=None, sin_slope=None, name=
         elevation = np.asarray(elevation, float)
         if elevation.shape != time.shape:
             raise DriveError(f"{name}: elevation has {elevation.size} samples, time has {time.size}")
-        bad = np.flatnonzero(~np.isfinite(elevation))
+        bad = np.flatnonzero(~(np.abs(elevation) <= MAX_ELEVATION))
         if bad.size:
-            raise DriveError(f"{name}: row {bad[0] + 1}: elevation_m is not finite")
+            raise DriveError(f"{name}: row {bad[0] + 1}: elevation_m {elevation[bad[0]]:g} is not finite or "
+                             f"beyond +-{MAX_ELEVATION:g} m")
     if elevation is not None and grade is None and sin_slope is None:
         sin_a = slope_from_elevation(dist, elevation, window=grade_window)
     else:
