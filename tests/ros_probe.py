@@ -98,6 +98,8 @@ class Probe:
     def new_trip(self, route_id, speed, slope, t0, soc):
         """Start a new trip at clock time t0 from `soc`; returns the plans made for it."""
         self.route_id, self.t0 = route_id, t0
+        self.pub_clock.publish(Clock(clock=stamp(t0)))      # (a route stamped ahead of the clock is refused)
+        self.spin(0.2)
         self.route(route_id=route_id, speed=speed, slope=slope, start_time=t0, t=t0)
         self.spin(0.5)
         n_plans = len(self.plans)
@@ -142,12 +144,13 @@ def main():
         "route_dt_negative": dict(time_step=-1.0),
         "route_too_fast": dict(speed=np.where(np.arange(301) == 7, 60.0, p.drive.speed)),
         "route_backwards": dict(t=-5.0),
+        "route_future": dict(t=1e6),
     }
     needles = {"route_nan": "speed[3] is not finite", "route_negative": "speed[5] = -1 m/s is negative",
                "route_length": "slope has 299 samples, speed has 301",
                "route_dt_zero": "time_step must be finite and > 0",
                "route_dt_negative": "time_step must be finite and > 0", "route_too_fast": "speed[7] = 60 m/s is above",
-               "route_backwards": "goes backwards"}
+               "route_backwards": "goes backwards", "route_future": "in the future"}
     for name, kw in cases.items():
         p.route(**kw)
         out[name] = p.wait_diag(needles[name]) is not None

@@ -87,6 +87,30 @@ def test_input_rejections(lookup, seg):
     assert core.accept_soc(0.9, 0.0) is None
 
 
+def test_steps_an_input_may_name(lookup, seg):
+    """Found by the fuzzer (tests/ros_fuzz.py): a demand for step 2^32 - 2 made the planner allocate 32 GiB
+    and die; one far ahead of the clock made every later demand "go backwards"."""
+    from ems_dp.vehicle.validation import DEMAND_AHEAD_MAX, MAX_TRIP_STEPS
+    core = _core(lookup, seg)
+    assert "beyond the" in core.accept_demand(2**32 - 2, 5e3, 15.0, False)
+    assert "ahead of the clock's step 3" in core.accept_demand(3 + DEMAND_AHEAD_MAX + 1, 5e3, 15.0, False,
+                                                              clock_step=3)
+    assert core.accept_demand(3 + DEMAND_AHEAD_MAX, 5e3, 15.0, False, clock_step=3) is None
+    assert core.accept_demand(6, 5e3, 15.0, False, clock_step=5) is None      # later ones still taken
+    why = core.accept_route(RouteUpdate(2, MAX_TRIP_STEPS - 10, 0.0, 1.0, seg.speed, [], seg.sin_slope, True, 0.0))
+    assert "beyond the" in why
+
+
+def test_drive_files_bound_speed_and_elevation(tmp_path):
+    from ems_dp.errors import DriveError
+    from ems_dp.vehicle.route import load_drive
+    for text, needle in (("time_s,speed_mps\n0,0\n1,4.9e16\n2,0\n", "above 100 m/s"),
+                         ("time_s,speed_mps,elevation_m\n0,0,1\n1,0,1e9\n2,0,1\n", "beyond [+]-10000 m")):
+        (tmp_path / "d.csv").write_text(text)
+        with pytest.raises(DriveError, match=needle):
+            load_drive(tmp_path / "d.csv")
+
+
 def test_watchdog(lookup, seg):
     core = _core(lookup, seg, battery_timeout=3.0, stale_limit=10.0, route_max_age=30.0)
     core.accept_soc(0.9, 100.0)

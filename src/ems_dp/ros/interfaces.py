@@ -54,6 +54,10 @@ QOS_STREAM = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=Durab
 # lags 10 steps behind a lockstep loop renewing every 10 steps would otherwise lose predictions)
 QOS_ROUTE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.TRANSIENT_LOCAL, history=HistoryPolicy.KEEP_LAST)
+# A subscriber that needs only the newest message of a stream (the route provider following the car):
+# a backlog (a state every step while it was busy) would only delay its parameter services
+QOS_LATEST = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
+                        history=HistoryPolicy.KEEP_LAST)
 TOPIC_QOS = {TOPIC_ROUTE: QOS_ROUTE, TOPIC_PLAN: QOS_LATCHED}
 
 

@@ -136,6 +136,7 @@ class PlannerNode(LifecycleNode):
     def _reset_counters(self) -> None:
         self._waiting_step: int | None = None      # the step whose set-point is owed
         self._waiting_since = 0.0                  # monotonic s since it is owed
+        self._route_wait_since: float | None = None    # monotonic s since an announced route is due
         self._decided_step: int | None = None
         self._soc_step: int | None = None          # the step the newest SOC was measured at
         self._late = {"replan": 0, "route": 0}     # set-points decided after max_wait without them
@@ -288,6 +289,10 @@ class PlannerNode(LifecycleNode):
         self.get_logger().warn(f"rejected {what}: {why}", throttle_duration_sec=5.0)
 
     def _on_route(self, m: RoutePrediction) -> None:
+        now, stamp, limit = self._now(), to_seconds(m.header.stamp), self.core.settings.stale_limit
+        if now > 0 and stamp - now > limit:     # (one such stamp would make every later one "go backwards")
+            self._reject("route", f"header stamp lies {stamp - now:.1f} s in the future")
+            return
         if self.core.route is not None and m.route_id != self.core.route.route_id:
             self._decided_step = self._soc_step = self._waiting_step = None     # a new trip counts from 0
         why = self.core.accept_route(RouteUpdate(
@@ -326,7 +331,9 @@ class PlannerNode(LifecycleNode):
         if core.route is not None and m.route_id != core.route.route_id:
             self._reject("driver_demand", f"route_id {m.route_id} is not the route's {core.route.route_id}")
             return
-        why = core.accept_demand(int(m.step), m.wheel_power, m.speed, bool(m.stopped), m.air_density)
+        now = self._now()
+        clock_step = core.step_at(now) if now > 0 else None    # (a sim clock reads 0 until its first /clock)
+        why = core.accept_demand(int(m.step), m.wheel_power, m.speed, bool(m.stopped), m.air_density, clock_step)
         if why:
             self._reject("driver_demand", why)
             return
@@ -363,9 +370,17 @@ class PlannerNode(LifecycleNode):
         if self._solving is not None and self._solving.step < k and (wait or core.plan is None):
             return      # the replan an earlier step triggered takes effect here
         if core.route_due(k):
-            if wait:
+            # waited for since the announced step was first due, not per step: a powertrain that moves on
+            # after its own timeout (shorter than max_wait) would otherwise keep the wait from ever ending
+            # once the announced prediction was lost (refused, dropped)
+            if self._route_wait_since is None:
+                self._route_wait_since = time.monotonic()
+            if self.get_parameter("deterministic").value and \
+                    time.monotonic() - self._route_wait_since <= self.get_parameter("max_wait").value:
                 return
             self._late["route"] += 1
+        else:
+            self._route_wait_since = None
         if self._solving is not None and self._solving.step < k:
             self._late["replan"] += 1
         if core.plan is None and core.controller is None:
@@ -407,7 +422,7 @@ class PlannerNode(LifecycleNode):
             try:
                 config_id, req, plan, error = self._results.get_nowait()
             except queue.Empty:
-                return
+                break
             if config_id != self._config_id or self.core is None:
                 self._dropped += 1
                 self.get_logger().info(f"dropped a finished replan ({req.trigger}) of a cleaned-up configuration")

@@ -7,6 +7,7 @@ waits for that step's set-point and advances the model.
 - lockstep: waits up to `setpoint_timeout` (wall s) per step: deterministic, as fast as the planner allows
   (or at most `max_rate` steps per wall second, which leaves CPU to the planner on a small machine).
 - realtime: steps at dt / speed_factor wall seconds; a set-point must arrive within the step.
+A set-point that fails the physical checks is refused on arrival (counted and named in /diagnostics).
 A missing, late or invalid set-point runs the step on the fallback rule, the CD-CS strategy depleting to
 `fallback_soc_target` (logged, counted).
 At the end it publishes a final state with `finished`, writes `summary_file` (JSON) and exits.
@@ -52,15 +53,20 @@ from ems_dp.ros.params import (
     min_subscribers,
     text,
 )
-from ems_dp.ros.runner import run_node
+from ems_dp.ros.runner import EXIT_FAILED, run_node
 from ems_dp.runtime.loop_summary import LoopSummary
 from ems_dp.runtime.simulator_core import SimulatorCore
 from ems_dp.solvers.rule_based import ChargeDepletingSustaining
 from ems_dp.vehicle.metrics import consumption
 from ems_dp.vehicle.params import build_params
 from ems_dp.vehicle.route import load_drive, shipped_drive
+from ems_dp.vehicle.validation import check_setpoint
 
 MODES = ("lockstep", "realtime")
+# steps: a set-point further ahead of the drive than this is refused (the planner sends the step it has
+# the SOC of; a far-future step would only sit in memory)
+SETPOINT_AHEAD_MAX = 100
+PAUSE_SLICE = 0.1       # s, the longest the paced drive loop sleeps before it looks at its rate again
 
 
 class PowertrainSimNode(Node):
@@ -99,6 +105,8 @@ class PowertrainSimNode(Node):
         self._setpoints: dict[int, SetPointData] = {}
         self._late = 0
         self._wrong_route = 0
+        self._rejected = 0
+        self._last_rejection = ""
         self._wait_s: list[float] = []
         self.published = 0    # messages on each of /clock, powertrain state, battery state
         self.received = 0
@@ -110,19 +118,30 @@ class PowertrainSimNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, TOPIC_DIAGNOSTICS, 10)
         self.create_subscription(SetPoint, TOPIC_SETPOINT, self._on_setpoint, QOS_STREAM)
         self.finished = threading.Event()
+        self.exit_status = 0        # run_node returns it: 1 if the drive loop failed
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._last_reason = ""
         self.create_timer(1.0, self._diagnostics, clock=RosClock(clock_type=ClockType.STEADY_TIME))
 
     def _on_setpoint(self, m: SetPoint) -> None:
+        """Keep a valid set-point for its step; an invalid one is refused here (counted, named in the
+        diagnostics) and never displaces a valid one of the same step."""
         sp = setpoint_from_msg(m)
         with self._cv:
             if sp.route_id != self.route_id:
                 self._wrong_route += 1
                 return
-            if sp.step < self.sim.step:
+            k = self.sim.step
+            if sp.step < k:
                 self._late += 1
+                return
+            why = check_setpoint(sp.gear, int(sp.mode), sp.t_ice, sp.t_em, self.params)
+            if why is None and sp.step > k + SETPOINT_AHEAD_MAX:
+                why = f"step {sp.step} is more than {SETPOINT_AHEAD_MAX} steps ahead of the drive's {k}"
+            if why is not None:
+                self._rejected += 1
+                self._last_rejection = f"set-point for step {sp.step}: {why}"
                 return
             self._setpoints[sp.step] = sp
             self.received += 1
@@ -215,16 +234,18 @@ class PowertrainSimNode(Node):
             if rep.fallback:
                 self._last_reason = f"step {k}: {rep.reason}"
                 log.warn(f"step {k}: fallback rule ({rep.reason})", throttle_duration_sec=2.0)
-            if self.mode == "realtime":
-                pause = due(k, dt / gp("speed_factor")) - time.monotonic()
-            else:
-                rate = gp("max_rate")
-                if rate > 0:
-                    pause = due(k, 1.0 / rate) - time.monotonic()
+            while not self._stop.is_set():      # in slices: a new rate (a live parameter) applies at once
+                if self.mode == "realtime":
+                    pause = due(k, dt / gp("speed_factor")) - time.monotonic()
                 else:
-                    pause, anchor = 0.0, (0.0, 0, None)
-            if pause > 0:
-                self._stop.wait(pause)
+                    rate = gp("max_rate")
+                    if rate > 0:
+                        pause = due(k, 1.0 / rate) - time.monotonic()
+                    else:
+                        pause, anchor = 0.0, (0.0, 0, None)
+                if pause <= 0:
+                    break
+                self._stop.wait(min(pause, PAUSE_SLICE))
         if self._stop.is_set():
             return
         self._publish(self.sim.step * dt)
@@ -236,7 +257,8 @@ class PowertrainSimNode(Node):
         sim = self.sim
         values = {"step": sim.step, "fallback_steps": sim.fallback_steps, "missing_setpoints": sim.missing_setpoints,
                   "invalid_setpoints": sim.invalid_setpoints, "late_setpoints": self._late,
-                  "wrong_route_setpoints": self._wrong_route, "last_fallback": self._last_reason,
+                  "wrong_route_setpoints": self._wrong_route, "rejected_setpoints": self._rejected,
+                  "last_rejection": self._last_rejection, "last_fallback": self._last_reason,
                   "soc": f"{sim.model.soc:.4f}"}
         fb = sim.last is not None and sim.last.fallback
         arr = DiagnosticArray()
@@ -250,14 +272,15 @@ class PowertrainSimNode(Node):
         waits = sorted(self._wait_s)
         summary = LoopSummary(
             **res, steps=self.sim.step, fallback_steps=self.sim.fallback_steps,
-            missing_setpoints=self.sim.missing_setpoints, invalid_setpoints=self.sim.invalid_setpoints,
+            missing_setpoints=self.sim.missing_setpoints,
+            invalid_setpoints=self.sim.invalid_setpoints + self._rejected,
             late_setpoints=self._late, wall_s=wall, distance_km=self.drive.distance / 1e3,
             setpoint_wait_p50_s=waits[len(waits) // 2] if waits else 0.0,
             setpoint_wait_max_s=waits[-1] if waits else 0.0, mode=self.mode,
             published={**{self.resolve_topic_name(t): self.published
                           for t in (TOPIC_CLOCK, TOPIC_STATE, TOPIC_BATTERY)},
                        self.resolve_topic_name(TOPIC_DEMAND): self.demands_published},
-            setpoints_received=self.received + self._late + self._wrong_route,
+            setpoints_received=self.received + self._late + self._wrong_route + self._rejected,
             unmet_traction_steps=self.sim.unmet_traction_steps, speed_max_error_mps=self.sim.speed_max_error,
             speed_rms_error_mps=self.sim.speed_rms_error, engine_starts=m.starts,
             gear_shifts=self.sim.gear_shifts).measured()
@@ -274,8 +297,18 @@ class PowertrainSimNode(Node):
 
     def start(self) -> None:
         """Start the drive loop in its own thread (the executor keeps serving set-points)."""
-        self._thread = threading.Thread(target=self.run, name="drive", daemon=True)
+        self._thread = threading.Thread(target=self._drive, name="drive", daemon=True)
         self._thread.start()
+
+    def _drive(self) -> None:
+        """The drive loop; if it fails, the node says why in one line and ends with exit status 1 (a
+        simulator whose drive has stopped must not look alive)."""
+        try:
+            self.run()
+        except Exception as exc:  # noqa: BLE001 - reported, the process ends
+            self.get_logger().error(f"drive loop failed at step {self.sim.step}: {type(exc).__name__}: {exc}")
+            self.exit_status = EXIT_FAILED
+            self.finished.set()
 
     def close(self) -> None:
         """Stop the drive loop (a signal before the drive ended) and wait for it."""

@@ -14,12 +14,25 @@ from __future__ import annotations
 import sys
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from ems_dp_msgs.msg import PowertrainState, RoutePrediction
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock as RosClock
+from rclpy.clock import ClockType
 from rclpy.node import Node
 
 from ems_dp.errors import EmsDpError
 from ems_dp.recording.replay import route_from_bag
-from ems_dp.ros.interfaces import QOS_ROUTE, QOS_STREAM, TOPIC_ROUTE, TOPIC_STATE, f64, wait_matched
+from ems_dp.ros.interfaces import (
+    QOS_LATEST,
+    QOS_ROUTE,
+    TOPIC_DIAGNOSTICS,
+    TOPIC_ROUTE,
+    TOPIC_STATE,
+    f64,
+    status,
+    wait_matched,
+)
 from ems_dp.ros.params import (
     choice,
     declare_config_params,
@@ -60,6 +73,7 @@ class RouteProviderNode(Node):
         gp = lambda n: self.get_parameter(n).value  # noqa: E731
         _vehicle, solver = load_node_config(self)
         choice(self, "profile", PROFILES)
+        self.add_on_set_parameters_callback(self._check_parameters)
         if gp("bag"):
             d, self.route_id = route_from_bag(gp("bag"))
         else:
@@ -71,11 +85,18 @@ class RouteProviderNode(Node):
         self.max_speed = solver["tables"]["speed_max_kmh"] / 3.6
         self.pub = self.create_publisher(RoutePrediction, TOPIC_ROUTE, QOS_ROUTE)
         self.last_start = None
-        self.create_subscription(PowertrainState, TOPIC_STATE, self._on_state, QOS_STREAM)
+        self._last_step = None          # step of the last accepted powertrain state
+        self._counts = {"routes_published": 0, "states": 0, "states_ignored": 0, "states_rejected": 0}
+        self._last_rejection = ""
+        self.pub_diag = self.create_publisher(DiagnosticArray, TOPIC_DIAGNOSTICS, 10)
+        self.create_subscription(PowertrainState, TOPIC_STATE, self._on_state, QOS_LATEST)
+        self.create_timer(1.0, self._diagnostics, clock=RosClock(clock_type=ClockType.STEADY_TIME))
         self.publish_from(0)
 
-    def _error(self) -> PredictionError:
-        gp = lambda n: self.get_parameter(n).value  # noqa: E731
+    def _error(self, changed: dict | None = None) -> PredictionError:
+        """The prediction error of the parameters (with `changed` {name: value} instead of theirs)."""
+        changed = changed or {}
+        gp = lambda n: changed[n] if n in changed else self.get_parameter(n).value  # noqa: E731
         try:
             return PredictionError(noise_std=gp("noise_std"), noise_correlation=gp("noise_correlation"),
                                    grade_bias=gp("grade_bias"), horizon=gp("horizon"),
@@ -83,6 +104,15 @@ class RouteProviderNode(Node):
                                    segment_length=gp("segment_length"), speed_bias=gp("speed_bias"))
         except EmsDpError as exc:
             raise EmsDpError(f"route provider parameters: {exc}") from None
+
+    def _check_parameters(self, params) -> SetParametersResult:
+        """A live change that makes no valid prediction error (an unknown `profile`) is refused here, not
+        at the next renewal."""
+        try:
+            self._error({p.name: p.value for p in params})
+        except (EmsDpError, TypeError, ValueError) as exc:
+            return SetParametersResult(successful=False, reason=str(exc) or type(exc).__name__)
+        return SetParametersResult(successful=True)
 
     def publish_from(self, step: int) -> None:
         err = self._error()
@@ -105,6 +135,7 @@ class RouteProviderNode(Node):
         self._wait_for_subscribers()
         self.pub.publish(m)
         self.last_start = step
+        self._counts["routes_published"] += 1
         self.get_logger().info(f"route {self.route_id}: published steps {step}..{step + r.speed.size - 1}")
 
     def _wait_for_subscribers(self) -> None:
@@ -116,10 +147,31 @@ class RouteProviderNode(Node):
             self.get_logger().error(f"{why} before match_timeout; publishing")
 
     def _on_state(self, s: PowertrainState) -> None:
-        if s.route_id != self.route_id or s.finished or not self._error().renews:
+        """Renew the prediction from the vehicle's step; states of other routes and finished drives are
+        ignored, steps beyond the drive refused (counted, named in /diagnostics). Only the newest state is
+        taken (QOS_LATEST), so steps may skip; a car behind the last prediction's start (after a state
+        that named a step ahead of it) gets a new prediction from where it is."""
+        self._counts["states"] += 1
+        if s.route_id != self.route_id or s.finished:
+            self._counts["states_ignored"] += 1
             return
-        if s.step - self.last_start >= self.get_parameter("update_period").value and s.step < self.drive.n_steps:
-            self.publish_from(int(s.step))
+        step, n = int(s.step), self.drive.n_steps
+        if step > n:
+            self._counts["states_rejected"] += 1
+            self._last_rejection = f"powertrain_state: step {step} is beyond the drive's {n} steps"
+            return
+        self._last_step = step
+        if not self._error().renews or step >= n:
+            return
+        if step - self.last_start >= self.get_parameter("update_period").value or step < self.last_start:
+            self.publish_from(step)
+
+    def _diagnostics(self) -> None:
+        values = {**self._counts, "last_step": -1 if self._last_step is None else self._last_step,
+                  "last_start": self.last_start, "last_rejection": self._last_rejection}
+        arr = DiagnosticArray()
+        arr.status = [status("ems_dp: route_provider", DiagnosticStatus.OK, "publishing predictions", values)]
+        self.pub_diag.publish(arr)
 
 
 def main(args=None) -> int:

@@ -130,7 +130,7 @@ def run_node(factory: Callable, name: str, args=None, *, start: Callable | None 
         if not wait_acked(node):
             print(f"{name}: some subscriber did not acknowledge the last messages within {ACK_TIMEOUT} s",
                   file=sys.stderr, flush=True)
-        return EXIT_OK
+        return int(getattr(node, "exit_status", EXIT_OK))     # (a node whose own work failed sets it)
     except (EmsDpError, ParameterException) as exc:
         print(f"{name}: error: {exc}", file=sys.stderr, flush=True)
         return EXIT_BAD_CONFIG

@@ -30,7 +30,7 @@ class LoopSummary:
     co2_g_per_km: float
     fallback_steps: int              # steps driven on the simulator's own rule
     missing_setpoints: int
-    invalid_setpoints: int
+    invalid_setpoints: int           # refused (on arrival over ROS, at the step in-process)
     late_setpoints: int
     setpoints_received: int
     unmet_traction_steps: int        # steps the powertrain fell short of the driver's demand

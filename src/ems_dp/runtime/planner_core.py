@@ -31,7 +31,13 @@ from ems_dp.vehicle.demand import Demand, drive_demand, drive_elevation
 from ems_dp.vehicle.model import air_density
 from ems_dp.vehicle.params import MODE_HYBRID, Params
 from ems_dp.vehicle.route import MAX_SIN_SLOPE, make_drive
-from ems_dp.vehicle.validation import check_demand, check_percentage, check_route
+from ems_dp.vehicle.validation import (
+    DEMAND_AHEAD_MAX,
+    MAX_TRIP_STEPS,
+    check_demand,
+    check_percentage,
+    check_route,
+)
 
 TRIGGER_INITIAL = Trigger.INITIAL
 TRIGGER_ROUTE = Trigger.ROUTE
@@ -166,6 +172,9 @@ class PlannerCore:
             return why
         if not (math.isfinite(r.trip_distance) and r.trip_distance >= 0):
             return f"trip_remaining_distance must be finite and >= 0, got {r.trip_distance}"
+        if r.start_step + len(r.speed) > MAX_TRIP_STEPS:
+            return (f"start_step {r.start_step} + {len(r.speed)} samples is beyond the {MAX_TRIP_STEPS} steps a trip "
+                    f"may have")
         old = self.route
         if old is not None and r.route_id == old.route_id:
             if r.stamp < old.stamp:
@@ -232,13 +241,18 @@ class PlannerCore:
                           sin_slope=slope if slope.size else None, name=f"route {route_id}")
 
     def accept_demand(self, step: int, power: float, speed: float, stopped: bool,
-                      air_density: float = 0.0) -> str | None:
+                      air_density: float = 0.0, clock_step: int | None = None) -> str | None:
         """Validate and take the driver's demand for drive step `step` (W at the wheels, mean speed m/s,
         standstill, the measured air density kg/m^3 or 0 if not measured); returns the rejection reason or
-        None. Steps go forward only."""
+        None. Steps go forward only, and not more than DEMAND_AHEAD_MAX beyond `clock_step` (the step
+        the clock is in, if known)."""
         why = check_demand(power, speed, bool(stopped), air_density=air_density)
         if why:
             return why
+        if not 0 <= step < MAX_TRIP_STEPS:
+            return f"step {step} is beyond the {MAX_TRIP_STEPS} steps a trip may have"
+        if clock_step is not None and step > clock_step + DEMAND_AHEAD_MAX:
+            return f"step {step} is ahead of the clock's step {clock_step}"
         if self.demand is not None and step < self.demand.step:
             return f"step {step} goes backwards (the last demand was for step {self.demand.step})"
         self.demand = DriverDemand(step=int(step), power=float(power), speed=float(speed), stopped=bool(stopped),

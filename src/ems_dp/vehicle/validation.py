@@ -10,10 +10,13 @@ import math
 import numpy as np
 
 from ems_dp.vehicle.params import MODE_ELECTRIC, MODE_HYBRID, MODE_STANDSTILL, Params
-from ems_dp.vehicle.route import MAX_SIN_SLOPE
+from ems_dp.vehicle.route import MAX_ELEVATION, MAX_SIN_SLOPE, MAX_SPEED
 
 MAX_ROUTE_SAMPLES = 200_000
-MAX_SPEED = 100.0  # m/s, plausibility bound of a predicted speed (360 km/h)
+MAX_TRIP_STEPS = 1_000_000      # the furthest drive step an input may name (11.6 days at 1 s): what per-step
+                                # records of a trip may grow to
+DEMAND_AHEAD_MAX = 2            # steps a driver demand may be ahead of the clock's step (/clock and the demand
+                                # travel on different topics); one far ahead would refuse the later ones
 
 
 def _bad_index(a: np.ndarray, mask: np.ndarray) -> int:
@@ -60,8 +63,8 @@ def check_route(speed, elevation, slope, time_step: float, expected_time_step: f
         if name == "slope" and np.any(np.abs(arr) > MAX_SIN_SLOPE):
             i = _bad_index(arr, np.abs(arr) > MAX_SIN_SLOPE)
             return f"slope[{i}] = {arr[i]:g} is outside +-{MAX_SIN_SLOPE:.4f} (sin of a 50 % grade)"
-        if name == "elevation" and np.any(np.abs(arr) > 10000):
-            i = _bad_index(arr, np.abs(arr) > 10000)
+        if name == "elevation" and np.any(np.abs(arr) > MAX_ELEVATION):
+            i = _bad_index(arr, np.abs(arr) > MAX_ELEVATION)
             return f"elevation[{i}] = {arr[i]:g} m is implausible"
     return None
 
