@@ -35,11 +35,11 @@ def test_second_vehicle_pipeline(tmp_path):
     first.tables()
     second.tables()
     assert len(list(cache.glob("ltdp_*.npz"))) == 2                 # side by side, each under its own key
-    d = load_drive(CYCLES / "hwfet.csv")
-    res = compare(second, d, 0.35, 0.3)
+    d = load_drive(CYCLES / "hwfet.csv").segment(0, 400)    # (the standard DP on a 10 kWh lattice is the cost)
+    res = compare(second, d, 0.35, 0.32)
     # relative to max(standard, 100 g), as the compare table (metrics.vs_optimum_pct)
     gap = (res.ltdp.metrics["fuel_g"] - res.dp.metrics["fuel_g"]) / max(res.dp.metrics["fuel_g"], 100.0) * 100
-    assert abs(gap) < 0.03 and abs(res.ltdp.plan.soc_final - 0.3) < 1e-3
+    assert abs(gap) < 0.03 and abs(res.ltdp.plan.soc_final - 0.32) < 1e-3
     chk = check_plan(second.params, drive_demand(d, second.params), res.ltdp.plan)
     assert chk.n_violations == 0, chk.describe_violations()
     rep = make_report(second, d.segment(0, 120), 0.35, 0.34, out_dir=tmp_path / "report")
