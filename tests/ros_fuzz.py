@@ -482,6 +482,7 @@ class SimFuzz(Fuzzer):
         # valid traffic after: the planner's set-points drive every step from a few after the storm on
         after = [s for s in st_ if s.step > out["params_to_step"] + 5 and not s.finished]
         out["fallback_after"] = sum(s.fallback for s in after)
+        out["fallback_last_100"] = sum(s.fallback for s in st_ if s.step >= out["steps"] - 100 and not s.finished)
         out["steps_after"] = len(after)
         return out
 
