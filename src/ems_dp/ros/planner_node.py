@@ -282,6 +282,14 @@ class PlannerNode(LifecycleNode):
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
+    def _future_stamp(self, stamp: float) -> str | None:
+        """Why a header stamp (s) lies too far ahead of the clock (more than stale_limit), or None. A sim
+        clock reads 0 until its first /clock message: nothing is ahead of it then."""
+        now = self._now()
+        if now > 0 and stamp - now > self.core.settings.stale_limit:
+            return f"header stamp lies {stamp - now:.1f} s in the future"
+        return None
+
     def _reject(self, what: str, why: str) -> None:
         self._rejected[what] += 1
         self._last_rejection = f"{what}: {why}"
@@ -289,9 +297,9 @@ class PlannerNode(LifecycleNode):
         self.get_logger().warn(f"rejected {what}: {why}", throttle_duration_sec=5.0)
 
     def _on_route(self, m: RoutePrediction) -> None:
-        now, stamp, limit = self._now(), to_seconds(m.header.stamp), self.core.settings.stale_limit
-        if now > 0 and stamp - now > limit:     # (one such stamp would make every later one "go backwards")
-            self._reject("route", f"header stamp lies {stamp - now:.1f} s in the future")
+        why = self._future_stamp(to_seconds(m.header.stamp))     # (one would make every later one "go backwards")
+        if why:
+            self._reject("route", why)
             return
         if self.core.route is not None and m.route_id != self.core.route.route_id:
             self._decided_step = self._soc_step = self._waiting_step = None     # a new trip counts from 0
@@ -314,8 +322,9 @@ class PlannerNode(LifecycleNode):
             self._reject("battery_state", f"header stamp is {age:.1f} s older than the clock "
                                           f"(stale_limit {limit:g} s)")
             return
-        if now > 0 and age < -limit:   # (a sim clock reads 0 until its first /clock message)
-            self._reject("battery_state", f"header stamp lies {-age:.1f} s in the future")
+        why = self._future_stamp(stamp)
+        if why:
+            self._reject("battery_state", why)
             return
         why = core.accept_soc(m.percentage, stamp)
         if why:

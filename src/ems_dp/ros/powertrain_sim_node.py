@@ -124,6 +124,11 @@ class PowertrainSimNode(Node):
         self._last_reason = ""
         self.create_timer(1.0, self._diagnostics, clock=RosClock(clock_type=ClockType.STEADY_TIME))
 
+    @property
+    def invalid_setpoints(self) -> int:
+        """Invalid set-points: refused on arrival, plus any the simulator core refused at its step."""
+        return self.sim.invalid_setpoints + self._rejected
+
     def _on_setpoint(self, m: SetPoint) -> None:
         """Keep a valid set-point for its step; an invalid one is refused here (counted, named in the
         diagnostics) and never displaces a valid one of the same step."""
@@ -256,7 +261,7 @@ class PowertrainSimNode(Node):
     def _diagnostics(self) -> None:
         sim = self.sim
         values = {"step": sim.step, "fallback_steps": sim.fallback_steps, "missing_setpoints": sim.missing_setpoints,
-                  "invalid_setpoints": sim.invalid_setpoints, "late_setpoints": self._late,
+                  "invalid_setpoints": self.invalid_setpoints, "late_setpoints": self._late,
                   "wrong_route_setpoints": self._wrong_route, "rejected_setpoints": self._rejected,
                   "last_rejection": self._last_rejection, "last_fallback": self._last_reason,
                   "soc": f"{sim.model.soc:.4f}"}
@@ -273,7 +278,7 @@ class PowertrainSimNode(Node):
         summary = LoopSummary(
             **res, steps=self.sim.step, fallback_steps=self.sim.fallback_steps,
             missing_setpoints=self.sim.missing_setpoints,
-            invalid_setpoints=self.sim.invalid_setpoints + self._rejected,
+            invalid_setpoints=self.invalid_setpoints,
             late_setpoints=self._late, wall_s=wall, distance_km=self.drive.distance / 1e3,
             setpoint_wait_p50_s=waits[len(waits) // 2] if waits else 0.0,
             setpoint_wait_max_s=waits[-1] if waits else 0.0, mode=self.mode,
