@@ -1,5 +1,6 @@
 """The README's physics table: fuel of the forward-simulated LT-DP plan with one assumption of the physical
-preset changed at a time (and the paper preset), with each variant's table build time and size.
+preset changed at a time (and the paper preset), with each variant's table build time and size and its
+LT-DP solve time per drive (a warm solve).
 
 Usage: python benchmarks/physics_table.py [variant ...]   (all variants by default; a few minutes)
 """
@@ -38,6 +39,11 @@ def main(names):
                 "air density 1.2 everywhere": variant(base, ambient__air_density_model="constant",
                                                       ambient__air_density=1.2),
                 "inverter on top of the map": variant(base, inverter__included_in_motor_map=False),
+                "inverter table on the map": variant(base, inverter__included_in_motor_map=False,
+                                                     inverter__losses="table"),
+                "gearbox table": variant(base, transmission__losses="table"),
+                "both loss tables": variant(base, inverter__included_in_motor_map=False,
+                                            inverter__losses="table", transmission__losses="table"),
                 "motor losses extrapolated": variant(base, motor__placeholder_losses="extrapolate"),
                 "full load at any elevation": variant(base, engine__full_load_altitude="none"),
                 "paper preset": load_vehicle_config(None, "paper"),
@@ -51,14 +57,18 @@ def main(names):
         tables = build_tables(params, solver)
         build = time.perf_counter() - t0
         lookup = LookupDP(tables, params)
-        fuel = []
+        fuel, solve = [], []
         for drive, s0, s1 in drives:
-            plan = lookup.solve(drive_demand(drive, params), s0, s1)
+            demand = drive_demand(drive, params)
+            plan = lookup.solve(demand, s0, s1)
+            t0 = time.perf_counter()
+            lookup.solve(demand, s0, s1)            # (timed warm: the first paid for compilation)
+            solve.append(time.perf_counter() - t0)
             fuel.append(simulate(params, drive, plan, s0).fuel_total * 1e3)
         ref = ref or (fuel if name == "physical" else None)
         cells = [f"{f:7.1f} g" + (f" {(f / r - 1) * 100:+6.2f} %" if ref else "") for f, r in zip(fuel, ref or fuel)]
-        print(f"{name:28s} {build:5.1f} s {tables.nbytes / 1e6:5.1f} MB  " + "  ".join(f"{c:>18s}" for c in cells),
-              flush=True)
+        print(f"{name:28s} {build:5.1f} s {tables.nbytes / 1e6:5.1f} MB  " + "  ".join(f"{c:>18s}" for c in cells)
+              + "   solve " + " / ".join(f"{x * 1e3:.0f}" for x in solve) + " ms", flush=True)
 
 
 if __name__ == "__main__":

@@ -112,6 +112,14 @@ inverter:
   # (physically consistent). false: `efficiency` is applied on top of the map (the paper's chain, which
   # counts the controller twice; the `paper` preset).
   included_in_motor_map: true
+  # With included_in_motor_map false, how the inverter's losses are counted:
+  # efficiency: `efficiency` above in both directions of power (paper eq. 11; the `paper` preset).
+  # table: the loss (W) over motor speed x motor torque from `loss_table`, added to the motor map's losses
+  #   (one electric-drive map on the union of both grids: exact, and nothing added online). For motor maps
+  #   of the motor alone. The shipped table is a model, not measurements (maps/PROVENANCE.md): a 300 V
+  #   two-level IGBT inverter, 90-98.6 % efficient at 10-80 kW (97-98 % typical).
+  losses: efficiency
+  loss_table: maps/inverter_loss_igbt_spwm.csv
 
 battery:
   capacity_kwh: 4.0           # kWh, Table I

@@ -100,15 +100,21 @@ def test_a_damaged_table_is_refused_at_load(tmp_path, body, needle):
             "loss_table", str(tmp_path / "tx.csv")))))
 
 
+def _both_tables(data):
+    data["inverter"].update(included_in_motor_map=False, losses="table",
+                            loss_table=str(ROOT / "config" / "maps" / "inverter_loss_igbt_spwm.csv"))
+
+
 @pytest.mark.long      # two standard DPs
-def test_ltdp_stays_exact_with_the_table(tmp_path):
-    """UDDS and HWFET (their first minutes) with the gearbox table: LT-DP within 0.03 % of the standard DP,
-    no plan_check violation, both at the target."""
+def test_ltdp_stays_exact_with_the_loss_tables(tmp_path):
+    """UDDS and HWFET (their first minutes) with the gearbox table and the inverter table (added to the
+    motor map): LT-DP within 0.03 % of the standard DP, no plan_check violation, both at the target."""
     from ems_dp.app.compare import compare
     from ems_dp.solvers.plan_check import check_plan
     from ems_dp.vehicle.demand import drive_demand
     from ems_dp.vehicle.route import load_drive
-    setup = Setup.load(vehicle_config=_table_config(tmp_path), cache_dir=tmp_path / "cache")
+    setup = Setup.load(vehicle_config=_table_config(tmp_path, _both_tables), cache_dir=tmp_path / "cache")
+    assert setup.params.eta_inv == 1.0 and setup.params.trans_table == 1
     # (the first 600 / 400 s: the standard DP is what the test pays for; the whole cycles are in the README
     # physics table, benchmarks/physics_table.py)
     for cycle, dur, s0, s1 in (("udds", 600, 0.6, 0.55), ("hwfet", 400, 0.9, 0.8)):

@@ -11,3 +11,4 @@ overrides:
     placeholder_losses: extrapolate
   inverter:
     included_in_motor_map: false  # 0.92 applied on top of the motor + controller map
+    losses: efficiency

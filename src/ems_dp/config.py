@@ -84,7 +84,8 @@ VEHICLE_SCHEMA: dict[str, dict[str, tuple]] = {
         "efficiency_placeholder": (_F, 0.0, 1.0),
         "placeholder_losses": ("choice", ("fit", "extrapolate"), None),
     },
-    "inverter": {"efficiency": (_F, 0.5, 1.0), "included_in_motor_map": ("bool", None, None)},
+    "inverter": {"efficiency": (_F, 0.5, 1.0), "included_in_motor_map": ("bool", None, None),
+                 "losses": ("choice", ("efficiency", "table"), None), "loss_table": ("str", None, None)},
     "battery": {
         "capacity_kwh": (_F, 0.1, 200.0),
         "open_circuit_voltage": (_F, 10.0, 1500.0),
@@ -223,6 +224,16 @@ class VehicleConfig:
         """The transmission loss table (used with `transmission.losses: table`)."""
         return (self.base_dir / self.data["transmission"]["loss_table"]).resolve()
 
+    def inverter_table_path(self) -> Path:
+        """The inverter loss table (used with `inverter.losses: table`)."""
+        return (self.base_dir / self.data["inverter"]["loss_table"]).resolve()
+
+    @property
+    def inverter_model(self) -> str:
+        """How the inverter's losses are counted: 'in motor map', 'efficiency' or 'table'."""
+        inv = self.data["inverter"]
+        return "in motor map" if inv["included_in_motor_map"] else inv["losses"]
+
 
 @dataclass(frozen=True)
 class SolverConfig:
@@ -248,6 +259,8 @@ def physics_summary(vehicle: "VehicleConfig") -> dict:
             "sea_level_temperature_k": amb["sea_level_temperature"],
             "inverter_in_motor_map": vehicle["inverter"]["included_in_motor_map"],
             "inverter_efficiency": vehicle["inverter"]["efficiency"],
+            "inverter_losses": (f"table {vehicle['inverter']['loss_table']}" if vehicle.inverter_model == "table"
+                                else None),
             "motor_placeholder_losses": vehicle["motor"]["placeholder_losses"],
             "engine_full_load_altitude": vehicle["engine"]["full_load_altitude"],
             "transmission_losses": (f"table {vehicle['transmission']['loss_table']}"
@@ -260,6 +273,7 @@ def describe_physics(ph: dict) -> str:
     air = (f"air {ph['air_density']:g} kg/m^3 everywhere" if ph["air_density_model"] == "constant"
            else f"ISA air density at the road elevation ({ph['sea_level_temperature_k']:g} K at sea level)")
     inv = ("inverter inside the motor map" if ph["inverter_in_motor_map"]
+           else f"inverter loss {ph['inverter_losses']} on top of the motor map" if ph.get("inverter_losses")
            else f"inverter {ph['inverter_efficiency']:g} on top of the motor map")
     loss = ("fitted motor loss model at the map's placeholders" if ph["motor_placeholder_losses"] == "fit"
             else "extrapolated motor losses at the map's placeholders")
@@ -384,4 +398,6 @@ def config_hash(vehicle: VehicleConfig, solver: SolverConfig, extra: dict | None
         h.update(vehicle.map_path(which).read_bytes())
     if vehicle["transmission"]["losses"] == "table":
         h.update(vehicle.transmission_table_path().read_bytes())
+    if vehicle.inverter_model == "table":
+        h.update(vehicle.inverter_table_path().read_bytes())
     return h.hexdigest()

@@ -26,8 +26,9 @@ class RawMap:
     quantity: str
 
 
-def read_map_csv(path: Path, quantity: str) -> RawMap:
-    """Read and validate a speed x torque map CSV; `quantity` is the expected column prefix."""
+def read_map_csv(path: Path, quantity: str, limit: bool = True) -> RawMap:
+    """Read and validate a speed x torque map CSV; `quantity` is the expected column prefix. `limit`: the
+    second column is the torque limit by speed (`max_torque_nm`); without it `max_torque` is all +inf."""
     src = str(path)
     try:
         lines = [ln.strip() for ln in Path(path).read_text().splitlines()]
@@ -37,10 +38,11 @@ def read_map_csv(path: Path, quantity: str) -> RawMap:
     if len(lines) < 3:
         raise ConfigError(f"{src}: map needs a header and at least two rows")
     header = lines[0].split(",")
-    if header[:2] != ["speed_rad_s", "max_torque_nm"]:
-        raise ConfigError(f"{src}: header must start with 'speed_rad_s,max_torque_nm', got {lines[0][:40]!r}")
+    lead = ["speed_rad_s", "max_torque_nm"] if limit else ["speed_rad_s"]
+    if header[:len(lead)] != lead:
+        raise ConfigError(f"{src}: header must start with '{','.join(lead)}', got {lines[0][:40]!r}")
     torques = []
-    for name in header[2:]:
+    for name in header[len(lead):]:
         m = _COL.match(name)
         if not m or m.group("q") != quantity:
             raise ConfigError(f"{src}: column '{name}' is not '{quantity}@<torque>nm'")
@@ -62,9 +64,11 @@ def read_map_csv(path: Path, quantity: str) -> RawMap:
     for name, axis in (("speed_rad_s", a[:, 0]), ("torque columns", t)):
         if np.any(np.diff(axis) <= 0):
             raise ConfigError(f"{src}: {name} axis must be strictly increasing")
-    if np.any(a[:, 1] < 0) or np.any(a[:, 2:] < 0):
+    k = len(lead)
+    if np.any(a[:, 1:] < 0):
         raise ConfigError(f"{src}: negative torque limit or map value")
-    return RawMap(speed=a[:, 0], max_torque=a[:, 1], torque=t, values=a[:, 2:], quantity=quantity)
+    return RawMap(speed=a[:, 0], max_torque=a[:, 1] if limit else np.full(a.shape[0], np.inf), torque=t,
+                  values=a[:, k:], quantity=quantity)
 
 
 @dataclass(frozen=True)
@@ -258,6 +262,67 @@ def load_motor_map(cfg) -> MotorMap:
     return MotorMap(speed=speed, torque=torque, loss=loss, max_torque=raw.max_torque * m["torque_scale"],
                     torque_max=m["torque_max"], power_max=m["power_max"], speed_max=m["speed_max"],
                     loss_fit=fit)
+
+
+@dataclass(frozen=True)
+class InverterLoss:
+    """Inverter (power electronics) loss over motor speed x motor torque, the same for generating."""
+
+    speed: np.ndarray        # rad/s, starts at 0
+    torque: np.ndarray       # N m, starts at 0
+    loss: np.ndarray         # W, [speed, torque], >= 0, non-decreasing in torque
+
+
+def load_inverter_loss(cfg) -> InverterLoss:
+    """The `inverter.loss_table` CSV (`speed_rad_s,loss_w@<torque>nm,...`), checked: axes from 0, finite
+    losses >= 0, non-decreasing in torque at every speed (more current never costs less), and covering
+    the motor's whole range (`motor.speed_max`, the scaled map's top torque) so that nothing is
+    extrapolated."""
+    path = cfg.inverter_table_path()
+    src = str(path)
+    raw = read_map_csv(path, "loss_w", limit=False)
+    if raw.speed[0] != 0.0 or raw.torque[0] != 0.0:
+        raise ConfigError(f"{src}: inverter loss axes must start at 0 rad/s and 0 N m")
+    if np.any(np.diff(raw.values, axis=1) < 0.0):
+        i = int(np.argwhere(np.diff(raw.values, axis=1) < 0.0)[0][0])
+        raise ConfigError(f"{src}: the inverter loss falls as torque rises at {raw.speed[i]:g} rad/s")
+    m = cfg["motor"]
+    top_t = float(read_map_csv(cfg.map_path("motor"), "efficiency").torque[-1] * m["torque_scale"])
+    if raw.speed[-1] < m["speed_max"] - 1e-6 or raw.torque[-1] < min(top_t, m["torque_max"]) - 1e-6:
+        raise ConfigError(f"{cfg.source}: 'inverter.loss_table' {src} covers {raw.speed[-1]:g} rad/s and "
+                          f"{raw.torque[-1]:g} N m; the motor needs {m['speed_max']:g} rad/s and "
+                          f"{min(top_t, m['torque_max']):g} N m")
+    return InverterLoss(speed=raw.speed, torque=raw.torque, loss=raw.values)
+
+
+def _bilinear_grid(xs, ys, z, x, y):
+    """z (on axes xs, ys) bilinearly interpolated at every point of the grid x by y (clamped to the axes)."""
+    x = np.clip(x, xs[0], xs[-1])
+    y = np.clip(y, ys[0], ys[-1])
+    i = np.clip(np.searchsorted(xs, x, side="right") - 1, 0, xs.size - 2)
+    j = np.clip(np.searchsorted(ys, y, side="right") - 1, 0, ys.size - 2)
+    f = ((x - xs[i]) / (xs[i + 1] - xs[i]))[:, None]
+    g = ((y - ys[j]) / (ys[j + 1] - ys[j]))[None, :]
+    ii, jj = i[:, None], j[None, :]
+    return ((1 - f) * (1 - g) * z[ii, jj] + f * (1 - g) * z[ii + 1, jj] + (1 - f) * g * z[ii, jj + 1]
+            + f * g * z[ii + 1, jj + 1])
+
+
+def with_inverter_losses(motor: MotorMap, inverter: InverterLoss) -> MotorMap:
+    """The motor map with the inverter's loss added: one electric-drive loss map on the union of both grids
+    (within the motor map's range). On each cell of the union both maps are bilinear, so the sum is
+    exactly their sum everywhere, and the kernels see one map as before: nothing is added online."""
+    def union(a, b):    # (b's points within 1e-6 of one of a's are a's: an axis written rounded)
+        b = b[(b < a[-1]) & (np.abs(a[np.searchsorted(a, b).clip(0, a.size - 1)] - b) > 1e-6)
+              & (np.abs(a[(np.searchsorted(a, b) - 1).clip(0)] - b) > 1e-6)]
+        return np.union1d(a, b)
+
+    speed, torque = union(motor.speed, inverter.speed), union(motor.torque, inverter.torque)
+    loss = (_bilinear_grid(motor.speed, motor.torque, motor.loss, speed, torque)
+            + _bilinear_grid(inverter.speed, inverter.torque, inverter.loss, speed, torque))
+    return MotorMap(speed=speed, torque=torque, loss=np.ascontiguousarray(loss),
+                    max_torque=np.interp(speed, motor.speed, motor.max_torque), torque_max=motor.torque_max,
+                    power_max=motor.power_max, speed_max=motor.speed_max, loss_fit=motor.loss_fit)
 
 
 @dataclass(frozen=True)

@@ -49,6 +49,8 @@ motor:
 inverter:
   efficiency: 0.95            # - (not applied: the map is motor + controller)
   included_in_motor_map: true
+  losses: efficiency          # (with included_in_motor_map false; see config/vehicle.yaml)
+  loss_table: ../../maps/inverter_loss_igbt_spwm.csv   # (computed for the first car's motor and 300 V)
 battery:
   capacity_kwh: 10.0          # kWh (assumption, a mid-size PHEV pack)
   open_circuit_voltage: 350.0 # V (assumption)

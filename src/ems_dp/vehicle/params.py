@@ -13,7 +13,8 @@ from numba.experimental import structref
 
 from ems_dp.config import VehicleConfig
 from ems_dp.contract import Mode
-from ems_dp.maps import load_engine_map, load_motor_map, load_transmission_loss
+from ems_dp.maps import (load_engine_map, load_inverter_loss, load_motor_map, load_transmission_loss,
+                         with_inverter_losses)
 
 # Operating modes as plain ints for the numba kernels (defined in contract.Mode)
 MODE_STANDSTILL = int(Mode.STANDSTILL)
@@ -161,6 +162,9 @@ def build_params(cfg: VehicleConfig) -> Params:
     """Assemble `Params` from a validated vehicle config (loads and scales the maps)."""
     b, body, tr, amb = cfg["battery"], cfg["body"], cfg["transmission"], cfg["ambient"]
     em, mm = load_engine_map(cfg), load_motor_map(cfg)
+    inverter = cfg.inverter_model
+    if inverter == "table":     # one electric-drive loss map: the kernels are unchanged
+        mm = with_inverter_losses(mm, load_inverter_loss(cfg))
     r = body["wheel_radius"]
     ratios = np.array([g * f for g, f in zip(tr["gear_ratios"], tr["final_drive"])])
     if tr["losses"] == "table":
@@ -186,8 +190,8 @@ def build_params(cfg: VehicleConfig) -> Params:
         eng_rho_ref=sea_level_air_density(amb),
         mot_w=mm.speed, mot_t=mm.torque, mot_loss=np.ascontiguousarray(mm.loss), mot_curve=mm.max_torque,
         mot_tmax=mm.torque_max, mot_pmax=mm.power_max, mot_wmax=mm.speed_max,
-        # the motor map's losses are of motor + controller: the inverter is applied on top only if not in it
-        eta_inv=1.0 if cfg["inverter"]["included_in_motor_map"] else cfg["inverter"]["efficiency"],
+        # the inverter: inside the motor map (motor + controller), its table added to the map, or a constant
+        eta_inv=cfg["inverter"]["efficiency"] if inverter == "efficiency" else 1.0,
         v0=b["open_circuit_voltage"], r_batt=b["internal_resistance"],
         p_batt_max=b["open_circuit_voltage"] * b["current_max_discharge"],
         p_batt_min=-b["open_circuit_voltage"] * b["current_max_charge"],
