@@ -131,7 +131,8 @@ def test_the_motor_keeps_its_reserve_to_the_end_of_an_accelerating_step(params):
     energy worth nothing): gear 1's motor reaches its top speed (10.9 m/s) before the step ends, so the
     decision takes another gear; among the electric points, which all cost no fuel, the one that uses the
     least battery energy."""
-    from ems_dp.runtime.execution import choose, step_end_speed, torque_reserve
+    from ems_dp.runtime.execution import choose
+    from ems_dp.solvers.step_points import step_end_speed, torque_reserve
     pts = StepPoints(params)
     power, speed = 20936.0, 10.638
     n = pts.fill(power, speed, False, 1.0, params.eng_rho_ref)

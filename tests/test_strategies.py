@@ -80,8 +80,9 @@ def test_controllers_land_on_their_target(params, solver_cfg, udds, name, tol):
 
 def test_cdcs_depletes_electric_first(params, solver_cfg):
     """While depleting (SOC above target + band) the engine runs only at steps no fuel-free point meets
-    (WLTC and then hard accelerations to 130 km/h, more than the motor gives); sustaining, it holds the SOC
-    in its band."""
+    with a torque reserve (WLTC and then hard accelerations to 130 km/h, more than the motor gives);
+    sustaining, it holds the SOC in its band."""
+    from ems_dp.solvers.step_points import torque_reserve
     from ems_dp.vehicle.route import make_drive
     w = load_drive(CYCLES / "wltc_class3b.csv")
     burst = np.concatenate([np.linspace(0, 36.0, 9), np.full(30, 36.0), np.linspace(36.0, 0, 13), np.zeros(5)])
@@ -95,12 +96,28 @@ def test_cdcs_depletes_electric_first(params, solver_cfg):
     for k in np.flatnonzero(sim.mode == MODE_HYBRID):
         if sim.soc[k] > 0.4 + rule.band:
             n = pts.fill(demand.power[k], demand.speed[k], demand.stopped[k], 1.0, demand.air_density[k])
-            assert not np.any(pts.mode[:n] != MODE_HYBRID), k      # no electric way to drive step k
+            ok = np.zeros(n, bool)
+            torque_reserve(pts.gear, pts.t_em, pts.mode, n, demand.speed[k], demand.power[k], 1.0, params, ok)
+            assert not np.any((pts.mode[:n] != MODE_HYBRID) & ok), k     # no electric way to drive step k
             engine_cd += 1
     assert engine_cd > 0 and not unmet
     depleted = np.flatnonzero(sim.soc <= 0.4 + rule.band)
     assert depleted.size and np.all(sim.soc[depleted[0]:] >= 0.4 - rule.band - 0.01)
     print(f"\nCD-CS: {engine_cd} engine steps while depleting (demand above the electric limit)")
+
+
+def test_cdcs_keeps_a_reserve_at_the_battery_limit(params, solver_cfg):
+    """Vail from 600 s on the simulator's fallback rule alone: at 699 s and 736 s (39 kW at 25-27 m/s) the
+    electric point sat at the battery's current limit (117 N m drew 59.7 of its 60 kW) and the car fell
+    short of the demand within the step; with the reserve the engine helps and every step is met."""
+    from ems_dp.runtime.simulator_core import SimulatorCore
+    d = load_drive(CYCLES / "vail_to_golden_i70.csv").segment(600.0, 140.0)
+    sim = SimulatorCore(params, d, 0.9, fallback=make_strategy("cdcs", params, solver_cfg))
+    modes = []
+    while not sim.done:
+        modes.append(sim.run_step(None).mode)
+    assert sim.fallback_steps == 140 and sim.unmet_traction_steps == 0
+    assert modes[99] == MODE_HYBRID and modes[136] == MODE_HYBRID
 
 
 def test_strategy_names_are_checked():

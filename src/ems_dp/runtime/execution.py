@@ -37,22 +37,13 @@ from numba import njit
 
 from ems_dp.contract import Decision, DriverDemand, Mode, SetPoint
 from ems_dp.plan import Plan
-from ems_dp.solvers.step_points import WINDOW_TOL, StepPoints, least_outside
-from ems_dp.vehicle.model import motor_torque_max, shaft_speed
+from ems_dp.solvers.step_points import WINDOW_TOL, StepPoints, least_outside, torque_reserve
 from ems_dp.vehicle.params import INF, MODE_HYBRID, Params
 
 PRICE_DE = 5e3             # J, half-width of the difference that reports the price
 # the most a decision pays for battery energy (an equivalence factor; plans price it at ~2-3): the plan's
 # final-SOC target is a steep penalty, and a state a few joules short of it is not worth an engine start
 PRICE_MAX = 10.0
-# torque the motor keeps in reserve where it can (the set-point is for the step's mean demand; within the
-# step the driver corrects the speed error and the demand changes): without it, points at the motor's
-# limit (a low gear near its top speed) left 1-4 steps of traction unmet on the 2 h drive. The reserve
-# holds up to the speed the step ends at, not only at its mean: a gear whose motor reaches its top speed
-# within an accelerating step (gear 1 above ~10 m/s) loses its torque there, and the car fell 0.43 m/s
-# behind its trace on the 2 h drive under a grade-biased prediction
-RESERVE_NM = 10.0          # N m
-RESERVE_SHARE = 0.15       # of the limit at the step's speed
 # battery joules a joule of kinetic energy above the plan's is worth (see kinetic_credit): it comes back
 # as braking energy (~0.75 through motor, gearbox and battery) or as traction the motor need not supply
 # (~1 / 0.8); 1 is the neutral first-order value
@@ -108,36 +99,6 @@ def value_at(x, offsets, row, cap=INF):
             if offsets[s] > x and row[s] < INF:
                 v = min(v, row[s] + cap * (offsets[s] - x))
     return v
-
-
-@njit(cache=True, nogil=True)
-def step_end_speed(power, speed, dt, p):
-    """Upper estimate of the speed (m/s) an accelerating step of mean wheel power `power` (W) and mean
-    speed `speed` (m/s) ends at: the mean plus half a step at the acceleration the power alone gives
-    (road load neglected, so it is an upper bound on level and uphill roads); `speed` when braking."""
-    if power <= 0.0 or speed <= 0.0:
-        return speed
-    return speed + 0.5 * dt * power / (p.mass_eff * speed)
-
-
-@njit(cache=True, nogil=True)
-def torque_reserve(gear, t_em, mode, n, speed, power, dt, p, out):
-    """out[i]: point i leaves the motor a reserve for the driver's correction within the step (at least
-    RESERVE_NM and RESERVE_SHARE of its torque limit, either direction) at the step's mean speed (m/s) and
-    at the speed it ends at (step_end_speed of its mean wheel power, W, over dt s), and a hybrid point's
-    engine stays below its top speed there."""
-    v_end = step_end_speed(power, speed, dt, p)
-    for i in range(n):
-        g = gear[i]
-        if g < 1:
-            out[i] = True
-            continue
-        ratio = p.ratios[g - 1]
-        w_end = shaft_speed(v_end, ratio, p.r_wheel)
-        tmax = motor_torque_max(shaft_speed(speed, ratio, p.r_wheel), p)
-        need = abs(t_em[i]) + max(RESERVE_NM, RESERVE_SHARE * tmax)
-        out[i] = (tmax >= need and motor_torque_max(w_end, p) >= need
-                  and (mode[i] != MODE_HYBRID or w_end <= p.eng_wmax))
 
 
 @njit(cache=True, nogil=True)

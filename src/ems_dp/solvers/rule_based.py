@@ -10,8 +10,11 @@
   only charges, in a gear where the engine can give it) in the highest gear that keeps it at or above
   `engine_speed_min_rpm`, the motor taking the rest. Braking regenerates.
 
-A controller: one decision per step from the step's demand and the measured SOC. It is also the
-simulated powertrain's fallback rule when set-points are missing or invalid.
+Among the points it may take, the rule takes one that leaves the motor a torque reserve for the driver's
+correction within the step (step_points.torque_reserve, as the planner's per-step decisions do) where one
+exists: an electric point at the battery's current limit fell short of the demand within the step (2 of
+1000 fallback steps under overload). A controller: one decision per step from the step's demand and the
+measured SOC. It is also the simulated powertrain's fallback rule when set-points are missing or invalid.
 """
 from __future__ import annotations
 
@@ -20,7 +23,7 @@ import math
 import numpy as np
 
 from ems_dp.config import SolverConfig
-from ems_dp.solvers.step_points import StepPoints, efficient_engine_torque
+from ems_dp.solvers.step_points import StepPoints, efficient_engine_torque, torque_reserve
 from ems_dp.vehicle.model import shaft_speed
 from ems_dp.vehicle.params import MODE_HYBRID, Params
 
@@ -40,6 +43,7 @@ class ChargeDepletingSustaining:
         self.p_on = float(engine_on_power)
         self.w_min = float(engine_speed_min_rpm) * RPM
         self.points = StepPoints(params)
+        self._ok = np.zeros(self.points.gear.shape[0], np.bool_)
         self.reset(0.5, 0.3)
 
     @classmethod
@@ -65,20 +69,28 @@ class ChargeDepletingSustaining:
         if n == 0:
             return None
         fuel, de, mode = pts.fuel[:n], pts.de[:n], pts.mode[:n]
-        electric = np.flatnonzero(mode != MODE_HYBRID)      # fuel-free (and the standstill point)
+        ok = self._ok[:n]
+        if power > 0.0:     # (braking: the friction brakes take what the motor does not)
+            torque_reserve(pts.gear, pts.t_em, pts.mode, n, float(speed), float(power), self.dt, self.params, ok)
+        else:
+            ok[:] = True
+        electric = _prefer(np.flatnonzero(mode != MODE_HYBRID), ok)      # fuel-free (and the standstill point)
+        hybrid = _prefer(np.flatnonzero(mode == MODE_HYBRID), ok)
         ev = int(electric[np.argmin(de[electric])]) if electric.size else -1
+        if ev >= 0 and not ok[ev] and hybrid.size and ok[hybrid[0]]:
+            ev = -1     # electric only at a limit: the engine helps (in charge depletion, the least fuel)
         if self.depleting(soc):
             self.charging = False
             if ev >= 0:
                 return pts.setpoint(ev)
-            return pts.setpoint(int(np.lexsort((de, fuel))[0]))
+            cand = hybrid if hybrid.size else np.arange(n)
+            return pts.setpoint(int(cand[np.lexsort((de[cand], fuel[cand]))[0]]))
         if soc < self.soc_target - self.band:
             self.charging = True
         elif soc >= self.soc_target:
             self.charging = False
         if ev >= 0 and (power <= 0.0 or (power <= self.p_on and not self.charging)):
             return pts.setpoint(ev)
-        hybrid = np.flatnonzero(mode == MODE_HYBRID)
         if hybrid.size == 0:
             return pts.setpoint(ev) if ev >= 0 else None
         return pts.setpoint(self._efficient_point(hybrid, float(speed), soc < self.soc_target, air_density))
@@ -101,3 +113,9 @@ class ChargeDepletingSustaining:
         if sustain:     # the motor does not discharge: engine torque >= request (t_ice + t_em)
             t_eff = max(t_eff, float(np.max(pts.t_ice[cand] + pts.t_em[cand])))
         return int(cand[np.argmin(np.abs(pts.t_ice[cand] - t_eff))])
+
+
+def _prefer(idx: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """The points of idx that have ok (a torque reserve), or all of idx if none has."""
+    good = idx[ok[idx]]
+    return good if good.size else idx

@@ -20,12 +20,23 @@ from ems_dp.vehicle.model import (
     engine_fuel_rate,
     engine_torque_max,
     hybrid_at_engine_torque,
+    motor_battery_power,
     motor_nodes,
+    motor_torque_max,
     shaft_speed,
 )
 from ems_dp.vehicle.params import INF, MODE_ELECTRIC, MODE_HYBRID, MODE_STANDSTILL, Params
 
 ENGINE_SUBDIVISIONS = 4     # engine torques per interval of the map's torque axis
+
+# torque the motor keeps in reserve where it can (the set-point is for the step's mean demand; within the
+# step the driver corrects the speed error and the demand changes): without it, points at the motor's
+# limit (a low gear near its top speed) left 1-4 steps of traction unmet on the 2 h drive. The reserve
+# holds up to the speed the step ends at, not only at its mean: a gear whose motor reaches its top speed
+# within an accelerating step (gear 1 above ~10 m/s) loses its torque there, and the car fell 0.43 m/s
+# behind its trace on the 2 h drive under a grade-biased prediction
+RESERVE_NM = 10.0          # N m
+RESERVE_SHARE = 0.15       # of the limit at the step's speed
 
 
 @njit(cache=True, nogil=True)
@@ -174,3 +185,41 @@ class StepPoints:
     def setpoint(self, i: int) -> tuple[int, int, float, float]:
         """(gear, mode, engine torque N m, motor torque N m) of point i."""
         return int(self.gear[i]), int(self.mode[i]), float(self.t_ice[i]), float(self.t_em[i])
+
+
+@njit(cache=True, nogil=True)
+def step_end_speed(power, speed, dt, p):
+    """Upper estimate of the speed (m/s) an accelerating step of mean wheel power `power` (W) and mean
+    speed `speed` (m/s) ends at: the mean plus half a step at the acceleration the power alone gives
+    (road load neglected, so it is an upper bound on level and uphill roads); `speed` when braking."""
+    if power <= 0.0 or speed <= 0.0:
+        return speed
+    return speed + 0.5 * dt * power / (p.mass_eff * speed)
+
+
+@njit(cache=True, nogil=True)
+def torque_reserve(gear, t_em, mode, n, speed, power, dt, p, out):
+    """out[i]: point i leaves the motor a reserve for the driver's correction within the step (at least
+    RESERVE_NM and RESERVE_SHARE of its torque limit, either direction) at the step's mean speed (m/s) and
+    at the speed it ends at (step_end_speed of its mean wheel power, W, over dt s), and a hybrid point's
+    engine stays below its top speed there. In traction (power > 0) the battery must also give the motor
+    that reserve: an electric point at the battery's current limit fell short of the demand within its step
+    (friction brakes cover a braking step's shortfall)."""
+    v_end = step_end_speed(power, speed, dt, p)
+    for i in range(n):
+        g = gear[i]
+        if g < 1:
+            out[i] = True
+            continue
+        ratio = p.ratios[g - 1]
+        w = shaft_speed(speed, ratio, p.r_wheel)
+        w_end = shaft_speed(v_end, ratio, p.r_wheel)
+        tmax = motor_torque_max(w, p)
+        reserve = max(RESERVE_NM, RESERVE_SHARE * tmax)
+        need = abs(t_em[i]) + reserve
+        ok = (tmax >= need and motor_torque_max(w_end, p) >= need
+              and (mode[i] != MODE_HYBRID or w_end <= p.eng_wmax))
+        if ok and power > 0.0:
+            ok = (motor_battery_power(t_em[i] + reserve, w, p) < INF
+                  and motor_battery_power(t_em[i] + reserve, w_end, p) < INF)
+        out[i] = ok
