@@ -11,7 +11,8 @@ from ems_dp.runtime.loop_summary import LoopSummary
 
 SIM = {"soc_final": 0.85, "fuel_g": 120.0, "fuel_l_per_100km": 5.0, "battery_kwh_per_100km": 3.0,
        "total_energy_mj": 9.0, "co2_g_per_km": 110.0, "steps": 300, "fallback_steps": 0, "missing_setpoints": 0,
-       "invalid_setpoints": 0, "late_setpoints": 0, "wall_s": 2.0, "distance_km": 4.2, "setpoint_wait_p50_s": 0.001,
+       "invalid_setpoints": 0, "late_setpoints": 0, "overruns": 0, "wall_s": 2.0, "distance_km": 4.2,
+       "setpoint_wait_p50_s": 0.001,
        "setpoint_wait_max_s": 0.01, "mode": "lockstep", "published": {"/clock": 3000}, "setpoints_received": 300,
        "unmet_traction_steps": 0, "speed_max_error_mps": 0.05, "speed_rms_error_mps": 0.01, "engine_starts": 4,
        "gear_shifts": 20}

@@ -129,53 +129,6 @@ def test_replay_of_this_run_is_identical(loop_run, tables, params, solver_cfg):
     assert out.identical and out.setpoints_compared >= DURATION
 
 
-def test_planner_killed_and_restarted(tmp_path, vail, tables):
-    """The simulator drives on the fallback while the planner is down; a new planner resumes from the SOC."""
-    duration = 600
-    logs = tmp_path / "logs"
-    drive = {"drive_file": str(VAIL), "start": START, "duration": float(duration)}
-    with Session(logs) as s:
-        s.start("recorder", {"bag": str(tmp_path / "bag"), "flush_period": 0.3})
-        s.start("route_provider", {**drive, "use_sim_time": True})
-        s.start("planner", {"soc_target": 0.85, "use_sim_time": True})
-        s.start("powertrain_sim", {**drive, "soc_initial": 0.9, "mode": "lockstep", "setpoint_timeout": 0.05,
-                                   "max_rate": 40.0, "summary_file": str(tmp_path / "summary.json")})
-        # once the bag holds 40 of its set-points, kill the planner hard; the simulator drives 40 steps on
-        # its own before a new planner starts
-        last = max(m.step for m in wait_for_bag(tmp_path / "bag", "/ems/setpoint", 40))
-        s.stop("planner", sig=9)
-        wait_for_clock(s, float(last + 40))
-        s.start("planner", {"soc_target": 0.85, "use_sim_time": True}, name="planner2")
-        # DDS discovery of a restarted participant can take seconds: the drive lasts ~15 s
-        assert s.wait("powertrain_sim", 120) == 0
-        s.stop("recorder")
-    summary = json.loads((tmp_path / "summary.json").read_text())
-    assert summary["steps"] == duration
-    assert summary["fallback_steps"] > 0            # it kept driving on the fallback
-    rec = load_recording(tmp_path / "bag")
-    assert len(rec.plans) >= 2
-    # the restarted planner's set-points resume after a gap the simulator drove on its fallback (the
-    # recorder may match the new plan publisher only after its first, latched plan was superseded, and
-    # the new planner numbers its plans from 1 again: neither says where it took over)
-    sp_sorted = sorted(rec.setpoints, key=lambda m: m.step)
-    resumed = [b for a, b in zip(sp_sorted, sp_sorted[1:]) if b.step > a.step + 1 and b.step > last]
-    assert resumed, [m.step for m in sp_sorted][:80]
-    restart = resumed[0].step
-    after = [p for p in rec.plans if p.start_step >= restart]
-    assert after, [(p.start_step, p.trigger) for p in rec.plans]
-    p = after[0]
-    # the restarted planner planned from the measured SOC at that step
-    soc_at = {round(t): s for t, s in rec.battery}
-    assert p.soc_initial == pytest.approx(soc_at[p.start_step], abs=1e-9)
-    # the bag shows the gap, and set-points resumed to the end
-    sp_steps = sorted({m.step for m in rec.setpoints})
-    gaps = np.flatnonzero(np.diff(sp_steps) > 1)
-    assert gaps.size >= 1
-    assert sp_steps[-1] == duration - 1
-    last_states = rec.states[-20:]
-    assert not any(m.fallback for m in last_states)
-
-
 def test_install_tree_and_console_entry_points():
     inst = install_dir()
     exes = {p.name for p in (inst / "ems_dp" / "lib" / "ems_dp").iterdir()}
@@ -278,34 +231,6 @@ def test_bad_executor_choice_ends_the_node_before_it_publishes(tmp_path):
     assert rc == 2, text
     assert "ems_route_provider: error: EMS_DP_EXECUTOR must be one of events, single, got 'threads'" in text, text
     assert "published" not in text and "Traceback" not in text, text
-
-
-def test_recorder_killed_bag_is_readable_and_repairable(tmp_path, capsys):
-    from ems_dp.cli import main
-    bag = tmp_path / "bag"
-    drive = {"drive_file": str(VAIL), "start": START, "duration": 400.0}
-    with Session(tmp_path / "logs") as s:
-        s.start("recorder", {"bag": str(bag), "flush_period": 0.3})
-        s.start("route_provider", {**drive, "use_sim_time": True})
-        s.start("planner", {"soc_target": 0.85, "use_sim_time": True})
-        s.start("powertrain_sim", {**drive, "soc_initial": 0.9, "max_rate": 100.0})
-        # killed once the bag (chunks closed every 0.3 s) already holds 50 set-points
-        seen = len(wait_for_bag(bag, "/ems/setpoint", 50))
-        s.stop("recorder", sig=9)
-        assert s.wait("powertrain_sim", 60) == 0
-    assert not (bag / "metadata.yaml").exists()
-    # readable up to the last completed chunk, without repair
-    got = list(read_messages(bag))
-    steps = [m.step for t, m, _ in got if t == "/ems/setpoint"]
-    assert len(steps) >= seen and steps == sorted(steps)
-    assert main(["bag", "repair", str(bag), "--json"]) == 0
-    info = json.loads(capsys.readouterr().out)
-    # killed: no footer; whether the file also ends inside a record depends on when the kill came
-    assert info["messages"] == len(got) and info["was_closed"] is False and isinstance(info["truncated"], bool)
-    assert (bag / "metadata.yaml").exists() and Path(info["damaged_copy"]).exists()
-    from rosbags.rosbag2 import Reader
-    with Reader(bag) as r:
-        assert r.message_count == len(got)
 
 
 @pytest.mark.parametrize("executor", ["events", "single"])

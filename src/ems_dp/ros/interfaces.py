@@ -58,10 +58,21 @@ QOS_ROUTE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
 # a backlog (a state every step while it was busy) would only delay its parameter services
 QOS_LATEST = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
                         history=HistoryPolicy.KEEP_LAST)
-TOPIC_QOS = {TOPIC_ROUTE: QOS_ROUTE, TOPIC_PLAN: QOS_LATCHED}
+# Each step's record (the powertrain state: what ran, and whether on the fallback) and the planner's
+# set-points: their publishers keep the last RECORD_HISTORY for late joiners, so that a recorder restarted
+# after a crash, or one that discovers a restarted planner a few seconds late, still gets those steps. Not
+# more, and not on the planner's inputs (battery state, demand): a volatile subscriber that matches a
+# writer with a long transient-local history (Fast DDS, Jazzy) waited 45-57 s for its first message when
+# the history held ~4000 (a planner restarted at step 3840 of the 2 h drive drove the rest on the
+# fallback, tests/ros_chaos.py --schedule planner@3840). The nodes' own subscriptions stay volatile.
+RECORD_HISTORY = 300
+QOS_RECORD = QoSProfile(depth=RECORD_HISTORY, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL, history=HistoryPolicy.KEEP_LAST)
+TOPIC_QOS = {TOPIC_ROUTE: QOS_ROUTE, TOPIC_PLAN: QOS_LATCHED, TOPIC_STATE: QOS_RECORD, TOPIC_SETPOINT: QOS_RECORD}
 
 
 def qos_for(topic: str) -> QoSProfile:
+    """What the topic's publisher offers (and the recorder asks for)."""
     return TOPIC_QOS.get(topic, QOS_STREAM)
 
 

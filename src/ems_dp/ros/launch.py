@@ -159,14 +159,16 @@ class Session:
 def run_closed_loop(bag: Path, log_dir: Path, start: float = 0.0, duration: float = 0.0, soc_initial: float = 0.9,
                     soc_target: float = 0.3, mode: str = "lockstep", drive_file: str = "", timeout: float = 600.0,
                     planner_params: dict | None = None, sim_params: dict | None = None,
-                    route_params: dict | None = None, sim_nice: int = 10, progress=None, namespace: str = "",
+                    route_params: dict | None = None, sim_nice: int = 10, node_nice: int = 0, progress=None,
+                    namespace: str = "",
                     domain_id: int | None = None, while_driving: Callable[[Session, Path], None] | None = None
                     ) -> LoopSummary:
     """Route provider + planner + simulator + recorder over DDS; returns the simulator's summary with the
     loop's wall time, bag and domain.
 
     The simulator runs at a lower CPU priority (sim_nice): in lockstep it would otherwise take every
-    cycle it can and the planner's replans would measure the test harness, not the planner.
+    cycle it can and the planner's replans would measure the test harness, not the planner. node_nice: the
+    other nodes' (< 0, a higher priority, needs the privilege: the loop above other load).
     namespace: run the loop in it (loop_remaps); domain_id: the ROS domain (default: a random one).
     while_driving(session, summary_file): called once the simulator is started, before it is waited for
     (a fault to inject: stop or kill a node); summary_file appears when the drive has ended.
@@ -182,16 +184,16 @@ def run_closed_loop(bag: Path, log_dir: Path, start: float = 0.0, duration: floa
     session = Session(log_dir, namespace=namespace) if domain_id is None else \
         Session(log_dir, domain_id=domain_id, namespace=namespace)
     with session as s:
-        s.start("recorder", {"bag": str(bag)})
+        s.start("recorder", {"bag": str(bag)}, nice=node_nice)
         # planner and route provider follow the simulator's /clock, so that header-stamp watchdogs
         # compare like with like
         s.start("route_provider", {**drive, "use_sim_time": True, "min_subscribers": LOOP_SUBSCRIBERS,
-                                   **(route_params or {})})
+                                   **(route_params or {})}, nice=node_nice)
         # lockstep: the planner waits for its replans and announced predictions (the in-process decisions
         # exactly); on the clock it decides at once
         s.start("planner", {"soc_target": float(soc_target), "use_sim_time": True,
                             "deterministic": mode == "lockstep", "min_subscribers": LOOP_SUBSCRIBERS,
-                            **(planner_params or {})})
+                            **(planner_params or {})}, nice=node_nice)
         t0 = time.monotonic()
         # every stream of the simulator has two subscribers (the recorder; the planner or the route
         # provider), the planner's set-points too (the recorder, the simulator): none is sent before they

@@ -48,6 +48,7 @@ from ems_dp.ros.interfaces import (
     TOPIC_ROUTE,
     TOPIC_SETPOINT,
     plan_to_msg,
+    qos_for,
     setpoint_to_msg,
     status,
     to_seconds,
@@ -115,8 +116,8 @@ class PlannerNode(LifecycleNode):
                                        "decide at once with the plan in place (a vehicle's clock)"))
         dp("max_wait", 2.0, float_range("s (wall) a deterministic planner waits for a replan or an announced "
                                         "prediction before deciding without it", 0.0, 60.0))
-        dp("min_subscribers", 0, min_subscribers("before its first set-point, ems/setpoint (the powertrain and a "
-                                                 "recorder: 2)"))
+        dp("min_subscribers", 0, min_subscribers("before the drive's first set-point (step 0), ems/setpoint (the "
+                                                 "powertrain and a recorder: 2)"))
         dp("autostart", True, text("configure + activate at start (false: a lifecycle manager does)", read_only=True))
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
@@ -227,7 +228,7 @@ class PlannerNode(LifecycleNode):
         self.core.executor.warm_up()
         self._strategy = strategy
         self._reset_counters()
-        self._pub_sp = self.create_lifecycle_publisher(SetPoint, TOPIC_SETPOINT, QOS_STREAM)
+        self._pub_sp = self.create_lifecycle_publisher(SetPoint, TOPIC_SETPOINT, qos_for(TOPIC_SETPOINT))
         self._pub_plan = self.create_lifecycle_publisher(PlanMsg, TOPIC_PLAN, QOS_LATCHED)
         self._pub_diag = self.create_publisher(DiagnosticArray, TOPIC_DIAGNOSTICS, 10)
         return TransitionCallbackReturn.SUCCESS
@@ -368,10 +369,12 @@ class PlannerNode(LifecycleNode):
         k = self._owed_step()
         if k is None:
             return
-        if not self._matched:           # (the powertrain re-sends its first inputs until a set-point comes)
+        # before the drive's first set-point only (the powertrain re-sends its first inputs until one comes):
+        # a planner (re)started during a drive decides at once, as every step it owes runs on the fallback
+        if not self._matched and k == 0:
             if unmatched((self._pub_sp,), self.get_parameter("min_subscribers").value):
                 return
-            self._matched = True
+        self._matched = True
         if self._waiting_step != k:
             self._waiting_step, self._waiting_since = k, time.monotonic()
         late = time.monotonic() - self._waiting_since > self.get_parameter("max_wait").value

@@ -38,6 +38,7 @@ from ems_dp.ros.interfaces import (
     TOPIC_SETPOINT,
     TOPIC_STATE,
     demand_to_msg,
+    qos_for,
     setpoint_from_msg,
     status,
     to_time,
@@ -104,6 +105,7 @@ class PowertrainSimNode(Node):
         self._cv = threading.Condition()
         self._setpoints: dict[int, SetPointData] = {}
         self._late = 0
+        self._overruns = 0     # realtime steps whose deadline had passed when the simulator reached them
         self._wrong_route = 0
         self._rejected = 0
         self._last_rejection = ""
@@ -111,10 +113,10 @@ class PowertrainSimNode(Node):
         self.published = 0    # messages on each of /clock, powertrain state, battery state
         self.received = 0
         self.demands_published = 0
-        self.pub_batt = self.create_publisher(BatteryState, TOPIC_BATTERY, QOS_STREAM)
-        self.pub_state = self.create_publisher(PowertrainState, TOPIC_STATE, QOS_STREAM)
+        self.pub_batt = self.create_publisher(BatteryState, TOPIC_BATTERY, qos_for(TOPIC_BATTERY))
+        self.pub_state = self.create_publisher(PowertrainState, TOPIC_STATE, qos_for(TOPIC_STATE))
         self.pub_clock = self.create_publisher(Clock, TOPIC_CLOCK, QOS_STREAM)   # (recorded: none overwritten)
-        self.pub_demand = self.create_publisher(DriverDemand, TOPIC_DEMAND, QOS_STREAM)
+        self.pub_demand = self.create_publisher(DriverDemand, TOPIC_DEMAND, qos_for(TOPIC_DEMAND))
         self.pub_diag = self.create_publisher(DiagnosticArray, TOPIC_DIAGNOSTICS, 10)
         self.create_subscription(SetPoint, TOPIC_SETPOINT, self._on_setpoint, QOS_STREAM)
         self.finished = threading.Event()
@@ -233,6 +235,8 @@ class PowertrainSimNode(Node):
                     deadline = t0 + gp("setpoint_timeout")
                 else:
                     deadline = due(k, dt / gp("speed_factor"))
+                    if deadline <= t0:      # the simulator itself is behind (a miss not the planner's)
+                        self._overruns += 1
                 sp = self._wait_for(k, deadline)
                 self._wait_s.append(time.monotonic() - t0)
             rep = self.sim.run_step(sp)
@@ -262,6 +266,7 @@ class PowertrainSimNode(Node):
         sim = self.sim
         values = {"step": sim.step, "fallback_steps": sim.fallback_steps, "missing_setpoints": sim.missing_setpoints,
                   "invalid_setpoints": self.invalid_setpoints, "late_setpoints": self._late,
+                  "overruns": self._overruns,
                   "wrong_route_setpoints": self._wrong_route, "rejected_setpoints": self._rejected,
                   "last_rejection": self._last_rejection, "last_fallback": self._last_reason,
                   "soc": f"{sim.model.soc:.4f}"}
@@ -279,7 +284,7 @@ class PowertrainSimNode(Node):
             **res, steps=self.sim.step, fallback_steps=self.sim.fallback_steps,
             missing_setpoints=self.sim.missing_setpoints,
             invalid_setpoints=self.invalid_setpoints,
-            late_setpoints=self._late, wall_s=wall, distance_km=self.drive.distance / 1e3,
+            late_setpoints=self._late, overruns=self._overruns, wall_s=wall, distance_km=self.drive.distance / 1e3,
             setpoint_wait_p50_s=waits[len(waits) // 2] if waits else 0.0,
             setpoint_wait_max_s=waits[-1] if waits else 0.0, mode=self.mode,
             published={**{self.resolve_topic_name(t): self.published

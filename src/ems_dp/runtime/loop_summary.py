@@ -32,6 +32,7 @@ class LoopSummary:
     missing_setpoints: int
     invalid_setpoints: int           # refused (on arrival over ROS, at the step in-process)
     late_setpoints: int
+    overruns: int                    # realtime: steps the simulator itself began after their deadline
     setpoints_received: int
     unmet_traction_steps: int        # steps the powertrain fell short of the driver's demand
     speed_max_error_mps: float       # largest gap between the car and the trace
