@@ -54,8 +54,8 @@ def main() -> int:
     ap.add_argument("--schedule", default="", help="kind@drive-s,... instead of the random kills (to reproduce)")
     a = ap.parse_args()
     from ems_dp.vehicle.route import load_drive
-    drive_steps = load_drive(a.drive).segment(a.start, a.duration or None).n_steps
-    duration = drive_steps * 1.0
+    seg = load_drive(a.drive).segment(a.start, a.duration or None)
+    drive_steps, duration = seg.n_steps, seg.n_steps * seg.dt     # (kill times in drive seconds)
     kinds = [k for k in a.kinds.split(",") if k]
     # not in the first or last 30 steps: the start is the launch's business, the end the final SOC's
     events = kill_schedule(kinds, a.kills, 30.0, duration - 30.0, a.seed)
