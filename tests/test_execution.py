@@ -65,7 +65,13 @@ def _keeps_reserve(params, gear, mode, t_em, speed, power, dt):
     tmax = motor_torque_max(shaft_speed(speed, ratio, params.r_wheel), params)
     need = abs(t_em) + max(10.0, 0.15 * tmax)
     engine_ok = mode != MODE_HYBRID or shaft_speed(v_end, ratio, params.r_wheel) <= params.eng_wmax
-    return tmax >= need and motor_torque_max(shaft_speed(v_end, ratio, params.r_wheel), params) >= need and engine_ok
+    ok = tmax >= need and motor_torque_max(shaft_speed(v_end, ratio, params.r_wheel), params) >= need and engine_ok
+    if ok and power > 0:    # in traction the battery must give the reserve too, at both speeds
+        from ems_dp.vehicle.model import motor_battery_power
+        more = t_em + max(10.0, 0.15 * tmax)
+        ok = all(np.isfinite(motor_battery_power(more, shaft_speed(v, ratio, params.r_wheel), params))
+                 for v in (speed, v_end))
+    return ok
 
 
 def _brute_force(pts, n, e, params, row_on, row_off, base, offsets, engine_on, speed, power, dt):
