@@ -46,10 +46,12 @@ def test_kills_lose_no_step(tmp_path, tables):
     from ems_dp.recording.replay import load_recording
     recs = [load_recording(tmp_path / b["bag"]) for b in out["bags"]]
     killed_at = next(k["t"] for k in out["kills"] if k["kind"] == "planner")
-    soc_at = {round(t): soc for r in recs for t, soc in r.battery}
+    # (the SOC each step started from: the powertrain states, which the bags hold for every step)
+    soc_at = {int(m.step): float(m.soc) for r in recs for m in r.states}
     after = sorted((p for r in recs for p in r.plans if p.start_step > killed_at), key=lambda p: p.start_step)
     assert after, "no plan after the planner's restart"
-    assert after[0].soc_initial == pytest.approx(soc_at[after[0].start_step], abs=1e-9)
+    # (to the float32 of BatteryState.percentage, which the planner measures the SOC by)
+    assert after[0].soc_initial == pytest.approx(soc_at[after[0].start_step], abs=1e-6)
     # the killed recorder's bag (no footer, no metadata.yaml) is repaired into an indexed one
     from ems_dp.cli import main
     first = tmp_path / out["bags"][0]["bag"]
