@@ -56,7 +56,8 @@ def _offgrid_table(path):
 def test_the_drive_loss_is_motor_plus_inverter_everywhere(tmp_path, which):
     table = TABLE if which == "shipped" else _offgrid_table(tmp_path / "inv.csv")
     cfg = _config(tmp_path, table)
-    p, mm, inv = build_params(cfg), load_motor_map(cfg), load_inverter_loss(cfg)
+    p, mm = build_params(cfg), load_motor_map(cfg)
+    inv = load_inverter_loss(cfg, mm)
     assert p.eta_inv == 1.0                     # the table replaces the constant, never on top of it
     rng = np.random.default_rng(3)
     w = np.concatenate([rng.uniform(0.0, cfg["motor"]["speed_max"], 3000), mm.speed, inv.speed[:5]])
@@ -74,7 +75,8 @@ def test_the_drive_loss_is_motor_plus_inverter_everywhere(tmp_path, which):
 def test_energy_balance_from_the_shaft_to_the_cells(tmp_path):
     """Battery chemical power = shaft power + motor loss + inverter loss + I^2 R, both directions of power."""
     cfg = _config(tmp_path)
-    p, mm, inv = build_params(cfg), load_motor_map(cfg), load_inverter_loss(cfg)
+    p, mm = build_params(cfg), load_motor_map(cfg)
+    inv = load_inverter_loss(cfg, mm)
     v0, r = cfg["battery"]["open_circuit_voltage"], cfg["battery"]["internal_resistance"]
     rng = np.random.default_rng(5)
     checked = 0
@@ -108,7 +110,7 @@ def test_the_shipped_table_is_a_plausible_inverter():
     """Where the motor delivers 10-80 kW: 90-98.6 % efficient, 97-98 % typical (a 300 V IGBT inverter; the
     lowest at low speed and high torque, where the current is high and the voltage low)."""
     cfg = load_vehicle_config()
-    inv = load_inverter_loss(cfg)
+    inv = load_inverter_loss(cfg, load_motor_map(cfg))
     w, t = np.meshgrid(inv.speed, inv.torque, indexing="ij")
     shaft = w * t
     ok = (shaft > 10e3) & (shaft <= cfg["motor"]["power_max"])

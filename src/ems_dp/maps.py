@@ -273,11 +273,11 @@ class InverterLoss:
     loss: np.ndarray         # W, [speed, torque], >= 0, non-decreasing in torque
 
 
-def load_inverter_loss(cfg) -> InverterLoss:
+def load_inverter_loss(cfg, motor: MotorMap) -> InverterLoss:
     """The `inverter.loss_table` CSV (`speed_rad_s,loss_w@<torque>nm,...`), checked: axes from 0, finite
     losses >= 0, non-decreasing in torque at every speed (more current never costs less), and covering
-    the motor's whole range (`motor.speed_max`, the scaled map's top torque) so that nothing is
-    extrapolated."""
+    the motor's whole range (`motor.speed_max`, the top torque of the loaded, scaled map `motor`) so that
+    nothing is extrapolated."""
     path = cfg.inverter_table_path()
     src = str(path)
     raw = read_map_csv(path, "loss_w", limit=False)
@@ -287,7 +287,7 @@ def load_inverter_loss(cfg) -> InverterLoss:
         i = int(np.argwhere(np.diff(raw.values, axis=1) < 0.0)[0][0])
         raise ConfigError(f"{src}: the inverter loss falls as torque rises at {raw.speed[i]:g} rad/s")
     m = cfg["motor"]
-    top_t = float(read_map_csv(cfg.map_path("motor"), "efficiency").torque[-1] * m["torque_scale"])
+    top_t = float(motor.torque[-1])
     if raw.speed[-1] < m["speed_max"] - 1e-6 or raw.torque[-1] < min(top_t, m["torque_max"]) - 1e-6:
         raise ConfigError(f"{cfg.source}: 'inverter.loss_table' {src} covers {raw.speed[-1]:g} rad/s and "
                           f"{raw.torque[-1]:g} N m; the motor needs {m['speed_max']:g} rad/s and "

@@ -164,7 +164,7 @@ def build_params(cfg: VehicleConfig) -> Params:
     em, mm = load_engine_map(cfg), load_motor_map(cfg)
     inverter = cfg.inverter_model
     if inverter == "table":     # one electric-drive loss map: the kernels are unchanged
-        mm = with_inverter_losses(mm, load_inverter_loss(cfg))
+        mm = with_inverter_losses(mm, load_inverter_loss(cfg, mm))
     r = body["wheel_radius"]
     ratios = np.array([g * f for g, f in zip(tr["gear_ratios"], tr["final_drive"])])
     if tr["losses"] == "table":
