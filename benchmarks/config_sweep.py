@@ -59,8 +59,11 @@ def run_one(kind, path, value, tmp):
     sdata["tables"].update(SMALL)
     sdata["dp"]["energy_step"] = 2000.0
     set_field(vdata if kind == "vehicle" else sdata, path, value)
+    if path == "battery.temperature":       # (read by the battery table only)
+        vdata["battery"]["model"] = "table"
     vfile, sfile = tmp / "vehicle.yaml", tmp / "solver.yaml"
-    for section, key in (("engine", "map"), ("motor", "map"), ("transmission", "loss_table")):
+    for section, key in (("engine", "map"), ("motor", "map"), ("transmission", "loss_table"),
+                         ("inverter", "loss_table"), ("battery", "cell_table")):
         vdata[section][key] = str(default_config_dir() / vdata[section][key])
     vfile.write_text(yaml.safe_dump(vdata))
     sfile.write_text(yaml.safe_dump(sdata))

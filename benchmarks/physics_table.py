@@ -47,7 +47,12 @@ def main(names):
                 "motor losses extrapolated": variant(base, motor__placeholder_losses="extrapolate"),
                 "full load at any elevation": variant(base, engine__full_load_altitude="none"),
                 "paper preset": load_vehicle_config(None, "paper"),
-                "hot day (30 C)": variant(base, ambient__sea_level_temperature=303.15)}
+                "hot day (30 C)": variant(base, ambient__sea_level_temperature=303.15),
+                "battery OCV/R over SOC": variant(base, battery__model="table"),
+                "battery over SOC at 0 C": variant(base, battery__model="table", battery__temperature=273.15),
+                "all loss tables + battery": variant(base, inverter__included_in_motor_map=False,
+                                                     inverter__losses="table", transmission__losses="table",
+                                                     battery__model="table")}
     drives = [(load_drive(CYCLES / f).segment(0.0, dur), s0, s1) for _, f, dur, s0, s1 in DRIVES]
     print(f"{'variant':28s} {'build':>7s} {'size':>8s}  " + "  ".join(f"{n:>18s}" for n, *_ in DRIVES))
     ref = None

@@ -132,6 +132,19 @@ battery:
   current_max_charge: 200.0
   soc_min: 0.15               # -, usable window (assumption for a PHEV pack)
   soc_max: 0.95
+  # constant: open_circuit_voltage and internal_resistance at every state (the paper's model; the default).
+  # table: open-circuit voltage and resistance (discharge and charge) over the state of charge from
+  #   `cell_table`, measured on a cell (maps/PROVENANCE.md: a Saft 6 Ah Li-ion cell, NREL tests), at
+  #   `temperature`, scaled to this pack: the OCV curve's mean over SOC 0..1 is open_circuit_voltage
+  #   (so capacity_kwh stays the energy from empty to full), the discharge resistance at SOC 0.5 is
+  #   internal_resistance (the charge curve scaled alike). The current limits then bound the internal
+  #   power at the lowest OCV of the SOC window. Not the default: the cell is not this pack's.
+  # The solvers' state is the battery's internal energy, and SOC everywhere in ems_dp (soc_min, soc_max,
+  # set-points, BatteryState.percentage) is the state of energy, energy / capacity, which with the
+  # constant model is the charge-based SOC (with the table it differs by up to ~0.03).
+  model: constant
+  cell_table: maps/battery_saft_6ah_li_ion.csv
+  temperature: 298.15         # K, cell temperature of the table model (the table holds 0-41 C)
 
 emissions:
   # Paper eq. 42 corrected: 110 g CO2 per MJ of electricity (~396 g/kWh, EU 2009 mix, paper ref. [21])

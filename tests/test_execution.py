@@ -16,6 +16,7 @@ from ems_dp.vehicle.forward_model import simulate
 from ems_dp.vehicle.params import MODE_HYBRID
 from ems_dp.vehicle.route import load_drive
 from ems_dp.vehicle.validation import check_setpoint
+from ems_dp.vehicle.model import battery_at
 
 
 @pytest.fixture(scope="module")
@@ -69,7 +70,8 @@ def _keeps_reserve(params, gear, mode, t_em, speed, power, dt):
     if ok and power > 0:    # in traction the battery must give the reserve too, at both speeds
         from ems_dp.vehicle.model import motor_battery_power
         more = t_em + max(10.0, 0.15 * tmax)
-        ok = all(np.isfinite(motor_battery_power(more, shaft_speed(v, ratio, params.r_wheel), params))
+        ok = all(np.isfinite(motor_battery_power(more, shaft_speed(v, ratio, params.r_wheel), params,
+                                                 battery_at(0.0, params)))
                  for v in (speed, v_end))
     return ok
 
@@ -120,7 +122,7 @@ def test_each_decision_is_the_best_point_at_the_measured_demand(params, plan_and
         sp = out.setpoint
         assert sp.decision == Decision.VALUE
         assert check_setpoint(sp.gear, int(sp.mode), sp.t_ice, sp.t_em, params) is None
-        n = pts.fill(power, speed, False, d.dt, float(plan.air_density[i]))
+        n = pts.fill(power, speed, False, d.dt, float(plan.air_density[i]), e)
         k = i + 1
         base = w.base[k] - ex.kinetic_credit(plan, i, speed)    # the state valued with its kinetic energy
         best, ib = _brute_force(pts, n, e, params, w.on[k], w.on[k], base, w.offsets, bool(i % 2), speed, power, d.dt)
@@ -141,11 +143,11 @@ def test_the_motor_keeps_its_reserve_to_the_end_of_an_accelerating_step(params):
     from ems_dp.solvers.step_points import step_end_speed, torque_reserve
     pts = StepPoints(params)
     power, speed = 20936.0, 10.638
-    n = pts.fill(power, speed, False, 1.0, params.eng_rho_ref)
+    n = pts.fill(power, speed, False, 1.0, params.eng_rho_ref, 0.5 * params.e_cap)
     v_end = step_end_speed(power, speed, 1.0, params)
     assert v_end > params.mot_wmax * params.r_wheel / params.ratios[0] > speed
     ok = np.ones(n, np.bool_)
-    torque_reserve(pts.gear, pts.t_em, pts.mode, n, speed, power, 1.0, params, ok)
+    torque_reserve(pts.gear, pts.t_em, pts.mode, n, speed, power, 1.0, params, pts.battery, ok)
     electric = [i for i in range(n) if pts.mode[i] != MODE_HYBRID]
     assert not any(ok[i] for i in electric if pts.gear[i] == 1)
     assert all(ok[i] for i in electric if pts.gear[i] in (2, 3))

@@ -84,7 +84,7 @@ def test_energy_balance_from_the_shaft_to_the_cells(tmp_path):
     for _ in range(2000):
         w = rng.uniform(1.0, 620.0)
         t = rng.uniform(-1.0, 1.0) * M.motor_torque_max(w, p)
-        pb = M.motor_battery_power(t, w, p)
+        pb = M.motor_battery_power(t, w, p, M.battery_at(0.0, p))
         p_dc = t * w + _bilinear(mm.speed, mm.torque, mm.loss, w, abs(t)) + _bilinear(
             inv.speed, inv.torque, inv.loss, w, abs(t))
         # the cells' current for p_dc at the terminals: V0 I - R I^2 = p_dc (the root of the smaller |I|)

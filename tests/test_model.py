@@ -89,21 +89,21 @@ def test_request_torque_losses_against_flow(params):
 
 @pytest.mark.parametrize("p_dc", np.linspace(-55e3, 55e3, 23))
 def test_battery_eq12_eq13_round_trip(params, p_dc):
-    pb = M.battery_internal_power(p_dc, params)
+    pb = M.battery_internal_power(p_dc, params, M.battery_at(0.0, params))
     if not math.isfinite(pb):
         assert abs(p_dc) > 40e3  # only the current limits cut in
         return
-    assert M.battery_terminal_power(pb, params.r_batt, params.v0) == pytest.approx(p_dc, rel=1e-12, abs=1e-9)
+    assert M.battery_terminal_power(pb, M.battery_at(0.0, params)) == pytest.approx(p_dc, rel=1e-12, abs=1e-9)
     # battery losses are never negative: discharging draws more, charging stores less
     assert pb >= p_dc - 1e-9
 
 
 def test_battery_limits_are_infeasible_not_clamped(params):
     too_much = params.v0 ** 2 / (4 * params.r_batt) + 1.0
-    assert M.battery_internal_power(too_much, params) == math.inf
+    assert M.battery_internal_power(too_much, params, M.battery_at(0.0, params)) == math.inf
     # current limit: just above V0 * I_max internal power
-    p_dc = M.battery_terminal_power(params.p_batt_max * 1.01, params.r_batt, params.v0)
-    assert M.battery_internal_power(p_dc, params) == math.inf
+    p_dc = M.battery_terminal_power(params.p_batt_max * 1.01, M.battery_at(0.0, params))
+    assert M.battery_internal_power(p_dc, params, M.battery_at(0.0, params)) == math.inf
 
 
 def test_inverter_eq11(params):
@@ -196,7 +196,7 @@ def test_energy_balance_of_a_hybrid_step(params):
     assert loss_gear == pytest.approx(p_shaft * (1 - params.eta_trans), rel=1e-9)
     p_ac = t_em * w + M.motor_loss(t_em, w, params)
     p_dc = M.inverter_dc_power(p_ac, params.eta_inv)
-    p_batt = M.battery_internal_power(p_dc, params)
+    p_batt = M.battery_internal_power(p_dc, params, M.battery_at(0.0, params))
     loss_motor = p_ac - t_em * w
     loss_inv = p_dc - p_ac
     loss_batt = p_batt - p_dc
@@ -282,9 +282,10 @@ def test_split_walk_equals_exact_inversion(params):
             pb = de
             if not params.p_batt_min <= pb <= params.p_batt_max:
                 continue
-            fr, te, tm, jm, je = M.split_walk(M.ac_power_for_battery(pb, params), t_req, hi, t_min, p_min, tk,
+            fr, te, tm, jm, je = M.split_walk(M.ac_power_for_battery(pb, params, M.battery_at(0.0, params)), t_req, hi,
+                                              t_min, p_min, tk,
                                               pk, frow, params.eng_t, jm, je)
-            f2, te2, tm2 = M.hybrid_split(t_req, w, de, 1.0, te_max, tm_max, params, tk, pk)
+            f2, te2, tm2 = M.hybrid_split(t_req, w, de, 1.0, te_max, tm_max, params, M.battery_at(0.0, params), tk, pk)
             assert (fr < math.inf) == (f2 < math.inf)
             if fr < math.inf:
                 assert fr == pytest.approx(f2, rel=1e-9, abs=1e-12)

@@ -10,7 +10,7 @@ from ems_dp.solvers.plan_check import V_BALANCE, V_ENGINE_ALTITUDE, V_ENGINE_SPE
 from ems_dp.solvers.standard_dp import StandardDP
 from ems_dp.vehicle.demand import drive_demand
 from ems_dp.vehicle.forward_model import simulate
-from ems_dp.vehicle.model import electric_range
+from ems_dp.vehicle.model import battery_at, electric_range
 from ems_dp.vehicle.params import MODE_HYBRID, Params
 from ems_dp.vehicle.route import load_drive, make_drive
 
@@ -114,7 +114,7 @@ def test_slack_target_regenerates_instead_of_friction_braking(lookup, params):
     for k in range(dem.n_steps):
         if dem.stopped[k]:
             continue
-        des = [electric_range(dem.power[k], dem.speed[k], g, dem.dt, params, tk, pk)[0]
+        des = [electric_range(dem.power[k], dem.speed[k], g, dem.dt, params, battery_at(0.0, params), tk, pk)[0]
                for g in range(len(params.ratios))]
         e = min(e - min(x for x in des if x == x), params.e_max)
     assert plan.soc[-1] * params.e_cap >= e - 1e3          # within one lattice step (1 kJ)

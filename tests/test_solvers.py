@@ -12,6 +12,7 @@ from ems_dp.solvers.standard_dp import StandardDP, max_controls, step_controls
 from ems_dp.vehicle.demand import drive_demand, step_demand
 from ems_dp.vehicle.forward_model import simulate
 from ems_dp.vehicle.params import MODE_HYBRID
+from ems_dp.vehicle.model import battery_at
 
 
 @pytest.mark.parametrize("seed", range(6))
@@ -97,7 +98,8 @@ def test_standard_dp_against_brute_force(params):
     for k in range(dem.n_steps):
         bufs = [np.empty(n_ctrl), np.empty(n_ctrl), np.empty(n_ctrl, np.int64), np.empty(n_ctrl),
                 np.empty(n_ctrl)]
-        m = step_controls(dem.power[k], dem.speed[k], dem.stopped[k], dem.air_density[k], 1.0, params, 20.0, tk, pk,
+        m = step_controls(dem.power[k], dem.speed[k], dem.stopped[k], dem.air_density[k], 1.0, params,
+                          battery_at(0.0, params), 20.0, tk, pk,
                           *bufs)
         steps.append((bufs[0][:m].copy(), bufs[1][:m].copy()))
     e0 = 0.5 * params.e_cap
@@ -223,3 +225,28 @@ def test_standard_dp_on_a_coarse_grid_reaches_a_lower_target(params, vail, energ
     plan = StandardDP(params, energy_step=energy_step, motor_torque_step=5.0).solve(dem, 0.9, 0.8)
     assert plan.soc[-1] >= 0.8 - 1e-9 and plan.soc[-1] < 0.8 + energy_step / params.e_cap + 1e-9
     assert np.isfinite(plan.fuel).all()
+
+
+@pytest.mark.parametrize("soc0,soc1", [(0.2, 0.15), (0.3, 0.3), (0.8, 0.3)])
+def test_a_prediction_beyond_the_soc_window_is_planned_as_best_effort(params, tables, vail, soc0, soc1):
+    """A route predicted at twice the speed driven (the route provider's speed_bias 1.0): the drivetrain can
+    meet it only by draining the battery below its window (it failed every replan: "no feasible edge ...
+    within the SOC window"). Planned instead as best effort: the steps that must discharge at the most the
+    drivetrain sustains without the battery, flagged; the SOC inside the window, the plan feasible."""
+    from ems_dp.solvers.plan_check import V_BALANCE, check_plan
+    from ems_dp.vehicle.prediction import PredictionError, predict_route
+    d = vail.segment(200.0, 600.0)
+    pr = predict_route(d, 0, PredictionError(speed_bias=1.0), np.random.default_rng(0))
+    dem = step_demand(pr.speed, pr.sin_slope, d.dt, params, pr.elevation)
+    lt = LookupDP(tables, params)
+    plan = lt.solve(dem, soc0, soc1, on_unreachable="nearest")
+    assert plan.status == STATUS_BEST_EFFORT
+    capped = (plan.flags & FLAG_BEYOND_DRIVETRAIN) != 0
+    assert capped.sum() > 0
+    lo, hi = params.e_min / params.e_cap, params.e_max / params.e_cap
+    assert np.all(plan.soc >= lo - 1e-9) and np.all(plan.soc <= hi + 1e-9)
+    assert plan.soc_final >= min(soc1, soc0) - 0.03
+    chk = check_plan(params, dem, plan)
+    assert np.all((chk.violations & ~V_BALANCE) == 0) and np.all(chk.violations[~capped] == 0)
+    with pytest.raises(InfeasibleError):        # asked to raise, it still says why
+        lt.solve(dem, 0.2, 0.15)

@@ -32,7 +32,7 @@ def test_operating_points_are_the_exact_model(params):
     checked = 0
     for _ in range(60):
         P, v = rng.uniform(-40e3, 60e3), rng.uniform(2.0, 35.0)
-        n = pts.fill(P, v, False, 1.0, params.eng_rho_ref)
+        n = pts.fill(P, v, False, 1.0, params.eng_rho_ref, 0.5 * params.e_cap)
         assert n > 0 and (P > 0 or not pts.best_effort)
         for i in range(n):
             g = pts.gear[i]
@@ -47,7 +47,7 @@ def test_operating_points_are_the_exact_model(params):
             assert 0.0 <= pts.t_ice[i] <= engine_torque_max(w, params.eng_rho_ref, params) + 1e-9
             tm_max = motor_nodes(w, params, tk, pk)
             te_max = engine_torque_max(w, params.eng_rho_ref, params)
-            f, te, tm = hybrid_split(t_req, w, pts.de[i], 1.0, te_max, tm_max, params, tk, pk)
+            f, te, tm = hybrid_split(t_req, w, pts.de[i], 1.0, te_max, tm_max, params, pts.battery, tk, pk)
             assert f == pytest.approx(pts.fuel[i], rel=1e-6, abs=1e-12) and te == pytest.approx(pts.t_ice[i], abs=1e-4)
             checked += 1
     assert checked > 1000
@@ -95,9 +95,11 @@ def test_cdcs_depletes_electric_first(params, solver_cfg):
     engine_cd = 0
     for k in np.flatnonzero(sim.mode == MODE_HYBRID):
         if sim.soc[k] > 0.4 + rule.band:
-            n = pts.fill(demand.power[k], demand.speed[k], demand.stopped[k], 1.0, demand.air_density[k])
+            n = pts.fill(demand.power[k], demand.speed[k], demand.stopped[k], 1.0, demand.air_density[k],
+                         sim.soc[k] * params.e_cap)
             ok = np.zeros(n, bool)
-            torque_reserve(pts.gear, pts.t_em, pts.mode, n, demand.speed[k], demand.power[k], 1.0, params, ok)
+            torque_reserve(pts.gear, pts.t_em, pts.mode, n, demand.speed[k], demand.power[k], 1.0, params, pts.battery,
+                           ok)
             assert not np.any((pts.mode[:n] != MODE_HYBRID) & ok), k     # no electric way to drive step k
             engine_cd += 1
     assert engine_cd > 0 and not unmet

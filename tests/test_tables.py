@@ -18,7 +18,7 @@ def _cell_fuel(tables, params, ir, ip, iv, im, g):
     tk, pk = np.empty(n), np.empty(n)
     de = (tables.m_min + im) * tables.energy_step
     return M.hybrid_point(tables.power[ip], tables.speed[iv], g - 1, de, tables.dt, tables.air_density[ir], params,
-                          tk, pk)[0]
+                          M.battery_at(0.0, params), tk, pk)[0]
 
 
 def test_table_gears_are_the_best_engine_on_gear(tables, params):
@@ -64,7 +64,7 @@ def _brute_force_fuel(P, v, rho, de_target, dt, p, t_step, tol):
         n = int(2 * tmax_m / t_step)
         for i in range(n + 1):
             tm = -tmax_m + i * t_step
-            de = M.motor_battery_power(tm, w, p) * dt
+            de = M.motor_battery_power(tm, w, p, M.battery_at(0.0, p)) * dt
             if not abs(de - de_target) <= tol:
                 continue
             te = t_req - tm

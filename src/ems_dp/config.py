@@ -94,6 +94,9 @@ VEHICLE_SCHEMA: dict[str, dict[str, tuple]] = {
         "current_max_charge": (_F, 1.0, 5000.0),
         "soc_min": (_F, 0.0, 1.0),
         "soc_max": (_F, 0.0, 1.0),
+        "model": ("choice", ("constant", "table"), None),
+        "cell_table": ("str", None, None),
+        "temperature": (_F, 200.0, 400.0),
     },
     "emissions": {
         "co2_electricity_g_per_mj": (_F, 0.0, 1000.0),
@@ -224,6 +227,10 @@ class VehicleConfig:
         """The transmission loss table (used with `transmission.losses: table`)."""
         return (self.base_dir / self.data["transmission"]["loss_table"]).resolve()
 
+    def battery_table_path(self) -> Path:
+        """The battery cell table (used with `battery.model: table`)."""
+        return (self.base_dir / self.data["battery"]["cell_table"]).resolve()
+
     def inverter_table_path(self) -> Path:
         """The inverter loss table (used with `inverter.losses: table`)."""
         return (self.base_dir / self.data["inverter"]["loss_table"]).resolve()
@@ -263,6 +270,8 @@ def physics_summary(vehicle: "VehicleConfig") -> dict:
                                 else None),
             "motor_placeholder_losses": vehicle["motor"]["placeholder_losses"],
             "engine_full_load_altitude": vehicle["engine"]["full_load_altitude"],
+            "battery": (f"table {vehicle['battery']['cell_table']} at {vehicle['battery']['temperature']:g} K"
+                        if vehicle["battery"]["model"] == "table" else "constant"),
             "transmission_losses": (f"table {vehicle['transmission']['loss_table']}"
                                     if vehicle["transmission"]["losses"] == "table"
                                     else f"efficiency {vehicle['transmission']['efficiency']:g}")}
@@ -280,8 +289,10 @@ def describe_physics(ph: dict) -> str:
     gearbox = ph.get("transmission_losses")
     full = {"air_density": "engine full load scaled by air density", "none": "engine full load at any altitude"
             }.get(ph.get("engine_full_load_altitude"))
+    battery = ph.get("battery")
     return (f"preset {ph['preset']} ({air}; {inv}; {loss}" + (f"; gearbox {gearbox}" if gearbox else "")
-            + (f"; {full})" if full else ")"))
+            + (f"; {full}" if full else "")
+            + (f"; battery OCV and R over SOC from {battery[6:]}" if battery and battery != "constant" else "") + ")")
 
 
 def _merge(base: Any, over: Any, src: str, prefix: str = "") -> Any:
@@ -400,4 +411,6 @@ def config_hash(vehicle: VehicleConfig, solver: SolverConfig, extra: dict | None
         h.update(vehicle.transmission_table_path().read_bytes())
     if vehicle.inverter_model == "table":
         h.update(vehicle.inverter_table_path().read_bytes())
+    if vehicle["battery"]["model"] == "table":
+        h.update(vehicle.battery_table_path().read_bytes())
     return h.hexdigest()

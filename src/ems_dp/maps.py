@@ -386,3 +386,91 @@ def load_transmission_loss(cfg, ratios) -> TransmissionLoss:
         raise ConfigError(f"{src}: a loss rising as fast as the torque: the output would not rise with "
                           f"the input")
     return TransmissionLoss(speed=speed, torque=torque, loss=np.ascontiguousarray(loss))
+
+
+@dataclass(frozen=True)
+class BatteryCurves:
+    """The pack's open-circuit voltage (V) and resistances (ohm) on a uniform grid of the state of energy
+    u = e / e_cap, 0..1, and the charge-based SOC at each grid point (-)."""
+
+    voltage: np.ndarray
+    r_discharge: np.ndarray
+    r_charge: np.ndarray
+    soc_charge: np.ndarray
+
+
+BATTERY_GRID = 201          # points of the state-of-energy grid (0.005 apart)
+BATTERY_COLUMNS = ["temperature_c", "soc", "ocv_v", "r_discharge_ohm", "r_charge_ohm"]
+
+
+def load_battery_curves(cfg) -> BatteryCurves:
+    """The `battery.cell_table` CSV (one cell: OCV and discharge / charge resistance over the charge-based
+    SOC 0..1, one block of rows per temperature) at `battery.temperature` (linear between the table's
+    temperatures), scaled to the pack and put on the state of energy, the solvers' state.
+
+    Scaling: the OCV curve keeps its shape with its mean over SOC 0..1 (the pack's energy per charge)
+    equal to `open_circuit_voltage`, so that `capacity_kwh` is the energy from empty to full; both
+    resistance curves keep their shape, scaled so that the discharge resistance at SOC 0.5 is
+    `internal_resistance`. The state of energy u(s) = integral of OCV from 0 to s over its integral from 0
+    to 1 (exact for the table's piecewise-linear OCV)."""
+    path = cfg.battery_table_path()
+    src = str(path)
+    try:
+        lines = [ln.strip() for ln in path.read_text().splitlines() if ln.strip() and not ln.startswith("#")]
+    except OSError as exc:
+        raise ConfigError(f"{src}: cannot read the battery cell table ({exc.strerror})") from None
+    if not lines or lines[0].split(",") != BATTERY_COLUMNS:
+        raise ConfigError(f"{src}: expected a header '{','.join(BATTERY_COLUMNS)}'")
+    try:
+        rows = np.array([[float(x) for x in ln.split(",")] for ln in lines[1:]])
+    except ValueError as exc:
+        raise ConfigError(f"{src}: not a numeric table ({exc})") from None
+    if rows.ndim != 2 or rows.shape[0] < 2 or rows.shape[1] != len(BATTERY_COLUMNS):
+        raise ConfigError(f"{src}: every row needs {len(BATTERY_COLUMNS)} values, and at least two rows")
+    if not np.all(np.isfinite(rows)):
+        raise ConfigError(f"{src}: a NaN or infinite value")
+    temps = np.unique(rows[:, 0])
+    blocks = [rows[rows[:, 0] == t] for t in temps]
+    soc = blocks[0][:, 1]
+    for t, blk in zip(temps, blocks):
+        if blk.shape[0] != soc.size or np.any(blk[:, 1] != soc):
+            raise ConfigError(f"{src}: the rows at {t:g} C have other SOC points than at {temps[0]:g} C")
+    if soc[0] != 0.0 or soc[-1] != 1.0 or np.any(np.diff(soc) <= 0.0):
+        raise ConfigError(f"{src}: the SOC points must rise from 0 to 1")
+    if np.any(rows[:, 2:] <= 0.0):
+        raise ConfigError(f"{src}: open-circuit voltages and resistances must be > 0")
+    if np.any(np.diff(np.array([blk[:, 2] for blk in blocks]), axis=1) < 0.0):
+        raise ConfigError(f"{src}: the open-circuit voltage falls as the SOC rises")
+    b = cfg["battery"]
+    t_c = b["temperature"] - 273.15
+    if not temps[0] - 1e-9 <= t_c <= temps[-1] + 1e-9:
+        raise ConfigError(f"{cfg.source}: 'battery.temperature' {b['temperature']:g} K ({t_c:g} C) is outside "
+                          f"the cell table's {temps[0]:g}..{temps[-1]:g} C ({src})")
+    cols = np.array([blk[:, 2:] for blk in blocks])                 # [temperature, soc, 3]
+    if temps.size == 1:
+        cell = cols[0]
+    else:
+        i = int(np.clip(np.searchsorted(temps, t_c, side="right") - 1, 0, temps.size - 2))
+        w = (t_c - temps[i]) / (temps[i + 1] - temps[i])
+        cell = (1.0 - w) * cols[i] + w * cols[i + 1]
+    ocv, r_dis, r_chg = cell[:, 0], cell[:, 1], cell[:, 2]
+    # energy per charge from 0 to s: exact trapezoids on the table's own (piecewise-linear) points
+    e_cum = np.concatenate([[0.0], np.cumsum(0.5 * (ocv[1:] + ocv[:-1]) * np.diff(soc))])
+    k_v = b["open_circuit_voltage"] / e_cum[-1]
+    k_r = b["internal_resistance"] / float(np.interp(0.5, soc, r_dis))
+    u = np.linspace(0.0, 1.0, BATTERY_GRID)
+    s_u = _soc_of_energy(u * e_cum[-1], soc, ocv, e_cum)
+    return BatteryCurves(voltage=k_v * np.interp(s_u, soc, ocv), r_discharge=k_r * np.interp(s_u, soc, r_dis),
+                         r_charge=k_r * np.interp(s_u, soc, r_chg), soc_charge=s_u)
+
+
+def _soc_of_energy(e: np.ndarray, soc: np.ndarray, ocv: np.ndarray, e_cum: np.ndarray) -> np.ndarray:
+    """Charge-based SOC at energy per charge e (V, integral of the piecewise-linear OCV from 0): the root
+    of the quadratic in the segment holding e."""
+    i = np.clip(np.searchsorted(e_cum, e, side="right") - 1, 0, soc.size - 2)
+    v_a = ocv[i]
+    slope = (ocv[i + 1] - ocv[i]) / (soc[i + 1] - soc[i])
+    de = e - e_cum[i]
+    # v_a x + slope x^2 / 2 = de, x >= 0 (the stable form of the root)
+    x = 2.0 * de / (v_a + np.sqrt(v_a * v_a + 2.0 * slope * de))
+    return np.clip(soc[i] + x, 0.0, 1.0)

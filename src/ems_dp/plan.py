@@ -83,6 +83,8 @@ class PlanStats:
     band_reason: str | None = None            # why the band did not hold (Band.FALLBACK)
     reused_cost_to_go: bool | None = None     # followed the kept cost-to-go instead of sweeping
     brake_below_table_steps: int | None = None
+    battery_passes: int | None = None         # solves along the trajectory found (battery.model: table)
+    battery_ref_moved_j: float | None = None  # J the last solve's trajectory moved from the one it was along
     # standard DP
     max_controls: int | None = None
     # ECMS

@@ -59,6 +59,9 @@ battery:
   current_max_charge: 150.0     # A
   soc_min: 0.15
   soc_max: 0.95
+  model: constant             # or table: OCV and R over SOC (see config/vehicle.yaml)
+  cell_table: ../../maps/battery_saft_6ah_li_ion.csv
+  temperature: 298.15         # K
 emissions:
   co2_electricity_g_per_mj: 110.0
   co2_per_fuel_mass: 3.17     # kg/kg

@@ -59,6 +59,7 @@ from ems_dp.runtime.loop_summary import LoopSummary
 from ems_dp.runtime.simulator_core import SimulatorCore
 from ems_dp.solvers.rule_based import ChargeDepletingSustaining
 from ems_dp.vehicle.metrics import consumption
+from ems_dp.vehicle.model import battery_terminal
 from ems_dp.vehicle.params import build_params
 from ems_dp.vehicle.route import load_drive, shipped_drive
 from ems_dp.vehicle.validation import check_setpoint
@@ -161,10 +162,11 @@ class PowertrainSimNode(Node):
         b.header.stamp = stamp
         b.header.frame_id = "battery"
         b.percentage = float(st.soc)
-        b.voltage = float(self.params.v0)
-        b.current = float(-st.battery_power / self.params.v0)   # BatteryState: negative = discharging
+        voltage, current = battery_terminal(st.soc * self.params.e_cap, st.battery_power, self.params)
+        b.voltage = float(voltage)                              # at the terminals
+        b.current = float(-current)                             # BatteryState: negative = discharging
         b.capacity = float("nan")
-        b.design_capacity = float(self.params.e_cap / self.params.v0 / 3600.0)  # Ah
+        b.design_capacity = float(self.params.e_cap / self.params.v0 / 3600.0)  # Ah (v0: the mean OCV)
         b.power_supply_status = BatteryState.POWER_SUPPLY_STATUS_DISCHARGING
         b.present = True
         s = PowertrainState()

@@ -174,11 +174,11 @@ class Executor:
     def warm_up(self) -> None:
         """Compile the kernels."""
         pts = self.points
-        n = pts.fill(1e4, 10.0, False, self.dt, self.params.eng_rho_ref)
+        n = pts.fill(1e4, 10.0, False, self.dt, self.params.eng_rho_ref, 0.5 * (self.params.e_min + self.params.e_max))
         row = np.zeros(3)
         choose(pts.fuel, pts.de, pts.mode, n, 0.5 * (self.params.e_min + self.params.e_max), self.params.e_min,
                self.params.e_max, 0.0, np.array([-1.0, 0.0, 1.0]), row, row, False, 0.0, -1.0, self._cap, self._ok)
-        torque_reserve(pts.gear, pts.t_em, pts.mode, n, 10.0, 1e4, self.dt, self.params, self._ok)
+        torque_reserve(pts.gear, pts.t_em, pts.mode, n, 10.0, 1e4, self.dt, self.params, pts.battery, self._ok)
 
     def kinetic_credit(self, plan: Plan, i: int, speed: float) -> float:
         """J of battery energy the car's state is worth beyond its battery at plan step i, at mean speed
@@ -218,11 +218,12 @@ class Executor:
         if not rho > 0.0:       # not measured: the plan's (its prediction's, the nearest step), else the map's own
             a = plan.air_density
             rho = float(a[min(max(i, 0), a.size - 1)]) if a is not None and a.size else p.eng_rho_ref
-        n = pts.fill(demand.power, demand.speed, demand.stopped, self.dt, rho)
+        n = pts.fill(demand.power, demand.speed, demand.stopped, self.dt, rho, e)
         if n == 0:
             return None
         ok = self._ok
-        torque_reserve(pts.gear, pts.t_em, pts.mode, n, float(demand.speed), float(demand.power), self.dt, p, ok)
+        torque_reserve(pts.gear, pts.t_em, pts.mode, n, float(demand.speed), float(demand.power), self.dt, p,
+                       pts.battery, ok)
         if inside and w is not None and trusted:
             k = i + 1
             off = w.off if w.off is not None else w.on

@@ -96,6 +96,9 @@ class SolveRequest:
 
 
 NEAR_END_TOLERANCE = 1e-3   # -, a plan this close to its target ended there (band search for its replans)
+# -, SOC between the measured state and the trajectory the route's edges took the battery along beyond which
+# they are evaluated again (battery.model: table; ~3 % of the resistance where it changes fastest)
+BATTERY_REF_DRIFT = 0.005
 
 # watchdog levels
 FRESH, STALE_WARN, STALE_STOP = 0, 1, 2
@@ -133,7 +136,7 @@ class PlannerCore:
         self.planner = planner or lookup
         self.controller = controller
         self._decided: tuple[int, SetPoint | None] | None = None
-        self._edges = None           # (route, its LatticeEdges), used by solve_request only
+        self._edges = None           # (route, its LatticeEdges, the battery reference), used by solve_request only
         self._lattice = None         # (route, first step, its lattice_offsets): the route's lattice, likewise
         self._trip = (0.0, 0.0)       # m: (trip length, distance driven before the route's first sample)
         self._restart = True
@@ -424,12 +427,15 @@ class PlannerCore:
         if self.planner is not self.lookup:
             return self.planner.solve(demand, req.soc, req.target, start_step=req.step, on_unreachable="nearest",
                                       engine_on=req.engine_on)
-        # the route's edges once per route (the worker's cache: only the solving thread touches it)
+        # the route's edges once per route (the worker's cache: only the solving thread touches it); with the
+        # battery over the SOC, again along the plan moved to the measured state when that is further than
+        # BATTERY_REF_DRIFT from the trajectory they were evaluated along
         cached = self._edges
-        if cached is None or cached[0] is not req.route:
+        if cached is None or cached[0] is not req.route or self._battery_drifted(cached, i, req.soc):
             self._edges = self._lattice = None      # the old route's edges go before the new ones are built
             self.lookup.forget()
-            cached = self._edges = (req.route, self.lookup.edges(req.route.demand))
+            ref = self._battery_reference(req, demand, i)
+            cached = self._edges = (req.route, self.lookup.edges(req.route.demand, ref), ref)
         # one lattice per route, through the state of its first solve: a replan starts between two of its
         # nodes and may follow the cost-to-go of the last solve (same lattice, same target) again
         if self._lattice is None or self._lattice[0] is not req.route or i < self._lattice[1]:
@@ -439,6 +445,26 @@ class PlannerCore:
         return self.lookup.solve(demand, req.soc, req.target, start_step=req.step, on_unreachable="nearest",
                                  engine_on=req.engine_on, near=req.near, edges=cached[1].slice(i),
                                  offsets=self._lattice[2][i - self._lattice[1]:])
+
+    def _battery_drifted(self, cached, i: int, soc: float) -> bool:
+        """Whether the measured SOC is further than BATTERY_REF_DRIFT from the trajectory the route's edges
+        took the battery along (`battery.model: table`; never with the constant battery)."""
+        ref = cached[2]
+        return ref is not None and abs(soc * self.params.e_cap - float(ref[min(i, ref.size - 1)])) > \
+            BATTERY_REF_DRIFT * self.params.e_cap
+
+    def _battery_reference(self, req: "SolveRequest", demand, i: int) -> np.ndarray | None:
+        """The battery energy (J, per step of the route) the route's edges take the battery along: the
+        current plan moved to the measured state (`near`), or, with none, the plan of a cold solve along its
+        own trajectory; None with the constant battery."""
+        if not self.params.bat_model:
+            return None
+        if req.near is not None:
+            e = np.asarray(req.near, float)
+        else:
+            e = self.lookup.solve(demand, req.soc, req.target, start_step=req.step, on_unreachable="nearest",
+                                  engine_on=req.engine_on).soc * self.params.e_cap
+        return np.concatenate([np.full(i, e[0]), e])
 
     def lattice_offsets(self, step: int) -> np.ndarray | None:
         """The route's lattice (shortest_path.lattice_offsets) from `step` to its end, as the LT-DP replans

@@ -28,6 +28,7 @@ from ems_dp.errors import InfeasibleError
 from ems_dp.plan import STATUS_OK, STATUS_TARGET_ADJUSTED, Plan, PlanStats, Solver
 from ems_dp.solvers.step_points import WINDOW_TOL, ENGINE_SUBDIVISIONS, StepPoints, least_outside, step_points
 from ems_dp.vehicle.demand import Demand
+from ems_dp.vehicle.model import battery_at
 from ems_dp.vehicle.params import INF, Params
 
 
@@ -58,7 +59,8 @@ def ecms_pass(power, speed, stopped, rho, dt, p, n_sub, lam, e0, g, md, te, tm, 
     energy[0] = e0
     bad = -1
     for k in range(m):
-        n = step_points(power[k], speed[k], stopped[k], rho[k], dt, p, n_sub, g, md, te, tm, f, d)
+        n = step_points(power[k], speed[k], stopped[k], rho[k], dt, p, battery_at(energy[k], p), n_sub, g, md, te, tm,
+                        f, d)
         i = pick(f, d, n, lam[k], energy[k], p.e_min, p.e_max)
         if i < 0:
             if bad < 0:
@@ -228,7 +230,7 @@ class AdaptiveECMS:
         s = self.s0 + self.kp * err + self.ki * self.integral
         self.factor = min(max(s, self.s_min), self.s_max)
         pts = self.points
-        n = pts.fill(power, speed, stopped, self.dt, air_density)
+        n = pts.fill(power, speed, stopped, self.dt, air_density, soc * self.params.e_cap)
         p = self.params
         i = pick(pts.fuel, pts.de, n, self.factor / p.lhv, soc * p.e_cap, p.e_min, p.e_max)
         return pts.setpoint(i) if i >= 0 else None

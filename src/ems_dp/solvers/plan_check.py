@@ -17,6 +17,7 @@ from ems_dp.plan import FLAG_BEYOND_DRIVETRAIN, FLAG_SPEED_BEYOND_TABLE, Plan
 from ems_dp.vehicle.demand import Demand
 from ems_dp.vehicle.metrics import engine_starts
 from ems_dp.vehicle.model import (
+    battery_at,
     engine_fuel_rate,
     engine_torque_max,
     gearbox_input_torque,
@@ -37,8 +38,8 @@ V_ENGINE_ALTITUDE = 64    # engine torque within the map's full load but above t
 
 
 @njit(cache=True, nogil=True)
-def _check_kernel(power, speed, stopped, rho, gear, mode, t_ice, t_em, dt, p, tol, out_de, out_fuel, out_res,
-                  out_viol):
+def _check_kernel(power, speed, stopped, rho, gear, mode, t_ice, t_em, energy, dt, p, tol, out_de, out_fuel,
+                  out_res, out_viol):
     for k in range(power.shape[0]):
         out_de[k] = 0.0
         out_fuel[k] = 0.0
@@ -77,7 +78,8 @@ def _check_kernel(power, speed, stopped, rho, gear, mode, t_ice, t_em, dt, p, to
         tmax_m = motor_torque_max(w, p)
         if tmax_m < 0.0 or abs(tm) > tmax_m + tol:
             out_viol[k] |= V_MOTOR
-        pb = motor_battery_power(max(min(tm, tmax_m), -tmax_m), w, p) if tmax_m >= 0.0 else INF
+        b = battery_at(energy[k], p)    # the battery at the step's planned start state
+        pb = motor_battery_power(max(min(tm, tmax_m), -tmax_m), w, p, b) if tmax_m >= 0.0 else INF
         if not pb < INF:
             out_viol[k] |= V_MOTOR
         out_de[k] = pb * dt
@@ -154,7 +156,8 @@ def check_plan(params: Params, demand: Demand, plan: Plan, torque_tol: float = 1
                   np.ascontiguousarray(demand.stopped), np.ascontiguousarray(demand.air_density, float),
                   np.ascontiguousarray(plan.gear, np.int64),
                   np.ascontiguousarray(plan.mode, np.int64), np.ascontiguousarray(plan.t_ice, float),
-                  np.ascontiguousarray(plan.t_em, float), demand.dt, params, torque_tol, de, fuel, res, viol)
+                  np.ascontiguousarray(plan.t_em, float), np.ascontiguousarray(plan.soc[:-1], float) * params.e_cap,
+                  demand.dt, params, torque_tol, de, fuel, res, viol)
     fuel += params.eng_start * engine_starts(plan.mode, engine_on)   # each start's fuel, in its step
     best_effort = (plan.flags & (FLAG_BEYOND_DRIVETRAIN | FLAG_SPEED_BEYOND_TABLE)) != 0
     viol[best_effort] &= ~V_BALANCE

@@ -65,13 +65,14 @@ class ChargeDepletingSustaining:
         """(gear, mode, t_ice N m, t_em N m) for one step, or None if no point meets the demand (air_density:
         kg/m^3, the engine's full load)."""
         pts = self.points
-        n = pts.fill(power, speed, stopped, self.dt, air_density)
+        n = pts.fill(power, speed, stopped, self.dt, air_density, soc * self.params.e_cap)
         if n == 0:
             return None
         fuel, de, mode = pts.fuel[:n], pts.de[:n], pts.mode[:n]
         ok = self._ok[:n]
         if power > 0.0:     # (braking: the friction brakes take what the motor does not)
-            torque_reserve(pts.gear, pts.t_em, pts.mode, n, float(speed), float(power), self.dt, self.params, ok)
+            torque_reserve(pts.gear, pts.t_em, pts.mode, n, float(speed), float(power), self.dt, self.params,
+                           pts.battery, ok)
         else:
             ok[:] = True
         electric = _prefer(np.flatnonzero(mode != MODE_HYBRID), ok)      # fuel-free (and the standstill point)

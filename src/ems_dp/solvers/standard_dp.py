@@ -23,7 +23,9 @@ from ems_dp.solvers.ltdp.solver import require_soc_window
 from ems_dp.vehicle.demand import Demand
 from ems_dp.vehicle.metrics import engine_starts
 from ems_dp.vehicle.model import (
+    BATTERY_LIMIT_TOL,
     ac_power_for_battery,
+    battery_at,
     battery_internal_power,
     engine_fuel_rate,
     engine_torque_max,
@@ -36,6 +38,13 @@ from ems_dp.vehicle.model import (
     shaft_speed,
 )
 from ems_dp.vehicle.params import INF, MODE_ELECTRIC, MODE_HYBRID, MODE_STANDSTILL, Params
+
+
+@njit(cache=True, nogil=True)
+def terminal_battery(p):
+    """A lossless battery (no resistance) at p's voltage: with it a control's dE is its energy at the
+    terminals, which the battery of each state then turns into its own internal energy."""
+    return (p.v0, 0.0, 0.0)
 
 
 def max_controls(p: Params, t_step: float) -> int:
@@ -62,14 +71,15 @@ def _add(n, de, fuel, gear, tice, tem, o_de, o_fuel, o_gear, o_tice, o_tem):
 
 
 @njit(cache=True, nogil=True)
-def step_controls(P, v, stopped, rho, dt, p, t_step, tk, pk, o_de, o_fuel, o_gear, o_tice, o_tem):
-    """Enumerate the feasible controls of one step (air density rho kg/m^3): battery dE (J), fuel (kg), gear,
-    T_ice, T_em."""
+def step_controls(P, v, stopped, rho, dt, p, b, t_step, tk, pk, o_de, o_fuel, o_gear, o_tice, o_tem):
+    """Enumerate the feasible controls of one step (air density rho kg/m^3) with battery b (`battery_at`):
+    battery dE (J), fuel (kg), gear, T_ice, T_em. With the lossless b of `terminal_battery`, dE is the
+    energy at the battery's terminals (the state-dependent battery is applied per state)."""
     n = 0
     if stopped:
         return _add(n, 0.0, 0.0, 0, 0.0, 0.0, o_de, o_fuel, o_gear, o_tice, o_tem)
     t_wheel = P / v * p.r_wheel
-    p_ac_lim = ac_power_for_battery(p.p_batt_min, p)
+    p_ac_lim = ac_power_for_battery(p.p_batt_min, p, b)
     for g in range(p.ratios.shape[0]):
         ratio = p.ratios[g]
         w = shaft_speed(v, ratio, p.r_wheel)
@@ -79,7 +89,7 @@ def step_controls(P, v, stopped, rho, dt, p, t_step, tk, pk, o_de, o_fuel, o_gea
         t_req = gearbox_input_torque(t_wheel, g, w, p)
         if t_req >= 0.0:
             if t_req <= tmax_m:
-                pb = battery_internal_power(inverter_dc_power(nodes_eval(t_req, tk, pk), p.eta_inv), p)
+                pb = battery_internal_power(inverter_dc_power(nodes_eval(t_req, tk, pk), p.eta_inv), p, b)
                 if pb < INF:
                     n = _add(n, pb * dt, 0.0, g + 1, 0.0, t_req, o_de, o_fuel, o_gear, o_tice, o_tem)
         else:
@@ -90,13 +100,13 @@ def step_controls(P, v, stopped, rho, dt, p, t_step, tk, pk, o_de, o_fuel, o_gea
                 t_first = t_b
             else:
                 t_first = t_lo
-            pb = battery_internal_power(inverter_dc_power(nodes_eval(t_first, tk, pk), p.eta_inv), p)
+            pb = battery_internal_power(inverter_dc_power(nodes_eval(t_first, tk, pk), p.eta_inv), p, b)
             if pb < INF:
                 n = _add(n, pb * dt, 0.0, g + 1, 0.0, t_first, o_de, o_fuel, o_gear, o_tice, o_tem)
             i = int(math.ceil(t_first / t_step + 1e-9))
             while i * t_step <= 0.0:
                 tm = i * t_step
-                pb = battery_internal_power(inverter_dc_power(nodes_eval(tm, tk, pk), p.eta_inv), p)
+                pb = battery_internal_power(inverter_dc_power(nodes_eval(tm, tk, pk), p.eta_inv), p, b)
                 if pb < INF:
                     n = _add(n, pb * dt, 0.0, g + 1, 0.0, tm, o_de, o_fuel, o_gear, o_tice, o_tem)
                 i += 1
@@ -111,7 +121,7 @@ def step_controls(P, v, stopped, rho, dt, p, t_step, tk, pk, o_de, o_fuel, o_gea
             te = tmax_e if c == p.eng_kinks.shape[0] else p.eng_t[p.eng_kinks[c]]
             if c < p.eng_kinks.shape[0] and te >= tmax_e:
                 continue
-            f, de, tm = hybrid_at_engine_torque(t_req, w, te, dt, tmax_e, tmax_m, p, tk, pk)
+            f, de, tm = hybrid_at_engine_torque(t_req, w, te, dt, tmax_e, tmax_m, p, b, tk, pk)
             if f < INF:
                 n = _add(n, de, f, g + 1, te, tm, o_de, o_fuel, o_gear, o_tice, o_tem)
         i = int(math.ceil(lo / t_step - 1e-9))
@@ -123,7 +133,7 @@ def step_controls(P, v, stopped, rho, dt, p, t_step, tk, pk, o_de, o_fuel, o_gea
             te = t_req - tm
             if te < 0.0:
                 te = 0.0
-            pb = battery_internal_power(inverter_dc_power(nodes_eval(tm, tk, pk), p.eta_inv), p)
+            pb = battery_internal_power(inverter_dc_power(nodes_eval(tm, tk, pk), p.eta_inv), p, b)
             if pb == INF:
                 continue
             f = engine_fuel_rate(te, w, rho, p)
@@ -168,6 +178,18 @@ def _edge_value(J, j, w):
     return b
 
 
+@njit(cache=True, nogil=True)
+def state_batteries(grid, p):
+    """The battery (`battery_at`) of every grid state (J): open-circuit voltage (V) and R / V_oc^2 (1/W)
+    discharging and charging, as three arrays."""
+    n = grid.shape[0]
+    bv, brd, brc = np.empty(n), np.empty(n), np.empty(n)
+    for i in range(n):
+        v, rd, rc = battery_at(grid[i], p)
+        bv[i], brd[i], brc[i] = v, rd / (v * v), rc / (v * v)
+    return bv, brd, brc
+
+
 def feasibility_bound(e_target: float, de_min: np.ndarray, e_lo: float, de: float) -> np.ndarray:
     """Fractional grid index, per step boundary, of the least battery energy from which the target e_target
     (J) is reachable: the target, plus the least battery-energy change of every step to the end (de_min, J;
@@ -183,17 +205,30 @@ def feasibility_bound(e_target: float, de_min: np.ndarray, e_lo: float, de: floa
 
 @njit(cache=True, nogil=True)
 def control_bounds(power, speed, stopped, rho, dt, p, t_step, de_min, de_max, n_ctrl):
-    """Per-step least and largest dE over the feasible controls (for the reachable cone)."""
+    """Per-step least and largest dE over the feasible controls (for the reachable cone). With the battery
+    over the state (p.bat_model 1): over the batteries of the curves' points, widened by 0.1 %."""
     tk, pk, o_de, o_fuel, o_gear, o_tice, o_tem = control_scratch(p, n_ctrl)
+    b = terminal_battery(p) if p.bat_model else battery_at(0.0, p)
     for k in range(power.shape[0]):
-        n = step_controls(power[k], speed[k], stopped[k], rho[k], dt, p, t_step, tk, pk, o_de, o_fuel, o_gear,
+        n = step_controls(power[k], speed[k], stopped[k], rho[k], dt, p, b, t_step, tk, pk, o_de, o_fuel, o_gear,
                           o_tice, o_tem)
-        if n == 0:
-            de_min[k] = np.nan
-            de_max[k] = np.nan
-        else:
-            de_min[k] = o_de[:n].min()
-            de_max[k] = o_de[:n].max()
+        lo = np.inf
+        hi = -np.inf
+        for u in range(n):
+            if p.bat_model == 0:
+                lo = min(lo, o_de[u])
+                hi = max(hi, o_de[u])
+                continue
+            for i in range(p.bat_v.shape[0]):
+                pb = battery_internal_power(o_de[u] / dt, p, (p.bat_v[i], p.bat_rd[i], p.bat_rc[i]))
+                if pb < INF:
+                    lo = min(lo, pb * dt)
+                    hi = max(hi, pb * dt)
+        if p.bat_model and lo <= hi:
+            lo -= 1e-3 * abs(lo)
+            hi += 1e-3 * abs(hi)
+        de_min[k] = lo if lo <= hi else np.nan
+        de_max[k] = hi if lo <= hi else np.nan
 
 
 def reachable_cone(j0: float, s_min: np.ndarray, s_max: np.ndarray, n: int):
@@ -212,8 +247,26 @@ def reachable_cone(j0: float, s_min: np.ndarray, s_max: np.ndarray, n: int):
 
 
 @njit(cache=True, nogil=True)
+def _accumulate_states(acc, nxt, f, p_dc, scale, lo, hi, c, p_max, p_min, xb):
+    """acc[i] = min(acc[i], f + cost-to-go at state i's own successor) for the states lo..hi, a control drawing
+    p_dc (W) at the terminals: the internal power 2 p_dc / (1 + sqrt(1 - 4 p_dc c_i)) with c_i = R / V_oc^2
+    of state i (as battery_internal_power; +inf beyond the resistance or the power limits), scale = dt /
+    de_step."""
+    for i in range(lo, hi + 1):
+        disc = 1.0 - 4.0 * p_dc * c[i]
+        if disc < 0.0:
+            continue
+        pb = 2.0 * p_dc / (1.0 + math.sqrt(disc))
+        if pb > p_max or pb < p_min:
+            continue
+        v = f + _interp_grid(nxt, i - pb * scale, xb)
+        if v < acc[i]:
+            acc[i] = v
+
+
+@njit(cache=True, nogil=True)
 def backward_chunk(k_hi, k_lo, power, speed, stopped, rho, dt, p, t_step, de_step, J, J_off, start, cone_lo, cone_hi,
-                   xb, n_ctrl, tmp):
+                   xb, n_ctrl, tmp, bv, brd, brc):
     """Cost-to-go J[k] for k = k_hi-1 down to k_lo, given J[k_hi] (rows outside the cone are +inf; xb: the
     feasibility bound per step boundary, `feasibility_bound`).
 
@@ -224,12 +277,13 @@ def backward_chunk(k_hi, k_lo, power, speed, stopped, rho, dt, p, t_step, de_ste
     tk, pk, o_de, o_fuel, o_gear, o_tice, o_tem = control_scratch(p, n_ctrl)
     N = J.shape[1]
     two = J_off.shape[0] > 0
+    bc = terminal_battery(p) if p.bat_model else battery_at(0.0, p)
     for k in range(k_hi - 1, k_lo - 1, -1):
         row = J[k]
         for i in range(N):
             row[i] = INF
             tmp[i] = INF
-        n = step_controls(power[k], speed[k], stopped[k], rho[k], dt, p, t_step, tk, pk, o_de, o_fuel, o_gear,
+        n = step_controls(power[k], speed[k], stopped[k], rho[k], dt, p, bc, t_step, tk, pk, o_de, o_fuel, o_gear,
                           o_tice, o_tem)
         lo_k = cone_lo[k]
         hi_k = cone_hi[k]
@@ -238,6 +292,12 @@ def backward_chunk(k_hi, k_lo, power, speed, stopped, rho, dt, p, t_step, de_ste
             on = f > 0.0                    # the engine burns fuel exactly when it runs
             nxt = J[k + 1] if (on or not two) else J_off[k + 1]
             acc = row if (on or not two) else tmp
+            if p.bat_model:                 # the battery of each state: its own successor
+                p_dc = o_de[u] / dt
+                _accumulate_states(acc, nxt, f, p_dc, dt / de_step, lo_k, hi_k, brd if p_dc > 0.0 else brc,
+                                   p.p_batt_max * (1.0 + BATTERY_LIMIT_TOL), p.p_batt_min * (1.0 + BATTERY_LIMIT_TOL),
+                                   xb[k + 1])
+                continue
             s = -o_de[u] / de_step          # successor index = i + s
             jf = int(math.floor(s + 1e-9))
             w = s - jf
@@ -277,14 +337,15 @@ def backward_chunk(k_hi, k_lo, power, speed, stopped, rho, dt, p, t_step, de_ste
 def forward_pass(power, speed, stopped, rho, dt, p, t_step, de_step, e_lo, J, J_off, start, z0, e0, xb, n_ctrl,
                  out_gear, out_tice, out_tem, out_fuel, out_e):
     """Optimal controls from the exact initial energy e0 against the stored cost-to-go (engine state
-    z0 before the first step, with engine states; see backward_chunk)."""
+    z0 before the first step, with engine states; see backward_chunk), the battery at each exact state."""
     tk, pk, o_de, o_fuel, o_gear, o_tice, o_tem = control_scratch(p, n_ctrl)
     two = J_off.shape[0] > 0
     z = z0
     e = e0
     out_e[0] = e
     for k in range(power.shape[0]):
-        n = step_controls(power[k], speed[k], stopped[k], rho[k], dt, p, t_step, tk, pk, o_de, o_fuel, o_gear,
+        b = battery_at(e, p)
+        n = step_controls(power[k], speed[k], stopped[k], rho[k], dt, p, b, t_step, tk, pk, o_de, o_fuel, o_gear,
                           o_tice, o_tem)
         best = INF
         bu = -1
@@ -343,14 +404,16 @@ class StandardDP:
         rho = np.ascontiguousarray(demand.air_density, dtype=np.float64)
         de_min = np.empty(K)
         de_max = np.empty(K)
+        e_lo = p.e_min
+        N = int(math.floor((p.e_max - p.e_min) / de + 1e-9)) + 1
+        grid = e_lo + de * np.arange(N)
+        bv, brd, brc = state_batteries(grid, p)
         control_bounds(power, speed, stopped, rho, dt, p, self.t_step, de_min, de_max, n_ctrl)
         bad = np.flatnonzero(~np.isfinite(de_min))
         if bad.size:
             k = int(bad[0])
             raise InfeasibleError(f"no feasible control at step {start_step + k} (power "
                                   f"{power[k] / 1e3:.1f} kW at {speed[k] * 3.6:.1f} km/h)")
-        e_lo = p.e_min
-        N = int(math.floor((p.e_max - p.e_min) / de + 1e-9)) + 1
         e0 = soc_initial * p.e_cap
         cone_lo, cone_hi = reachable_cone((e0 - e_lo) / de, de_min / de, de_max / de, N)
         xb = feasibility_bound(soc_final * p.e_cap, de_min, e_lo, de)
@@ -359,7 +422,6 @@ class StandardDP:
         J = np.empty((K + 1, N), np.float32)
         J_off = np.empty((K + 1 if two else 0, N), np.float32)
         tmp = np.empty(N, np.float32)
-        grid = e_lo + de * np.arange(N)
         J[K] = np.where(grid >= soc_final * p.e_cap - 1e-6, 0.0, INF)
         if two:
             J_off[K] = J[K]
@@ -368,7 +430,7 @@ class StandardDP:
         while k > 0:
             k_lo = max(0, k - chunk)
             backward_chunk(k, k_lo, power, speed, stopped, rho, dt, p, self.t_step, de, J, J_off, p.eng_start, cone_lo,
-                           cone_hi, xb, n_ctrl, tmp)
+                           cone_hi, xb, n_ctrl, tmp, bv, brd, brc)
             k = k_lo
             if progress:
                 progress(K - k, K)

@@ -15,6 +15,7 @@ import numpy as np
 from numba import njit
 
 from ems_dp.vehicle.model import (
+    battery_at,
     electric_range,
     electric_torque,
     engine_fuel_rate,
@@ -51,7 +52,7 @@ def max_points(params: Params) -> int:
 
 
 @njit(cache=True, nogil=True)
-def step_points(P, v, stopped, rho, dt, p, n_sub, gear, mode, t_ice, t_em, fuel, de):
+def step_points(P, v, stopped, rho, dt, p, b, n_sub, gear, mode, t_ice, t_em, fuel, de):
     """Fill the arrays with the feasible operating points of one step; returns how many.
 
     P: W wheel power, v: m/s mean speed, rho: kg/m^3 air density (the engine's full load), dt: s. Arrays of
@@ -73,11 +74,11 @@ def step_points(P, v, stopped, rho, dt, p, n_sub, gear, mode, t_ice, t_em, fuel,
     n_e = p.eng_t.shape[0]
     for g in range(p.ratios.shape[0]):
         ratio = p.ratios[g]
-        lo, _hi, t_req = electric_range(P, v, g, dt, p, tk, pk)      # fills tk/pk at this speed
+        lo, _hi, t_req = electric_range(P, v, g, dt, p, b, tk, pk)      # fills tk/pk at this speed
         w = shaft_speed(v, ratio, p.r_wheel)
         tm_max = motor_nodes(w, p, tk, pk)
         if lo == lo:
-            tm = electric_torque(lo, t_req, tm_max, dt, p, tk, pk)
+            tm = electric_torque(lo, t_req, tm_max, dt, p, b, tk, pk)
             if tm == tm:
                 gear[n] = g + 1
                 mode[n] = MODE_ELECTRIC
@@ -100,7 +101,7 @@ def step_points(P, v, stopped, rho, dt, p, n_sub, gear, mode, t_ice, t_em, fuel,
                     continue          # above full load: the last point is full load itself
             else:
                 te = te_max
-            f, d, tm = hybrid_at_engine_torque(t_req, w, te, dt, te_max, tm_max, p, tk, pk)
+            f, d, tm = hybrid_at_engine_torque(t_req, w, te, dt, te_max, tm_max, p, b, tk, pk)
             if f < INF and p.p_batt_min * dt <= d <= p.p_batt_max * dt:
                 gear[n] = g + 1
                 mode[n] = MODE_HYBRID
@@ -162,11 +163,13 @@ class StepPoints:
         self.de = np.empty(m)
         self.n = 0
 
-    def fill(self, power: float, speed: float, stopped: bool, dt: float, air_density: float) -> int:
-        """The points of a step (see `step_points`; air_density kg/m^3). A traction demand beyond the
-        drivetrain gets the points of the highest power it meets at that speed (best effort,
-        `self.best_effort` True)."""
-        args = (float(speed), bool(stopped), float(air_density), float(dt), self.params, ENGINE_SUBDIVISIONS,
+    def fill(self, power: float, speed: float, stopped: bool, dt: float, air_density: float, energy: float) -> int:
+        """The points of a step (see `step_points`; air_density kg/m^3) from battery energy `energy` (J, the
+        battery's state, `battery_at`; kept as `self.battery`). A traction demand beyond the drivetrain gets
+        the points of the highest power it meets at that speed (best effort, `self.best_effort` True)."""
+        self.battery = battery_at(float(energy), self.params)
+        args = (float(speed), bool(stopped), float(air_density), float(dt), self.params, self.battery,
+                ENGINE_SUBDIVISIONS,
                 self.gear, self.mode, self.t_ice, self.t_em, self.fuel, self.de)
         self.n = step_points(float(power), *args)
         self.best_effort = False
@@ -198,13 +201,13 @@ def step_end_speed(power, speed, dt, p):
 
 
 @njit(cache=True, nogil=True)
-def torque_reserve(gear, t_em, mode, n, speed, power, dt, p, out):
+def torque_reserve(gear, t_em, mode, n, speed, power, dt, p, b, out):
     """out[i]: point i leaves the motor a reserve for the driver's correction within the step (at least
     RESERVE_NM and RESERVE_SHARE of its torque limit, either direction) at the step's mean speed (m/s) and
     at the speed it ends at (step_end_speed of its mean wheel power, W, over dt s), and a hybrid point's
     engine stays below its top speed there. In traction (power > 0) the battery must also give the motor
     that reserve: an electric point at the battery's current limit fell short of the demand within its step
-    (friction brakes cover a braking step's shortfall)."""
+    (friction brakes cover a braking step's shortfall). b: the battery (`battery_at`)."""
     v_end = step_end_speed(power, speed, dt, p)
     for i in range(n):
         g = gear[i]
@@ -220,6 +223,6 @@ def torque_reserve(gear, t_em, mode, n, speed, power, dt, p, out):
         ok = (tmax >= need and motor_torque_max(w_end, p) >= need
               and (mode[i] != MODE_HYBRID or w_end <= p.eng_wmax))
         if ok and power > 0.0:
-            ok = (motor_battery_power(t_em[i] + reserve, w, p) < INF
-                  and motor_battery_power(t_em[i] + reserve, w_end, p) < INF)
+            ok = (motor_battery_power(t_em[i] + reserve, w, p, b) < INF
+                  and motor_battery_power(t_em[i] + reserve, w_end, p, b) < INF)
         out[i] = ok

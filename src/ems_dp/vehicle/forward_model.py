@@ -27,6 +27,7 @@ from ems_dp.plan import Plan
 from ems_dp.vehicle.demand import drive_demand, drive_elevation
 from ems_dp.vehicle.model import (
     air_density,
+    battery_at,
     battery_internal_power,
     engine_fuel_rate,
     engine_torque_max,
@@ -55,14 +56,15 @@ N_OUT = 9
 
 
 @njit(cache=True, nogil=True)
-def _motor_pbatt(t, w, p):
+def _motor_pbatt(t, w, p, b):
     p_ac = t * w + motor_loss(t, w, p)
-    return battery_internal_power(inverter_dc_power(p_ac, p.eta_inv), p)
+    return battery_internal_power(inverter_dc_power(p_ac, p.eta_inv), p, b)
 
 
 @njit(cache=True, nogil=True)
-def _limit_motor(t, w, p):
-    """Motor torque within torque and battery limits (bisection towards 0). Returns (t, saturated)."""
+def _limit_motor(t, w, p, b):
+    """Motor torque within torque and battery (b, `battery_at`) limits (bisection towards 0). Returns (t,
+    saturated)."""
     tmax = motor_torque_max(w, p)
     if tmax < 0.0:
         return 0.0, t != 0.0
@@ -73,13 +75,13 @@ def _limit_motor(t, w, p):
     elif t < -tmax:
         t = -tmax
         sat = True
-    if _motor_pbatt(t, w, p) < INF:
+    if _motor_pbatt(t, w, p, b) < INF:
         return t, sat
     lo = 0.0
     hi = t
     for _ in range(40):
         mid = 0.5 * (lo + hi)
-        if _motor_pbatt(mid, w, p) < INF:
+        if _motor_pbatt(mid, w, p, b) < INF:
             lo = mid
         else:
             hi = mid
@@ -163,7 +165,9 @@ def advance(state, v_cyc0, v_cyc1, gear, mode, t_ice_plan, t_em_plan, t_brake_pl
         # the motor takes the planned torque plus the driver's correction, within its limits; what traction
         # it cannot give the running engine gives, up to its full load (a powertrain controller would);
         # the brakes take the planned friction and any braking the motor cannot
-        t_em, sat = _limit_motor(t_em_plan + t_corr, w, p)
+        # the battery at the internal step's start (its open-circuit voltage and resistance over the SOC)
+        bat = battery_at(state[S_ENERGY], p)
+        t_em, sat = _limit_motor(t_em_plan + t_corr, w, p, bat)
         if sat:
             events |= EV_MOTOR_SATURATED
         rest = t_brake_plan + t_em_plan + t_corr - t_em
@@ -192,7 +196,7 @@ def advance(state, v_cyc0, v_cyc1, gear, mode, t_ice_plan, t_em_plan, t_brake_pl
         if v_new < 0.0:
             v_new = 0.0
         w_mean = shaft_speed(0.5 * (v + v_new), ratio, p.r_wheel)
-        pb = _motor_pbatt(t_em, w_mean, p)
+        pb = _motor_pbatt(t_em, w_mean, p, bat)
         if not pb < INF:
             pb = 0.0
         fr = 0.0

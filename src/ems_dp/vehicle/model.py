@@ -241,15 +241,41 @@ BATTERY_LIMIT_TOL = 1e-5     # -, relative: what a battery power may exceed its 
 
 
 @njit(cache=True, nogil=True)
-def battery_internal_power(p_dc, p):
-    """Internal (chemical) battery power, W, delivering p_dc at the terminals (eq. 12).
+def battery_at(e, p):
+    """The battery at internal energy e (J): (open-circuit voltage V, discharge resistance ohm, charge
+    resistance ohm), the tuple `b` the battery functions take. Constant (V0, R, R) with `battery.model:
+    constant`; with `table`, linear between the cell table's points over the state of energy e / e_cap
+    (clamped to 0..1)."""
+    if p.bat_model == 0:
+        return (p.v0, p.r_batt, p.r_batt)
+    n = p.bat_v.shape[0]
+    x = min(max(e / p.e_cap, 0.0), 1.0) * (n - 1)
+    i = min(int(x), n - 2)
+    f = x - i
+    return (p.bat_v[i] + f * (p.bat_v[i + 1] - p.bat_v[i]), p.bat_rd[i] + f * (p.bat_rd[i + 1] - p.bat_rd[i]),
+            p.bat_rc[i] + f * (p.bat_rc[i + 1] - p.bat_rc[i]))
 
-    Positive = discharge. +inf if the resistance cannot deliver p_dc or a current limit is exceeded.
+
+@njit(cache=True, nogil=True)
+def nominal_battery(p):
+    """The battery at half its energy: what the lookup tables are built with (the online solve evaluates
+    every edge with the battery of its own step)."""
+    return battery_at(0.5 * p.e_cap, p)
+
+
+@njit(cache=True, nogil=True)
+def battery_internal_power(p_dc, p, b):
+    """Internal (chemical) battery power, W, delivering p_dc at the terminals (eq. 12), for the battery
+    b = (V0, R discharging, R charging) of `battery_at`.
+
+    Positive = discharge. +inf if the resistance cannot deliver p_dc or a power limit is exceeded.
     """
-    disc = p.v0 * p.v0 - 4.0 * p_dc * p.r_batt
+    v0 = b[0]
+    r = b[1] if p_dc > 0.0 else b[2]
+    disc = v0 * v0 - 4.0 * p_dc * r
     if disc < 0.0:
         return INF
-    p_batt = 2.0 * p.v0 * p_dc / (p.v0 + math.sqrt(disc))
+    p_batt = 2.0 * v0 * p_dc / (v0 + math.sqrt(disc))
     # the limits to the tolerance of the inversions: a point planned at a limit is realised by invert_p_ac
     # within 1e-6 of its AC power, which the battery's resistance amplifies up to ~2x at its current limit
     if p_batt > p.p_batt_max * (1.0 + BATTERY_LIMIT_TOL) or p_batt < p.p_batt_min * (1.0 + BATTERY_LIMIT_TOL):
@@ -258,20 +284,22 @@ def battery_internal_power(p_dc, p):
 
 
 @njit(cache=True, nogil=True)
-def battery_terminal_power(p_batt, r_batt, v0):
-    """Terminal power, W, for internal power p_batt (eq. 13): P_dc = P_batt - (P_batt / V0)^2 R."""
-    i = p_batt / v0
-    return p_batt - i * i * r_batt
+def battery_terminal_power(p_batt, b):
+    """Terminal power, W, for internal power p_batt (eq. 13): P_dc = P_batt - (P_batt / V0)^2 R, R the
+    discharge or charge resistance of b (`battery_at`) by the sign of p_batt."""
+    i = p_batt / b[0]
+    return p_batt - i * i * (b[1] if p_batt > 0.0 else b[2])
 
 
 @njit(cache=True, nogil=True)
-def motor_battery_power(t, w, p):
-    """Internal battery power, W, for motor torque t (N m) at speed w (rad/s); +inf if infeasible."""
+def motor_battery_power(t, w, p, b):
+    """Internal battery power, W, for motor torque t (N m) at speed w (rad/s) from battery b (`battery_at`);
+    +inf if infeasible."""
     tmax = motor_torque_max(w, p)
     if tmax < 0.0 or abs(t) > tmax + 1e-9:
         return INF
     p_ac = t * w + motor_loss(t, w, p)  # eq. 10, losses always added
-    return battery_internal_power(inverter_dc_power(p_ac, p.eta_inv), p)
+    return battery_internal_power(inverter_dc_power(p_ac, p.eta_inv), p, b)
 
 
 @njit(cache=True, nogil=True)
@@ -334,9 +362,9 @@ def invert_p_ac(target, t_lo, t_hi, tk, pk):
 
 
 @njit(cache=True, nogil=True)
-def ac_power_for_battery(p_batt, p):
-    """AC power, W, at the motor terminals that makes the battery deliver p_batt internally."""
-    return inverter_ac_power(battery_terminal_power(p_batt, p.r_batt, p.v0), p.eta_inv)
+def ac_power_for_battery(p_batt, p, b):
+    """AC power, W, at the motor terminals that makes battery b (`battery_at`) deliver p_batt internally."""
+    return inverter_ac_power(battery_terminal_power(p_batt, b), p.eta_inv)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -344,7 +372,7 @@ def ac_power_for_battery(p_batt, p):
 # ---------------------------------------------------------------------------------------------
 
 @njit(cache=True, nogil=True)
-def regen_max_power(t_req, tmax, p, tk, pk):
+def regen_max_power(t_req, tmax, p, b, tk, pk):
     """Lowest AC power, W (most regeneration), for a braking request t_req < 0 at the speed of the
     motor nodes tk/pk, within the motor torque limit tmax and the battery charge limit."""
     t_lo = max(t_req, -tmax)
@@ -356,11 +384,11 @@ def regen_max_power(t_req, tmax, p, tk, pk):
     p0 = nodes_eval(0.0, tk, pk)
     if p0 < pmin:
         pmin = p0
-    return max(pmin, ac_power_for_battery(p.p_batt_min, p))
+    return max(pmin, ac_power_for_battery(p.p_batt_min, p, b))
 
 
 @njit(cache=True, nogil=True)
-def electric_range(P, v, g, dt, p, tk, pk):
+def electric_range(P, v, g, dt, p, b, tk, pk):
     """Fuel-free edges of gear index g (0-based) at wheel power P (W) and speed v > 0 (m/s), clutch open.
 
     Returns (de_lo, de_hi, t_req): the battery-energy changes (J) reachable without fuel and the request
@@ -377,29 +405,29 @@ def electric_range(P, v, g, dt, p, tk, pk):
     if t_req >= 0.0:
         if t_req > tmax:
             return np.nan, np.nan, t_req
-        pb = battery_internal_power(inverter_dc_power(nodes_eval(t_req, tk, pk), p.eta_inv), p)
+        pb = battery_internal_power(inverter_dc_power(nodes_eval(t_req, tk, pk), p.eta_inv), p, b)
         if pb == INF:
             return np.nan, np.nan, t_req
         return pb * dt, pb * dt, t_req
-    lo = battery_internal_power(inverter_dc_power(regen_max_power(t_req, tmax, p, tk, pk), p.eta_inv), p)
-    hi = battery_internal_power(inverter_dc_power(nodes_eval(0.0, tk, pk), p.eta_inv), p)
+    lo = battery_internal_power(inverter_dc_power(regen_max_power(t_req, tmax, p, b, tk, pk), p.eta_inv), p, b)
+    hi = battery_internal_power(inverter_dc_power(nodes_eval(0.0, tk, pk), p.eta_inv), p, b)
     if lo == INF or hi == INF:
         return np.nan, np.nan, t_req
     return lo * dt, hi * dt, t_req
 
 
 @njit(cache=True, nogil=True)
-def electric_torque(de, t_req, tmax, dt, p, tk, pk):
+def electric_torque(de, t_req, tmax, dt, p, b, tk, pk):
     """Motor torque (N m) of a fuel-free edge with battery-energy change de (J) for request t_req, motor
     limit tmax and nodes tk/pk at the gear's speed: t_req in traction; in braking the largest torque in
     [max(t_req, -tmax), 0] (the least friction) drawing exactly de. NaN if none."""
     if t_req >= 0.0:
         return t_req
-    return invert_p_ac(ac_power_for_battery(de / dt, p), max(t_req, -tmax), 0.0, tk, pk)
+    return invert_p_ac(ac_power_for_battery(de / dt, p, b), max(t_req, -tmax), 0.0, tk, pk)
 
 
 @njit(cache=True, nogil=True)
-def hybrid_split(t_req, w, de, dt, t_ice_max, t_em_max, p, tk, pk):
+def hybrid_split(t_req, w, de, dt, t_ice_max, t_em_max, p, b, tk, pk):
     """Engine-on split at shaft speed w (rad/s) that changes the battery energy by exactly de (J).
 
     The motor (limit t_em_max, nodes tk/pk at w) draws de / dt from the battery with the largest such
@@ -413,7 +441,7 @@ def hybrid_split(t_req, w, de, dt, t_ice_max, t_em_max, p, tk, pk):
     hi = min(t_req, t_em_max)
     if lo > hi:
         return INF, np.nan, np.nan
-    tm = invert_p_ac(ac_power_for_battery(pb, p), lo, hi, tk, pk)
+    tm = invert_p_ac(ac_power_for_battery(pb, p, b), lo, hi, tk, pk)
     if tm != tm:
         return INF, np.nan, np.nan
     te = max(t_req - tm, 0.0)
@@ -423,7 +451,7 @@ def hybrid_split(t_req, w, de, dt, t_ice_max, t_em_max, p, tk, pk):
 
 
 @njit(cache=True, nogil=True)
-def hybrid_point(P, v, g, de, dt, rho, p, tk, pk):
+def hybrid_point(P, v, g, de, dt, rho, p, b, tk, pk):
     """Engine-on operating point in gear index g (0-based) at wheel power P (W), speed v (m/s), realising
     battery-energy change de (J), with the limits at exactly this speed and air density rho (kg/m^3).
     Returns (fuel kg, t_ice, t_em, t_req)."""
@@ -433,12 +461,12 @@ def hybrid_point(P, v, g, de, dt, rho, p, tk, pk):
     tmax_m = motor_nodes(w, p, tk, pk)
     if tmax_e < 0.0 or tmax_m < 0.0:
         return INF, np.nan, np.nan, t_req
-    f, te, tm = hybrid_split(t_req, w, de, dt, tmax_e, tmax_m, p, tk, pk)
+    f, te, tm = hybrid_split(t_req, w, de, dt, tmax_e, tmax_m, p, b, tk, pk)
     return f, te, tm, t_req
 
 
 @njit(cache=True, nogil=True)
-def hybrid_at_engine_torque(t_req, w, te, dt, t_ice_max, t_em_max, p, tk, pk):
+def hybrid_at_engine_torque(t_req, w, te, dt, t_ice_max, t_em_max, p, b, tk, pk):
     """Engine-on point with the engine at torque te (0..t_ice_max) and the motor (limit t_em_max, nodes
     tk/pk at w) taking the rest of t_req. Returns (fuel kg, dE J, t_em); fuel +inf if infeasible."""
     if te > t_ice_max + 1e-9 or te < 0.0:
@@ -446,7 +474,7 @@ def hybrid_at_engine_torque(t_req, w, te, dt, t_ice_max, t_em_max, p, tk, pk):
     tm = t_req - te
     if abs(tm) > t_em_max + 1e-9:
         return INF, np.nan, np.nan
-    pb = battery_internal_power(inverter_dc_power(nodes_eval(tm, tk, pk), p.eta_inv), p)
+    pb = battery_internal_power(inverter_dc_power(nodes_eval(tm, tk, pk), p.eta_inv), p, b)
     if pb == INF:
         return INF, np.nan, np.nan
     return engine_fuel_map(te, w, p) * dt, pb * dt, tm
@@ -505,3 +533,63 @@ def split_walk(p_ac, t_req, hi, t_min, p_min, tk, pk, frow, eng_t, jm, je):
         je += 1
     fr = frow[je] + (te - eng_t[je]) / (eng_t[je + 1] - eng_t[je]) * (frow[je + 1] - frow[je])
     return fr, te, tm, jm, je
+
+
+@njit(cache=True, nogil=True)
+def battery_path(speed, stopped, gear, t_em, de_planned, e0, dt, p, out):
+    """Battery energy (J) at every step boundary (out, K + 1) from e0 for motor torques t_em (N m) in gears
+    `gear` at the steps' speeds (m/s), each step with the battery of the state it starts from
+    (`battery_at`): the exact energies of a plan whose edges were evaluated with other batteries. A step
+    whose torque the battery of its own state cannot take keeps its planned change de_planned[k] (J)."""
+    out[0] = e0
+    for k in range(speed.shape[0]):
+        g = gear[k]
+        if stopped[k] or g < 1:
+            out[k + 1] = out[k]
+            continue
+        w = shaft_speed(speed[k], p.ratios[g - 1], p.r_wheel)
+        pb = motor_battery_power(t_em[k], w, p, battery_at(out[k], p))
+        out[k + 1] = out[k] - (pb * dt if pb < INF else de_planned[k])
+
+
+@njit(cache=True, nogil=True)
+def step_batteries(energy, p, out):
+    """out[k] = the battery (`battery_at`: V, ohm, ohm) at energy[k] (J), for k of energy."""
+    for k in range(energy.shape[0]):
+        v, rd, rc = battery_at(energy[k], p)
+        out[k, 0] = v
+        out[k, 1] = rd
+        out[k, 2] = rc
+
+
+@njit(cache=True, nogil=True)
+def battery_terminal(e, p_batt, p):
+    """(terminal voltage V, current A > 0 discharging) of the battery at energy e (J) delivering internal
+    power p_batt (W): I = p_batt / V_oc, V = V_oc - I R."""
+    v_oc, r_dis, r_chg = battery_at(e, p)
+    current = p_batt / v_oc
+    return v_oc - current * (r_dis if current > 0.0 else r_chg), current
+
+
+@njit(cache=True, nogil=True)
+def battery_sensitivity(energy, dt, p, out):
+    """out[k]: how much more internal energy (J) step k draws for its terminal power per J its start state
+    is lower, along the battery energies `energy` (J, K + 1 boundaries): d(dE_k)/dE at the terminal power
+    that moves energy[k] to energy[k + 1], dt * d(P_internal)/dc * dc/dE with c = R / V_oc^2 of the current's
+    direction (0 with the constant battery)."""
+    h = 0.0025 * p.e_cap            # half a cell of the battery's state-of-energy grid
+    for k in range(out.shape[0]):
+        e = energy[k]
+        pc = (e - energy[k + 1]) / dt
+        if p.bat_model == 0 or pc == 0.0:
+            out[k] = 0.0
+            continue
+        b = battery_at(e, p)
+        c = (b[1] if pc > 0.0 else b[2]) / (b[0] * b[0])
+        hi = battery_at(e + h, p)
+        lo = battery_at(e - h, p)
+        slope = ((hi[1] if pc > 0.0 else hi[2]) / (hi[0] * hi[0]) - (lo[1] if pc > 0.0 else lo[2]) / (lo[0] * lo[0])) \
+            / (2.0 * h)
+        # P_dc = P - c P^2 at fixed P_dc: dP/dc = P^2 / (1 - 2 c P), held to twice its small-signal value
+        # (it grows without bound at the resistance's most power, V^2 / 4R)
+        out[k] = -dt * pc * pc / max(1.0 - 2.0 * c * pc, 0.5) * slope

@@ -13,8 +13,8 @@ from numba.experimental import structref
 
 from ems_dp.config import VehicleConfig
 from ems_dp.contract import Mode
-from ems_dp.maps import (load_engine_map, load_inverter_loss, load_motor_map, load_transmission_loss,
-                         with_inverter_losses)
+from ems_dp.maps import (load_battery_curves, load_engine_map, load_inverter_loss, load_motor_map,
+                         load_transmission_loss, with_inverter_losses)
 
 # Operating modes as plain ints for the numba kernels (defined in contract.Mode)
 MODE_STANDSTILL = int(Mode.STANDSTILL)
@@ -71,10 +71,14 @@ class _ParamFields(NamedTuple):
     mot_pmax: float        # W
     mot_wmax: float        # rad/s
     eta_inv: float         # -
-    v0: float              # V, open-circuit voltage
-    r_batt: float          # ohm
-    p_batt_max: float      # W, internal (chemical) power limit, discharge (V0 * I_max)
-    p_batt_min: float      # W, internal power limit, charge (negative)
+    v0: float              # V, open-circuit voltage (battery.model table: the mean over the SOC range)
+    r_batt: float          # ohm (battery.model table: the discharge resistance at SOC 0.5)
+    bat_model: int         # 0: V0 and R constant (battery.model: constant), 1: the curves below
+    bat_v: np.ndarray      # V, pack open-circuit voltage on a uniform state-of-energy grid 0..1 (e / e_cap)
+    bat_rd: np.ndarray     # ohm, pack discharge resistance on the same grid
+    bat_rc: np.ndarray     # ohm, pack charge resistance on the same grid
+    p_batt_max: float      # W, internal (chemical) power limit, discharge (I_max x the lowest V0 of the window)
+    p_batt_min: float      # W, internal power limit, charge (negative; the same rule)
     e_cap: float           # J, nominal battery energy
     e_min: float           # J, usable window low
     e_max: float           # J, usable window high
@@ -107,7 +111,10 @@ class Params(structref.StructRefProxy):
             trans_w=np.ascontiguousarray(fields["trans_w"], np.float64),
             trans_t=np.ascontiguousarray(fields["trans_t"], np.float64), trans_table=int(fields["trans_table"]),
             eng_kinks=np.ascontiguousarray(fields["eng_kinks"], np.int64),
-            air_model=int(fields["air_model"]), eng_derate=int(fields["eng_derate"]))
+            air_model=int(fields["air_model"]), eng_derate=int(fields["eng_derate"]),
+            bat_model=int(fields["bat_model"]), bat_v=np.ascontiguousarray(fields["bat_v"], np.float64),
+            bat_rd=np.ascontiguousarray(fields["bat_rd"], np.float64),
+            bat_rc=np.ascontiguousarray(fields["bat_rc"], np.float64))
         self = structref.StructRefProxy.__new__(cls, *values)
         self._values = values
         return self
@@ -174,6 +181,18 @@ def build_params(cfg: VehicleConfig) -> Params:
         trans = dict(trans_table=0, trans_w=np.zeros(2), trans_t=np.array([-1.0, 1.0]),
                      trans_loss=np.zeros((len(ratios), 2, 2)))
     cap = cfg.battery_capacity
+    if b["model"] == "table":
+        bc = load_battery_curves(cfg)
+        bat = dict(bat_model=1, bat_v=bc.voltage, bat_rd=bc.r_discharge, bat_rc=bc.r_charge)
+        # the power limits: the current limits at the lowest open-circuit voltage of the SOC window (one
+        # limit for every state, so that a plan at a limit stays feasible wherever the SOC lies in it)
+        u = np.linspace(0.0, 1.0, len(bc.voltage))
+        inside = (u >= b["soc_min"] - 1e-12) & (u <= b["soc_max"] + 1e-12)
+        v_low = float(min(bc.voltage[inside].min(), np.interp(b["soc_min"], u, bc.voltage)))
+    else:
+        bat = dict(bat_model=0, bat_v=np.full(2, b["open_circuit_voltage"]),
+                   bat_rd=np.full(2, b["internal_resistance"]), bat_rc=np.full(2, b["internal_resistance"]))
+        v_low = b["open_circuit_voltage"]
     return Params(
         mass=body["mass"], gravity=body["gravity"], roll=body["rolling_resistance"],
         drag_area=0.5 * body["drag_coefficient"] * body["frontal_area"],
@@ -192,9 +211,8 @@ def build_params(cfg: VehicleConfig) -> Params:
         mot_tmax=mm.torque_max, mot_pmax=mm.power_max, mot_wmax=mm.speed_max,
         # the inverter: inside the motor map (motor + controller), its table added to the map, or a constant
         eta_inv=cfg["inverter"]["efficiency"] if inverter == "efficiency" else 1.0,
-        v0=b["open_circuit_voltage"], r_batt=b["internal_resistance"],
-        p_batt_max=b["open_circuit_voltage"] * b["current_max_discharge"],
-        p_batt_min=-b["open_circuit_voltage"] * b["current_max_charge"],
+        v0=b["open_circuit_voltage"], r_batt=b["internal_resistance"], **bat,
+        p_batt_max=v_low * b["current_max_discharge"], p_batt_min=-v_low * b["current_max_charge"],
         e_cap=cap, e_min=b["soc_min"] * cap, e_max=b["soc_max"] * cap,
         lhv=cfg["engine"]["lower_heating_value"], fuel_density=cfg["engine"]["fuel_density"],
         co2_el=cfg["emissions"]["co2_electricity_g_per_mj"] * 1e-3 / 1e6,

@@ -26,12 +26,14 @@ from numba import njit
 from ems_dp.vehicle.model import (
     ac_power_for_battery,
     battery_internal_power,
+    battery_terminal_power,
     engine_fuel_row,
     engine_torque_max,
     gearbox_input_torque,
     inverter_dc_power,
     motor_nodes,
     nodes_eval,
+    nominal_battery,
     regen_max_power,
     shaft_speed,
     split_start,
@@ -69,6 +71,18 @@ def _gear_mask(gear, ir, fr, ip, fp, iv, fv, x):
                         if g > 0:
                             mask |= 1 << (g - 1)
     return mask
+
+
+@njit(cache=True, nogil=True)
+def table_column(pb, x, dt, de_step, m_min, p, b):
+    """Fractional dE column of the tables (built with `nominal_battery`) for internal battery power pb (W)
+    of battery b, whose own column is x: the column of the same terminal power, so that the tables name
+    the gears of the same electric operating point whatever the state (x itself with the constant
+    battery)."""
+    if p.bat_model == 0:
+        return x
+    q = battery_internal_power(battery_terminal_power(pb, b), p, nominal_battery(p))
+    return q * dt / de_step - m_min if q < INF else x
 
 
 def air_density_rows(rho_axis: np.ndarray, rho: np.ndarray):
@@ -168,11 +182,12 @@ def _hull_prune(k, row, im_end, xn, xim, xcost, xgear, xte, xtm, hx, hc, hid, st
 
 
 @njit(cache=True, nogil=True)
-def step_edges(power, speed, stopped, rho, irho, frho, ip, fp, iv, fv, gear, m_min, de_step, dt, p, eps, cost, cost_e,
-               shift, xn, xim, xcost, xgear, xte, xtm):
+def step_edges(power, speed, stopped, rho, irho, frho, ip, fp, iv, fv, gear, m_min, de_step, dt, p, bat, eps, cost,
+               cost_e, shift, xn, xim, xcost, xgear, xte, xtm):
     """Edge costs (kg, +inf = none), lattice offsets E_shift (J) and extra edges of every step (see the
     module doc). Node im of step k stands for dE = (m_min + im) * de_step + shift[k]. rho: the step's air
-    density (kg/m^3), irho / frho its table rows (air_density_rows).
+    density (kg/m^3), irho / frho its table rows (air_density_rows). bat[k]: step k's battery (`battery_at`
+    as an array row: V, ohm, ohm).
 
     If cost_e has rows (engine states, see lattice.sweep_rows2), the fuel-free edges go to cost_e and cost
     holds the engine-on edges only, over the whole dE range: with a cost per start, running the engine
@@ -208,8 +223,9 @@ def step_edges(power, speed, stopped, rho, irho, frho, ip, fp, iv, fv, gear, m_m
     hc = np.empty(n_m + MX)
     hid = np.empty(n_m + MX, np.int64)
     st = np.empty(n_m + MX, np.int64)
-    p_ac_lim = ac_power_for_battery(p.p_batt_min, p)
     for k in range(K):
+        b = (bat[k, 0], bat[k, 1], bat[k, 2])
+        p_ac_lim = ac_power_for_battery(p.p_batt_min, p, b)
         row = cost[k]
         free = cost_e[k] if two else row
         for im in range(n_m):
@@ -236,14 +252,14 @@ def step_edges(power, speed, stopped, rho, irho, frho, ip, fp, iv, fv, gear, m_m
             if tmax >= 0.0:
                 if t_req >= 0.0:
                     if t_req <= tmax:
-                        pb = battery_internal_power(inverter_dc_power(nodes_eval(t_req, tk[g], pk[g]), p.eta_inv), p)
+                        pb = battery_internal_power(inverter_dc_power(nodes_eval(t_req, tk[g], pk[g]), p.eta_inv), p, b)
                         if pb < INF:
                             lo = pb * dt
                             hi = lo
                 else:
-                    pb = battery_internal_power(inverter_dc_power(regen_max_power(t_req, tmax, p, tk[g], pk[g]),
-                                                                  p.eta_inv), p)
-                    pb0 = battery_internal_power(inverter_dc_power(nodes_eval(0.0, tk[g], pk[g]), p.eta_inv), p)
+                    pb = battery_internal_power(inverter_dc_power(regen_max_power(t_req, tmax, p, b, tk[g], pk[g]),
+                                                                  p.eta_inv), p, b)
+                    pb0 = battery_internal_power(inverter_dc_power(nodes_eval(0.0, tk[g], pk[g]), p.eta_inv), p, b)
                     if pb < INF and pb0 < INF:
                         lo = pb * dt
                         hi = pb0 * dt
@@ -276,11 +292,12 @@ def step_edges(power, speed, stopped, rho, irho, frho, ip, fp, iv, fv, gear, m_m
             pb = ((m_min + im) * de_step + s) / dt
             if pb > p.p_batt_max or pb < p.p_batt_min:
                 continue
-            mask = _gear_mask(gear, irho[k], frho[k], ip[k], fp[k], iv[k], fv[k], im + s / de_step)
+            mask = _gear_mask(gear, irho[k], frho[k], ip[k], fp[k], iv[k], fv[k],
+                              table_column(pb, im + s / de_step, dt, de_step, m_min, p, b))
             if mask != 0:
                 mrow[im] = mask
                 used |= mask
-                pac[im] = ac_power_for_battery(pb, p)
+                pac[im] = ac_power_for_battery(pb, p, b)
         # engine-on gears at this speed: limits, motor branch and engine fuel row
         # (only in the gears the table names for this step and their neighbours: another gear's
         # kinks do not reach the hull)
@@ -356,7 +373,7 @@ def step_edges(power, speed, stopped, rho, irho, frho, ip, fp, iv, fv, gear, m_m
                 p_ac = pkg[jn] + (tm - tkg[jn]) / (tkg[jn + 1] - tkg[jn]) * (pkg[jn + 1] - pkg[jn])
                 if p_ac < p_ac_lim:
                     break
-                pb = battery_internal_power(inverter_dc_power(p_ac, p.eta_inv), p)
+                pb = battery_internal_power(inverter_dc_power(p_ac, p.eta_inv), p, b)
                 if not pb < INF:
                     continue
                 de = pb * dt
@@ -411,6 +428,9 @@ class LatticeEdges:
     col_idx: np.ndarray  # slice: col_ptr[k0:], col_idx whole)
     col_ptr_e: np.ndarray    # the same for cost_e
     col_idx_e: np.ndarray
+    bat: np.ndarray      # [K, 3] the battery each step's edges were evaluated with (model.battery_at: V, ohm, ohm)
+    price: np.ndarray    # kg/J [K], added per J of dE to the sweep's costs (the battery over the SOC; else 0)
+    xcost_sweep: np.ndarray  # kg [K, MX], the extra edges' costs as the sweep takes them (xcost + price dE)
 
     owned = False        # whether cost and cost_e are this object's own (a solve corrects them on copies)
     origin = None        # the route's edges these are a slice of (None: they are the route's)

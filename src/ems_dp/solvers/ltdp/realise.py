@@ -7,14 +7,14 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ems_dp.solvers.ltdp.edges import _gear_mask
+from ems_dp.solvers.ltdp.edges import _gear_mask, table_column
 from ems_dp.vehicle.model import electric_range, electric_torque, hybrid_point, motor_torque_max, shaft_speed
 from ems_dp.vehicle.params import INF, MODE_ELECTRIC, MODE_HYBRID, MODE_STANDSTILL
 
 
 @njit(cache=True, nogil=True)
-def realise_path(power, speed, stopped, rho, irho, frho, ip, fp, iv, fv, gear_tab, m_min, de_step, dt, p, path_de,
-                 path_x, path_on, xgear, xte, xtm, xcost, out_gear, out_mode, out_tice, out_tem, out_fuel,
+def realise_path(power, speed, stopped, rho, irho, frho, ip, fp, iv, fv, gear_tab, m_min, de_step, dt, p, bat,
+                 path_de, path_x, path_on, xgear, xte, xtm, xcost, out_gear, out_mode, out_tice, out_tem, out_fuel,
                  cache, cache_i, c0):
     """Exact gear and torques of each planned step: an extra edge as it was evaluated; the fuel-free
     edge if dE is one (and the path did not take an engine-on edge, path_on[k] == 1); else the best of
@@ -25,7 +25,8 @@ def realise_path(power, speed, stopped, rho, irho, frho, ip, fp, iv, fv, gear_ta
     path_on, mode), indexed by c0 + k (a replan: the step's index in the route): a step whose power, speed,
     air density and edge are
     the cached ones takes the cached result (the realisation is a function of them), and every step
-    realised here is cached. cache_i[:, 0] == -2 marks an empty entry."""
+    realised here is cached. cache_i[:, 0] == -2 marks an empty entry. bat[k]: step k's battery, as the
+    edges were evaluated with (the cache holds the constant battery's realisations only)."""
     K = power.shape[0]
     n_t = p.mot_t.shape[0]
     n_c = cache.shape[0]
@@ -42,16 +43,16 @@ def realise_path(power, speed, stopped, rho, irho, frho, ip, fp, iv, fv, gear_ta
         c = c0 + k
         if 0 <= c < n_c and cache_i[c, 0] == path_x[k] and cache_i[c, 1] == path_on[k] \
                 and cache[c, 0] == power[k] and cache[c, 1] == speed[k] and cache[c, 2] == path_de[k] \
-                and cache[c, 7] == rho[k]:
+                and cache[c, 7] == rho[k] and p.bat_model == 0:
             out_tice[k] = cache[c, 3]
             out_tem[k] = cache[c, 4]
             out_fuel[k] = cache[c, 5]
             out_gear[k] = int(cache[c, 6])
             out_mode[k] = cache_i[c, 2]
             continue
-        if _realise_step(k, power, speed, rho, irho, frho, ip, fp, iv, fv, gear_tab, m_min, de_step, dt, p, path_de,
-                         path_x, path_on, xgear, xte, xtm, xcost, out_gear, out_mode, out_tice, out_tem, out_fuel, tk,
-                         pk):
+        if _realise_step(k, power, speed, rho, irho, frho, ip, fp, iv, fv, gear_tab, m_min, de_step, dt, p,
+                         (bat[k, 0], bat[k, 1], bat[k, 2]), path_de, path_x, path_on, xgear, xte, xtm, xcost, out_gear,
+                         out_mode, out_tice, out_tem, out_fuel, tk, pk):
             return k
         if 0 <= c < n_c:
             cache[c, 0] = power[k]
@@ -69,9 +70,10 @@ def realise_path(power, speed, stopped, rho, irho, frho, ip, fp, iv, fv, gear_ta
 
 
 @njit(cache=True, nogil=True)
-def _realise_step(k, power, speed, rho, irho, frho, ip, fp, iv, fv, gear_tab, m_min, de_step, dt, p, path_de, path_x,
-                  path_on, xgear, xte, xtm, xcost, out_gear, out_mode, out_tice, out_tem, out_fuel, tk, pk):
-    """Realise step k of the path (see realise_path) into the out_* arrays; True if it cannot be."""
+def _realise_step(k, power, speed, rho, irho, frho, ip, fp, iv, fv, gear_tab, m_min, de_step, dt, p, b, path_de,
+                  path_x, path_on, xgear, xte, xtm, xcost, out_gear, out_mode, out_tice, out_tem, out_fuel, tk, pk):
+    """Realise step k of the path (see realise_path) with battery b into the out_* arrays; True if it cannot
+    be."""
     n_g = p.ratios.shape[0]
     x = path_x[k]
     if x >= 0:
@@ -87,10 +89,10 @@ def _realise_step(k, power, speed, rho, irho, frho, ip, fp, iv, fv, gear_tab, m_
     tol = 1e-6 * (1.0 + abs(de))
     best_lo = np.inf
     for g in range(n_g if path_on[k] != 1 else 0):
-        lo, hi, t_req = electric_range(P, v, g, dt, p, tk, pk)
+        lo, hi, t_req = electric_range(P, v, g, dt, p, b, tk, pk)
         if lo == lo and lo - tol <= de <= hi + tol and lo < best_lo:
             tm = electric_torque(de, t_req, motor_torque_max(shaft_speed(v, p.ratios[g], p.r_wheel), p), dt, p,
-                                 tk, pk)
+                                 b, tk, pk)
             if tm == tm:
                 best_lo = lo
                 out_gear[k] = g + 1
@@ -100,13 +102,14 @@ def _realise_step(k, power, speed, rho, irho, frho, ip, fp, iv, fv, gear_tab, m_
         return False
     if path_on[k] == 0:
         return True
-    mask = _gear_mask(gear_tab, irho[k], frho[k], ip[k], fp[k], iv[k], fv[k], de / de_step - m_min)
+    mask = _gear_mask(gear_tab, irho[k], frho[k], ip[k], fp[k], iv[k], fv[k],
+                      table_column(de / dt, de / de_step - m_min, dt, de_step, m_min, p, b))
     best = np.inf
     for attempt in range(2):
         for g in range(1, n_g + 1):
             if attempt == 0 and not (mask >> (g - 1)) & 1:
                 continue
-            f, te, tm, _ = hybrid_point(P, v, g - 1, de, dt, rho[k], p, tk, pk)
+            f, te, tm, _ = hybrid_point(P, v, g - 1, de, dt, rho[k], p, b, tk, pk)
             if f < best:
                 best = f
                 out_gear[k] = g
@@ -120,12 +123,12 @@ def _realise_step(k, power, speed, rho, irho, frho, ip, fp, iv, fv, gear_tab, m_
 
 
 @njit(cache=True, nogil=True)
-def spend_leftover(power, speed, rho, gear, mode, t_ice, t_em, fuel, energy, leftover, dt, p, engine):
+def spend_leftover(power, speed, rho, gear, mode, t_ice, t_em, fuel, energy, leftover, dt, p, bat, engine):
     """Spend the battery energy a path leaves above its final target (the lattice ends on a node, up to
     one energy step above the target) in the engine-on step where it saves the most fuel, the gear kept
     and the SOC window respected. Updates the step's torques and fuel and the energies after it in place;
     returns the energy spent (J, 0 if no step gains). engine[k]: the engine fuel of step k as realised (kg,
-    without an engine start's), which the step saves against."""
+    without an engine start's), which the step saves against. bat[k]: step k's battery (`realise_path`)."""
     K = power.shape[0]
     n_t = p.mot_t.shape[0]
     tk = np.empty(2 * n_t - 1)
@@ -143,7 +146,8 @@ def spend_leftover(power, speed, rho, gear, mode, t_ice, t_em, fuel, energy, lef
         if mode[k] != MODE_HYBRID or low[k + 1] - leftover < p.e_min:
             continue
         de = energy[k] - energy[k + 1]
-        f, te, tm, _ = hybrid_point(power[k], speed[k], gear[k] - 1, de + leftover, dt, rho[k], p, tk, pk)
+        f, te, tm, _ = hybrid_point(power[k], speed[k], gear[k] - 1, de + leftover, dt, rho[k], p,
+                                    (bat[k, 0], bat[k, 1], bat[k, 2]), tk, pk)
         if f < INF and engine[k] - f > best:
             best = engine[k] - f
             bk = k

@@ -62,6 +62,7 @@ from ems_dp.solvers.ltdp.realise import realise_path, spend_leftover
 from ems_dp.solvers.ltdp.tables import Tables
 from ems_dp.vehicle.demand import Demand
 from ems_dp.vehicle.metrics import engine_starts
+from ems_dp.vehicle.model import battery_path, battery_sensitivity, step_batteries
 from ems_dp.vehicle.params import MODE_HYBRID, Params
 from ems_dp.vehicle.validation import check_soc_window
 
@@ -101,6 +102,14 @@ LATTICE_PAD_ABOVE = 3
 # floats per layer a tail re-solve's own buffers may grow to (a larger one takes the main buffers, and the
 # cost-to-go kept for replans is lost)
 TAIL_BUFFER = 1_000_000
+# The battery over the SOC (battery.model: table): each step's edges are evaluated with the battery of the
+# state a reference trajectory has there; a cold solve starts from the straight line to its target and
+# solves again along the trajectory found until it moves less than this (J) at every step boundary (at most
+# BATTERY_PASSES solves). The plan's energies are then those of its torques from the battery of each state
+# it reaches (model.battery_path).
+BATTERY_REF_TOLERANCE = 15e3   # J (0.001 of the shipped 4 kWh battery)
+BATTERY_PASSES = 4
+BATTERY_TARGET_SLACK = 1e-6    # -, SOC below its target a pass's plan may end (its energies re-evaluated) and count
 BEST_EFFORT_BISECTIONS = 24  # halvings of a step's power towards the most the drivetrain delivers (~6e-8)
 # Value window of a plan (setpoints.ValueWindow, for the execution at the measured demand): the cost-to-go
 # at these nodes around the path at every step boundary. Fine near the path (the slope: the energy price),
@@ -163,6 +172,7 @@ class LookupDP:
         self._gen = 0              # bumped whenever the main buffers are handed out for a sweep
         self._kept: _Kept | None = None
         self._rcache = None
+        self._sustaining = False   # inside _solve_sustained's own solve
         t = tables
         self._p0 = float(t.power[0])
         self._dp = float(t.power[1] - t.power[0])
@@ -276,11 +286,21 @@ class LookupDP:
         speed[~moving] = 0.0
         return ip, fp, iv, fv, power, speed, flags
 
-    def edges(self, demand: Demand):
+    def edges(self, demand: Demand, energy: np.ndarray | None = None, price: np.ndarray | None = None):
         """Edge costs of every step: a LatticeEdges with lattice costs [K, n_m] (kg, float32), offsets
-        (J), extra edges, table coordinates and flags."""
+        (J), extra edges, table coordinates and flags. energy: the battery's energy (J) at each step's
+        start along which the battery of each step is taken (`battery.model: table`; K or K + 1 values,
+        default: the battery at half its energy everywhere); the constant battery does not depend on it.
+        price: kg per J of dE added to each step's edges as the sweep sees them (`battery_price`)."""
         t, p = self.tables, self.params
         K = demand.n_steps
+        if energy is None:
+            energy = np.full(K, 0.5 * p.e_cap)
+        energy = np.ascontiguousarray(np.asarray(energy, float)[:K])
+        if energy.shape != (K,):
+            raise EmsDpError(f"edges: energy has {energy.size} values, the demand {K} steps")
+        bat = np.empty((K, 3))
+        step_batteries(energy, p, bat)
         ip, fp, iv, fv, power, speed, flags = self.lookup(demand)
         rho = np.ascontiguousarray(demand.air_density, np.float64)
         irho, frho = air_density_rows(t.air_density, rho)
@@ -292,9 +312,10 @@ class LookupDP:
                          xim=np.empty((K, mx)), xcost=np.empty((K, mx)), xgear=np.empty((K, mx), np.int64),
                          xte=np.empty((K, mx)), xtm=np.empty((K, mx)), rho=rho, irho=irho, frho=frho, ip=ip, fp=fp,
                          iv=iv, fv=fv, power=power, speed=speed, flags=flags, im_lo=np.empty(K, np.int64),
-                         im_hi=np.empty(K, np.int64), col_ptr=None, col_idx=None, col_ptr_e=None, col_idx_e=None)
+                         im_hi=np.empty(K, np.int64), col_ptr=None, col_idx=None, col_ptr_e=None, col_idx_e=None,
+                         bat=bat, price=np.zeros(K), xcost_sweep=None)
         step_edges(power, speed, demand.stopped, rho, irho, frho, ip, fp, iv, fv, t.gear, t.m_min, t.energy_step, t.dt,
-                   p, FRICTION_TIE_BREAK, e.cost, e.cost_e, e.shift, e.xn, e.xim, e.xcost, e.xgear, e.xte, e.xtm)
+                   p, bat, FRICTION_TIE_BREAK, e.cost, e.cost_e, e.shift, e.xn, e.xim, e.xcost, e.xgear, e.xte, e.xtm)
         e.im_lo[:], e.im_hi[:] = edge_span(e.cost, e.cost_e, e.xn, e.xim)
         self._best_effort(e, demand.stopped)
         (e.col_ptr, e.col_idx), (e.col_ptr_e, e.col_idx_e) = finite_columns(e.cost), finite_columns(e.cost_e)
@@ -302,7 +323,45 @@ class LookupDP:
         if used < mx:                                    # per 2 h route
             for name in ("xim", "xcost", "xgear", "xte", "xtm"):
                 setattr(e, name, np.ascontiguousarray(getattr(e, name)[:, :used]))
+        e.xcost_sweep = e.xcost
+        if price is not None and np.any(price != 0.0):
+            price = np.ascontiguousarray(np.asarray(price, float)[:K])
+            de = (t.m_min + np.arange(t.n_m)) * t.energy_step + e.shift[:, None]       # J per column
+            e.cost += (price[:, None] * de).astype(np.float32)
+            if two:
+                e.cost_e += (price[:, None] * de).astype(np.float32)
+            live = np.arange(e.xim.shape[1])[None, :] < e.xn[:, None]      # (beyond xn: not written)
+            e.xcost_sweep = np.where(live, e.xcost + price[:, None] * ((t.m_min + np.where(live, e.xim, 0.0))
+                                                                      * t.energy_step + e.shift[:, None]), 0.0)
+            e.price = price
         return e
+
+    def battery_price(self, plan: Plan) -> np.ndarray | None:
+        """kg per J of each step's dE that makes the sweep, whose battery is the reference trajectory's
+        (`plan`'s) at every state of a step, see how the state changes the rest of the trip to first order:
+        a step that leaves the battery lower makes each later step's internal energy change for its
+        terminal power larger where the resistance over OCV^2 falls with the SOC (and smaller where it
+        rises), by dt P^2 dc/dE per J lower, valued at the plan's marginal fuel per J there (the slope of
+        its cost-to-go). None with the constant battery or without a cost-to-go to price with."""
+        p = self.params
+        w = plan.value
+        if not p.bat_model or w is None or plan.n_steps < 2:
+            return None
+        energy = np.asarray(plan.soc, float) * p.e_cap
+        i0 = int(np.searchsorted(w.offsets, 0.0))
+        if not (0 < i0 < w.offsets.size - 1 and w.offsets[i0] == 0.0):
+            return None
+        # kg/J at each boundary: the slope just above the path (below it, near the end, lies the target's
+        # shortfall penalty)
+        slope = (w.on[:, i0 + 1] - w.on[:, i0]) / (w.offsets[i0 + 1] - w.offsets[i0])
+        lam = np.where(np.isfinite(slope), np.maximum(-slope, 0.0), 0.0)
+        lam[-1] = 0.0       # the terminal cost: a penalty, not fuel
+        typical = np.median(lam[lam > 0.0]) if np.any(lam > 0.0) else 0.0
+        lam = np.minimum(lam, 4.0 * typical)     # (where an engine start hangs on a node, the slope jumps)
+        g = np.empty(plan.n_steps)
+        battery_sensitivity(energy, self.tables.dt, p, g)                        # J per J at each step
+        g *= lam[1:]                                               # kg per J its start is lower
+        return np.cumsum(g[::-1])[::-1] - g                        # what 1 J more dE costs all later steps
 
     def _best_effort(self, e: "LatticeEdges", stopped) -> None:
         """A moving step with no edge at its exact power and speed (the table's rows around it meet it, the
@@ -334,7 +393,8 @@ class LookupDP:
         s = slice(k, k + 1)
         two = e.cost_e.shape[0] > 0
         step_edges(np.array([power]), e.speed[s], np.asarray(stopped)[s], e.rho[s], e.irho[s], e.frho[s], e.ip[s],
-                   e.fp[s], e.iv[s], e.fv[s], t.gear, t.m_min, t.energy_step, t.dt, self.params, FRICTION_TIE_BREAK,
+                   e.fp[s], e.iv[s], e.fv[s], t.gear, t.m_min, t.energy_step, t.dt, self.params, e.bat[s],
+                   FRICTION_TIE_BREAK,
                    e.cost[s], e.cost_e[s] if two else e.cost_e, e.shift[s], e.xn[s], e.xim[s], e.xcost[s], e.xgear[s],
                    e.xte[s], e.xtm[s])
         return bool(np.isfinite(e.cost[k]).any() or (two and np.isfinite(e.cost_e[k]).any()) or e.xn[k] > 0)
@@ -367,6 +427,8 @@ class LookupDP:
         K = demand.n_steps
         if K < 1:
             raise InfeasibleError("nothing to plan: the route has no step left")
+        if edges is None and p.bat_model:
+            return self._solve_along(demand, soc_initial, soc_final, start_step, on_unreachable, engine_on, near, t0)
         if edges is None:
             e = self.edges(demand)
             e.owned = True
@@ -380,11 +442,109 @@ class LookupDP:
         t_edges = time.perf_counter() - t0
         stopped = np.ascontiguousarray(demand.stopped)
         e0, e_target = soc_initial * p.e_cap, soc_final * p.e_cap
-        r, e, band, reused, band_reason = self._search(e, stopped, e0, e_target, on_unreachable, start_step, demand,
-                                                       engine_on, near, offsets, keep)
+        try:
+            r, e, band, reused, band_reason = self._search(e, stopped, e0, e_target, on_unreachable, start_step,
+                                                           demand, engine_on, near, offsets, keep)
+        except _WindowInfeasible as exc:
+            if on_unreachable != "nearest" or self._sustaining:
+                raise
+            return self._solve_sustained(demand, soc_initial, soc_final, start_step, engine_on, str(exc), t0)
         r, done, tails = self._resolve_tails(e, r, stopped, start_step, engine_on, band)
         plan = self._assemble(e, r, done, demand, soc_final, start_step, engine_on, t_edges, tails, band, band_reason,
                               reused)
+        if p.bat_model:         # the energies of the plan's torques, each step from the battery of its own state
+            energy = np.empty(K + 1)
+            battery_path(e.speed, stopped, plan.gear, plan.t_em, -np.diff(plan.soc) * p.e_cap, e0, self.tables.dt, p,
+                         energy)
+            plan.soc = energy / p.e_cap
+        plan.solve_seconds = time.perf_counter() - t0
+        return plan
+
+    def _solve_sustained(self, demand: Demand, soc_initial: float, soc_final: float, start_step: int,
+                         engine_on: bool, reason: str, t0: float) -> Plan:
+        """Best effort where the demand cannot be met within the SOC window (a prediction far above what the
+        car drives, or a steep climb from a low SOC): every step that can run the engine but has no edge
+        without discharging the battery is planned at the most the drivetrain gives there with a battery
+        energy change <= 0 (bisected, BEST_EFFORT_TOL of its demand), flagged FLAG_BEYOND_DRIVETRAIN. The
+        steps the engine cannot take (too slow to couple it) keep their demand."""
+        p = self.params
+        e = self.edges(demand)
+        stopped = np.asarray(demand.stopped)
+        power = np.array(demand.power, float)
+        w_gear = np.outer(np.asarray(demand.speed, float), p.ratios) / p.r_wheel
+        engine_can = np.any((w_gear >= p.eng_wmin) & (w_gear <= p.eng_wmax), axis=1)
+        capped = []
+        for k in np.flatnonzero(~stopped & (power > 0.0) & engine_can):
+            if self._discharge_free(e, k):
+                continue
+            lo, hi = 0.0, float(e.power[k])
+            for _ in range(BEST_EFFORT_BISECTIONS):
+                mid = 0.5 * (lo + hi)
+                self._step_edges_at(e, k, mid, stopped)
+                lo, hi = (mid, hi) if self._discharge_free(e, k) else (lo, mid)
+            power[k] = lo
+            capped.append(k)
+        if not capped:
+            raise InfeasibleError(reason)
+        moving = np.asarray(demand.speed) > 0.0
+        force = np.where(moving, power / np.where(moving, demand.speed, 1.0), demand.force)
+        self._sustaining = True
+        try:
+            plan = self.solve(dataclasses.replace(demand, power=power, force=force), soc_initial, soc_final,
+                              start_step, "nearest", engine_on)
+        finally:
+            self._sustaining = False
+        plan.flags[capped] |= FLAG_BEYOND_DRIVETRAIN
+        plan.status = STATUS_BEST_EFFORT if plan.status == STATUS_OK else plan.status
+        plan.message = ((plan.message + "; ") if plan.message else "") + (
+            f"{reason}: {len(capped)} step(s) planned at the most the drivetrain sustains without the battery")
+        plan.solve_seconds = time.perf_counter() - t0
+        return plan
+
+    def _discharge_free(self, e: "LatticeEdges", k: int) -> bool:
+        """Whether step k of e has an edge that does not discharge the battery (dE <= 0)."""
+        de = self.tables.energy_step
+        top = int(math.floor(-e.shift[k] / de - self.tables.m_min + NODE_EPS))   # last column with dE <= 0
+        if top >= 0 and np.isfinite(e.cost[k, : top + 1]).any():
+            return True
+        if e.cost_e.shape[0] and top >= 0 and np.isfinite(e.cost_e[k, : top + 1]).any():
+            return True
+        n = int(e.xn[k])
+        return bool(n and np.any((self.tables.m_min + e.xim[k, :n]) * de + e.shift[k] <= 0.0))
+
+    def _solve_along(self, demand: Demand, soc_initial: float, soc_final: float, start_step: int,
+                     on_unreachable: str, engine_on: bool, near, t0: float) -> Plan:
+        """A solve with the battery over the SOC (`battery.model: table`): the edges evaluated with the
+        battery along a reference trajectory (`near`, else the straight line to the target), solved, and
+        again along the trajectory found until it moves by less than BATTERY_REF_TOLERANCE."""
+        p, K = self.params, demand.n_steps
+        if near is not None and np.asarray(near).shape == (K + 1,):
+            ref = np.asarray(near, float)
+        else:
+            ref = np.linspace(soc_initial * p.e_cap, soc_final * p.e_cap, K + 1)
+        t_edges = 0.0
+        price = None
+        best = None
+        for passes in range(1, BATTERY_PASSES + 1):
+            ts = time.perf_counter()
+            e = self.edges(demand, ref[:K], price)
+            e.owned = True
+            t_edges += time.perf_counter() - ts
+            plan = self.solve(demand, soc_initial, soc_final, start_step, on_unreachable, engine_on, near, edges=e)
+            found = plan.soc * p.e_cap
+            moved = float(np.max(np.abs(found - ref)))
+            ref = found
+            # every pass's plan is exact at its own states: the least fuel of those that end at their target
+            ends = plan.soc_final >= plan.soc_target_used - BATTERY_TARGET_SLACK
+            if best is None or (ends, -float(np.sum(plan.fuel))) > (best[0], -float(np.sum(best[1].fuel))):
+                best = (ends, plan)
+            priced = price is not None
+            price = self.battery_price(plan)
+            if moved < BATTERY_REF_TOLERANCE and (priced or price is None):
+                break
+        plan = best[1]
+        plan.stats = dataclasses.replace(plan.stats, edges_s=t_edges, battery_passes=passes,
+                                         battery_ref_moved_j=moved)
         plan.solve_seconds = time.perf_counter() - t0
         return plan
 
@@ -507,7 +667,7 @@ class LookupDP:
             return c, 0.0
         engine = c.fuel - self.params.eng_start * engine_starts(c.mode, engine_on)
         spent = spend_leftover(e.power, e.speed, e.rho, c.gear, c.mode, c.t_ice, c.t_em, c.fuel, c.energy, leftover,
-                               self.tables.dt, self.params, engine)
+                               self.tables.dt, self.params, e.bat, engine)
         return c, spent
 
     def _start_node(self, e0: float, o0: float, n_base: int) -> float:
@@ -584,7 +744,7 @@ class LookupDP:
                     raise _BandMiss("the band misses the start or closes")
             d_off = (c - t.m_min).astype(np.int64)
             y_target = e_target / de - o[K] - n_base       # the target as a fractional node position at step K
-            lattice = Lattice(e.cost, e.xn, e.xim, e.xcost, e.cost_e, d_off, win_lo, win_hi, j0, z0, start,
+            lattice = Lattice(e.cost, e.xn, e.xim, e.xcost_sweep, e.cost_e, d_off, win_lo, win_hi, j0, z0, start,
                               self.cost_to_go_bytes, self._tail_buffer if tail else self._buffer, (e.im_lo, e.im_hi),
                               e.cols, spread=0 if tail else VALUE_SPREAD)
         return _Placed(lattice, q, o, d_off, (win_lo, win_hi), (full_lo, full_hi), y_target, keep, band)
@@ -654,9 +814,9 @@ class LookupDP:
         if k_bad >= 0:
             where = (f" (power {demand.power[k_bad] / 1e3:.1f} kW at {demand.speed[k_bad] * 3.6:.1f} km/h)"
                      if demand is not None else "")
-            raise InfeasibleError(f"no feasible edge at step {start_step + k_bad}{where} within the SOC window")
+            raise _WindowInfeasible(f"no feasible edge at step {start_step + k_bad}{where} within the SOC window")
         if not np.isfinite(j_opt):
-            raise InfeasibleError(f"no feasible plan from SOC {soc0:.4f} over {K} steps")
+            raise _WindowInfeasible(f"no feasible plan from SOC {soc0:.4f} over {K} steps")
         k_fail = follow(target, penalty)
         followed = True          # the path of the current sweep is in path_* already
         if warm is not None:
@@ -687,9 +847,9 @@ class LookupDP:
             pos = path_y[:-1] + d_off - path_y[1:]            # column index of each step's edge
             path_de = (t.m_min + pos) * de + e.shift
             k_fail = realise_path(e.power, e.speed, stopped, e.rho, e.irho, e.frho, e.ip, e.fp, e.iv, e.fv, t.gear,
-                                  t.m_min,
-                                  de, t.dt, p, path_de, path_x, path_on, e.xgear, e.xte, e.xtm, e.xcost, r.gear, r.mode,
-                                  r.t_ice, r.t_em, r.fuel, *self._realised(start_step + K), start_step)
+                                  t.m_min, de, t.dt, p, e.bat, path_de, path_x, path_on, e.xgear, e.xte, e.xtm,
+                                  e.xcost, r.gear, r.mode, r.t_ice, r.t_em, r.fuel, *self._realised(start_step + K),
+                                  start_step)
             if k_fail >= 0:
                 # the edge has no exact realisation: drop it and solve again
                 r.retries += 1
@@ -701,12 +861,13 @@ class LookupDP:
                 # a realised edge dearer than the cost the sweep used misled it: correct and solve again
                 lat = np.flatnonzero((path_im >= 0) & (path_on != 0))   # engine-on lattice edges (cost)
                 used = e.cost[lat, path_im[lat]]
-                bad = lat[r.fuel[lat] > used + np.maximum(COST_TOLERANCE, COST_TOLERANCE_REL * used)]
+                real = r.fuel[lat] + e.price[lat] * path_de[lat]         # as the sweep prices it
+                bad = lat[real > used + np.maximum(COST_TOLERANCE, COST_TOLERANCE_REL * np.abs(used))]
                 if bad.size == 0 or r.corrections >= MAX_COST_CORRECTIONS:
                     break
                 r.corrections += 1
                 own()
-                e.cost[bad, path_im[bad]] = r.fuel[bad]
+                e.cost[bad, path_im[bad]] = r.fuel[bad] + e.price[bad] * path_de[bad]
             ts = time.perf_counter()
             j_opt, _ = sweep(target, penalty)
             r.sweep_s += time.perf_counter() - ts
@@ -727,11 +888,12 @@ class LookupDP:
         if n_win:
             r.value = ValueWindow(base=(v_base + n_base + o) * de, offsets=VALUE_OFFSETS * de, on=v_on,
                                   off=v_off if two else None)
+        priced = r.fuel + e.price * path_de        # the fuel as the sweep prices it
         if two:
-            path_losses(path_v, r.fuel, r.loss, path_on, z0, start)
+            path_losses(path_v, priced, r.loss, path_on, z0, start)
             r.fuel += start * engine_starts(r.mode, engine_on)   # each start's fuel, in its step
         else:
-            path_losses(path_v, r.fuel, r.loss)
+            path_losses(path_v, priced, r.loss)
         r.j_opt = float(j_opt)
         r.extras_used = int(np.sum(path_x >= 0))
         r.cone_nodes = int(np.sum(cone_hi - cone_lo + 1))
@@ -755,6 +917,10 @@ class _Placed:
     y_target: float
     keep: bool
     band: object
+
+
+class _WindowInfeasible(InfeasibleError):
+    """No path within the SOC window (a step's edges all lead out of it, or none reaches the end)."""
 
 
 class _BandMiss(Exception):

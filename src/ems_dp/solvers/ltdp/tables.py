@@ -28,6 +28,7 @@ from ems_dp.vehicle.model import (
     engine_fuel_row,
     engine_torque_max,
     motor_torque_max,
+    nominal_battery,
     shaft_speed,
     split_start,
     split_walk,
@@ -104,9 +105,10 @@ def energy_axis(params: Params, dt: float, de: float):
 # ---------------------------------------------------------------------------------------------
 
 @njit(cache=True, nogil=True)
-def build_cell(P, v, rho, dt, de_step, m_min, p, tk, pk, frow, best, gear):
+def build_cell(P, v, rho, dt, de_step, m_min, p, b, tk, pk, frow, best, gear):
     """Fill one (P, v) cell at air density rho (kg/m^3) with the gear of the least-fuel engine-on edge per m;
-    returns whether any edge (engine-on or electric) meets the demand. best: scratch of length n_m."""
+    returns whether any edge (engine-on or electric) meets the demand, with battery b (`nominal_battery`).
+    best: scratch of length n_m."""
     n_m = gear.shape[0]
     for im in range(n_m):
         best[im] = INF
@@ -116,7 +118,7 @@ def build_cell(P, v, rho, dt, de_step, m_min, p, tk, pk, frow, best, gear):
     feasible = False
     for g in range(p.ratios.shape[0]):
         ratio = p.ratios[g]
-        lo_e, _, t_req = electric_range(P, v, g, dt, p, tk, pk)   # fills tk/pk at this gear's speed
+        lo_e, _, t_req = electric_range(P, v, g, dt, p, b, tk, pk)   # fills tk/pk at this gear's speed
         if lo_e == lo_e:
             feasible = True
         w = shaft_speed(v, ratio, p.r_wheel)
@@ -135,7 +137,7 @@ def build_cell(P, v, rho, dt, de_step, m_min, p, tk, pk, frow, best, gear):
             pb = (m_min + im) * de_step / dt
             if pb > p.p_batt_max or pb < p.p_batt_min:
                 continue
-            fr, _, _, jm, je = split_walk(ac_power_for_battery(pb, p), t_req, hi, t_min, p_min, tk, pk, frow,
+            fr, _, _, jm, je = split_walk(ac_power_for_battery(pb, p, b), t_req, hi, t_min, p_min, tk, pk, frow,
                                           p.eng_t, jm, je)
             if fr * dt < best[im]:
                 best[im] = fr * dt
@@ -151,10 +153,11 @@ def build_kernel(power, speed, rho, dt, de_step, m_min, p, gear, feasible):
     pk = np.empty(2 * n_t - 1)
     frow = np.empty(p.eng_t.shape[0])
     best = np.empty(gear.shape[3])
+    b = nominal_battery(p)
     for ir in range(rho.shape[0]):
         for iv in range(speed.shape[0]):
             for ip in range(power.shape[0]):
-                feasible[ir, ip, iv] = build_cell(power[ip], speed[iv], rho[ir], dt, de_step, m_min, p, tk, pk,
+                feasible[ir, ip, iv] = build_cell(power[ip], speed[iv], rho[ir], dt, de_step, m_min, p, b, tk, pk,
                                                   frow, best, gear[ir, ip, iv])
 
 
