@@ -135,10 +135,12 @@ battery:
   # constant: open_circuit_voltage and internal_resistance at every state (the paper's model; the default).
   # table: open-circuit voltage and resistance (discharge and charge) over the state of charge from
   #   `cell_table`, measured on a cell (maps/PROVENANCE.md: a Saft 6 Ah Li-ion cell, NREL tests), at
-  #   `temperature`, scaled to this pack: the OCV curve's mean over SOC 0..1 is open_circuit_voltage
-  #   (so capacity_kwh stays the energy from empty to full), the discharge resistance at SOC 0.5 is
-  #   internal_resistance (the charge curve scaled alike). The current limits then bound the internal
-  #   power at the lowest OCV of the SOC window. Not the default: the cell is not this pack's.
+  #   `temperature`, scaled to this pack at 25 C: the OCV curve's mean over SOC 0..1 is
+  #   open_circuit_voltage (so capacity_kwh stays the energy from empty to full), the discharge resistance
+  #   at SOC 0.5 is internal_resistance (the charge curve scaled alike); another temperature keeps those
+  #   factors (a cold cell's higher resistance reaches the pack; its lower capacity is not modelled). The
+  #   current limits then bound the internal power at the lowest OCV of the SOC window. Not the default:
+  #   the cell is not this pack's.
   # The solvers' state is the battery's internal energy, and SOC everywhere in ems_dp (soc_min, soc_max,
   # set-points, BatteryState.percentage) is the state of energy, energy / capacity, which with the
   # constant model is the charge-based SOC (with the table it differs by up to ~0.03).

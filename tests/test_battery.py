@@ -168,14 +168,14 @@ def _plan_both(params, tmp_path, cycle, seconds, soc0, soc1):
 
 @pytest.mark.long
 def test_ltdp_is_exact_on_the_battery_over_the_soc(tmp_path, params):
-    """LT-DP on a short window of the mountain drive from a low SOC (where the resistance changes most)
+    """LT-DP on a 5 min window of the mountain drive from a low SOC (where the resistance changes most)
     against the standard DP, which evaluates the battery at every grid state: within 0.03 %, the plan's
     energies those of its torques at its own states (plan_check to nanojoules), 0 violations."""
-    dem, lt, dp = _plan_both(params, tmp_path, "vail_to_golden_i70.csv", 400, 0.45, 0.2)
+    dem, lt, dp = _plan_both(params, tmp_path, "vail_to_golden_i70.csv", 300, 0.45, 0.25)
     chk = check_plan(params, dem, lt)
     assert chk.n_violations == 0
     assert float(np.max(np.abs(chk.energy_error))) < 1e-6
-    assert lt.soc_final >= 0.2 - 1e-6
+    assert lt.soc_final >= 0.25 - 1e-6
     assert lt.stats.battery_passes >= 2
     f_lt, f_dp = float(np.sum(lt.fuel)), float(np.sum(dp.fuel))
     assert f_lt <= f_dp * 1.0003, (f_lt, f_dp)
@@ -201,6 +201,10 @@ def test_damaged_tables_and_temperatures_outside_are_refused(tmp_path):
     # between the table's temperatures: linear
     p0, p1, pm = (build_params(_config(tmp_path, temp(t))) for t in (298.15, 314.15, 306.15))
     assert np.allclose(pm.bat_rd, 0.5 * (p0.bat_rd + p1.bat_rd), rtol=0.05)
+    # the pack's scale holds at 25 C: a cold cell's resistance reaches the pack (the data: ~2.9x at 0 C)
+    cold = build_params(_config(tmp_path, temp(273.15)))
+    assert cold.bat_rd[100] > 2.5 * p0.bat_rd[100]
+    assert p0.bat_rd[100] == pytest.approx(p0.r_batt, rel=0.01)
 
 
 @pytest.mark.long

@@ -400,6 +400,7 @@ class BatteryCurves:
 
 
 BATTERY_GRID = 201          # points of the state-of-energy grid (0.005 apart)
+BATTERY_REFERENCE_C = 25.0  # C, the cell temperature open_circuit_voltage and internal_resistance hold at
 BATTERY_COLUMNS = ["temperature_c", "soc", "ocv_v", "r_discharge_ohm", "r_charge_ohm"]
 
 
@@ -408,10 +409,11 @@ def load_battery_curves(cfg) -> BatteryCurves:
     SOC 0..1, one block of rows per temperature) at `battery.temperature` (linear between the table's
     temperatures), scaled to the pack and put on the state of energy, the solvers' state.
 
-    Scaling: the OCV curve keeps its shape with its mean over SOC 0..1 (the pack's energy per charge)
-    equal to `open_circuit_voltage`, so that `capacity_kwh` is the energy from empty to full; both
-    resistance curves keep their shape, scaled so that the discharge resistance at SOC 0.5 is
-    `internal_resistance`. The state of energy u(s) = integral of OCV from 0 to s over its integral from 0
+    Scaling, from the cell at 25 C (BATTERY_REFERENCE_C): the OCV curve's mean over SOC 0..1 (the pack's
+    energy per charge) is `open_circuit_voltage`, so that `capacity_kwh` is the energy from empty to full
+    there, and the discharge resistance at SOC 0.5 is `internal_resistance`; the curves at
+    `battery.temperature` take the same factors (a cold cell: more resistance, a little less voltage; the
+    capacity in charge is held). The state of energy u(s) = integral of OCV from 0 to s over its integral from 0
     to 1 (exact for the table's piecewise-linear OCV)."""
     path = cfg.battery_table_path()
     src = str(path)
@@ -447,17 +449,25 @@ def load_battery_curves(cfg) -> BatteryCurves:
         raise ConfigError(f"{cfg.source}: 'battery.temperature' {b['temperature']:g} K ({t_c:g} C) is outside "
                           f"the cell table's {temps[0]:g}..{temps[-1]:g} C ({src})")
     cols = np.array([blk[:, 2:] for blk in blocks])                 # [temperature, soc, 3]
-    if temps.size == 1:
-        cell = cols[0]
-    else:
-        i = int(np.clip(np.searchsorted(temps, t_c, side="right") - 1, 0, temps.size - 2))
-        w = (t_c - temps[i]) / (temps[i + 1] - temps[i])
-        cell = (1.0 - w) * cols[i] + w * cols[i + 1]
+
+    def at(t):
+        if temps.size == 1:
+            return cols[0]
+        i = int(np.clip(np.searchsorted(temps, t, side="right") - 1, 0, temps.size - 2))
+        w = min(max((t - temps[i]) / (temps[i + 1] - temps[i]), 0.0), 1.0)
+        return (1.0 - w) * cols[i] + w * cols[i + 1]
+
+    def energy(ocv):        # energy per charge from 0 to s: exact trapezoids on the table's own points
+        return np.concatenate([[0.0], np.cumsum(0.5 * (ocv[1:] + ocv[:-1]) * np.diff(soc))])
+
+    # the pack's scale from the cell at the reference temperature; another temperature keeps it, so that a
+    # cold cell's higher resistance and lower voltage reach the pack
+    ref = at(BATTERY_REFERENCE_C)
+    k_v = b["open_circuit_voltage"] / energy(ref[:, 0])[-1]
+    k_r = b["internal_resistance"] / float(np.interp(0.5, soc, ref[:, 1]))
+    cell = at(t_c)
     ocv, r_dis, r_chg = cell[:, 0], cell[:, 1], cell[:, 2]
-    # energy per charge from 0 to s: exact trapezoids on the table's own (piecewise-linear) points
-    e_cum = np.concatenate([[0.0], np.cumsum(0.5 * (ocv[1:] + ocv[:-1]) * np.diff(soc))])
-    k_v = b["open_circuit_voltage"] / e_cum[-1]
-    k_r = b["internal_resistance"] / float(np.interp(0.5, soc, r_dis))
+    e_cum = energy(ocv)
     u = np.linspace(0.0, 1.0, BATTERY_GRID)
     s_u = _soc_of_energy(u * e_cum[-1], soc, ocv, e_cum)
     return BatteryCurves(voltage=k_v * np.interp(s_u, soc, ocv), r_discharge=k_r * np.interp(s_u, soc, r_dis),
