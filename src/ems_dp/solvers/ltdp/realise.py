@@ -127,7 +127,9 @@ def spend_leftover(power, speed, rho, gear, mode, t_ice, t_em, fuel, energy, lef
     """Spend the battery energy a path leaves above its final target (the lattice ends on a node, up to
     one energy step above the target) in the engine-on step where it saves the most fuel, the gear kept
     and the SOC window respected. Updates the step's torques and fuel and the energies after it in place;
-    returns the energy spent (J, 0 if no step gains). engine[k]: the engine fuel of step k as realised (kg,
+    returns the energy spent (J, 0 if no step gains). A negative leftover (a path that ends below its target)
+    is made up in the engine-on step where it costs the least fuel, the window respected (0 if none can).
+    engine[k]: the engine fuel of step k as realised (kg,
     without an engine start's), which the step saves against. bat[k]: step k's battery (`realise_path`)."""
     K = power.shape[0]
     n_t = p.mot_t.shape[0]
@@ -135,15 +137,18 @@ def spend_leftover(power, speed, rho, gear, mode, t_ice, t_em, fuel, energy, lef
     pk = np.empty(2 * n_t - 1)
     # lowest energy after each step, so that the window is kept: suffix minimum
     low = np.empty(K + 1)
+    high = np.empty(K + 1)
     low[K] = energy[K]
+    high[K] = energy[K]
     for k in range(K - 1, -1, -1):
         low[k] = min(energy[k], low[k + 1])
-    best = 0.0
+        high[k] = max(energy[k], high[k + 1])
+    best = 0.0 if leftover > 0.0 else -INF
     bk = -1
     b_te = 0.0
     b_tm = 0.0
     for k in range(K):
-        if mode[k] != MODE_HYBRID or low[k + 1] - leftover < p.e_min:
+        if mode[k] != MODE_HYBRID or low[k + 1] - leftover < p.e_min or high[k + 1] - leftover > p.e_max:
             continue
         de = energy[k] - energy[k + 1]
         f, te, tm, _ = hybrid_point(power[k], speed[k], gear[k] - 1, de + leftover, dt, rho[k], p,

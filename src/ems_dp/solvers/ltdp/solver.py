@@ -452,13 +452,29 @@ class LookupDP:
         r, done, tails = self._resolve_tails(e, r, stopped, start_step, engine_on, band)
         plan = self._assemble(e, r, done, demand, soc_final, start_step, engine_on, t_edges, tails, band, band_reason,
                               reused)
-        if p.bat_model:         # the energies of the plan's torques, each step from the battery of its own state
-            energy = np.empty(K + 1)
-            battery_path(e.speed, stopped, plan.gear, plan.t_em, -np.diff(plan.soc) * p.e_cap, e0, self.tables.dt, p,
-                         energy)
-            plan.soc = energy / p.e_cap
+        if p.bat_model:
+            self._settle(e, plan, stopped, e0, engine_on)
         plan.solve_seconds = time.perf_counter() - t0
         return plan
+
+    def _settle(self, e: "LatticeEdges", plan: Plan, stopped, e0: float, engine_on: bool) -> None:
+        """The plan's energies those of its torques, each step from the battery of its own state (its edges
+        had the reference's); what that moves its end from the lattice's is spent, or made up, in its best
+        engine-on step (spend_leftover), so that it ends where the lattice's path did."""
+        p, dt = self.params, self.tables.dt
+        K = plan.n_steps
+        end = float(plan.soc[-1]) * p.e_cap
+        energy = np.empty(K + 1)
+        battery_path(e.speed, stopped, plan.gear, plan.t_em, -np.diff(plan.soc) * p.e_cap, e0, dt, p, energy)
+        off = energy[-1] - end
+        if abs(off) > 1.0:
+            bat = np.empty((K, 3))
+            step_batteries(energy[:K], p, bat)
+            engine = plan.fuel - p.eng_start * engine_starts(plan.mode, engine_on)
+            if spend_leftover(e.power, e.speed, e.rho, plan.gear, plan.mode, plan.t_ice, plan.t_em, plan.fuel,
+                              energy, off, dt, p, bat, engine) != 0.0:
+                battery_path(e.speed, stopped, plan.gear, plan.t_em, -np.diff(energy), e0, dt, p, energy)
+        plan.soc = energy / p.e_cap
 
     def _solve_sustained(self, demand: Demand, soc_initial: float, soc_final: float, start_step: int,
                          engine_on: bool, reason: str, t0: float) -> Plan:
@@ -540,7 +556,7 @@ class LookupDP:
                 best = (ends, plan)
             priced = price is not None
             price = self.battery_price(plan)
-            if moved < BATTERY_REF_TOLERANCE and (priced or price is None):
+            if moved < BATTERY_REF_TOLERANCE and (priced or price is None) and ends:
                 break
         plan = best[1]
         plan.stats = dataclasses.replace(plan.stats, edges_s=t_edges, battery_passes=passes,
