@@ -540,8 +540,10 @@ def battery_path(speed, stopped, gear, t_em, de_planned, e0, dt, p, out):
     """Battery energy (J) at every step boundary (out, K + 1) from e0 for motor torques t_em (N m) in gears
     `gear` at the steps' speeds (m/s), each step with the battery of the state it starts from
     (`battery_at`): the exact energies of a plan whose edges were evaluated with other batteries. A step
-    whose torque the battery of its own state cannot take keeps its planned change de_planned[k] (J)."""
+    whose torque the battery of its own state cannot take keeps its planned change de_planned[k] (J);
+    returns how many steps did."""
     out[0] = e0
+    bad = 0
     for k in range(speed.shape[0]):
         g = gear[k]
         if stopped[k] or g < 1:
@@ -549,7 +551,10 @@ def battery_path(speed, stopped, gear, t_em, de_planned, e0, dt, p, out):
             continue
         w = shaft_speed(speed[k], p.ratios[g - 1], p.r_wheel)
         pb = motor_battery_power(t_em[k], w, p, battery_at(out[k], p))
+        if not pb < INF:
+            bad += 1
         out[k + 1] = out[k] - (pb * dt if pb < INF else de_planned[k])
+    return bad
 
 
 @njit(cache=True, nogil=True)

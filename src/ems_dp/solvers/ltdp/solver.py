@@ -173,6 +173,8 @@ class LookupDP:
         self._kept: _Kept | None = None
         self._rcache = None
         self._sustaining = False   # inside _solve_sustained's own solve
+        self._along = False        # inside _solve_along's passes (which judge a plan beyond its battery)
+        self._beyond = 0           # steps of the last plan beyond the battery of their own state
         t = tables
         self._p0 = float(t.power[0])
         self._dp = float(t.power[1] - t.power[0])
@@ -465,16 +467,20 @@ class LookupDP:
         K = plan.n_steps
         end = float(plan.soc[-1]) * p.e_cap
         energy = np.empty(K + 1)
-        battery_path(e.speed, stopped, plan.gear, plan.t_em, -np.diff(plan.soc) * p.e_cap, e0, dt, p, energy)
+        bad = battery_path(e.speed, stopped, plan.gear, plan.t_em, -np.diff(plan.soc) * p.e_cap, e0, dt, p, energy)
         off = energy[-1] - end
-        if abs(off) > 1.0:
+        if bad == 0 and abs(off) > 1.0:
             bat = np.empty((K, 3))
             step_batteries(energy[:K], p, bat)
             engine = plan.fuel - p.eng_start * engine_starts(plan.mode, engine_on)
             if spend_leftover(e.power, e.speed, e.rho, plan.gear, plan.mode, plan.t_ice, plan.t_em, plan.fuel,
                               energy, off, dt, p, bat, engine) != 0.0:
-                battery_path(e.speed, stopped, plan.gear, plan.t_em, -np.diff(energy), e0, dt, p, energy)
+                bad = battery_path(e.speed, stopped, plan.gear, plan.t_em, -np.diff(energy), e0, dt, p, energy)
         plan.soc = energy / p.e_cap
+        self._beyond = bad
+        if bad and not self._along:    # never a plan with a torque its battery cannot take
+            raise InfeasibleError(f"{bad} step(s) of the plan are beyond the battery of the state they reach "
+                                  f"(its edges were evaluated along a trajectory too far from it)")
 
     def _solve_sustained(self, demand: Demand, soc_initial: float, soc_final: float, start_step: int,
                          engine_on: bool, reason: str, t0: float) -> Plan:
@@ -546,19 +552,34 @@ class LookupDP:
             e = self.edges(demand, ref[:K], price)
             e.owned = True
             t_edges += time.perf_counter() - ts
-            plan = self.solve(demand, soc_initial, soc_final, start_step, on_unreachable, engine_on, near, edges=e)
+            self._along = True
+            try:
+                plan = self.solve(demand, soc_initial, soc_final, start_step, on_unreachable, engine_on, near,
+                                  edges=e)
+            finally:
+                self._along = False
+            feasible = self._beyond == 0        # (an infeasible pass still gives the next its reference)
             found = plan.soc * p.e_cap
             moved = float(np.max(np.abs(found - ref)))
             ref = found
             # every pass's plan is exact at its own states: the least fuel of those that end at their target
             ends = plan.soc_final >= plan.soc_target_used - BATTERY_TARGET_SLACK
-            if best is None or (ends, -float(np.sum(plan.fuel))) > (best[0], -float(np.sum(best[1].fuel))):
-                best = (ends, plan)
+            rank = (feasible, ends, -float(np.sum(plan.fuel)))
+            if best is None or rank > best[0]:
+                best = (rank, plan)
             priced = price is not None
             price = self.battery_price(plan)
             if moved < BATTERY_REF_TOLERANCE and (priced or price is None) and ends:
                 break
+        if not best[0][0]:
+            raise InfeasibleError(f"no plan within the battery of its own states in {passes} passes (each had a "
+                                  f"step beyond the battery of the state it reaches)")
         plan = best[1]
+        if not best[0][1] and plan.status == STATUS_OK:     # honest about an end the passes did not settle
+            plan.status = STATUS_TARGET_ADJUSTED
+            plan.soc_target_used = float(plan.soc_final)
+            plan.message = (f"the passes along the battery's trajectory did not settle ({passes}, the last moved "
+                            f"{moved / 1e3:.0f} kJ): the plan ends at SOC {plan.soc_final:.4f}")
         plan.stats = dataclasses.replace(plan.stats, edges_s=t_edges, battery_passes=passes,
                                          battery_ref_moved_j=moved)
         plan.solve_seconds = time.perf_counter() - t0
