@@ -536,15 +536,16 @@ def split_walk(p_ac, t_req, hi, t_min, p_min, tk, pk, frow, eng_t, jm, je):
 
 
 @njit(cache=True, nogil=True)
-def battery_path(speed, stopped, gear, t_em, de_planned, e0, dt, p, out):
+def battery_path(speed, stopped, gear, t_em, de_planned, e0, dt, p, out, beyond):
     """Battery energy (J) at every step boundary (out, K + 1) from e0 for motor torques t_em (N m) in gears
     `gear` at the steps' speeds (m/s), each step with the battery of the state it starts from
     (`battery_at`): the exact energies of a plan whose edges were evaluated with other batteries. A step
-    whose torque the battery of its own state cannot take keeps its planned change de_planned[k] (J);
-    returns how many steps did."""
+    whose torque the battery of its own state cannot take keeps its planned change de_planned[k] (J) and is
+    marked in beyond[k]; returns how many steps did."""
     out[0] = e0
     bad = 0
     for k in range(speed.shape[0]):
+        beyond[k] = False
         g = gear[k]
         if stopped[k] or g < 1:
             out[k + 1] = out[k]
@@ -553,6 +554,7 @@ def battery_path(speed, stopped, gear, t_em, de_planned, e0, dt, p, out):
         pb = motor_battery_power(t_em[k], w, p, battery_at(out[k], p))
         if not pb < INF:
             bad += 1
+            beyond[k] = True
         out[k + 1] = out[k] - (pb * dt if pb < INF else de_planned[k])
     return bad
 

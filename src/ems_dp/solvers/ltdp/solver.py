@@ -62,7 +62,7 @@ from ems_dp.solvers.ltdp.realise import realise_path, spend_leftover
 from ems_dp.solvers.ltdp.tables import Tables
 from ems_dp.vehicle.demand import Demand
 from ems_dp.vehicle.metrics import engine_starts
-from ems_dp.vehicle.model import battery_path, battery_sensitivity, step_batteries
+from ems_dp.vehicle.model import battery_at, battery_path, battery_sensitivity, hybrid_point, step_batteries
 from ems_dp.vehicle.params import MODE_HYBRID, Params
 from ems_dp.vehicle.validation import check_soc_window
 
@@ -456,6 +456,11 @@ class LookupDP:
                               reused)
         if p.bat_model:
             self._settle(e, plan, stopped, e0, engine_on)
+            if self._beyond and not self._along:
+                # never a plan with a torque its battery cannot take: the edges' trajectory (a replan's route
+                # edges) was too far from it; the passes from this state instead
+                return self._solve_along(demand, soc_initial, soc_final, start_step, on_unreachable, engine_on,
+                                         near, t0)
         plan.solve_seconds = time.perf_counter() - t0
         return plan
 
@@ -467,7 +472,13 @@ class LookupDP:
         K = plan.n_steps
         end = float(plan.soc[-1]) * p.e_cap
         energy = np.empty(K + 1)
-        bad = battery_path(e.speed, stopped, plan.gear, plan.t_em, -np.diff(plan.soc) * p.e_cap, e0, dt, p, energy)
+        beyond = np.zeros(K, np.bool_)
+        planned = -np.diff(plan.soc) * p.e_cap
+        bad = battery_path(e.speed, stopped, plan.gear, plan.t_em, planned, e0, dt, p, energy, beyond)
+        for _ in range(3):      # an engine-on step beyond its own state's battery: its planned dE, split there
+            if not bad or not self._resplit(e, plan, np.flatnonzero(beyond), planned, energy, engine_on):
+                break
+            bad = battery_path(e.speed, stopped, plan.gear, plan.t_em, planned, e0, dt, p, energy, beyond)
         off = energy[-1] - end
         if bad == 0 and abs(off) > 1.0:
             bat = np.empty((K, 3))
@@ -475,12 +486,31 @@ class LookupDP:
             engine = plan.fuel - p.eng_start * engine_starts(plan.mode, engine_on)
             if spend_leftover(e.power, e.speed, e.rho, plan.gear, plan.mode, plan.t_ice, plan.t_em, plan.fuel,
                               energy, off, dt, p, bat, engine) != 0.0:
-                bad = battery_path(e.speed, stopped, plan.gear, plan.t_em, -np.diff(energy), e0, dt, p, energy)
+                bad = battery_path(e.speed, stopped, plan.gear, plan.t_em, -np.diff(energy), e0, dt, p, energy,
+                                   beyond)
         plan.soc = energy / p.e_cap
         self._beyond = bad
-        if bad and not self._along:    # never a plan with a torque its battery cannot take
-            raise InfeasibleError(f"{bad} step(s) of the plan are beyond the battery of the state they reach "
-                                  f"(its edges were evaluated along a trajectory too far from it)")
+
+    def _resplit(self, e: "LatticeEdges", plan: Plan, steps, planned, energy, engine_on: bool) -> bool:
+        """The engine-on steps among `steps` split again for their planned dE (J) with the battery of the
+        state they start from (energy, J); whether any changed."""
+        p, dt = self.params, self.tables.dt
+        n_t = p.mot_t.shape[0]
+        tk, pk = np.empty(2 * n_t - 1), np.empty(2 * n_t - 1)
+        starts = p.eng_start * engine_starts(plan.mode, engine_on)
+        changed = False
+        for k in steps:
+            if plan.gear[k] < 1:
+                continue
+            # (a fuel-free step the battery cannot take there: the engine helps, at the same dE)
+            f, te, tm, _ = hybrid_point(float(e.power[k]), float(e.speed[k]), int(plan.gear[k]) - 1,
+                                        float(planned[k]), dt, float(e.rho[k]), p, battery_at(float(energy[k]), p),
+                                        tk, pk)
+            if f < math.inf:
+                plan.t_ice[k], plan.t_em[k], plan.fuel[k] = te, tm, f + starts[k]
+                plan.mode[k] = MODE_HYBRID
+                changed = True
+        return changed
 
     def _solve_sustained(self, demand: Demand, soc_initial: float, soc_final: float, start_step: int,
                          engine_on: bool, reason: str, t0: float) -> Plan:
