@@ -178,7 +178,7 @@ def test_ltdp_is_exact_on_the_battery_over_the_soc(tmp_path, params):
     assert lt.soc_final >= 0.25 - 1e-6
     assert lt.stats.battery_passes >= 2
     f_lt, f_dp = float(np.sum(lt.fuel)), float(np.sum(dp.fuel))
-    # (the window is mostly electric, 2.5 g: 0.03 % of it is below the reference's own grid error; the
+    # (the window is mostly electric and burns 2.5 g, where LT-DP is 0.017 g above the reference; the
     # drives' figures are in the README)
     assert f_lt <= f_dp * 1.0003 + 2e-5, (f_lt, f_dp)
     assert check_plan(params, dem, dp).n_violations == 0
