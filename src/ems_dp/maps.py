@@ -335,6 +335,14 @@ class TransmissionLoss:
     loss: np.ndarray         # N m [gear, speed, torque], >= 0
 
 
+def _data_lines(path: Path, what: str) -> list[str]:
+    """The non-empty, non-comment lines of a table CSV; ConfigError naming the file if it cannot be read."""
+    try:
+        return [ln.strip() for ln in path.read_text().splitlines() if ln.strip() and not ln.startswith("#")]
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read {what} ({exc.strerror})") from None
+
+
 def load_transmission_loss(cfg, ratios) -> TransmissionLoss:
     """The `transmission.loss_table` CSV (columns gear, ratio, input_speed_rad_s, then one per signed input
     torque; a block of speed rows per gear), checked against the configured overall `ratios`: every gear,
@@ -342,10 +350,7 @@ def load_transmission_loss(cfg, ratios) -> TransmissionLoss:
     torque rises with the input torque and the backward model's inversion is unique)."""
     path = cfg.transmission_table_path()
     src = str(path)
-    try:
-        lines = [ln.strip() for ln in path.read_text().splitlines() if ln.strip() and not ln.startswith("#")]
-    except OSError as exc:
-        raise ConfigError(f"{src}: cannot read the transmission loss table ({exc.strerror})") from None
+    lines = _data_lines(path, "the transmission loss table")
     if len(lines) < 3:
         raise ConfigError(f"{src}: the transmission loss table needs a header and at least two rows")
     head = lines[0].split(",")
@@ -417,10 +422,7 @@ def load_battery_curves(cfg) -> BatteryCurves:
     to 1 (exact for the table's piecewise-linear OCV)."""
     path = cfg.battery_table_path()
     src = str(path)
-    try:
-        lines = [ln.strip() for ln in path.read_text().splitlines() if ln.strip() and not ln.startswith("#")]
-    except OSError as exc:
-        raise ConfigError(f"{src}: cannot read the battery cell table ({exc.strerror})") from None
+    lines = _data_lines(path, "the battery cell table")
     if not lines or lines[0].split(",") != BATTERY_COLUMNS:
         raise ConfigError(f"{src}: expected a header '{','.join(BATTERY_COLUMNS)}'")
     try:
