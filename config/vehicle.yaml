@@ -44,6 +44,13 @@ transmission:
   #   measured on another gearbox, up to 87.5 N m input, and this drivetrain puts up to 510 N m in.
   losses: efficiency
   loss_table: maps/transmission_loss_vw.csv
+  # kg charged per gear shift: the clutches' slip energy and the drivability of a shift, as a fuel
+  # equivalent (Nuesch et al., Energies 2014). 0 (shifts are free) is the paper's problem. Above 0 the
+  # solvers carry the last engaged gear as a state, and the forward model charges it at every shift.
+  shift_fuel: 0.0
+  # s a gear stays engaged after a shift before the next one (a stop does not end it); a shift the step's
+  # demand forces (the engaged gear cannot meet it) is always allowed. 0: no minimum.
+  min_dwell: 0.0
 
 engine:
   # Honda Insight 1.0 L fuel-rate map (ANL data via ADVISOR), see maps/PROVENANCE.md.

@@ -59,6 +59,8 @@ VEHICLE_SCHEMA: dict[str, dict[str, tuple]] = {
         "efficiency": (_F, 0.5, 1.0),
         "losses": ("choice", ("efficiency", "table"), None),
         "loss_table": ("str", None, None),
+        "shift_fuel": (_F, 0.0, 0.01),
+        "min_dwell": (_F, 0.0, 10.0),
     },
     "engine": {
         "map": ("str", None, None),

@@ -85,6 +85,7 @@ class PlanStats:
     brake_below_table_steps: int | None = None
     battery_passes: int | None = None         # solves along the trajectory found (battery.model: table)
     battery_ref_moved_j: float | None = None  # J the last solve's trajectory moved from the one it was along
+    gear_rounds: int | None = None            # path solves with the gears held (a cost per shift, a dwell)
     # standard DP
     max_controls: int | None = None
     # ECMS

@@ -24,6 +24,13 @@ transmission:
   efficiency: 0.95            # -, gearbox + final drive (assumption, as the first vehicle)
   losses: efficiency
   loss_table: ../../maps/transmission_loss_vw.csv   # (made for the first vehicle's ratios: not usable here)
+  # kg charged per gear shift: the clutches' slip energy and the drivability of a shift, as a fuel
+  # equivalent (Nuesch et al., Energies 2014). 0 (shifts are free) is the paper's problem. Above 0 the
+  # solvers carry the last engaged gear as a state, and the forward model charges it at every shift.
+  shift_fuel: 0.0
+  # s a gear stays engaged after a shift before the next one (a stop does not end it); a shift the step's
+  # demand forces (the engaged gear cannot meet it) is always allowed. 0: no minimum.
+  min_dwell: 0.0
 engine:
   map: engine_saturn_1l9_fuel.csv
   torque_scale: 1.0

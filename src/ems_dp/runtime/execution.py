@@ -37,7 +37,9 @@ from numba import njit
 
 from ems_dp.contract import Decision, DriverDemand, Mode, SetPoint
 from ems_dp.plan import Plan
+from ems_dp.solvers.gear_state import NO_GEAR, carries_gear, dwell_steps, gear_feasible, next_age, shift_allowed
 from ems_dp.solvers.step_points import WINDOW_TOL, StepPoints, least_outside, torque_reserve
+from ems_dp.vehicle.metrics import is_gear_shift
 from ems_dp.vehicle.params import INF, MODE_HYBRID, Params
 
 PRICE_DE = 5e3             # J, half-width of the difference that reports the price
@@ -166,10 +168,49 @@ class Executor:
         self.points = StepPoints(params)
         self._ok = np.ones(self.points.gear.size, np.bool_)
         self.last_price = float("nan")
+        # the gear as a state (gear_state: a cost per shift, a minimum dwell): the last gear this executor
+        # engaged and the steps since it last shifted
+        self._gears = carries_gear(params, self.dt)
+        self._dwell = dwell_steps(params, self.dt)
+        self._fuel = np.empty(self.points.gear.size)
+        self._nodes = (np.empty(2 * params.mot_t.size - 1), np.empty(2 * params.mot_t.size - 1))
+        self.reset()
 
     def reset(self) -> None:
         """A new trip."""
         self.last_price = float("nan")
+        self.last_gear = NO_GEAR
+        self.gear_age = self._dwell
+
+    def _gear_fuel(self, n: int, demand: DriverDemand, rho: float, planned: int) -> np.ndarray:
+        """The points' fuel with each shift's charge, +inf for a shift the dwell does not allow (gear_state),
+        and the charge of the shift back to the plan's gear for the step (`planned`, 0: none) for a point in
+        another gear: the plan's cost-to-go holds no gear, and a car that keeps its gear while the plan's
+        shifts pays for each one (a car that never shifted back paid 22 % more on UDDS at 0.2 g a shift)."""
+        pts, p, last = self.points, self.params, self.last_gear
+        fuel = self._fuel
+        fuel[:n] = pts.fuel[:n]
+        ok = True
+        if last > 0:
+            held_ok = gear_feasible(float(demand.power), float(demand.speed), bool(demand.stopped), rho, last - 1,
+                                    self.dt, p, pts.battery, *self._nodes)
+            ok = shift_allowed(self.gear_age, self._dwell, held_ok)
+        for i in range(n):
+            g = int(pts.gear[i])
+            if is_gear_shift(last, g):
+                fuel[i] = fuel[i] + p.gear_shift if ok else INF
+            if planned > 0 and g > 0 and g != planned:
+                fuel[i] += p.gear_shift
+        return fuel
+
+    def _engaged(self, gear: int) -> None:
+        """Advance the gear state by the step just decided."""
+        if not self._gears:
+            return
+        shifted = is_gear_shift(self.last_gear, gear)
+        self.gear_age = next_age(self.gear_age, shifted, self._dwell)
+        if gear > 0:
+            self.last_gear = gear
 
     def warm_up(self) -> None:
         """Compile the kernels."""
@@ -224,23 +265,30 @@ class Executor:
         ok = self._ok
         torque_reserve(pts.gear, pts.t_em, pts.mode, n, float(demand.speed), float(demand.power), self.dt, p,
                        pts.battery, ok)
+        if self._gears:
+            fuel = self._gear_fuel(n, demand, rho, int(plan.gear[i]) if inside else 0)
+        else:
+            fuel = pts.fuel
         if inside and w is not None and trusted:
             k = i + 1
             off = w.off if w.off is not None else w.on
-            j = choose(pts.fuel, pts.de, pts.mode, n, e, p.e_min, p.e_max, float(w.base[k]) - credit, w.offsets,
-                       w.on[k], off[k], bool(engine_on), p.eng_start, -1.0, self._cap, ok)
+            args = (float(w.base[k]) - credit, w.offsets, w.on[k], off[k], bool(engine_on), p.eng_start, -1.0)
             price, code = self.price(plan, i, e + credit), Decision.VALUE
         else:       # a constant price: the window's slope here, the plan's factor, or past the end the last price
             price = self.price(plan, i, e + credit) if inside else self.last_price
             if not price == price:
                 price = _factor(plan, 0.0)
             none = np.zeros(1)
-            j = choose(pts.fuel, pts.de, pts.mode, n, e, p.e_min, p.e_max, 0.0, none, none, none, bool(engine_on),
-                       p.eng_start, min(max(price, 0.0), self.price_max) / p.lhv, self._cap, ok)
+            args = (0.0, none, none, none, bool(engine_on), p.eng_start,
+                    min(max(price, 0.0), self.price_max) / p.lhv)
             code = Decision.PRICE
+        j = choose(fuel, pts.de, pts.mode, n, e, p.e_min, p.e_max, *args, self._cap, ok)
+        if fuel is not pts.fuel and (j < 0 or not fuel[j] < INF):    # no point the dwell allows keeps the window
+            j = choose(pts.fuel, pts.de, pts.mode, n, e, p.e_min, p.e_max, *args, self._cap, ok)
         if price == price:
             self.last_price = price
         gear, mode, t_ice, t_em = pts.setpoint(j)
+        self._engaged(gear)
         planned = float(plan.soc[i + 1]) if inside else float(plan.soc[-1])
         sp = SetPoint(step=demand.step, gear=gear, mode=Mode(mode), t_ice=t_ice, t_em=t_em, soc_predicted=planned,
                       plan_id=plan_id, route_id=route_id, equivalence_factor=price, demand_power=float(demand.power),

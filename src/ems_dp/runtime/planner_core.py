@@ -93,6 +93,7 @@ class SolveRequest:
     route: Route            # the route prediction it plans over (immutable once accepted)
     trigger: Trigger
     near: np.ndarray | None = None   # J per step boundary: where the optimum is expected (band search)
+    last_gear: int = 0      # gear engaged before `step` (a shift costs `transmission.shift_fuel`), 0 = none
 
 
 NEAR_END_TOLERANCE = 1e-3   # -, a plan this close to its target ended there (band search for its replans)
@@ -386,7 +387,8 @@ class PlannerCore:
         soc = min(max(soc, self.params.e_min / self.params.e_cap), self.params.e_max / self.params.e_cap)
         tgt = self.horizon_target(step, soc) if target is None else target
         route = self._conditioned()
-        return SolveRequest(step=step, soc=soc, target=tgt, engine_on=self.engine_running(step), route=route,
+        return SolveRequest(step=step, soc=soc, target=tgt, engine_on=self.engine_running(step),
+                            last_gear=self.executor.last_gear, route=route,
                             trigger=Trigger(trigger), near=self._near(step, soc, tgt))
 
     def _near(self, step: int, soc: float, target: float) -> np.ndarray | None:
@@ -444,7 +446,7 @@ class PlannerCore:
                                                            self.lookup.tables.energy_step))
         return self.lookup.solve(demand, req.soc, req.target, start_step=req.step, on_unreachable="nearest",
                                  engine_on=req.engine_on, near=req.near, edges=cached[1].slice(i),
-                                 offsets=self._lattice[2][i - self._lattice[1]:])
+                                 offsets=self._lattice[2][i - self._lattice[1]:], last_gear=req.last_gear)
 
     def _battery_drifted(self, cached, i: int, soc: float) -> bool:
         """Whether the measured SOC is further than BATTERY_REF_DRIFT from the trajectory the route's edges

@@ -14,8 +14,9 @@ from numba import njit
 
 from ems_dp.errors import EmsDpError
 from ems_dp.plan import FLAG_BEYOND_DRIVETRAIN, FLAG_SPEED_BEYOND_TABLE, Plan
+from ems_dp.solvers.gear_state import dwell_steps, early_shifts, step_gears
 from ems_dp.vehicle.demand import Demand
-from ems_dp.vehicle.metrics import engine_starts
+from ems_dp.vehicle.metrics import engine_starts, shift_steps
 from ems_dp.vehicle.model import (
     battery_at,
     engine_fuel_rate,
@@ -35,6 +36,7 @@ V_MOTOR = 8           # motor above its speed or torque limit, or the battery be
 V_BALANCE = 16        # engine + motor torque differs from the request (traction), or exceeds it (braking)
 V_MODE = 32           # mode inconsistent with the step (driving at standstill, standstill while moving)
 V_ENGINE_ALTITUDE = 64    # engine torque within the map's full load but above the one at the step's air density
+V_DWELL = 128         # a gear shift before `transmission.min_dwell` allows it (gear_state)
 
 
 @njit(cache=True, nogil=True)
@@ -95,7 +97,7 @@ def _check_kernel(power, speed, stopped, rho, gear, mode, t_ice, t_em, energy, d
 
 VIOLATIONS = {V_GEAR: "gear", V_ENGINE_SPEED: "engine speed", V_ENGINE_TORQUE: "engine torque",
               V_MOTOR: "motor/battery limit", V_BALANCE: "torque balance", V_MODE: "mode",
-              V_ENGINE_ALTITUDE: "engine torque above the full load at altitude"}
+              V_ENGINE_ALTITUDE: "engine torque above the full load at altitude", V_DWELL: "shift within the dwell"}
 
 
 @dataclass
@@ -138,9 +140,10 @@ class PlanCheck:
 
 
 def check_plan(params: Params, demand: Demand, plan: Plan, torque_tol: float = 1e-3,
-               engine_on: bool = False) -> PlanCheck:
+               engine_on: bool = False, last_gear: int = 0) -> PlanCheck:
     """Re-evaluate every step of `plan` (solved for `demand`, starting at its step 0) with the exact model
-    (engine_on: the engine's state before the first step, for the fuel of engine starts).
+    (engine_on: the engine's state before the first step, for the fuel of engine starts; last_gear: the
+    gear engaged before it, for the charge of gear shifts).
 
     Steps the plan flags as beyond the drivetrain or the tables are checked at the demand they were
     planned for only for feasibility, not balance (they are best effort by definition).
@@ -159,6 +162,11 @@ def check_plan(params: Params, demand: Demand, plan: Plan, torque_tol: float = 1
                   np.ascontiguousarray(plan.t_em, float), np.ascontiguousarray(plan.soc[:-1], float) * params.e_cap,
                   demand.dt, params, torque_tol, de, fuel, res, viol)
     fuel += params.eng_start * engine_starts(plan.mode, engine_on)   # each start's fuel, in its step
+    fuel += params.gear_shift * shift_steps(plan.gear, last_gear)    # and each shift's
+    d = dwell_steps(params, demand.dt)
+    if d > 1:
+        feas = step_gears(demand.power, demand.speed, demand.stopped, demand.air_density, demand.dt, params)
+        viol[early_shifts(plan.gear, feas, d, last_gear)] |= V_DWELL
     best_effort = (plan.flags & (FLAG_BEYOND_DRIVETRAIN | FLAG_SPEED_BEYOND_TABLE)) != 0
     viol[best_effort] &= ~V_BALANCE
     return PlanCheck(d_energy=de, fuel=fuel, residual=res, violations=viol,

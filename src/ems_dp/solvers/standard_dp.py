@@ -19,9 +19,10 @@ from numba import njit
 
 from ems_dp.errors import InfeasibleError
 from ems_dp.plan import STATUS_OK, Plan, PlanStats, Solver
+from ems_dp.solvers.gear_state import NO_GEAR, carries_gear, dwell_steps, next_age, shift_allowed, step_gears
 from ems_dp.solvers.ltdp.solver import require_soc_window
 from ems_dp.vehicle.demand import Demand
-from ems_dp.vehicle.metrics import engine_starts
+from ems_dp.vehicle.metrics import engine_starts, shift_steps
 from ems_dp.vehicle.model import (
     BATTERY_LIMIT_TOL,
     ac_power_for_battery,
@@ -265,6 +266,48 @@ def _accumulate_states(acc, nxt, f, p_dc, scale, lo, hi, c, p_max, p_min, xb):
 
 
 @njit(cache=True, nogil=True)
+def accumulate_control(acc, nxt, f, de_u, dt, de_step, p, lo_k, hi_k, xb1, brd, brc):
+    """acc[i] = min(acc[i], f + cost-to-go nxt at state i's successor) for the states lo_k..hi_k of one
+    control of fuel f (kg) and battery-energy change de_u (J; with the battery over the state, p.bat_model,
+    its energy at the terminals, each state's battery applied: `_accumulate_states`). xb1: the feasibility
+    bound of the successor row."""
+    N = acc.shape[0]
+    if p.bat_model:                 # the battery of each state: its own successor
+        p_dc = de_u / dt
+        _accumulate_states(acc, nxt, f, p_dc, dt / de_step, lo_k, hi_k, brd if p_dc > 0.0 else brc,
+                           p.p_batt_max * (1.0 + BATTERY_LIMIT_TOL), p.p_batt_min * (1.0 + BATTERY_LIMIT_TOL), xb1)
+        return
+    s = -de_u / de_step             # successor index = i + s
+    jf = int(math.floor(s + 1e-9))
+    w = s - jf
+    if w < 1e-9:
+        w = 0.0
+    # i + jf >= 0 and i + jf + (w > 0) <= N - 1
+    i_lo = max(lo_k, -jf)
+    i_hi = min(hi_k, N - 1 - jf - (1 if w > 0.0 else 0))
+    if i_hi < i_lo:
+        return
+    dst = acc[i_lo: i_hi + 1]
+    a = nxt[i_lo + jf: i_hi + jf + 1]
+    if w == 0.0:
+        for t in range(i_hi - i_lo + 1):
+            c = f + a[t]
+            if c < dst[t]:
+                dst[t] = c
+    else:
+        b = nxt[i_lo + jf + 1: i_hi + jf + 2]
+        w0 = 1.0 - w
+        x_lo = i_lo + s - xb1           # successor index above the feasibility bound, at t = 0
+        for t in range(i_hi - i_lo + 1):
+            # +inf neighbours stay +inf (w0, w > 0 so no 0 * inf), but next to the bound
+            c = f + w0 * a[t] + w * b[t]
+            if c == INF and b[t] < INF and x_lo + t >= -1e-9:
+                c = f + _edge_value(nxt, i_lo + t + jf, w)
+            if c < dst[t]:
+                dst[t] = c
+
+
+@njit(cache=True, nogil=True)
 def backward_chunk(k_hi, k_lo, power, speed, stopped, rho, dt, p, t_step, de_step, J, J_off, start, cone_lo, cone_hi,
                    xb, n_ctrl, tmp, bv, brd, brc):
     """Cost-to-go J[k] for k = k_hi-1 down to k_lo, given J[k_hi] (rows outside the cone are +inf; xb: the
@@ -292,40 +335,7 @@ def backward_chunk(k_hi, k_lo, power, speed, stopped, rho, dt, p, t_step, de_ste
             on = f > 0.0                    # the engine burns fuel exactly when it runs
             nxt = J[k + 1] if (on or not two) else J_off[k + 1]
             acc = row if (on or not two) else tmp
-            if p.bat_model:                 # the battery of each state: its own successor
-                p_dc = o_de[u] / dt
-                _accumulate_states(acc, nxt, f, p_dc, dt / de_step, lo_k, hi_k, brd if p_dc > 0.0 else brc,
-                                   p.p_batt_max * (1.0 + BATTERY_LIMIT_TOL), p.p_batt_min * (1.0 + BATTERY_LIMIT_TOL),
-                                   xb[k + 1])
-                continue
-            s = -o_de[u] / de_step          # successor index = i + s
-            jf = int(math.floor(s + 1e-9))
-            w = s - jf
-            if w < 1e-9:
-                w = 0.0
-            # i + jf >= 0 and i + jf + (w > 0) <= N - 1
-            i_lo = max(lo_k, -jf)
-            i_hi = min(hi_k, N - 1 - jf - (1 if w > 0.0 else 0))
-            if i_hi < i_lo:
-                continue
-            dst = acc[i_lo: i_hi + 1]
-            a = nxt[i_lo + jf: i_hi + jf + 1]
-            if w == 0.0:
-                for t in range(i_hi - i_lo + 1):
-                    c = f + a[t]
-                    if c < dst[t]:
-                        dst[t] = c
-            else:
-                b = nxt[i_lo + jf + 1: i_hi + jf + 2]
-                w0 = 1.0 - w
-                x_lo = i_lo + s - xb[k + 1]      # successor index above the feasibility bound, at t = 0
-                for t in range(i_hi - i_lo + 1):
-                    # +inf neighbours stay +inf (w0, w > 0 so no 0 * inf), but next to the bound
-                    c = f + w0 * a[t] + w * b[t]
-                    if c == INF and b[t] < INF and x_lo + t >= -1e-9:
-                        c = f + _edge_value(nxt, i_lo + t + jf, w)
-                    if c < dst[t]:
-                        dst[t] = c
+            accumulate_control(acc, nxt, f, o_de[u], dt, de_step, p, lo_k, hi_k, xb[k + 1], brd, brc)
         if two:
             roff = J_off[k]
             for i in range(N):
@@ -369,6 +379,116 @@ def forward_pass(power, speed, stopped, rho, dt, p, t_step, de_step, e_lo, J, J_
     return -1
 
 
+@njit(cache=True, nogil=True)
+def backward_chunk_gears(k_hi, k_lo, power, speed, stopped, rho, dt, p, t_step, de_step, J, start, shift, d, feas,
+                         cone_lo, cone_hi, xb, n_ctrl, A, m1, m2, arg, mn, brd, brc):
+    """`backward_chunk` with the gear as a state (gear_state): J[k, z, s, i] is the cost-to-go of state i with
+    engine state z (1: running; one state without a cost per start) and gear layer s = (g - 1) d + age - 1
+    (the last layer: no gear engaged yet). A shift costs `shift` kg and is allowed by gear_state's rules
+    (feas: step_gears). A: scratch [Z, G, d, N], the best from each (engine state, gear, age) after the
+    step; m1, m2, arg, mn: scratch [Z, N]."""
+    tk, pk, o_de, o_fuel, o_gear, o_tice, o_tem = control_scratch(p, n_ctrl)
+    Z, L = J.shape[1], J.shape[2]
+    G = p.ratios.shape[0]
+    none = L - 1
+    bc = terminal_battery(p) if p.bat_model else battery_at(0.0, p)
+    for k in range(k_hi - 1, k_lo - 1, -1):
+        lo_k, hi_k = cone_lo[k], cone_hi[k]
+        J[k] = INF
+        if stopped[k]:      # neutral, nothing drawn, the engine stops: the gear kept, the dwell runs on
+            for z in range(Z):
+                for s in range(L):
+                    t = none if s == none else (s // d) * d + next_age(s % d + 1, False, d) - 1
+                    J[k, z, s, lo_k: hi_k + 1] = J[k + 1, 0, t, lo_k: hi_k + 1]
+            continue
+        A[:, :, :, lo_k: hi_k + 1] = INF
+        n = step_controls(power[k], speed[k], stopped[k], rho[k], dt, p, bc, t_step, tk, pk, o_de, o_fuel, o_gear,
+                          o_tice, o_tem)
+        for u in range(n):
+            g1 = o_gear[u] - 1
+            z1 = 1 if (Z == 2 and o_fuel[u] > 0.0) else 0
+            for a1 in range(d):
+                accumulate_control(A[z1, g1, a1], J[k + 1, z1, g1 * d + a1], o_fuel[u], o_de[u], dt, de_step, p,
+                                   lo_k, hi_k, xb[k + 1], brd, brc)
+        # per engine state after the step: the best and second-best gear just shifted into (age 1), and
+        # the best first engagement (age d)
+        for z1 in range(Z):
+            for i in range(lo_k, hi_k + 1):
+                b1, b2, ib, bn = INF, INF, -1, INF
+                for g1 in range(G):
+                    v = A[z1, g1, 0, i]
+                    if v < b1:
+                        b1, b2, ib = v, b1, g1
+                    elif v < b2:
+                        b2 = v
+                    bn = min(bn, A[z1, g1, d - 1, i])
+                m1[z1, i], m2[z1, i], arg[z1, i], mn[z1, i] = b1, b2, ib, bn
+        for z in range(Z):
+            for s in range(L):
+                row = J[k, z, s]
+                if s == none:
+                    for z1 in range(Z):
+                        add = start if (z1 == 1 and z == 0) else 0.0
+                        for i in range(lo_k, hi_k + 1):
+                            row[i] = min(row[i], mn[z1, i] + add)
+                    continue
+                g, age = s // d, s % d + 1
+                stay = next_age(age, False, d) - 1
+                ok = shift_allowed(age, d, feas[k, g])
+                for z1 in range(Z):
+                    add = start if (z1 == 1 and z == 0) else 0.0
+                    a_stay = A[z1, g, stay]
+                    for i in range(lo_k, hi_k + 1):
+                        v = a_stay[i] + add
+                        if ok:
+                            other = m2[z1, i] if arg[z1, i] == g else m1[z1, i]
+                            v = min(v, other + shift + add)
+                        row[i] = min(row[i], v)
+
+
+@njit(cache=True, nogil=True)
+def forward_pass_gears(power, speed, stopped, rho, dt, p, t_step, de_step, e_lo, J, start, shift, d, feas, z0, s0,
+                       e0, xb, n_ctrl, out_gear, out_tice, out_tem, out_fuel, out_e):
+    """`forward_pass` against backward_chunk_gears' cost-to-go, from engine state z0 and gear layer s0."""
+    tk, pk, o_de, o_fuel, o_gear, o_tice, o_tem = control_scratch(p, n_ctrl)
+    Z, L = J.shape[1], J.shape[2]
+    none = L - 1
+    z, s, e = z0, s0, e0
+    out_e[0] = e
+    for k in range(power.shape[0]):
+        b = battery_at(e, p)
+        n = step_controls(power[k], speed[k], stopped[k], rho[k], dt, p, b, t_step, tk, pk, o_de, o_fuel, o_gear,
+                          o_tice, o_tem)
+        g_held, age = (-1, d) if s == none else (s // d, s % d + 1)
+        ok = g_held < 0 or shift_allowed(age, d, feas[k, g_held])
+        best, bu, bt = INF, -1, -1
+        for u in range(n):
+            g1 = o_gear[u] - 1
+            shifted = g_held >= 0 and g1 >= 0 and g1 != g_held
+            if shifted and not ok:
+                continue
+            if g1 < 0:
+                t = none if s == none else g_held * d + next_age(age, False, d) - 1
+            else:
+                t = g1 * d + next_age(age, shifted, d) - 1
+            z1 = 1 if (Z == 2 and o_fuel[u] > 0.0) else 0
+            c = (o_fuel[u] + (start if (z1 == 1 and z == 0) else 0.0) + (shift if shifted else 0.0)
+                 + _interp_grid(J[k + 1, z1, t], (e - o_de[u] - e_lo) / de_step, xb[k + 1]))
+            if c < best:
+                best, bu, bt = c, u, t
+        if bu < 0:
+            return k
+        out_gear[k] = o_gear[bu]
+        out_tice[k] = o_tice[bu]
+        out_tem[k] = o_tem[bu]
+        out_fuel[k] = o_fuel[bu]
+        z = 1 if (Z == 2 and o_fuel[bu] > 0.0) else 0
+        s = bt
+        e = e - o_de[bu]
+        out_e[k + 1] = e
+    return -1
+
+
 class StandardDP:
     """Reference DP solver (slow, exact model at every step)."""
 
@@ -383,8 +503,12 @@ class StandardDP:
         return cls(params, sd["energy_step"], sd["motor_torque_step"])
 
     def solve(self, demand: Demand, soc_initial: float, soc_final: float, start_step: int = 0,
-              progress=None, engine_on: bool = False) -> Plan:
+              progress=None, engine_on: bool = False, last_gear: int = NO_GEAR) -> Plan:
         """Plan demand's steps from soc_initial to at least soc_final. progress(done, total) gets updates.
+
+        With `transmission.shift_fuel` > 0 or a `min_dwell` of more than a step the gear is a state too
+        (gear_state; last_gear: the gear engaged before the first step, its dwell passed), each shift's
+        charge in its step: G x D + 1 layers of the cost-to-go per engine state.
 
         With `engine.start_fuel` > 0 the engine state is a second dimension (engine_on: its state before
         the first step) and each start's fuel is in the step where it happens. The cost-to-go is stored
@@ -418,6 +542,10 @@ class StandardDP:
         cone_lo, cone_hi = reachable_cone((e0 - e_lo) / de, de_min / de, de_max / de, N)
         xb = feasibility_bound(soc_final * p.e_cap, de_min, e_lo, de)
         cum_hi = e0 - np.concatenate([[0.0], np.cumsum(de_min)])
+        if carries_gear(p, dt):
+            return self._solve_gears(demand, power, speed, stopped, rho, soc_initial, soc_final, start_step,
+                                     progress, engine_on, last_gear, N, e_lo, grid, bv, brd, brc, cone_lo, cone_hi,
+                                     xb, cum_hi, n_ctrl, t0)
         two = p.eng_start > 0.0
         J = np.empty((K + 1, N), np.float32)
         J_off = np.empty((K + 1 if two else 0, N), np.float32)
@@ -451,12 +579,58 @@ class StandardDP:
                               1 if engine_on else 0, e0, xb, n_ctrl, gear, t_ice, t_em, fuel, e)
         if k_fail >= 0:
             raise InfeasibleError(f"standard DP forward pass found no control at step {start_step + k_fail}")
+        return self._plan(gear, t_ice, t_em, fuel, e, soc_final, start_step, dt, engine_on, last_gear,
+                          PlanStats(nodes=int(N), max_controls=int(n_ctrl)), t0)
+
+
+    def _solve_gears(self, demand, power, speed, stopped, rho, soc_initial, soc_final, start_step, progress,
+                     engine_on, last_gear, N, e_lo, grid, bv, brd, brc, cone_lo, cone_hi, xb, cum_hi, n_ctrl, t0):
+        """`solve` with the gear as a state (backward_chunk_gears)."""
+        p, de = self.params, self.energy_step
+        K, dt = demand.n_steps, demand.dt
+        d = dwell_steps(p, dt)
+        G = len(p.ratios)
+        Z = 2 if p.eng_start > 0.0 else 1
+        L = G * d + 1
+        feas = step_gears(power, speed, stopped, rho, dt, p)
+        J = np.empty((K + 1, Z, L, N), np.float32)
+        J[K] = np.where(grid >= soc_final * p.e_cap - 1e-6, 0.0, INF)
+        A = np.empty((Z, G, d, N), np.float32)
+        m1, m2, mn = (np.empty((Z, N), np.float32) for _ in range(3))
+        arg = np.empty((Z, N), np.int64)
+        chunk = max(1, K // 20)
+        k = K
+        while k > 0:
+            k_lo = max(0, k - chunk)
+            backward_chunk_gears(k, k_lo, power, speed, stopped, rho, dt, p, self.t_step, de, J, p.eng_start,
+                                 p.gear_shift, d, feas, cone_lo, cone_hi, xb, n_ctrl, A, m1, m2, arg, mn, brd, brc)
+            k = k_lo
+            if progress:
+                progress(K - k, K)
+        z0 = 1 if (engine_on and Z == 2) else 0
+        s0 = L - 1 if last_gear <= 0 else (int(last_gear) - 1) * d + d - 1
+        e0 = soc_initial * p.e_cap
+        if not np.isfinite(_interp_grid(J[0, z0, s0], (e0 - e_lo) / de, xb[0])):
+            hi_soc = min(p.e_max, cum_hi[-1]) / p.e_cap
+            raise InfeasibleError(f"final SOC target {soc_final:.4f} is unreachable from SOC "
+                                  f"{soc_initial:.4f} over {K} steps (reachable final SOC at most "
+                                  f"~{hi_soc:.4f})", reachable=(p.e_min / p.e_cap, hi_soc))
+        gear = np.zeros(K, np.int64)
+        t_ice, t_em, fuel, e = np.zeros(K), np.zeros(K), np.zeros(K), np.zeros(K + 1)
+        k_fail = forward_pass_gears(power, speed, stopped, rho, dt, p, self.t_step, de, e_lo, J, p.eng_start,
+                                    p.gear_shift, d, feas, z0, s0, e0, xb, n_ctrl, gear, t_ice, t_em, fuel, e)
+        if k_fail >= 0:
+            raise InfeasibleError(f"standard DP forward pass found no control at step {start_step + k_fail}")
+        return self._plan(gear, t_ice, t_em, fuel, e, soc_final, start_step, dt, engine_on, last_gear,
+                          PlanStats(nodes=int(N), max_controls=int(n_ctrl)), t0)
+
+    def _plan(self, gear, t_ice, t_em, fuel, e, soc_final, start_step, dt, engine_on, last_gear, stats, t0) -> Plan:
+        """The Plan of a forward pass's controls, each engine start's and gear shift's charge in its step."""
+        p = self.params
         mode = np.where(gear == 0, MODE_STANDSTILL, np.where(fuel > 0, MODE_HYBRID, MODE_ELECTRIC))
-        fuel += p.eng_start * engine_starts(mode, engine_on)
+        fuel = fuel + p.eng_start * engine_starts(mode, engine_on) + p.gear_shift * shift_steps(gear, last_gear)
         plan = Plan(solver=Solver.DP, start_step=start_step, dt=dt, gear=gear, mode=mode, t_ice=t_ice,
-                    t_em=t_em, soc=e / p.e_cap, fuel=fuel, flags=np.zeros(K, np.int64),
-                    soc_target=soc_final, soc_target_used=soc_final, status=STATUS_OK,
-                    stats=PlanStats(nodes=int(N), max_controls=int(n_ctrl)))
+                    t_em=t_em, soc=e / p.e_cap, fuel=fuel, flags=np.zeros(len(gear), np.int64),
+                    soc_target=soc_final, soc_target_used=soc_final, status=STATUS_OK, stats=stats)
         plan.solve_seconds = time.perf_counter() - t0
         return plan
-

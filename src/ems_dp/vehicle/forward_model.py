@@ -25,6 +25,7 @@ from ems_dp.contract import Event
 from ems_dp.errors import EmsDpError
 from ems_dp.plan import Plan
 from ems_dp.vehicle.demand import drive_demand, drive_elevation
+from ems_dp.vehicle.metrics import is_gear_shift
 from ems_dp.vehicle.model import (
     air_density,
     battery_at,
@@ -254,6 +255,7 @@ class ForwardModel:
         self.k = 0
         self.engine_on = False     # whether the engine ran in the last step (a start costs eng_start)
         self.starts = 0
+        self.last_gear = 0         # the last gear engaged (a shift costs gear_shift), 0 = none yet
         self._out = np.zeros(N_OUT)
 
     @property
@@ -299,6 +301,10 @@ class ForwardModel:
             self.state[S_FUEL] += self.params.eng_start
             self.starts += 1
         self.engine_on = on
+        if is_gear_shift(self.last_gear, int(gear)):
+            self.state[S_FUEL] += self.params.gear_shift
+        if int(gear) > 0:
+            self.last_gear = int(gear)
         self.k += 1
         return self._out.copy()
 

@@ -63,11 +63,21 @@ def is_gear_shift(last_gear: int, gear: int) -> bool:
     return last_gear > 0 and gear > 0 and gear != last_gear
 
 
+def shift_steps(gear: np.ndarray, last_gear: int = 0) -> np.ndarray:
+    """1 where a step shifts (is_gear_shift against the last gear engaged before it; last_gear: the one
+    engaged before the first step, 0 = none), else 0, per step of `gear`."""
+    g = np.asarray(gear, dtype=int)
+    out = np.zeros(g.size)
+    last = int(last_gear)
+    for k in np.flatnonzero(g > 0):
+        out[k] = is_gear_shift(last, int(g[k]))
+        last = int(g[k])
+    return out
+
+
 def gear_shifts(gear: np.ndarray) -> int:
     """Shifts (is_gear_shift) over a sequence of gears per step."""
-    g = np.asarray(gear, dtype=int)
-    g = g[g > 0]
-    return int(np.count_nonzero(g[1:] != g[:-1]))
+    return int(shift_steps(gear).sum())
 
 
 def drivability(gear: np.ndarray, mode: np.ndarray, engine_on: bool = False) -> dict:

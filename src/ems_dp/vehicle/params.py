@@ -57,6 +57,8 @@ class _ParamFields(NamedTuple):
     eng_curve: np.ndarray  # N m full-load curve on eng_w
     eng_kinks: np.ndarray  # int, indices into eng_t of the columns where the fuel rate's slope increases
     eng_tmax: float        # N m
+    gear_shift: float      # kg charged per gear shift (0: shifts are free)
+    gear_dwell: float      # s a gear stays engaged after a shift before the next (0: none)
     eng_pmax: float        # W
     eng_wmin: float        # rad/s, lowest coupled speed
     eng_wmax: float        # rad/s
@@ -201,6 +203,7 @@ def build_params(cfg: VehicleConfig) -> Params:
         elevation_default=amb["default_elevation"],
         mass_eff=body["mass"] + body["wheel_inertia"] / r ** 2, r_wheel=r,
         ratios=ratios, eta_trans=tr["efficiency"], **trans,
+        gear_shift=tr["shift_fuel"], gear_dwell=tr["min_dwell"],
         eng_w=em.speed, eng_t=em.torque, eng_f=np.ascontiguousarray(em.fuel_rate), eng_curve=em.max_torque,
         eng_kinks=engine_kinks(em.torque, em.fuel_rate),
         eng_tmax=em.torque_max, eng_pmax=em.power_max, eng_wmin=em.speed_min, eng_wmax=em.speed_max,

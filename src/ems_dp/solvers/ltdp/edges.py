@@ -43,6 +43,7 @@ from ems_dp.vehicle.params import INF
 
 # nodes: a position within NODE_EPS of a node is on it (float round-off of E / de)
 NODE_EPS = 1e-9
+ALL_GEARS = -1      # an `allow` mask with every bit set: any gear
 
 
 def lattice_offsets(shift: np.ndarray, e0: float, de: float) -> np.ndarray:
@@ -182,12 +183,13 @@ def _hull_prune(k, row, im_end, xn, xim, xcost, xgear, xte, xtm, hx, hc, hid, st
 
 
 @njit(cache=True, nogil=True)
-def step_edges(power, speed, stopped, rho, irho, frho, ip, fp, iv, fv, gear, m_min, de_step, dt, p, bat, eps, cost,
-               cost_e, shift, xn, xim, xcost, xgear, xte, xtm):
+def step_edges(power, speed, stopped, rho, irho, frho, ip, fp, iv, fv, gear, allow, m_min, de_step, dt, p, bat, eps,
+               cost, cost_e, shift, xn, xim, xcost, xgear, xte, xtm):
     """Edge costs (kg, +inf = none), lattice offsets E_shift (J) and extra edges of every step (see the
     module doc). Node im of step k stands for dE = (m_min + im) * de_step + shift[k]. rho: the step's air
     density (kg/m^3), irho / frho its table rows (air_density_rows). bat[k]: step k's battery (`battery_at`
-    as an array row: V, ohm, ohm).
+    as an array row: V, ohm, ohm). allow[k]: bit mask of the gears step k may use (bit g - 1 for gear g;
+    ALL_GEARS: any, the tables name the engine-on ones; fewer: exactly those, the tables not asked).
 
     If cost_e has rows (engine states, see lattice.sweep_rows2), the fuel-free edges go to cost_e and cost
     holds the engine-on edges only, over the whole dE range: with a cost per start, running the engine
@@ -240,7 +242,13 @@ def step_edges(power, speed, stopped, rho, irho, frho, ip, fp, iv, fv, gear, m_m
         v = speed[k]
         # fuel-free edges per gear (clutch open), exactly at this step's power and speed
         ref = np.nan
+        forced = allow[k] & ((1 << n_g) - 1) != (1 << n_g) - 1
         for g in range(n_g):
+            if not (allow[k] >> g) & 1:
+                lo_g[g] = np.nan
+                hi_g[g] = np.nan
+                tmax_g[g] = -1.0
+                continue
             ratio = p.ratios[g]
             w = shaft_speed(v, ratio, p.r_wheel)
             t_req = gearbox_input_torque(P / v * p.r_wheel, g, w, p)
@@ -292,8 +300,11 @@ def step_edges(power, speed, stopped, rho, irho, frho, ip, fp, iv, fv, gear, m_m
             pb = ((m_min + im) * de_step + s) / dt
             if pb > p.p_batt_max or pb < p.p_batt_min:
                 continue
-            mask = _gear_mask(gear, irho[k], frho[k], ip[k], fp[k], iv[k], fv[k],
-                              table_column(pb, im + s / de_step, dt, de_step, m_min, p, b))
+            if forced:
+                mask = allow[k]
+            else:
+                mask = _gear_mask(gear, irho[k], frho[k], ip[k], fp[k], iv[k], fv[k],
+                                  table_column(pb, im + s / de_step, dt, de_step, m_min, p, b))
             if mask != 0:
                 mrow[im] = mask
                 used |= mask
@@ -303,6 +314,7 @@ def step_edges(power, speed, stopped, rho, irho, frho, ip, fp, iv, fv, gear, m_m
         # kinks do not reach the hull)
         named = used
         used |= (used << 1) | (used >> 1)
+        used &= allow[k]
         for g in range(n_g):
             hyb_g[g] = False
             if tmax_g[g] < 0.0 or not (used >> g) & 1:
@@ -429,6 +441,7 @@ class LatticeEdges:
     col_ptr_e: np.ndarray    # the same for cost_e
     col_idx_e: np.ndarray
     bat: np.ndarray      # [K, 3] the battery each step's edges were evaluated with (model.battery_at: V, ohm, ohm)
+    allow: np.ndarray    # int64 [K], the gears each step may use (step_edges; ALL_GEARS: any)
     price: np.ndarray    # kg/J [K], added per J of dE to the sweep's costs (the battery over the SOC; else 0)
     xcost_sweep: np.ndarray  # kg [K, MX], the extra edges' costs as the sweep takes them (xcost + price dE)
 

@@ -7,19 +7,19 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ems_dp.solvers.ltdp.edges import _gear_mask, table_column
+from ems_dp.solvers.ltdp.edges import ALL_GEARS, _gear_mask, table_column
 from ems_dp.vehicle.model import electric_range, electric_torque, hybrid_point, motor_torque_max, shaft_speed
 from ems_dp.vehicle.params import INF, MODE_ELECTRIC, MODE_HYBRID, MODE_STANDSTILL
 
 
 @njit(cache=True, nogil=True)
-def realise_path(power, speed, stopped, rho, irho, frho, ip, fp, iv, fv, gear_tab, m_min, de_step, dt, p, bat,
+def realise_path(power, speed, stopped, rho, irho, frho, ip, fp, iv, fv, gear_tab, allow, m_min, de_step, dt, p, bat,
                  path_de, path_x, path_on, xgear, xte, xtm, xcost, out_gear, out_mode, out_tice, out_tem, out_fuel,
                  cache, cache_i, c0):
     """Exact gear and torques of each planned step: an extra edge as it was evaluated; the fuel-free
     edge if dE is one (and the path did not take an engine-on edge, path_on[k] == 1); else the best of
-    the table's candidate gears (then of all gears) evaluated exactly. Returns the first step that
-    cannot be realised, or -1.
+    the table's candidate gears (then of all gears) evaluated exactly, all among the gears allow[k] lets
+    the step use (step_edges). Returns the first step that cannot be realised, or -1.
 
     cache [n, 8] (power, speed, dE, t_ice, t_em, fuel, gear, air density) and cache_i [n, 3] (edge x,
     path_on, mode), indexed by c0 + k (a replan: the step's index in the route): a step whose power, speed,
@@ -41,7 +41,7 @@ def realise_path(power, speed, stopped, rho, irho, frho, ip, fp, iv, fv, gear_ta
         if stopped[k]:
             continue
         c = c0 + k
-        if 0 <= c < n_c and cache_i[c, 0] == path_x[k] and cache_i[c, 1] == path_on[k] \
+        if 0 <= c < n_c and allow[k] == ALL_GEARS and cache_i[c, 0] == path_x[k] and cache_i[c, 1] == path_on[k] \
                 and cache[c, 0] == power[k] and cache[c, 1] == speed[k] and cache[c, 2] == path_de[k] \
                 and cache[c, 7] == rho[k] and p.bat_model == 0:
             out_tice[k] = cache[c, 3]
@@ -50,11 +50,11 @@ def realise_path(power, speed, stopped, rho, irho, frho, ip, fp, iv, fv, gear_ta
             out_gear[k] = int(cache[c, 6])
             out_mode[k] = cache_i[c, 2]
             continue
-        if _realise_step(k, power, speed, rho, irho, frho, ip, fp, iv, fv, gear_tab, m_min, de_step, dt, p,
+        if _realise_step(k, power, speed, rho, irho, frho, ip, fp, iv, fv, gear_tab, allow[k], m_min, de_step, dt, p,
                          (bat[k, 0], bat[k, 1], bat[k, 2]), path_de, path_x, path_on, xgear, xte, xtm, xcost, out_gear,
                          out_mode, out_tice, out_tem, out_fuel, tk, pk):
             return k
-        if 0 <= c < n_c:
+        if 0 <= c < n_c and allow[k] == ALL_GEARS:
             cache[c, 0] = power[k]
             cache[c, 1] = speed[k]
             cache[c, 2] = path_de[k]
@@ -70,7 +70,7 @@ def realise_path(power, speed, stopped, rho, irho, frho, ip, fp, iv, fv, gear_ta
 
 
 @njit(cache=True, nogil=True)
-def _realise_step(k, power, speed, rho, irho, frho, ip, fp, iv, fv, gear_tab, m_min, de_step, dt, p, b, path_de,
+def _realise_step(k, power, speed, rho, irho, frho, ip, fp, iv, fv, gear_tab, allow, m_min, de_step, dt, p, b, path_de,
                   path_x, path_on, xgear, xte, xtm, xcost, out_gear, out_mode, out_tice, out_tem, out_fuel, tk, pk):
     """Realise step k of the path (see realise_path) with battery b into the out_* arrays; True if it cannot
     be."""
@@ -89,6 +89,8 @@ def _realise_step(k, power, speed, rho, irho, frho, ip, fp, iv, fv, gear_tab, m_
     tol = 1e-6 * (1.0 + abs(de))
     best_lo = np.inf
     for g in range(n_g if path_on[k] != 1 else 0):
+        if not (allow >> g) & 1:
+            continue
         lo, hi, t_req = electric_range(P, v, g, dt, p, b, tk, pk)
         if lo == lo and lo - tol <= de <= hi + tol and lo < best_lo:
             tm = electric_torque(de, t_req, motor_torque_max(shaft_speed(v, p.ratios[g], p.r_wheel), p), dt, p,
@@ -103,11 +105,11 @@ def _realise_step(k, power, speed, rho, irho, frho, ip, fp, iv, fv, gear_tab, m_
     if path_on[k] == 0:
         return True
     mask = _gear_mask(gear_tab, irho[k], frho[k], ip[k], fp[k], iv[k], fv[k],
-                      table_column(de / dt, de / de_step - m_min, dt, de_step, m_min, p, b))
+                      table_column(de / dt, de / de_step - m_min, dt, de_step, m_min, p, b)) & allow
     best = np.inf
     for attempt in range(2):
         for g in range(1, n_g + 1):
-            if attempt == 0 and not (mask >> (g - 1)) & 1:
+            if not (allow >> (g - 1)) & 1 or (attempt == 0 and not (mask >> (g - 1)) & 1):
                 continue
             f, te, tm, _ = hybrid_point(P, v, g - 1, de, dt, rho[k], p, b, tk, pk)
             if f < best:

@@ -48,7 +48,8 @@ from ems_dp.plan import (
     Solver,
     ValueWindow,
 )
-from ems_dp.solvers.ltdp.edges import NODE_EPS, LatticeEdges, air_density_rows, lattice_offsets, step_edges
+from ems_dp.solvers.gear_state import NO_GEAR, carries_gear
+from ems_dp.solvers.ltdp.edges import ALL_GEARS, NODE_EPS, LatticeEdges, air_density_rows, lattice_offsets, step_edges
 from ems_dp.solvers.ltdp.lattice import (
     COST_TO_GO_BYTES,
     Lattice,
@@ -58,10 +59,11 @@ from ems_dp.solvers.ltdp.lattice import (
     finite_columns,
     path_losses,
 )
+from ems_dp.solvers.ltdp.gear_sequence import choose_gears, dwell_kept, gear_masks
 from ems_dp.solvers.ltdp.realise import realise_path, spend_leftover
 from ems_dp.solvers.ltdp.tables import Tables
 from ems_dp.vehicle.demand import Demand
-from ems_dp.vehicle.metrics import engine_starts
+from ems_dp.vehicle.metrics import engine_starts, shift_steps
 from ems_dp.vehicle.model import battery_at, battery_path, battery_sensitivity, hybrid_point, step_batteries
 from ems_dp.vehicle.params import MODE_HYBRID, Params
 from ems_dp.vehicle.validation import check_soc_window
@@ -110,6 +112,9 @@ TAIL_BUFFER = 1_000_000
 BATTERY_REF_TOLERANCE = 15e3   # J (0.001 of the shipped 4 kWh battery)
 BATTERY_PASSES = 4
 BATTERY_TARGET_SLACK = 1e-6    # -, SOC below its target a pass's plan may end (its energies re-evaluated) and count
+# With the gear as a state (a cost per shift, a minimum dwell): rounds of gears chosen along the path and the
+# path solved again with them (_solve_gears)
+GEAR_ROUNDS = 2
 BEST_EFFORT_BISECTIONS = 24  # halvings of a step's power towards the most the drivetrain delivers (~6e-8)
 # Value window of a plan (setpoints.ValueWindow, for the execution at the measured demand): the cost-to-go
 # at these nodes around the path at every step boundary. Fine near the path (the slope: the energy price),
@@ -175,6 +180,7 @@ class LookupDP:
         self._sustaining = False   # inside _solve_sustained's own solve
         self._along = False        # inside _solve_along's passes (which judge a plan beyond its battery)
         self._beyond = 0           # steps of the last plan beyond the battery of their own state
+        self._allow = None         # inside _solve_gears: the gears its edges may use (edges.step_edges)
         t = tables
         self._p0 = float(t.power[0])
         self._dp = float(t.power[1] - t.power[0])
@@ -288,14 +294,18 @@ class LookupDP:
         speed[~moving] = 0.0
         return ip, fp, iv, fv, power, speed, flags
 
-    def edges(self, demand: Demand, energy: np.ndarray | None = None, price: np.ndarray | None = None):
+    def edges(self, demand: Demand, energy: np.ndarray | None = None, price: np.ndarray | None = None,
+              allow: np.ndarray | None = None):
         """Edge costs of every step: a LatticeEdges with lattice costs [K, n_m] (kg, float32), offsets
         (J), extra edges, table coordinates and flags. energy: the battery's energy (J) at each step's
         start along which the battery of each step is taken (`battery.model: table`; K or K + 1 values,
         default: the battery at half its energy everywhere); the constant battery does not depend on it.
-        price: kg per J of dE added to each step's edges as the sweep sees them (`battery_price`)."""
+        price: kg per J of dE added to each step's edges as the sweep sees them (`battery_price`). allow: the
+        gears each step may use (edges.step_edges; default any)."""
         t, p = self.tables, self.params
         K = demand.n_steps
+        if allow is None:
+            allow = self._allow       # inside _solve_gears: its gears
         if energy is None:
             energy = np.full(K, 0.5 * p.e_cap)
         energy = np.ascontiguousarray(np.asarray(energy, float)[:K])
@@ -315,8 +325,10 @@ class LookupDP:
                          xte=np.empty((K, mx)), xtm=np.empty((K, mx)), rho=rho, irho=irho, frho=frho, ip=ip, fp=fp,
                          iv=iv, fv=fv, power=power, speed=speed, flags=flags, im_lo=np.empty(K, np.int64),
                          im_hi=np.empty(K, np.int64), col_ptr=None, col_idx=None, col_ptr_e=None, col_idx_e=None,
-                         bat=bat, price=np.zeros(K), xcost_sweep=None)
-        step_edges(power, speed, demand.stopped, rho, irho, frho, ip, fp, iv, fv, t.gear, t.m_min, t.energy_step, t.dt,
+                         bat=bat, price=np.zeros(K), xcost_sweep=None,
+                         allow=np.full(K, ALL_GEARS, np.int64) if allow is None else np.asarray(allow, np.int64))
+        step_edges(power, speed, demand.stopped, rho, irho, frho, ip, fp, iv, fv, t.gear, e.allow, t.m_min,
+                   t.energy_step, t.dt,
                    p, bat, FRICTION_TIE_BREAK, e.cost, e.cost_e, e.shift, e.xn, e.xim, e.xcost, e.xgear, e.xte, e.xtm)
         e.im_lo[:], e.im_hi[:] = edge_span(e.cost, e.cost_e, e.xn, e.xim)
         self._best_effort(e, demand.stopped)
@@ -395,7 +407,7 @@ class LookupDP:
         s = slice(k, k + 1)
         two = e.cost_e.shape[0] > 0
         step_edges(np.array([power]), e.speed[s], np.asarray(stopped)[s], e.rho[s], e.irho[s], e.frho[s], e.ip[s],
-                   e.fp[s], e.iv[s], e.fv[s], t.gear, t.m_min, t.energy_step, t.dt, self.params, e.bat[s],
+                   e.fp[s], e.iv[s], e.fv[s], t.gear, e.allow[s], t.m_min, t.energy_step, t.dt, self.params, e.bat[s],
                    FRICTION_TIE_BREAK,
                    e.cost[s], e.cost_e[s] if two else e.cost_e, e.shift[s], e.xn[s], e.xim[s], e.xcost[s], e.xgear[s],
                    e.xte[s], e.xtm[s])
@@ -404,8 +416,61 @@ class LookupDP:
     # -- the solve --------------------------------------------------------------------------
     def solve(self, demand: Demand, soc_initial: float, soc_final: float, start_step: int = 0,
               on_unreachable: str = "raise", engine_on: bool = False, near: np.ndarray | None = None,
-              edges: "LatticeEdges | None" = None, offsets: np.ndarray | None = None) -> Plan:
+              edges: "LatticeEdges | None" = None, offsets: np.ndarray | None = None,
+              last_gear: int = NO_GEAR) -> Plan:
         """Plan demand's steps from soc_initial to at least soc_final.
+
+        With a cost per gear shift or a minimum dwell (gear_state) the gears of the path are chosen again
+        with the gear as a state (gear_sequence.py; last_gear: the gear engaged before the first step).
+        Other arguments: see `_solve_path`.
+        """
+        t0 = time.perf_counter()
+        plan = self._solve_path(demand, soc_initial, soc_final, start_step, on_unreachable, engine_on, near, edges,
+                                offsets)
+        if carries_gear(self.params, self.tables.dt):
+            plan = self._solve_gears(plan, demand, soc_initial, soc_final, start_step, on_unreachable, engine_on,
+                                     last_gear)
+            plan.solve_seconds = time.perf_counter() - t0
+        return plan
+
+    def _solve_gears(self, plan: Plan, demand: Demand, soc_initial: float, soc_final: float, start_step: int,
+                     on_unreachable: str, engine_on: bool, last_gear: int) -> Plan:
+        """With the gear as a state (gear_sequence.py): gears chosen along the path, the path solved again
+        with each step held to its gear, GEAR_ROUNDS times or until the gears repeat; the plan of the least
+        fuel with its shifts' charges that keeps the dwell and its target."""
+        p, t, K = self.params, self.tables, demand.n_steps
+        plan.fuel = plan.fuel + p.gear_shift * shift_steps(plan.gear, last_gear)
+        best = plan if dwell_kept(plan, demand, p, last_gear) else None
+        energy = plan.soc[:K] * p.e_cap
+        gear_edges = [self.edges(demand, energy, allow=np.full(K, 1 << g, np.int64)) for g in range(len(p.ratios))]
+        tried = []
+        cur = plan
+        for _ in range(GEAR_ROUNDS):
+            gears = choose_gears(gear_edges, cur, demand, p, t.m_min, t.energy_step, last_gear)
+            if gears is None or any(np.array_equal(gears, g) for g in tried):
+                break
+            tried.append(gears)
+            self._allow = gear_masks(gears)
+            try:
+                cand = self._solve_path(demand, soc_initial, soc_final, start_step, on_unreachable, engine_on)
+            except InfeasibleError:
+                break
+            finally:
+                self._allow = None
+            cand.fuel = cand.fuel + p.gear_shift * shift_steps(cand.gear, last_gear)
+            ends = cand.soc_final >= cand.soc_target_used - BATTERY_TARGET_SLACK
+            if ends and dwell_kept(cand, demand, p, last_gear) and (best is None or cand.fuel_total < best.fuel_total):
+                best = cand
+            cur = cand
+        if best is None:
+            raise InfeasibleError("no plan keeps the gears' minimum dwell")
+        best.stats = dataclasses.replace(best.stats, gear_rounds=len(tried))
+        return best
+
+    def _solve_path(self, demand: Demand, soc_initial: float, soc_final: float, start_step: int = 0,
+                    on_unreachable: str = "raise", engine_on: bool = False, near: np.ndarray | None = None,
+                    edges: "LatticeEdges | None" = None, offsets: np.ndarray | None = None) -> Plan:
+        """Plan demand's steps from soc_initial to at least soc_final, each edge in its least-fuel gear.
 
         on_unreachable: "raise" (InfeasibleError with the reachable range) or "nearest" (plan to the
         nearest reachable final SOC and report status target_adjusted). engine_on: whether the engine
@@ -542,8 +607,8 @@ class LookupDP:
         force = np.where(moving, power / np.where(moving, demand.speed, 1.0), demand.force)
         self._sustaining = True
         try:
-            plan = self.solve(dataclasses.replace(demand, power=power, force=force), soc_initial, soc_final,
-                              start_step, "nearest", engine_on)
+            plan = self._solve_path(dataclasses.replace(demand, power=power, force=force), soc_initial, soc_final,
+                                    start_step, "nearest", engine_on)
         finally:
             self._sustaining = False
         plan.flags[capped] |= FLAG_BEYOND_DRIVETRAIN
@@ -584,8 +649,8 @@ class LookupDP:
             t_edges += time.perf_counter() - ts
             self._along = True
             try:
-                plan = self.solve(demand, soc_initial, soc_final, start_step, on_unreachable, engine_on, near,
-                                  edges=e)
+                plan = self._solve_path(demand, soc_initial, soc_final, start_step, on_unreachable, engine_on,
+                                        near, edges=e)
             finally:
                 self._along = False
             feasible = self._beyond == 0        # (an infeasible pass still gives the next its reference)
@@ -914,7 +979,7 @@ class LookupDP:
             pos = path_y[:-1] + d_off - path_y[1:]            # column index of each step's edge
             path_de = (t.m_min + pos) * de + e.shift
             k_fail = realise_path(e.power, e.speed, stopped, e.rho, e.irho, e.frho, e.ip, e.fp, e.iv, e.fv, t.gear,
-                                  t.m_min, de, t.dt, p, e.bat, path_de, path_x, path_on, e.xgear, e.xte, e.xtm,
+                                  e.allow, t.m_min, de, t.dt, p, e.bat, path_de, path_x, path_on, e.xgear, e.xte, e.xtm,
                                   e.xcost, r.gear, r.mode, r.t_ice, r.t_em, r.fuel, *self._realised(start_step + K),
                                   start_step)
             if k_fail >= 0:
