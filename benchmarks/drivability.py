@@ -36,7 +36,7 @@ def main():
     tables = load_or_build(vehicle, solver, base, log=lambda m: None)
     settings = [("free", 0.0, 0.0), (f"{a.shift * 1e3:g} g", a.shift, 0.0),
                 (f"{a.shift * 1e3:g} g + {a.dwell:g} s", a.shift, a.dwell)]
-    print(f"{'drive':22s} {'shifts':>16s} {'setting':>14s} {'shifts':>6s} {'fuel':>9s} {'total':>9s} "
+    print(f"{'drive':22s} {'SOC':>16s} {'setting':>14s} {'shifts':>6s} {'fuel':>9s} {'total':>9s} "
           f"{'free, charged':>13s} {'cold':>7s} {'warm':>7s} {'viol':>4s}"
           + ("   DP total   LT vs DP   DP time" if a.dp else ""))
     for name, f, dur, s0, s1 in DRIVES:

@@ -162,3 +162,16 @@ def test_shift_fields_are_validated(tmp_path):
         f.write_text(src.replace(f"  {field}: 0.0", f"  {field}: {bad}"))
         with pytest.raises(ConfigError, match=f"transmission.{field}"):
             load_vehicle_config(f)
+
+
+def test_standard_dp_keeps_a_long_dwell_on_a_coarse_grid(params, vail):
+    """A dwell longer than the steps left and a 2 kJ grid (the config sweep's case): a layer held to its gear
+    reaches less low than the bound of all gears, and a state the DP valued by extrapolating next to that
+    bound found no control a few steps before the end. The bound is the layer's own (layer_bounds)."""
+    p = _with(params, 0.0, 5.0)
+    demand = drive_demand(vail.segment(0.0, 120.0), p)
+    s0 = (p.e_min + 0.3 * (p.e_max - p.e_min)) / p.e_cap
+    plan = StandardDP(p, 2000.0).solve(demand, s0, s0 + 0.005)
+    c = check_plan(p, demand, plan)
+    assert c.n_violations == 0, c.describe_violations()
+    assert plan.soc_final >= s0 + 0.005 - 1e-9

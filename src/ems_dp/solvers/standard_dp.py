@@ -205,8 +205,9 @@ def feasibility_bound(e_target: float, de_min: np.ndarray, e_lo: float, de: floa
 
 
 @njit(cache=True, nogil=True)
-def control_bounds(power, speed, stopped, rho, dt, p, t_step, de_min, de_max, n_ctrl):
-    """Per-step least and largest dE over the feasible controls (for the reachable cone). With the battery
+def control_bounds(power, speed, stopped, rho, dt, p, t_step, de_min, de_max, n_ctrl, de_gear):
+    """Per-step least and largest dE over the feasible controls (for the reachable cone), and de_gear[k, g]
+    the least of gear g + 1's controls (+inf: none; the gear layers' feasibility bounds). With the battery
     over the state (p.bat_model 1): over the batteries of the curves' points, widened by 0.1 %."""
     tk, pk, o_de, o_fuel, o_gear, o_tice, o_tem = control_scratch(p, n_ctrl)
     b = terminal_battery(p) if p.bat_model else battery_at(0.0, p)
@@ -215,21 +216,53 @@ def control_bounds(power, speed, stopped, rho, dt, p, t_step, de_min, de_max, n_
                           o_tice, o_tem)
         lo = np.inf
         hi = -np.inf
+        for g in range(de_gear.shape[1]):
+            de_gear[k, g] = INF
         for u in range(n):
-            if p.bat_model == 0:
-                lo = min(lo, o_de[u])
-                hi = max(hi, o_de[u])
-                continue
-            for i in range(p.bat_v.shape[0]):
-                pb = battery_internal_power(o_de[u] / dt, p, (p.bat_v[i], p.bat_rd[i], p.bat_rc[i]))
-                if pb < INF:
-                    lo = min(lo, pb * dt)
-                    hi = max(hi, pb * dt)
-        if p.bat_model and lo <= hi:
-            lo -= 1e-3 * abs(lo)
-            hi += 1e-3 * abs(hi)
+            a, c = o_de[u], o_de[u]
+            if p.bat_model:
+                a, c = INF, -INF
+                for i in range(p.bat_v.shape[0]):
+                    pb = battery_internal_power(o_de[u] / dt, p, (p.bat_v[i], p.bat_rd[i], p.bat_rc[i]))
+                    if pb < INF:
+                        a = min(a, pb * dt * (1.0 + (1e-3 if pb < 0.0 else -1e-3)))
+                        c = max(c, pb * dt * (1.0 + (1e-3 if pb > 0.0 else -1e-3)))
+            lo = min(lo, a)
+            hi = max(hi, c)
+            if o_gear[u] > 0 and a < de_gear[k, o_gear[u] - 1]:
+                de_gear[k, o_gear[u] - 1] = a
         de_min[k] = lo if lo <= hi else np.nan
         de_max[k] = hi if lo <= hi else np.nan
+
+
+@njit(cache=True, nogil=True)
+def layer_bounds(de_gear, stopped, feas, d, x_end, de_step, out):
+    """`feasibility_bound` per gear layer (backward_chunk_gears' layers): out[k, s], the fractional grid index
+    of the least energy from which the target (x_end, fractional index) is reachable from layer s at step
+    boundary k by the moves its gear state allows, each gear's least dE (de_gear, J) per step; +inf where
+    none reaches it. A layer held to its gear by the dwell reaches less low than the bound of all gears."""
+    K, G = de_gear.shape
+    L = out.shape[1]
+    none = L - 1
+    out[K, :] = x_end
+    for k in range(K - 1, -1, -1):
+        for s in range(L):
+            g_held, age = (-1, d) if s == none else (s // d, s % d + 1)
+            if stopped[k]:
+                t = none if s == none else g_held * d + next_age(age, False, d) - 1
+                out[k, s] = out[k + 1, t]
+                continue
+            ok = g_held < 0 or shift_allowed(age, d, feas[k, g_held])
+            best = INF
+            for g in range(G):
+                if not de_gear[k, g] < INF:
+                    continue
+                shifted = g_held >= 0 and g != g_held
+                if shifted and not ok:
+                    continue
+                t = g * d + next_age(age, shifted, d) - 1
+                best = min(best, out[k + 1, t] + de_gear[k, g] / de_step)
+            out[k, s] = max(best, 0.0)
 
 
 def reachable_cone(j0: float, s_min: np.ndarray, s_max: np.ndarray, n: int):
@@ -385,8 +418,8 @@ def backward_chunk_gears(k_hi, k_lo, power, speed, stopped, rho, dt, p, t_step, 
     """`backward_chunk` with the gear as a state (gear_state): J[k, z, s, i] is the cost-to-go of state i with
     engine state z (1: running; one state without a cost per start) and gear layer s = (g - 1) d + age - 1
     (the last layer: no gear engaged yet). A shift costs `shift` kg and is allowed by gear_state's rules
-    (feas: step_gears). A: scratch [Z, G, d, N], the best from each (engine state, gear, age) after the
-    step; m1, m2, arg, mn: scratch [Z, N]."""
+    (feas: step_gears); xb[k, s]: the feasibility bound of each layer (layer_bounds). A: scratch [Z, G, d, N],
+    the best from each (engine state, gear, age) after the step; m1, m2, arg, mn: scratch [Z, N]."""
     tk, pk, o_de, o_fuel, o_gear, o_tice, o_tem = control_scratch(p, n_ctrl)
     Z, L = J.shape[1], J.shape[2]
     G = p.ratios.shape[0]
@@ -409,7 +442,7 @@ def backward_chunk_gears(k_hi, k_lo, power, speed, stopped, rho, dt, p, t_step, 
             z1 = 1 if (Z == 2 and o_fuel[u] > 0.0) else 0
             for a1 in range(d):
                 accumulate_control(A[z1, g1, a1], J[k + 1, z1, g1 * d + a1], o_fuel[u], o_de[u], dt, de_step, p,
-                                   lo_k, hi_k, xb[k + 1], brd, brc)
+                                   lo_k, hi_k, xb[k + 1, g1 * d + a1], brd, brc)
         # per engine state after the step: the best and second-best gear just shifted into (age 1), and
         # the best first engagement (age d)
         for z1 in range(Z):
@@ -473,7 +506,7 @@ def forward_pass_gears(power, speed, stopped, rho, dt, p, t_step, de_step, e_lo,
                 t = g1 * d + next_age(age, shifted, d) - 1
             z1 = 1 if (Z == 2 and o_fuel[u] > 0.0) else 0
             c = (o_fuel[u] + (start if (z1 == 1 and z == 0) else 0.0) + (shift if shifted else 0.0)
-                 + _interp_grid(J[k + 1, z1, t], (e - o_de[u] - e_lo) / de_step, xb[k + 1]))
+                 + _interp_grid(J[k + 1, z1, t], (e - o_de[u] - e_lo) / de_step, xb[k + 1, t]))
             if c < best:
                 best, bu, bt = c, u, t
         if bu < 0:
@@ -532,7 +565,8 @@ class StandardDP:
         N = int(math.floor((p.e_max - p.e_min) / de + 1e-9)) + 1
         grid = e_lo + de * np.arange(N)
         bv, brd, brc = state_batteries(grid, p)
-        control_bounds(power, speed, stopped, rho, dt, p, self.t_step, de_min, de_max, n_ctrl)
+        de_gear = np.empty((K, len(p.ratios)))
+        control_bounds(power, speed, stopped, rho, dt, p, self.t_step, de_min, de_max, n_ctrl, de_gear)
         bad = np.flatnonzero(~np.isfinite(de_min))
         if bad.size:
             k = int(bad[0])
@@ -545,7 +579,7 @@ class StandardDP:
         if carries_gear(p, dt):
             return self._solve_gears(demand, power, speed, stopped, rho, soc_initial, soc_final, start_step,
                                      progress, engine_on, last_gear, N, e_lo, grid, bv, brd, brc, cone_lo, cone_hi,
-                                     xb, cum_hi, n_ctrl, t0)
+                                     de_gear, cum_hi, n_ctrl, t0)
         two = p.eng_start > 0.0
         J = np.empty((K + 1, N), np.float32)
         J_off = np.empty((K + 1 if two else 0, N), np.float32)
@@ -584,8 +618,9 @@ class StandardDP:
 
 
     def _solve_gears(self, demand, power, speed, stopped, rho, soc_initial, soc_final, start_step, progress,
-                     engine_on, last_gear, N, e_lo, grid, bv, brd, brc, cone_lo, cone_hi, xb, cum_hi, n_ctrl, t0):
-        """`solve` with the gear as a state (backward_chunk_gears)."""
+                     engine_on, last_gear, N, e_lo, grid, bv, brd, brc, cone_lo, cone_hi, de_gear, cum_hi, n_ctrl,
+                     t0):
+        """`solve` with the gear as a state (backward_chunk_gears; the feasibility bound per layer)."""
         p, de = self.params, self.energy_step
         K, dt = demand.n_steps, demand.dt
         d = dwell_steps(p, dt)
@@ -593,6 +628,8 @@ class StandardDP:
         Z = 2 if p.eng_start > 0.0 else 1
         L = G * d + 1
         feas = step_gears(power, speed, stopped, rho, dt, p)
+        xb = np.empty((K + 1, L))
+        layer_bounds(de_gear, stopped, feas, d, (soc_final * p.e_cap - e_lo) / de, de, xb)
         J = np.empty((K + 1, Z, L, N), np.float32)
         J[K] = np.where(grid >= soc_final * p.e_cap - 1e-6, 0.0, INF)
         A = np.empty((Z, G, d, N), np.float32)
@@ -610,7 +647,7 @@ class StandardDP:
         z0 = 1 if (engine_on and Z == 2) else 0
         s0 = L - 1 if last_gear <= 0 else (int(last_gear) - 1) * d + d - 1
         e0 = soc_initial * p.e_cap
-        if not np.isfinite(_interp_grid(J[0, z0, s0], (e0 - e_lo) / de, xb[0])):
+        if not np.isfinite(_interp_grid(J[0, z0, s0], (e0 - e_lo) / de, xb[0, s0])):
             hi_soc = min(p.e_max, cum_hi[-1]) / p.e_cap
             raise InfeasibleError(f"final SOC target {soc_final:.4f} is unreachable from SOC "
                                   f"{soc_initial:.4f} over {K} steps (reachable final SOC at most "

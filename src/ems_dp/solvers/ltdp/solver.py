@@ -181,6 +181,7 @@ class LookupDP:
         self._along = False        # inside _solve_along's passes (which judge a plan beyond its battery)
         self._beyond = 0           # steps of the last plan beyond the battery of their own state
         self._allow = None         # inside _solve_gears: the gears its edges may use (edges.step_edges)
+        self._gear_cache = None    # (route edges, their first step, edges held to each gear): _gear_edges
         t = tables
         self._p0 = float(t.power[0])
         self._dp = float(t.power[1] - t.power[0])
@@ -215,6 +216,7 @@ class LookupDP:
     def forget(self) -> None:
         """Drop the cost-to-go kept for replans (and the edges it holds), e.g. when a route is replaced."""
         self._kept = None
+        self._gear_cache = None
 
     def _tail_buffer(self, n: int, layer: int = 0) -> np.ndarray:
         """A tail re-solve's buffers: its own while small, so that the cost-to-go kept for replans stays."""
@@ -331,7 +333,8 @@ class LookupDP:
                    t.energy_step, t.dt,
                    p, bat, FRICTION_TIE_BREAK, e.cost, e.cost_e, e.shift, e.xn, e.xim, e.xcost, e.xgear, e.xte, e.xtm)
         e.im_lo[:], e.im_hi[:] = edge_span(e.cost, e.cost_e, e.xn, e.xim)
-        self._best_effort(e, demand.stopped)
+        if np.all(e.allow == ALL_GEARS):    # (a step held to one gear may have none: the gear is not for it)
+            self._best_effort(e, demand.stopped)
         (e.col_ptr, e.col_idx), (e.col_ptr_e, e.col_idx_e) = finite_columns(e.cost), finite_columns(e.cost_e)
         used = max(int(e.xn.max()), 1) if K else 1       # a step keeps far fewer than mx (hull): ~15 MB less
         if used < mx:                                    # per 2 h route
@@ -429,12 +432,27 @@ class LookupDP:
                                 offsets)
         if carries_gear(self.params, self.tables.dt):
             plan = self._solve_gears(plan, demand, soc_initial, soc_final, start_step, on_unreachable, engine_on,
-                                     last_gear)
+                                     last_gear, edges)
             plan.solve_seconds = time.perf_counter() - t0
         return plan
 
+    def _gear_edges(self, demand: Demand, energy: np.ndarray, edges: "LatticeEdges | None") -> list:
+        """The edges of every step held to each gear (gear_sequence.choose_gears), along `energy` (J, the
+        battery over the SOC). A replan on its route's edges (`edges`, a slice of them) takes the ones of the
+        route's last replan from its own step on (with the constant battery: they do not depend on it)."""
+        K, G = demand.n_steps, len(self.params.ratios)
+        root = None if edges is None else (edges.origin if edges.origin is not None else edges)
+        k0 = 0 if edges is None else edges.k0
+        c = self._gear_cache
+        if root is not None and not self.params.bat_model and c is not None and c[0] is root and c[1] <= k0 \
+                and c[2][0].cost.shape[0] - (k0 - c[1]) == K:
+            return [e.slice(k0 - c[1]) for e in c[2]]
+        out = [self.edges(demand, energy, allow=np.full(K, 1 << g, np.int64)) for g in range(G)]
+        self._gear_cache = (root, k0, out) if root is not None else None
+        return out
+
     def _solve_gears(self, plan: Plan, demand: Demand, soc_initial: float, soc_final: float, start_step: int,
-                     on_unreachable: str, engine_on: bool, last_gear: int) -> Plan:
+                     on_unreachable: str, engine_on: bool, last_gear: int, edges=None) -> Plan:
         """With the gear as a state (gear_sequence.py): gears chosen along the path, the path solved again
         with each step held to its gear, GEAR_ROUNDS times or until the gears repeat; the plan of the least
         fuel with its shifts' charges that keeps the dwell and its target."""
@@ -442,7 +460,7 @@ class LookupDP:
         plan.fuel = plan.fuel + p.gear_shift * shift_steps(plan.gear, last_gear)
         best = plan if dwell_kept(plan, demand, p, last_gear) else None
         energy = plan.soc[:K] * p.e_cap
-        gear_edges = [self.edges(demand, energy, allow=np.full(K, 1 << g, np.int64)) for g in range(len(p.ratios))]
+        gear_edges = self._gear_edges(demand, energy, edges)
         tried = []
         cur = plan
         for _ in range(GEAR_ROUNDS):
