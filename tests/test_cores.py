@@ -231,3 +231,37 @@ def test_other_strategies_need_no_tables(lookup, tables, params, solver_cfg, seg
             sim.run_step(sps[-1])
         assert repr(sps[0]) == repr(sps[1]), k       # (repr: a controller's price is nan)
     assert sims[0].model.fuel == sims[1].model.fuel and sims[0].model.soc == sims[1].model.soc
+
+
+def test_simulator_fallback_takes_the_planners_last_price(params, vail):
+    """Without a price the fallback is CD-CS; after a valid set-point with one, a missing set-point's step is
+    decided at that price (the least fuel + price x dE of the step's points that keep the torque reserve),
+    and it stays within the driver's demand."""
+    import math
+
+    from ems_dp.runtime.execution import choose
+    from ems_dp.solvers.step_points import StepPoints, torque_reserve
+    d = vail.segment(600.0, 200.0)
+    sim = SimulatorCore(params, d, 0.6)
+    for _ in range(20):
+        sim.run_step(None)
+    assert sim.fallback_steps == 20 and sim.priced_fallback_steps == 0
+    k = sim.step
+    dd = sim.driver_demand()
+    sim.run_step(SetPoint(step=k, gear=4, mode=MODE_ELECTRIC, t_ice=0.0, t_em=0.0, soc_predicted=sim.model.soc,
+                          equivalence_factor=2.5))
+    for _ in range(30):
+        dd = sim.driver_demand()
+        soc, on = sim.model.soc, sim.model.engine_on
+        pts = StepPoints(params)
+        n = pts.fill(dd.power, dd.speed, dd.stopped, d.dt, dd.air_density, soc * params.e_cap)
+        ok = np.ones(pts.gear.size, np.bool_)
+        torque_reserve(pts.gear, pts.t_em, pts.mode, n, dd.speed, dd.power, d.dt, params, pts.battery, ok)
+        s = min(max(2.5 + 5.0 * (sim.priced.soc_ref - soc), 0.0), 10.0)
+        none = np.zeros(1)
+        j = choose(pts.fuel, pts.de, pts.mode, n, soc * params.e_cap, params.e_min, params.e_max, 0.0, none, none,
+                   none, on, params.eng_start, s / params.lhv, 10.0 / params.lhv, ok)
+        r = sim.run_step(None)
+        assert (r.gear, r.mode) == pts.setpoint(j)[:2]
+    assert sim.priced_fallback_steps == 30 and math.isfinite(sim.priced.factor)
+    assert sim.unmet_traction_steps == 0

@@ -266,7 +266,8 @@ class PowertrainSimNode(Node):
 
     def _diagnostics(self) -> None:
         sim = self.sim
-        values = {"step": sim.step, "fallback_steps": sim.fallback_steps, "missing_setpoints": sim.missing_setpoints,
+        values = {"step": sim.step, "fallback_steps": sim.fallback_steps,
+                  "priced_fallback_steps": sim.priced_fallback_steps, "missing_setpoints": sim.missing_setpoints,
                   "invalid_setpoints": self.invalid_setpoints, "late_setpoints": self._late,
                   "overruns": self._overruns,
                   "wrong_route_setpoints": self._wrong_route, "rejected_setpoints": self._rejected,

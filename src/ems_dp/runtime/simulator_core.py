@@ -1,16 +1,25 @@
 """The simulated powertrain without ROS: forward model, set-point checks and the safe fallback rule.
 
-When a set-point is missing, late or invalid, the step runs on the rule-based CD-CS strategy
-(rule_based.ChargeDepletingSustaining, the same rule `ems-dp compare --strategies cdcs` evaluates): it
-needs nothing but the step's demand and the SOC, depletes electric-first down to its target and
-sustains there.
+When a set-point is missing, late or invalid, the step runs on a fallback. Once a valid set-point has
+brought the planner's price of battery energy (its equivalence factor), the fallback decides as the
+planner's execution does at a constant price (execution.choose: the least fuel + price x dE among the
+step's operating points, with the torque reserve), the price corrected towards the SOC that set-point
+predicted (PricedFallback): a planner that restarts or misses a few seconds leaves the car on its own
+plan's terms. Before any price, and where the price is not a number, the rule-based CD-CS strategy
+(rule_based.ChargeDepletingSustaining, the same rule `ems-dp compare --strategies cdcs` evaluates): it needs
+nothing but the step's demand and the SOC, depletes electric-first down to its target and sustains there.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from ems_dp.contract import DriverDemand, Event, SetPoint
+from ems_dp.runtime.execution import PRICE_MAX, choose
 from ems_dp.solvers.rule_based import ChargeDepletingSustaining
+from ems_dp.solvers.step_points import StepPoints, torque_reserve
 from ems_dp.vehicle.demand import drive_demand
 from ems_dp.vehicle.forward_model import (
     N_OUT,
@@ -32,6 +41,50 @@ from ems_dp.vehicle.route import Drive
 from ems_dp.vehicle.validation import check_setpoint
 
 FALLBACK_SOC_TARGET = 0.3     # -, default SOC the fallback rule depletes to, then sustains
+# equivalence factor per unit SOC the priced fallback adds below the SOC the last set-point predicted (the
+# A-ECMS gain of solver.yaml): over a planner's restart of seconds it holds the plan's state
+FALLBACK_PRICE_KP = 5.0
+
+
+class PricedFallback:
+    """The fallback at the planner's last price (see the module doc)."""
+
+    def __init__(self, params: Params, dt: float, price_max: float = PRICE_MAX):
+        self.params = params
+        self.dt = float(dt)
+        self.price_max = float(price_max)
+        self.points = StepPoints(params)
+        self._ok = np.ones(self.points.gear.size, np.bool_)
+        self.factor = float("nan")    # -, the last valid set-point's equivalence factor
+        self.soc_ref = float("nan")   # -, the SOC it predicted
+
+    def update(self, sp: SetPoint) -> None:
+        """Take the price of a valid set-point (one without a finite price leaves the last one)."""
+        f, soc = float(sp.equivalence_factor), float(sp.soc_predicted)
+        if math.isfinite(f) and f >= 0.0:
+            self.factor = f
+            self.soc_ref = soc if math.isfinite(soc) else float("nan")
+
+    @property
+    def priced(self) -> bool:
+        return math.isfinite(self.factor)
+
+    def decide(self, power: float, speed: float, stopped: bool, soc: float, engine_on: bool, *,
+               air_density: float):
+        """(gear, mode, t_ice N m, t_em N m) for one step at the price, or None if no point meets the demand."""
+        p, pts = self.params, self.points
+        s = self.factor + (FALLBACK_PRICE_KP * (self.soc_ref - soc) if math.isfinite(self.soc_ref) else 0.0)
+        s = min(max(s, 0.0), self.price_max)
+        e = soc * p.e_cap
+        n = pts.fill(power, speed, stopped, self.dt, air_density, e)
+        if n == 0:
+            return None
+        ok = self._ok
+        torque_reserve(pts.gear, pts.t_em, pts.mode, n, float(speed), float(power), self.dt, p, pts.battery, ok)
+        none = np.zeros(1)
+        j = choose(pts.fuel, pts.de, pts.mode, n, e, p.e_min, p.e_max, 0.0, none, none, none, bool(engine_on),
+                   p.eng_start, s / p.lhv, self.price_max / p.lhv, ok)
+        return pts.setpoint(j) if j >= 0 else None
 
 
 @dataclass
@@ -83,6 +136,8 @@ class SimulatorCore:
         self.drive = drive
         self.fallback = fallback or ChargeDepletingSustaining(params, drive.dt)
         self.fallback.reset(soc_initial, fallback_soc_target)
+        self.priced = PricedFallback(params, drive.dt)
+        self.priced_fallback_steps = 0    # fallback steps decided at the planner's last price
         self.model = ForwardModel(params, drive, soc_initial, substeps, gains)
         self.demand = drive_demand(drive, params)
         self.fallback_steps = 0
@@ -133,12 +188,19 @@ class SimulatorCore:
                 self.invalid_setpoints += 1
         if reason:
             d = self.demand
-            sp = self.fallback.decide(float(d.power[k]), float(d.speed[k]), bool(d.stopped[k]), self.model.soc,
-                                      float(self.model.state[S_DIST]) / max(self.drive.distance, 1e-9),
-                                      air_density=float(d.air_density[k]))
+            sp = None
+            if self.priced.priced:
+                sp = self.priced.decide(float(d.power[k]), float(d.speed[k]), bool(d.stopped[k]), self.model.soc,
+                                        self.model.engine_on, air_density=float(d.air_density[k]))
+                self.priced_fallback_steps += sp is not None
+            if sp is None:
+                sp = self.fallback.decide(float(d.power[k]), float(d.speed[k]), bool(d.stopped[k]), self.model.soc,
+                                          float(self.model.state[S_DIST]) / max(self.drive.distance, 1e-9),
+                                          air_density=float(d.air_density[k]))
             gear, mode, t_ice, t_em = sp if sp is not None else (0, MODE_STANDSTILL, 0.0, 0.0)
             self.fallback_steps += 1
         else:
+            self.priced.update(setpoint)
             gear, mode = int(setpoint.gear), int(setpoint.mode)
             t_ice, t_em = float(setpoint.t_ice), float(setpoint.t_em)
         out = self.model.step(gear, mode, t_ice, t_em)
