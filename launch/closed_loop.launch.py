@@ -56,8 +56,11 @@ def _nodes(context):
     drive = {"drive_file": arg["drive_file"], "start": num["start"], "duration": num["duration"]}
 
     def node(executable, params):
+        # a stopping node drains (ros/runner.py: its subscribers' acks up to 20 s, its input until quiet, up
+        # to 10 s): launch's default 5 s before SIGTERM cut the recorder's drain short
         return Node(package="ems_dp", executable=executable, name=f"ems_{executable}", namespace=ns,
-                    parameters=[_param_file(executable), params], remappings=remaps, output="screen")
+                    parameters=[_param_file(executable), params], remappings=remaps, output="screen",
+                    sigterm_timeout="35")
 
     recorder = node("recorder", {"bag": arg["bag"]} if arg["bag"] else {})
     route = node("route_provider", {**config, **drive, "use_sim_time": sim_time, "profile": arg["profile"],

@@ -47,7 +47,7 @@ def _planner(context):
                                   "execution": arg["execution"],
                                   **{k: arg[k] for k in ("physics_preset", "vehicle_config", "solver_config",
                                                          "strategy")}}],
-        output="screen")
+        output="screen", sigterm_timeout="35")     # (its drain on stopping: ros/runner.py, up to 30 s)
     actions = [planner]
     if arg["activate"].lower() in ("true", "1", "yes"):
         def change(transition):
