@@ -276,7 +276,9 @@ def physics_summary(vehicle: "VehicleConfig") -> dict:
                         if vehicle["battery"]["model"] == "table" else "constant"),
             "transmission_losses": (f"table {vehicle['transmission']['loss_table']}"
                                     if vehicle["transmission"]["losses"] == "table"
-                                    else f"efficiency {vehicle['transmission']['efficiency']:g}")}
+                                    else f"efficiency {vehicle['transmission']['efficiency']:g}"),
+            "gear_shift_fuel_kg": vehicle["transmission"]["shift_fuel"],
+            "gear_min_dwell_s": vehicle["transmission"]["min_dwell"]}
 
 
 def describe_physics(ph: dict) -> str:
@@ -292,9 +294,11 @@ def describe_physics(ph: dict) -> str:
     full = {"air_density": "engine full load scaled by air density", "none": "engine full load at any altitude"
             }.get(ph.get("engine_full_load_altitude"))
     battery = ph.get("battery")
+    shift, dwell = ph.get("gear_shift_fuel_kg") or 0.0, ph.get("gear_min_dwell_s") or 0.0
     return (f"preset {ph['preset']} ({air}; {inv}; {loss}" + (f"; gearbox {gearbox}" if gearbox else "")
             + (f"; {full}" if full else "")
-            + (f"; battery OCV and R over SOC from {battery[6:]}" if battery and battery != "constant" else "") + ")")
+            + (f"; battery OCV and R over SOC from {battery[6:]}" if battery and battery != "constant" else "")
+            + (f"; {shift * 1e3:g} g per gear shift, {dwell:g} s minimum dwell" if shift or dwell else "") + ")")
 
 
 def _merge(base: Any, over: Any, src: str, prefix: str = "") -> Any:
