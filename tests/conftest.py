@@ -12,6 +12,22 @@ ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
 CYCLES = ROOT / "data" / "cycles"
 VAIL = CYCLES / "vail_to_golden_i70.csv"
+# vehicle.yaml fields that name a file, relative to the file's folder
+VEHICLE_FILES = (("engine", "map"), ("motor", "map"), ("transmission", "loss_table"), ("inverter", "loss_table"),
+                 ("battery", "cell_table"))
+
+
+def vehicle_copy(tmp_path, edit=None) -> Path:
+    """A copy of the shipped vehicle.yaml in tmp_path, its file names made absolute, changed by edit(data)."""
+    import yaml
+    data = yaml.safe_load((CONFIG / "vehicle.yaml").read_text())
+    for sec, key in VEHICLE_FILES:
+        data[sec][key] = str(CONFIG / data[sec][key])
+    if edit:
+        edit(data)
+    path = tmp_path / "vehicle.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
 
 
 def pytest_addoption(parser):

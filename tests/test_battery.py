@@ -5,8 +5,7 @@ import math
 
 import numpy as np
 import pytest
-import yaml
-from conftest import ROOT
+from conftest import ROOT, vehicle_copy
 
 from ems_dp.config import load_solver_config, load_vehicle_config
 from ems_dp.errors import ConfigError
@@ -24,17 +23,11 @@ TABLE = ROOT / "config" / "maps" / "battery_saft_6ah_li_ion.csv"
 
 
 def _config(tmp_path, edit=None, table=TABLE):
-    data = yaml.safe_load((ROOT / "config" / "vehicle.yaml").read_text())
-    data["battery"].update(model="table", cell_table=str(table))
-    for sec in ("engine", "motor"):
-        data[sec]["map"] = str(ROOT / "config" / data[sec]["map"])
-    for sec in ("transmission", "inverter"):
-        data[sec]["loss_table"] = str(ROOT / "config" / data[sec]["loss_table"])
-    if edit:
-        edit(data)
-    path = tmp_path / "vehicle.yaml"
-    path.write_text(yaml.safe_dump(data))
-    return load_vehicle_config(path)
+    def change(data):
+        data["battery"].update(model="table", cell_table=str(table))
+        if edit:
+            edit(data)
+    return load_vehicle_config(vehicle_copy(tmp_path, change))
 
 
 def _cell(temperature_c=25.0):

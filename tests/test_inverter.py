@@ -4,8 +4,7 @@ import math
 
 import numpy as np
 import pytest
-import yaml
-from conftest import ROOT
+from conftest import ROOT, vehicle_copy
 
 from ems_dp.config import load_vehicle_config
 from ems_dp.errors import ConfigError
@@ -17,16 +16,11 @@ TABLE = ROOT / "config" / "maps" / "inverter_loss_igbt_spwm.csv"
 
 
 def _config(tmp_path, table=TABLE, edit=None):
-    data = yaml.safe_load((ROOT / "config" / "vehicle.yaml").read_text())
-    data["inverter"].update(included_in_motor_map=False, losses="table", loss_table=str(table))
-    for sec in ("engine", "motor"):
-        data[sec]["map"] = str(ROOT / "config" / data[sec]["map"])
-    data["transmission"]["loss_table"] = str(ROOT / "config" / data["transmission"]["loss_table"])
-    if edit:
-        edit(data)
-    path = tmp_path / "vehicle.yaml"
-    path.write_text(yaml.safe_dump(data))
-    return load_vehicle_config(path)
+    def change(data):
+        data["inverter"].update(included_in_motor_map=False, losses="table", loss_table=str(table))
+        if edit:
+            edit(data)
+    return load_vehicle_config(vehicle_copy(tmp_path, change))
 
 
 def _bilinear(xs, ys, z, x, y):

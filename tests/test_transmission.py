@@ -3,8 +3,7 @@ balance in both directions of power, the table's own values, the constant effici
 still exact against the reference DP with the table on."""
 import numpy as np
 import pytest
-import yaml
-from conftest import ROOT
+from conftest import ROOT, vehicle_copy
 
 from ems_dp.app.setup import Setup
 from ems_dp.config import load_vehicle_config
@@ -15,16 +14,12 @@ from ems_dp.vehicle.params import build_params
 
 
 def _table_config(tmp_path, edit=None):
-    data = yaml.safe_load((ROOT / "config" / "vehicle.yaml").read_text())
-    data["transmission"]["losses"] = "table"
-    data["transmission"]["loss_table"] = str(ROOT / "config" / "maps" / "transmission_loss_vw.csv")
-    for sec in ("engine", "motor"):
-        data[sec]["map"] = str(ROOT / "config" / data[sec]["map"])
-    if edit:
-        edit(data)
-    path = tmp_path / "vehicle.yaml"
-    path.write_text(yaml.safe_dump(data))
-    return path
+    def change(data):
+        data["transmission"].update(losses="table",
+                                    loss_table=str(ROOT / "config" / "maps" / "transmission_loss_vw.csv"))
+        if edit:
+            edit(data)
+    return vehicle_copy(tmp_path, change)
 
 
 @pytest.fixture(scope="module")
