@@ -21,6 +21,7 @@ import math
 import numpy as np
 from numba import njit
 
+from ems_dp.vehicle.metrics import is_gear_shift
 from ems_dp.vehicle.model import (
     electric_range,
     engine_torque_max,
@@ -102,10 +103,9 @@ def early_shifts(gear: np.ndarray, feasible: np.ndarray, d: int, last_gear: int 
     out = np.zeros(gear.size, np.bool_)
     last, age = int(last_gear), d
     for k, g in enumerate(gear):
-        shifted = bool(last > 0 and g > 0 and g != last)
-        if shifted and not (age >= d or not feasible[k, last - 1]):
-            out[k] = True
-        age = 1 if shifted else min(age + 1, d)
+        shifted = is_gear_shift(last, int(g))
+        out[k] = shifted and not shift_allowed(age, d, bool(feasible[k, last - 1]))
+        age = next_age(age, shifted, d)
         if g > 0:
             last = int(g)
     return out
