@@ -242,7 +242,9 @@ class Fuzzer:
         names = list(wait(client.list_parameters([], 0), "list").result.names)
         descs = {d.name: d for d in wait(client.describe_parameters(names), "describe").descriptors}
         originals = dict(zip(names, wait(client.get_parameters(names), "get").values))
-        report = {"sets": 0, "accepted": 0, "refused": 0, "refused_without_reason": 0, "errors": []}
+        report = {"sets": 0, "accepted": 0, "refused": 0, "refused_without_reason": 0, "pinned_back": 0,
+                  "errors": []}
+        pins = set(self.args.pin) & set(names)
         paths = ["/nonexistent/vehicle.yaml", "/", "", "/dev/null", "/proc/self/status", "x" * 100000,
                  self.args.drive or "/etc/hostname", "../../../../etc/passwd", "\x00", "ä/ß.yaml"]
         value = st.one_of(st.booleans(), st.integers(-2**63, 2**63 - 1), st.sampled_from([0, 1, -1, 2**31, 10**6]),
@@ -291,6 +293,17 @@ class Fuzzer:
             report["sets"] += len(params)
             if len(res) != len(params):
                 report["errors"].append(f"{len(res)} results for {len(params)} parameters")
+            pinned = [nm for (nm, _), r in zip(pairs, res) if r.successful and nm in pins]
+            if pinned:      # set, accepted, and put back at once (see --pin)
+                try:
+                    back = wait(client.set_parameters([Parameter.from_parameter_msg(_msg(nm, originals[nm]))
+                                                       for nm in pinned]), "pin").results
+                except RuntimeError as exc:
+                    report["errors"].append(str(exc))
+                    return
+                report["pinned_back"] += len(pinned)
+                report["errors"] += [f"{nm}: put back refused: {r.reason}" for nm, r in zip(pinned, back)
+                                     if not r.successful]
             for r in res:
                 if r.successful:
                     report["accepted"] += 1
@@ -553,9 +566,13 @@ def main() -> int:
     ap.add_argument("--param-nodes", default="", help="comma-separated node names (default: the target's)")
     ap.add_argument("--route-id", type=int, default=1)
     ap.add_argument("--steps", type=int, default=600, help="route: the provider's drive length, steps")
+    ap.add_argument("--pin", default="", help="comma-separated parameters put back to their value at once after "
+                                              "each accepted set (the simulator's max_rate: unlimited, the drive "
+                                              "would end before the phase does)")
     a = ap.parse_args()
     default = {"planner": "ems_planner", "sim": "ems_powertrain_sim", "route": "ems_route_provider"}[a.target]
     a.param_nodes = [x for x in (a.param_nodes or default).split(",") if x]
+    a.pin = [x for x in a.pin.split(",") if x]
     rclpy.init()
     f = {"planner": PlannerFuzz, "sim": SimFuzz, "route": RouteFuzz}[a.target](a)
     t0 = time.monotonic()

@@ -67,14 +67,15 @@ def test_fuzz_planner(tmp_path):
 
 
 def test_fuzz_simulator(tmp_path):
-    # long enough to be still driving when the parameters are done (one may set max_rate 0, unlimited)
+    # long enough to be still driving when the parameters are done (max_rate is pinned: a set to 0, unlimited,
+    # is put back at once, else the drive would end before the phase)
     drive = {"drive_file": str(VAIL), "start": 200.0, "duration": 4000.0}
     with Session(tmp_path / "logs") as s:
         s.start("route_provider", {**drive, "use_sim_time": True})
         s.start("planner", {"soc_target": 0.8, "use_sim_time": True})
         s.start("powertrain_sim", {**drive, "soc_initial": 0.9, "max_rate": 100.0, "setpoint_timeout": 0.5,
                                    "summary_file": str(tmp_path / "summary.json")})
-        out = fuzz(s, "sim")
+        out = fuzz(s, "sim", "--pin", "max_rate")
         assert s.wait("powertrain_sim", 120) == 0
         for n in ("powertrain_sim", "planner", "route_provider"):
             assert "Traceback" not in s.log_text(n), s.log_text(n)[-3000:]
