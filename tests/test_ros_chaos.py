@@ -38,10 +38,8 @@ def test_kills_lose_no_step(tmp_path, tables):
     assert not out["bags"][0]["closed"] and out["bags"][1]["closed"]
     # the last planner, route provider and recorder ended cleanly; the drive ended on planner set-points
     assert out["clean_exits"] and all(rc == 0 for rc in out["clean_exits"].values()), out["clean_exits"]
-    assert abs(s["soc_final"] - 0.85) < 0.01, s
-    assert s["unmet_traction_steps"] == 0
-    logs = "".join(p.read_text(errors="replace") for p in (tmp_path / "logs").glob("*.log"))
-    assert "Traceback" not in logs
+    logs = {p.stem: p.read_text(errors="replace") for p in (tmp_path / "logs").glob("*.log")}
+    assert not [n for n, t in logs.items() if "Traceback" in t]
     # the restarted planner got the latched route and planned from the SOC measured at the step it took over
     from ems_dp.recording.replay import load_recording
     recs = [load_recording(tmp_path / b["bag"]) for b in out["bags"]]
@@ -49,7 +47,11 @@ def test_kills_lose_no_step(tmp_path, tables):
     # (the SOC each step started from: the powertrain states, which the bags hold for every step)
     soc_at = {int(m.step): float(m.soc) for r in recs for m in r.states}
     after = sorted((p for r in recs for p in r.plans if p.start_step > killed_at), key=lambda p: p.start_step)
-    assert after, "no plan after the planner's restart"
+    restarted = "\n".join(f"--- {n}\n{t[-2500:]}" for n, t in logs.items() if n.startswith("planner"))
+    assert after, f"no plan after the planner's restart: {json.dumps(s)}\n{restarted}"
+    # the drive ended on the restarted planner's set-points, at its target
+    assert abs(s["soc_final"] - 0.85) < 0.01, f"{json.dumps(s)}\nfirst plan after the kill: {after[0].start_step}"
+    assert s["unmet_traction_steps"] == 0
     # (to the float32 of BatteryState.percentage, which the planner measures the SOC by)
     assert after[0].soc_initial == pytest.approx(soc_at[after[0].start_step], abs=1e-6)
     # the killed recorder's bag (no footer, no metadata.yaml) is repaired into an indexed one
