@@ -36,7 +36,7 @@ def start(s: Session, target: str, tmp: Path, messages: int) -> list:
         s.start("planner", {"soc_target": 0.8, "use_sim_time": True})
         s.start("powertrain_sim", {**drive, "soc_initial": 0.9, "max_rate": 100.0, "setpoint_timeout": 0.5,
                                    "summary_file": str(tmp / "summary.json")})
-        return ["sim", "--pin", "max_rate"]      # (the drive must outlast the parameter phase)
+        return ["sim", "--pin", "max_rate", "--drive-steps", str(int(dur))]  # (the drive outlasts the parameters)
     s.start("route_provider", {"drive_file": str(VAIL), "start": 200.0, "duration": 600.0, "horizon": 120.0,
                                "update_period": 10})
     return ["route", "--steps", "600"]

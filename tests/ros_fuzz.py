@@ -117,6 +117,8 @@ SETPOINT = fields(stamp=stamps, route_id=ids, plan_id=u32, step=steps, gear=st.i
 STATE = fields(stamp=stamps, route_id=ids, step=steps, speed=floats, distance=floats, soc=floats,
                fuel_used=floats, engine_speed=floats, motor_torque=floats, battery_power=floats, gear=u8, mode=u8,
                events=u8, fallback=st.booleans(), finished=st.booleans(), fallback_steps=u32)
+PLAN = fields(stamp=stamps, route_id=ids, plan_id=u32, start_step=steps, soc=arrays(), status=u8,
+              fuel_predicted=floats)
 BATCH = 10      # messages per hypothesis example (its own overhead is ~0.5 ms)
 
 
@@ -459,6 +461,7 @@ class SimFuzz(Fuzzer):
     def __init__(self, args):
         super().__init__(args)
         self.pub_sp = self.node.create_publisher(SetPoint, TOPIC_SETPOINT, QOS_STREAM)
+        self.pub_plan = self.node.create_publisher(Plan, TOPIC_PLAN, QOS_LATCHED)
         self.states: list[PowertrainState] = []
         self.node.create_subscription(PowertrainState, TOPIC_STATE, self.states.append, QOS_STREAM)
 
@@ -467,6 +470,18 @@ class SimFuzz(Fuzzer):
 
     def send(self, kind, muts, rng):
         k = self.step()
+        if kind == "plan":
+            # a valid trajectory from here to the end of the drive (the planner's own plans follow them)
+            m = Plan(route_id=1, plan_id=1, start_step=k)
+            m.header.stamp = stamp_of(float(k))
+            valid = np.linspace(0.9, 0.8, max(self.args.drive_steps - k + 1, 2))
+            m.soc = f64(valid)
+            self.apply(m, muts, float(k), k, 1, rng, {"soc": (valid, -1.0, 2.0)})
+            soc = np.asarray(m.soc)
+            if m.route_id == 1 and (soc.size < 2 or not np.all(np.isfinite(soc)) or soc.min() < 0 or soc.max() > 1):
+                self.invalid("plan")
+            self.pub_plan.publish(m)
+            return
         m = SetPoint()
         m.header.stamp = stamp_of(float(k))
         m.route_id, m.step, m.gear, m.mode, m.plan_id = 1, k + 2, 3, SetPoint.MODE_ELECTRIC, 1
@@ -482,7 +497,7 @@ class SimFuzz(Fuzzer):
             raise RuntimeError("the loop did not drive 40 steps")
         out["storm_from_step"] = self.step()
 
-        self.storm({"setpoint": (1, SETPOINT)}, a.messages, self.send)
+        self.storm({"setpoint": (9, SETPOINT), "plan": (1, PLAN)}, a.messages, self.send)
         out["storm_to_step"] = self.step()
         for target in a.param_nodes:
             out["param_sets"][target] = self.fuzz_parameters(target, a.params, offset=1)
@@ -566,6 +581,7 @@ def main() -> int:
     ap.add_argument("--param-nodes", default="", help="comma-separated node names (default: the target's)")
     ap.add_argument("--route-id", type=int, default=1)
     ap.add_argument("--steps", type=int, default=600, help="route: the provider's drive length, steps")
+    ap.add_argument("--drive-steps", type=int, default=4000, help="sim: the simulator's drive length, steps")
     ap.add_argument("--pin", default="", help="comma-separated parameters put back to their value at once after "
                                               "each accepted set (the simulator's max_rate: unlimited, the drive "
                                               "would end before the phase does)")

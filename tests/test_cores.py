@@ -265,3 +265,51 @@ def test_simulator_fallback_takes_the_planners_last_price(params, vail):
         assert (r.gear, r.mode) == pts.setpoint(j)[:2]
     assert sim.priced_fallback_steps == 30 and math.isfinite(sim.priced.factor)
     assert sim.unmet_traction_steps == 0
+
+
+def test_fallback_follows_the_last_plan_to_its_end(lookup, vail):
+    """A planner that dies at step 111 of 400 and never comes back: with its last plan's SOC trajectory the
+    fallback ends the trip within 0.01 of the plan's final SOC (0.85; 0.8454 measured: the proportional
+    correction lets it lag); with only the last set-point's prediction it holds the SOC of the step it died
+    at (0.872; the chaos test in CI once saw 0.875)."""
+    from ems_dp.runtime.simulator_core import plan_trajectory_error
+    seg = vail.segment(1000, 400)
+    finals = {}
+    for follow in (True, False):
+        core = PlannerCore(lookup, PlannerSettings(soc_target=0.85))
+        sim = SimulatorCore(lookup.params, seg, 0.9)
+        assert core.accept_route(RouteUpdate(1, 0, 0.0, seg.dt, seg.speed, np.empty(0), seg.sin_slope, True,
+                                             0.0)) is None
+        d = sim.demand
+        while not sim.done:
+            k = sim.step
+            sp = None
+            if k < 111:
+                core.accept_soc(float(np.float32(sim.model.soc)), k * seg.dt)
+                assert core.accept_demand(k, float(d.power[k]), float(d.speed[k]), bool(d.stopped[k]),
+                                          float(d.air_density[k])) is None
+                trig = core.replan_trigger(k)
+                if trig:
+                    req = core.begin_replan(k, trig)
+                    plan = core.solve_request(req)
+                    core.install(plan, trig, req.route.stamp)
+                    assert plan_trajectory_error(plan.start_step, plan.soc, seg.n_steps) is None
+                    if follow:
+                        sim.priced.follow(plan.start_step, plan.soc)
+                sp = core.decide(k)
+            sim.run_step(sp)
+        assert sim.fallback_steps == 289 and sim.priced_fallback_steps == 289
+        assert sim.unmet_traction_steps == 0
+        finals[follow] = sim.model.soc
+    assert abs(finals[True] - 0.85) < 0.01, finals
+    assert finals[False] > 0.86, finals
+
+
+def test_plan_trajectory_is_checked():
+    from ems_dp.runtime.simulator_core import plan_trajectory_error
+    assert plan_trajectory_error(0, [0.9, 0.8], 10) is None
+    assert "start_step" in plan_trajectory_error(10, [0.9, 0.8], 10)
+    assert "soc has 1 values" in plan_trajectory_error(0, [0.9], 10)
+    assert "soc has 12 values" in plan_trajectory_error(0, np.full(12, 0.5), 10)
+    assert "outside 0..1" in plan_trajectory_error(0, [0.9, float("nan")], 10)
+    assert "outside 0..1" in plan_trajectory_error(0, [0.9, 1.5], 10)

@@ -87,7 +87,9 @@ def test_fuzz_simulator(tmp_path):
     # while the simulator drove ahead on mutated but valid set-points; open, see the issue note.)
     assert out["steps_after"] > 100 and out["fallback_last_100"] == 0, brief(out)
     names = out["rejections"]["ems_dp: powertrain_sim"]
-    assert len(names) > 5 and all(r.startswith("set-point for step ") for r in names), names
+    assert len(names) > 5 and all(r.startswith(("set-point for step ", "plan ")) for r in names), names
+    # unusable plan trajectories refused, named (the simulator's fallback never steers by one)
+    assert out["certainly_invalid"]["plan"] > 0 and any(r.startswith("plan ") for r in names), names
     check_params(out, "ems_powertrain_sim")
 
 

@@ -8,8 +8,9 @@ waits for that step's set-point and advances the model.
   (or at most `max_rate` steps per wall second, which leaves CPU to the planner on a small machine).
 - realtime: steps at dt / speed_factor wall seconds; a set-point must arrive within the step.
 A set-point that fails the physical checks is refused on arrival (counted and named in /diagnostics).
-A missing, late or invalid set-point runs the step on the fallback rule, the CD-CS strategy depleting to
-`fallback_soc_target` (logged, counted).
+A missing, late or invalid set-point runs the step on the fallback (logged, counted): at the planner's
+last price, steered to the SOC trajectory of its last plan (ems/plan, latched), or before any price the
+CD-CS strategy depleting to `fallback_soc_target` (simulator_core's doc).
 At the end it publishes a final state with `finished`, writes `summary_file` (JSON) and exits.
 """
 from __future__ import annotations
@@ -22,6 +23,7 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from ems_dp_msgs.msg import DriverDemand, PowertrainState, SetPoint
+from ems_dp_msgs.msg import Plan as PlanMsg
 from rclpy.clock import Clock as RosClock
 from rclpy.clock import ClockType
 from rclpy.node import Node
@@ -35,6 +37,7 @@ from ems_dp.ros.interfaces import (
     TOPIC_CLOCK,
     TOPIC_DEMAND,
     TOPIC_DIAGNOSTICS,
+    TOPIC_PLAN,
     TOPIC_SETPOINT,
     TOPIC_STATE,
     demand_to_msg,
@@ -42,6 +45,7 @@ from ems_dp.ros.interfaces import (
     setpoint_from_msg,
     status,
     to_time,
+    view,
     wait_matched,
 )
 from ems_dp.ros.params import (
@@ -56,7 +60,7 @@ from ems_dp.ros.params import (
 )
 from ems_dp.ros.runner import EXIT_FAILED, run_node
 from ems_dp.runtime.loop_summary import LoopSummary
-from ems_dp.runtime.simulator_core import SimulatorCore
+from ems_dp.runtime.simulator_core import SimulatorCore, plan_trajectory_error
 from ems_dp.solvers.rule_based import ChargeDepletingSustaining
 from ems_dp.vehicle.metrics import consumption
 from ems_dp.vehicle.model import battery_terminal
@@ -120,6 +124,10 @@ class PowertrainSimNode(Node):
         self.pub_demand = self.create_publisher(DriverDemand, TOPIC_DEMAND, qos_for(TOPIC_DEMAND))
         self.pub_diag = self.create_publisher(DiagnosticArray, TOPIC_DIAGNOSTICS, 10)
         self.create_subscription(SetPoint, TOPIC_SETPOINT, self._on_setpoint, QOS_STREAM)
+        # the planner's last plan: its SOC trajectory steers the fallback (latched: a restarted simulator has it)
+        self.create_subscription(PlanMsg, TOPIC_PLAN, self._on_plan, qos_for(TOPIC_PLAN))
+        self.plans = 0
+        self._rejected_plans = 0
         self.finished = threading.Event()
         self.exit_status = 0        # run_node returns it: 1 if the drive loop failed
         self._stop = threading.Event()
@@ -154,6 +162,20 @@ class PowertrainSimNode(Node):
             self._setpoints[sp.step] = sp
             self.received += 1
             self._cv.notify_all()
+
+    def _on_plan(self, m: PlanMsg) -> None:
+        """Take a plan's SOC trajectory for the fallback; a plan of another route or with an unusable
+        trajectory is refused (counted, named in the diagnostics)."""
+        soc = view(m.soc)
+        why = plan_trajectory_error(int(m.start_step), soc, self.drive.n_steps)
+        if m.route_id != self.route_id:
+            why = f"route_id {m.route_id} is not the drive's {self.route_id}"
+        if why is not None:
+            self._rejected_plans += 1
+            self._last_rejection = f"plan {m.plan_id}: {why}"
+            return
+        self.sim.priced.follow(int(m.start_step), soc)
+        self.plans += 1
 
     def _publish(self, t: float) -> None:
         st = self.sim.state()
@@ -268,6 +290,7 @@ class PowertrainSimNode(Node):
         sim = self.sim
         values = {"step": sim.step, "fallback_steps": sim.fallback_steps,
                   "priced_fallback_steps": sim.priced_fallback_steps, "missing_setpoints": sim.missing_setpoints,
+                  "plans": self.plans, "rejected_plans": self._rejected_plans,
                   "invalid_setpoints": self.invalid_setpoints, "late_setpoints": self._late,
                   "overruns": self._overruns,
                   "wrong_route_setpoints": self._wrong_route, "rejected_setpoints": self._rejected,

@@ -138,6 +138,7 @@ def run_inprocess(lookup: LookupDP, drive: Drive, soc_initial: float, settings: 
             failed.append(f"step {k} ({trigger}): {exc}")
             return
         core.install(plan, trigger, req.route.stamp)
+        sim.priced.follow(plan.start_step, plan.soc)     # (as the simulator node takes ems/plan)
         times.append(plan.solve_seconds)
         triggers.append(trigger)
         bands.append(plan.stats.band or Band.OFF)

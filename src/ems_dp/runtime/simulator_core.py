@@ -3,11 +3,13 @@
 When a set-point is missing, late or invalid, the step runs on a fallback. Once a valid set-point has
 brought the planner's price of battery energy (its equivalence factor), the fallback decides as the
 planner's execution does at a constant price (execution.choose: the least fuel + price x dE among the
-step's operating points, with the torque reserve), the price corrected towards the SOC that set-point
-predicted (PricedFallback): a planner that restarts or misses a few seconds leaves the car on its own
-plan's terms. Before any price, and where the price is not a number, the rule-based CD-CS strategy
-(rule_based.ChargeDepletingSustaining, the same rule `ems-dp compare --strategies cdcs` evaluates): it needs
-nothing but the step's demand and the SOC, depletes electric-first down to its target and sustains there.
+step's operating points, with the torque reserve), the price corrected towards the SOC the planner's last
+plan predicted for the step (its SOC trajectory, where the simulator has the plan; else the SOC that
+set-point predicted) (PricedFallback): a planner that restarts, misses a few seconds or does not come back
+leaves the car on its own plan's terms, to the plan's final SOC. Before any price, and where the price is
+not a number, the rule-based CD-CS strategy (rule_based.ChargeDepletingSustaining, the same rule `ems-dp
+compare --strategies cdcs` evaluates): it needs nothing but the step's demand and the SOC, depletes
+electric-first down to its target and sustains there.
 """
 from __future__ import annotations
 
@@ -57,6 +59,7 @@ class PricedFallback:
         self._ok = np.ones(self.points.gear.size, np.bool_)
         self.factor = float("nan")    # -, the last valid set-point's equivalence factor
         self.soc_ref = float("nan")   # -, the SOC it predicted
+        self.plan: tuple[int, np.ndarray] | None = None    # the last plan's first step, SOC per step boundary
 
     def update(self, sp: SetPoint) -> None:
         """Take the price of a valid set-point (one without a finite price leaves the last one)."""
@@ -65,15 +68,30 @@ class PricedFallback:
             self.factor = f
             self.soc_ref = soc if math.isfinite(soc) else float("nan")
 
+    def follow(self, start_step: int, soc) -> None:
+        """Take the last plan's SOC trajectory: soc[i] (-) at the boundary before step start_step + i
+        (checked by the caller: plan_trajectory_error)."""
+        self.plan = (int(start_step), np.array(soc, float))     # (one assignment: a node's thread reads it)
+
+    def reference(self, step: int) -> float:
+        """The SOC (-) the fallback steers to at the end of `step`: the last plan's there (its final SOC past
+        its end), else the last set-point's prediction (NaN if none)."""
+        plan = self.plan
+        if plan is not None and step >= plan[0]:
+            return float(plan[1][min(step - plan[0] + 1, plan[1].size - 1)])
+        return self.soc_ref
+
     @property
     def priced(self) -> bool:
         return math.isfinite(self.factor)
 
     def decide(self, power: float, speed: float, stopped: bool, soc: float, engine_on: bool, *,
-               air_density: float):
-        """(gear, mode, t_ice N m, t_em N m) for one step at the price, or None if no point meets the demand."""
+               air_density: float, step: int = -1):
+        """(gear, mode, t_ice N m, t_em N m) for step `step` at the price, or None if no point meets the
+        demand."""
         p, pts = self.params, self.points
-        s = self.factor + (FALLBACK_PRICE_KP * (self.soc_ref - soc) if math.isfinite(self.soc_ref) else 0.0)
+        ref = self.reference(step)
+        s = self.factor + (FALLBACK_PRICE_KP * (ref - soc) if math.isfinite(ref) else 0.0)
         s = min(max(s, 0.0), self.price_max)
         e = soc * p.e_cap
         n = pts.fill(power, speed, stopped, self.dt, air_density, e)
@@ -85,6 +103,19 @@ class PricedFallback:
         j = choose(pts.fuel, pts.de, pts.mode, n, e, p.e_min, p.e_max, 0.0, none, none, none, bool(engine_on),
                    p.eng_start, s / p.lhv, self.price_max / p.lhv, ok)
         return pts.setpoint(j) if j >= 0 else None
+
+
+def plan_trajectory_error(start_step: int, soc, n_steps: int) -> str | None:
+    """Why a plan's SOC trajectory (soc per step boundary from step start_step) cannot steer the fallback
+    of a drive of n_steps steps, or None."""
+    soc = np.asarray(soc, float)
+    if not 0 <= start_step < n_steps:
+        return f"start_step {start_step} is not a step of the drive (0..{n_steps - 1})"
+    if soc.ndim != 1 or not 2 <= soc.size <= n_steps - start_step + 1:
+        return f"soc has {soc.size} values: a plan from step {start_step} has 2..{n_steps - start_step + 1}"
+    if not np.all(np.isfinite(soc)) or soc.min() < 0.0 or soc.max() > 1.0:
+        return "soc holds values outside 0..1"
+    return None
 
 
 @dataclass
@@ -191,7 +222,7 @@ class SimulatorCore:
             sp = None
             if self.priced.priced:
                 sp = self.priced.decide(float(d.power[k]), float(d.speed[k]), bool(d.stopped[k]), self.model.soc,
-                                        self.model.engine_on, air_density=float(d.air_density[k]))
+                                        self.model.engine_on, air_density=float(d.air_density[k]), step=k)
                 self.priced_fallback_steps += sp is not None
             if sp is None:
                 sp = self.fallback.decide(float(d.power[k]), float(d.speed[k]), bool(d.stopped[k]), self.model.soc,
