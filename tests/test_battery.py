@@ -177,6 +177,28 @@ def test_ltdp_is_exact_on_the_battery_over_the_soc(tmp_path, params):
     assert check_plan(params, dem, dp).n_violations == 0
 
 
+@pytest.mark.long
+def test_the_passes_settle_on_the_2h_drive_with_every_model_on(tmp_path):
+    """The whole 5905 s drive, 0.9 -> 0.3, the battery, gearbox and inverter tables and the altitude derating
+    on: each pass after the first searches a trust region around the one before, so the passes settle
+    (without it they swung between a high and a low trajectory, ending 0.05 off the target). The plan ends at
+    its target, exact at its own states, 0 violations; its fuel within 0.03 % of the standard DP's 3259.15 g
+    (125 J grid, 49 min: README, Physics)."""
+    def all_on(data):
+        data["transmission"]["losses"] = "table"
+        data["inverter"].update(included_in_motor_map=False, losses="table")
+    params = build_params(_config(tmp_path, all_on))
+    tables = build_tables(params, load_solver_config())
+    dem = drive_demand(load_drive(ROOT / "data" / "cycles" / "vail_to_golden_i70.csv"), params)
+    plan = LookupDP(tables, params).solve(dem, 0.9, 0.3)
+    assert plan.status == "ok" and 0.3 - 1e-6 <= plan.soc_final < 0.3005, (plan.status, plan.soc_final)
+    assert plan.stats.battery_passes > 4
+    chk = check_plan(params, dem, plan)
+    assert chk.n_violations == 0 and float(np.max(np.abs(chk.energy_error))) < 1e-6
+    assert plan.soc.min() >= params.e_min / params.e_cap - 1e-9
+    assert abs(plan.fuel_total / 3.25915 - 1.0) < 3e-4, plan.fuel_total
+
+
 def test_damaged_tables_and_temperatures_outside_are_refused(tmp_path):
     def temp(t):
         return lambda d: d["battery"].update(temperature=t)

@@ -108,9 +108,16 @@ TAIL_BUFFER = 1_000_000
 # state a reference trajectory has there; a cold solve starts from the straight line to its target and
 # solves again along the trajectory found until it moves less than this (J) at every step boundary (at most
 # BATTERY_PASSES solves). The plan's energies are then those of its torques from the battery of each state
-# it reaches (model.battery_path).
+# it reaches (model.battery_path). Each pass after the first searches only within its trust region around
+# the trajectory before (a hard band), TRUST_FIRST wide either side, then TRUST_SHRINK times the last, to
+# TRUST_MIN: the edges hold for states near the reference, and a path free to leave it swung between a
+# high and a low trajectory pass after pass (the 2 h drive, 0.9 -> 0.3, with every loss model on).
 BATTERY_REF_TOLERANCE = 15e3   # J (0.001 of the shipped 4 kWh battery)
-BATTERY_PASSES = 4
+BATTERY_PASSES = 12
+TRUST_FIRST = 1.5e6            # J (~0.1 SOC of 4 kWh)
+TRUST_SHRINK = 0.6
+TRUST_MIN = 20e3               # J
+TRUST_GROW = 2.0
 BATTERY_TARGET_SLACK = 1e-6    # -, SOC below its target a pass's plan may end (its energies re-evaluated) and count
 # With the gear as a state (a cost per shift, a minimum dwell): rounds of gears chosen along the path and the
 # path solved again with them (_solve_gears)
@@ -179,6 +186,7 @@ class LookupDP:
         self._rcache = None
         self._sustaining = False   # inside _solve_sustained's own solve
         self._along = False        # inside _solve_along's passes (which judge a plan beyond its battery)
+        self._trust = 0.0          # J, inside a pass after _solve_along's first: the trust region's half-width
         self._beyond = 0           # steps of the last plan beyond the battery of their own state
         self._allow = None         # inside _solve_gears: the gears its edges may use (edges.step_edges)
         self._gear_cache = None    # (route edges, their first step, edges held to each gear): _gear_edges
@@ -660,24 +668,32 @@ class LookupDP:
         t_edges = 0.0
         price = None
         best = None
+        trust = TRUST_FIRST
         for passes in range(1, BATTERY_PASSES + 1):
             ts = time.perf_counter()
             e = self.edges(demand, ref[:K], price)
             e.owned = True
             t_edges += time.perf_counter() - ts
             self._along = True
+            self._trust = trust if passes > 1 else 0.0
             try:
                 plan = self._solve_path(demand, soc_initial, soc_final, start_step, on_unreachable, engine_on,
-                                        near, edges=e)
+                                        ref if passes > 1 else near, edges=e)
             finally:
                 self._along = False
+                self._trust = 0.0
             feasible = self._beyond == 0        # (an infeasible pass still gives the next its reference)
             found = plan.soc * p.e_cap
+            # (its exact states may leave the SOC window by the drift from the lattice's: one inside ranks first)
+            inside = bool(np.all(found >= p.e_min - 1.0) and np.all(found <= p.e_max + 1.0))
             moved = float(np.max(np.abs(found - ref)))
+            # the next trust region: shrinking, and no wider than twice this pass's move (a replan's first
+            # pass moves little: its next ones stay near it)
+            trust = max(min(trust * TRUST_SHRINK if passes > 1 else trust, TRUST_GROW * moved), TRUST_MIN)
             ref = found
             # every pass's plan is exact at its own states: the least fuel of those that end at their target
             ends = plan.soc_final >= plan.soc_target_used - BATTERY_TARGET_SLACK
-            rank = (feasible, ends, -float(np.sum(plan.fuel)))
+            rank = (feasible, inside, ends, -float(np.sum(plan.fuel)))
             if best is None or rank > best[0]:
                 best = (rank, plan)
             priced = price is not None
@@ -688,7 +704,7 @@ class LookupDP:
             raise InfeasibleError(f"no plan within the battery of its own states in {passes} passes (each had a "
                                   f"step beyond the battery of the state it reaches)")
         plan = best[1]
-        if not best[0][1] and plan.status == STATUS_OK:     # honest about an end the passes did not settle
+        if not best[0][2] and plan.status == STATUS_OK:     # honest about an end the passes did not settle
             plan.status = STATUS_TARGET_ADJUSTED
             plan.soc_target_used = float(plan.soc_final)
             plan.message = (f"the passes along the battery's trajectory did not settle ({passes}, the last moved "
@@ -710,7 +726,7 @@ class LookupDP:
             near = np.asarray(near, float)
             if near.shape != (K + 1,):
                 raise EmsDpError(f"near has {near.size} values, the plan {K + 1} step boundaries")
-            warm = self._warm_start(e, e0, e_target, K, offsets, near) if keep else None
+            warm = self._warm_start(e, e0, e_target, K, offsets, near) if keep and not self._trust else None
             if warm is not None:        # the kept cost-to-go, followed from the measured state
                 try:
                     we = warm[0].edges.slice(warm[1])
@@ -721,9 +737,9 @@ class LookupDP:
                     r = None
             if r is None:
                 try:
+                    half = self._trust or BAND_HALF_WIDTH
                     r = self._lattice_solve(e, stopped, e0, e_target, on_unreachable, start_step, demand, engine_on,
-                                            band=(near - BAND_HALF_WIDTH, near + BAND_HALF_WIDTH), offsets=offsets,
-                                            keep=keep)
+                                            band=(near - half, near + half), offsets=offsets, keep=keep)
                     band = Band.USED
                 except (_BandMiss, InfeasibleError) as miss:   # the whole lattice decides
                     band, band_reason = Band.FALLBACK, str(miss)
@@ -1028,7 +1044,7 @@ class LookupDP:
                 raise _BandMiss("no plan to the target inside the band")
             touch = np.flatnonzero(((win_lo > full_lo) & (path_y <= win_lo + BAND_MARGIN))
                                    | ((win_hi < full_hi) & (path_y >= win_hi - BAND_MARGIN)))
-            if touch.size:
+            if touch.size and not self._trust:     # (a trust region: it may)
                 raise _BandMiss(f"the path touches the band at step {start_step + int(touch[0])}")
         if keep and r.status == STATUS_OK and r.retries == 0 and r.corrections == 0 and lattice.stored_rows == K:
             self._kept = _Kept(e.origin if e.origin is not None else e, e, lattice, q, n_base, y_target, e_target,
