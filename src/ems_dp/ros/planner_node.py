@@ -366,6 +366,7 @@ class PlannerNode(LifecycleNode):
         core = self.core
         if core is None or not self._active:
             return
+        self._collect_results()
         k = self._owed_step()
         if k is None:
             return
@@ -429,7 +430,15 @@ class PlannerNode(LifecycleNode):
             pass
 
     def _on_result(self) -> None:
-        """Executor thread: install and publish the solves that finished, if they still apply."""
+        """Executor thread (the task a finished solve creates): install what finished, then decide."""
+        self._collect_results()
+        self._try_decide()
+
+    def _collect_results(self) -> None:
+        """Executor thread: install and publish the solves that finished, if they still apply. Every
+        decision collects them first, so a result never waits on its task alone: a task created from the
+        solve thread that the executor ran late, or never, would leave the planner deciding nothing more
+        (suspected in a chaos run in CI, whose restarted planner never planned; not reproduced)."""
         while True:
             try:
                 config_id, req, plan, error = self._results.get_nowait()
@@ -449,7 +458,6 @@ class PlannerNode(LifecycleNode):
                 self._dropped += 1
                 continue      # a new trip arrived while solving: this plan belongs to the old one
             self._install(plan, req)
-        self._try_decide()
 
     def _install(self, plan, req: SolveRequest) -> None:
         core = self.core
