@@ -109,9 +109,10 @@ TAIL_BUFFER = 1_000_000
 # solves again along the trajectory found until it moves less than this (J) at every step boundary (at most
 # BATTERY_PASSES solves). The plan's energies are then those of its torques from the battery of each state
 # it reaches (model.battery_path). Each pass after the first searches only within its trust region around
-# the trajectory before (a hard band), TRUST_FIRST wide either side, then TRUST_SHRINK times the last, to
-# TRUST_MIN: the edges hold for states near the reference, and a path free to leave it swung between a
-# high and a low trajectory pass after pass (the 2 h drive, 0.9 -> 0.3, with every loss model on).
+# the trajectory before (a hard band), TRUST_FIRST wide either side, then TRUST_SHRINK times the last and no
+# wider than TRUST_GROW times the last pass's move, down to TRUST_MIN: the edges hold for states near the
+# reference, and a path free to leave it swung between a high and a low trajectory pass after pass (the
+# 2 h drive, 0.9 -> 0.3, with every loss model on).
 BATTERY_REF_TOLERANCE = 15e3   # J (0.001 of the shipped 4 kWh battery)
 BATTERY_PASSES = 12
 TRUST_FIRST = 1.5e6            # J (~0.1 SOC of 4 kWh)
