@@ -167,9 +167,8 @@ class PowertrainSimNode(Node):
         """Take a plan's SOC trajectory for the fallback; a plan of another route or with an unusable
         trajectory is refused (counted, named in the diagnostics)."""
         soc = view(m.soc)
-        why = plan_trajectory_error(int(m.start_step), soc, self.drive.n_steps)
-        if m.route_id != self.route_id:
-            why = f"route_id {m.route_id} is not the drive's {self.route_id}"
+        why = (f"route_id {m.route_id} is not the drive's {self.route_id}" if m.route_id != self.route_id
+               else plan_trajectory_error(int(m.start_step), soc, self.drive.n_steps))
         if why is not None:
             self._rejected_plans += 1
             self._last_rejection = f"plan {m.plan_id}: {why}"
