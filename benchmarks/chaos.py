@@ -74,6 +74,7 @@ def main() -> int:
         f"fuel {d_fuel:+.2f} % against the undisturbed run, within 1 %": abs(d_fuel) <= 1.0,
         "the simulator and every last node ended cleanly": chaos["sim_exit"] == 0
             and all(rc == 0 for rc in chaos["clean_exits"].values()),
+        f"no node ended on its own {[(d['name'], d['rc'], d['t']) for d in chaos['died']]}": not chaos["died"],
     }
     for what, ok in checks.items():
         print(f"{'ok  ' if ok else 'FAIL'} {what}")

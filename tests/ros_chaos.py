@@ -88,8 +88,18 @@ def main() -> int:
     clock = [0.0]
     node.create_subscription(Clock, f"/{a.namespace}/clock",
                              lambda m: clock.__setitem__(0, m.clock.sec + m.clock.nanosec * 1e-9), QOS_STREAM)
-    kills, report = [], {}
+    kills, died, report = [], [], {}
+    stopped = set()      # the processes the harness ended (a kill, or the end of the drive)
     summary_file = work / "summary.json"
+
+    def note_deaths(s: Session) -> None:
+        # a node that ends on its own is a finding (a supervisor would respawn it, unseen): its exit code,
+        # the drive time and the end of its log
+        for n in names:
+            rc_n = s.procs[n].proc.poll()
+            if rc_n is not None and n not in stopped:
+                stopped.add(n)
+                died.append({"name": n, "rc": rc_n, "t": round(clock[0], 1), "log": s.log_text(n)[-3000:]})
     try:
         with session as s:
             for kind in ("recorder", "route_provider", "planner"):
@@ -107,12 +117,15 @@ def main() -> int:
                     kind = events[i][1]
                     live = [n for n, k in names.items() if k == kind and s.procs[n].proc.poll() is None]
                     for n in live:
+                        stopped.add(n)
                         s.stop(n, sig=9)
                     kills.append({"t": round(clock[0], 1), "planned": round(events[i][0], 1), "kind": kind,
                                   "killed": live})
                     start(kind)
                     i += 1
+                note_deaths(s)
             rc = s.wait("powertrain_sim", 60)
+            note_deaths(s)
             wall = time.monotonic() - t0
             # as a launch would end them: the recorder last, once what the others sent is in
             rcs = {n: s.stop(n) for n in sorted(names, key=lambda n: names[n] == "recorder")
@@ -122,6 +135,7 @@ def main() -> int:
         report["clean_exits"] = rcs
         report["summary"] = json.loads(summary_file.read_text()) if summary_file.exists() else None
         report["kills"] = kills
+        report["died"] = died
         # the bags: each readable (a killed recorder's up to its last closed chunk), and together each step's
         # record: the state after step j (its `step` is j + 1) says whether j ran on the fallback
         per_bag, record = [], {}

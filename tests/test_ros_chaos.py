@@ -28,6 +28,9 @@ def test_kills_lose_no_step(tmp_path, tables):
     s = out["summary"]
     assert out["sim_exit"] == 0 and s["steps"] == 400, out
     assert sorted(k["kind"] for k in out["kills"]) == ["planner", "recorder", "route_provider"]
+    # no node ended on its own (a restarted planner that fails its configure would otherwise go unseen)
+    assert not out["died"], "\n".join(f"--- {d['name']} exited {d['rc']} at {d['t']} s\n{d['log']}"
+                                       for d in out["died"])
     assert all(k["killed"] for k in out["kills"]), out["kills"]            # each kill hit a live process
     # every step has its record; it ran on a set-point the bags hold, or on the fallback
     assert out["steps_without_record"] == 0, out["first_missing"]
