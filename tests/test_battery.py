@@ -227,9 +227,10 @@ def test_damaged_tables_and_temperatures_outside_are_refused(tmp_path):
 @pytest.mark.long
 def test_the_closed_loop_drives_on_the_battery_over_the_soc(params):
     """The planner core on the battery over the SOC, under a noisy prediction renewed every 10 s: the car
-    drives the trip (no unmet step, the trace held) and the trip ends at its target. (A replan near the
-    window's low end can fail: no pass's plan is within the battery of its own states at every step; the
-    last plan stays, its set-points decided at the measured state. Open: issue 22.)"""
+    drives the trip (no unmet step, the trace held), the trip ends at its target, and no replan fails. (One
+    of 59 did: every pass had a braking step planned at the charge limit of its reference's battery, which
+    the battery of the state it reached took 4 kJ off the reference with 6e-5 too much; such a step now
+    regenerates what its own state takes and the friction brakes the rest.)"""
     from ems_dp.runtime.closed_loop import run_inprocess
     from ems_dp.runtime.planner_core import PlannerSettings
     from ems_dp.vehicle.prediction import PredictionError
@@ -239,5 +240,5 @@ def test_the_closed_loop_drives_on_the_battery_over_the_soc(params):
     r = run_inprocess(lookup, d, 0.45, PlannerSettings(soc_target=0.25),
                       prediction=PredictionError(noise_std=1.5, update_period=10))
     assert r.unmet_traction_steps == 0 and r.speed_max_error_mps < 0.2
-    assert len(r.replans_failed) <= 2, r.replans_failed
+    assert not r.replans_failed, r.replans_failed
     assert abs(r.soc_final - 0.25) < 0.01

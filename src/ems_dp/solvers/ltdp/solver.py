@@ -64,8 +64,18 @@ from ems_dp.solvers.ltdp.realise import realise_path, spend_leftover
 from ems_dp.solvers.ltdp.tables import Tables
 from ems_dp.vehicle.demand import Demand
 from ems_dp.vehicle.metrics import engine_starts, shift_steps
-from ems_dp.vehicle.model import battery_at, battery_path, battery_sensitivity, hybrid_point, step_batteries
-from ems_dp.vehicle.params import MODE_HYBRID, Params
+from ems_dp.vehicle.model import (
+    battery_at,
+    battery_path,
+    battery_sensitivity,
+    electric_range,
+    electric_torque,
+    hybrid_point,
+    motor_torque_max,
+    shaft_speed,
+    step_batteries,
+)
+from ems_dp.vehicle.params import MODE_ELECTRIC, MODE_HYBRID, Params
 from ems_dp.vehicle.validation import check_soc_window
 
 # kg of fuel per J of braking energy left to the friction brakes beyond the most regeneration: far below
@@ -584,8 +594,10 @@ class LookupDP:
         self._beyond = bad
 
     def _resplit(self, e: "LatticeEdges", plan: Plan, steps, planned, energy, engine_on: bool) -> bool:
-        """The engine-on steps among `steps` split again for their planned dE (J) with the battery of the
-        state they start from (energy, J); whether any changed."""
+        """The steps among `steps` made feasible with the battery of the state they start from (energy, J):
+        a fuel-free braking step regenerates the dE nearest its planned one (J) that this battery takes (the
+        friction brakes the rest), another step is split again with the engine for its planned dE; whether
+        any changed."""
         p, dt = self.params, self.tables.dt
         n_t = p.mot_t.shape[0]
         tk, pk = np.empty(2 * n_t - 1), np.empty(2 * n_t - 1)
@@ -593,6 +605,19 @@ class LookupDP:
         changed = False
         for k in steps:
             if plan.gear[k] < 1:
+                continue
+            if plan.mode[k] == MODE_ELECTRIC and e.power[k] < 0.0:
+                # (planned at the charge limit of the reference's battery, a hair beyond this state's)
+                b = battery_at(float(energy[k]), p)
+                g = int(plan.gear[k]) - 1
+                lo, hi, t_req = electric_range(float(e.power[k]), float(e.speed[k]), g, dt, p, b, tk, pk)
+                if lo == lo:
+                    de = min(max(float(planned[k]), lo), hi)
+                    w = shaft_speed(float(e.speed[k]), p.ratios[g], p.r_wheel)
+                    tm = electric_torque(de, t_req, motor_torque_max(w, p), dt, p, b, tk, pk)
+                    if tm == tm:
+                        plan.t_em[k] = tm
+                        changed = True
                 continue
             # (a fuel-free step the battery cannot take there: the engine helps, at the same dE)
             f, te, tm, _ = hybrid_point(float(e.power[k]), float(e.speed[k]), int(plan.gear[k]) - 1,
