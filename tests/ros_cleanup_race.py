@@ -18,6 +18,9 @@ from sensor_msgs.msg import BatteryState
 
 from ems_dp.contract import TOPIC_DIAGNOSTICS, TOPIC_PLAN, TOPIC_SETPOINT
 from ems_dp.ros.interfaces import QOS_LATCHED, QOS_STREAM, f64
+from diagnostic_msgs.msg import DiagnosticArray
+
+from ems_dp.ros import planner_node
 from ems_dp.ros.planner_node import PlannerNode
 from ems_dp.ros.runner import make_executor
 from ems_dp.vehicle.route import load_drive
@@ -61,9 +64,16 @@ def main():
     node = PlannerNode(parameter_overrides=[Parameter("autostart", value=False), Parameter("use_sim_time", value=True),
                                             Parameter("soc_target", value=0.8)])
     probe = rclpy.create_node("ems_race_probe")
-    got = {"plan": [], "setpoint": []}
+    got = {"plan": [], "setpoint": [], "diag": []}
+
+    def on_diag(m):
+        for st in m.status:
+            if st.name == "ems_dp: planner":
+                got["diag"].append((int.from_bytes(st.level, "little") if isinstance(st.level, bytes) else int(st.level),
+                                    st.message, {kv.key: kv.value for kv in st.values}))
     probe.create_subscription(Plan, TOPIC_PLAN, lambda m: got["plan"].append(time.monotonic()), QOS_LATCHED)
     probe.create_subscription(SetPoint, TOPIC_SETPOINT, lambda m: got["setpoint"].append(time.monotonic()), QOS_STREAM)
+    probe.create_subscription(DiagnosticArray, TOPIC_DIAGNOSTICS, on_diag, 10)
     ex = make_executor(sys.argv[2] if len(sys.argv) > 2 else None)    # events or single
     ex.add_node(node)
     ex.add_node(probe)
@@ -87,6 +97,10 @@ def main():
         node._on_demand(demand_msg(0))
         out["solve_started"] = started.wait(10)
         spin_until(ex, lambda: False, 0.3)             # let DDS deliver whatever was sent so far
+        # a replan that runs long is in the diagnostics: how long, and WARN past SLOW_SOLVE
+        planner_node.SLOW_SOLVE = 0.2
+        node._diagnostics()
+        out["diag_while_solving"] = spin_until(ex, lambda: bool(got["diag"]), 10) and got["diag"][-1]
         out["deactivate"] = node.trigger_deactivate() == TransitionCallbackReturn.SUCCESS
         out["cleanup"] = node.trigger_cleanup() == TransitionCallbackReturn.SUCCESS
         t_cleanup = time.monotonic()
@@ -101,6 +115,9 @@ def main():
         # the node is usable again: configure, activate, plan
         out["reconfigure"] = node.trigger_configure() == TransitionCallbackReturn.SUCCESS
         node.trigger_activate()
+        # the finished solve's executor task does nothing now (as one run late, or never): the next decision
+        # (the node's wait timer) installs it all the same
+        node._on_result = lambda: None
         node._on_route(route_msg(drive, 2))
         node._on_battery(battery_msg(0, 0.9))
         node._on_demand(demand_msg(0, route_id=2))

@@ -236,8 +236,10 @@ def test_bad_executor_choice_ends_the_node_before_it_publishes(tmp_path):
 @pytest.mark.parametrize("executor", ["events", "single"])
 def test_cleanup_while_a_solve_runs(tmp_path, executor):
     """Deactivate and clean up the planner during a replan: no exception, nothing published after the
-    cleanup, the finished solve dropped, every publisher destroyed, and the node plans again afterwards;
-    with either executor a node process may spin (the finished solve comes back as an executor task)."""
+    cleanup, the finished solve dropped, every publisher destroyed, and the node plans again afterwards,
+    even with the finished solve's executor task doing nothing; with either executor a node process may
+    spin (the finished solve comes back as an executor task). A solve held past SLOW_SOLVE: WARN, its
+    running time in the diagnostics."""
     env = ros_env()
     r = subprocess.run([sys.executable, str(Path(__file__).parent / "ros_cleanup_race.py"), str(VAIL), executor],
                        env=env, capture_output=True, text=True, timeout=180)
@@ -249,6 +251,9 @@ def test_cleanup_while_a_solve_runs(tmp_path, executor):
     assert out["plans_after_cleanup"] == 0 and out["setpoints_after_cleanup"] == 0, out
     assert out["publishers_left"] == [], out
     assert out["reconfigure"] and out["plans_again"] and out["plan_id_after"] == 1, out
+    level, text, values = out["diag_while_solving"]
+    assert values["solving"] == "True" and float(values["solving_for_s"]) > 0.2, values
+    assert level == 1 and "replan (initial) running for" in text, (level, text)
     assert "Traceback" not in r.stderr, r.stderr[-3000:]
 
 

@@ -86,6 +86,7 @@ CONFIGURE_PARAMS = (*CONFIG_PARAMS, "cache_dir", "preallocate_steps", "strategy"
 EXECUTIONS = tuple(e.value for e in Execution)
 # the strategies an onboard planner can run (the standard DP takes seconds to minutes per solve: offline only)
 NODE_STRATEGIES = ("ltdp", "ecms", "aecms", "cdcs")
+SLOW_SOLVE = 10.0      # s (wall) a replan may run before the diagnostics warn (LT-DP: ~1.5 s on the 2 h drive)
 LIVE_SETTINGS = ("soc_target", "soc_drift_threshold", "replan_period_steps", "battery_timeout", "stale_limit",
                  "route_max_age")
 
@@ -128,6 +129,7 @@ class PlannerNode(LifecycleNode):
         self._results: queue.SimpleQueue = queue.SimpleQueue()
         self._config_id = 0        # bumped at cleanup: results of an older configuration are dropped
         self._solving: SolveRequest | None = None
+        self._solving_since = 0.0  # monotonic s the running solve started at
         self._active = False
         self._matched = False      # ems/setpoint has its min_subscribers (checked before the first set-point)
         self._pub_sp = self._pub_plan = self._pub_diag = None
@@ -411,6 +413,7 @@ class PlannerNode(LifecycleNode):
         trigger = self.core.replan_trigger(step)
         if trigger:
             self._solving = self.core.begin_replan(step, trigger)
+            self._solving_since = time.monotonic()
             self._worker.submit(self._solve, self.core, self._solving, self._config_id)
 
     def _solve(self, core: PlannerCore, req: SolveRequest, config_id: int) -> None:
@@ -500,6 +503,7 @@ class PlannerNode(LifecycleNode):
             self._stale = (STALE_WARN, f"no battery state received for {quiet:.1f} s")
         st = self._solve_times
         plan = core.plan
+        solving_for = time.monotonic() - self._solving_since if self._solving is not None else 0.0
         age = (self._last_step - plan.start_step) if (plan is not None and self._last_step is not None) else -1
         values = {"strategy": self._strategy, "execution": self._execution, "plan_id": core.plan_id,
                   "replans": self._replans, "best_effort_steps": core.best_effort_steps,
@@ -510,7 +514,7 @@ class PlannerNode(LifecycleNode):
                   "grade_bias": f"{core.grade_bias:.4f}", "speed_bias": f"{core.speed_bias:.4f}",
                   "band_searches": self._band[Band.USED], "band_fallbacks": self._band[Band.FALLBACK],
                   "cost_to_go_reused": self._reused,
-                  "solving": self._solving is not None,
+                  "solving": self._solving is not None, "solving_for_s": f"{solving_for:.1f}",
                   "solve_time_last": f"{st[-1]:.4f}" if st else "nan",
                   "solve_time_p50": f"{np.percentile(st, 50):.4f}" if st else "nan",
                   "solve_time_p99": f"{np.percentile(st, 99):.4f}" if st else "nan",
@@ -525,6 +529,8 @@ class PlannerNode(LifecycleNode):
             level, text = DiagnosticStatus.ERROR, f"{self._stale[1]}: set-points stopped"
         elif self._last_error:
             level, text = DiagnosticStatus.ERROR, f"replan failed: {self._last_error}"
+        elif solving_for > SLOW_SOLVE:
+            level, text = DiagnosticStatus.WARN, f"replan ({self._solving.trigger}) running for {solving_for:.0f} s"
         elif recent:
             level, text = DiagnosticStatus.WARN, f"rejected {self._last_rejection}"
         elif self._stale[0] == STALE_WARN:
