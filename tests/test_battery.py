@@ -225,7 +225,7 @@ def test_damaged_tables_and_temperatures_outside_are_refused(tmp_path):
 
 
 @pytest.mark.long
-def test_the_closed_loop_drives_on_the_battery_over_the_soc(params):
+def test_the_closed_loop_drives_on_the_battery_over_the_soc(params, monkeypatch):
     """The planner core on the battery over the SOC, under a noisy prediction renewed every 10 s: the car
     drives the trip (no unmet step, the trace held), the trip ends at its target, and no replan fails. (One
     of 59 did: every pass had a braking step planned at the charge limit of its reference's battery, which
@@ -236,9 +236,19 @@ def test_the_closed_loop_drives_on_the_battery_over_the_soc(params):
     from ems_dp.vehicle.prediction import PredictionError
     solver = load_solver_config()
     lookup = LookupDP(build_tables(params, solver), params)
+    checked = []
+    solve = LookupDP.solve
+
+    def checked_solve(self, demand, *args, **kwargs):     # every replan's plan, re-evaluated exactly
+        plan = solve(self, demand, *args, **kwargs)
+        chk = check_plan(self.params, demand, plan)
+        checked.append((chk.n_violations, float(np.max(np.abs(chk.energy_error)))))
+        return plan
+    monkeypatch.setattr(LookupDP, "solve", checked_solve)
     d = load_drive(ROOT / "data" / "cycles" / "vail_to_golden_i70.csv").segment(0, 600)
     r = run_inprocess(lookup, d, 0.45, PlannerSettings(soc_target=0.25),
                       prediction=PredictionError(noise_std=1.5, update_period=10))
+    assert len(checked) > 50 and all(n == 0 and err < 1e-6 for n, err in checked), checked
     assert r.unmet_traction_steps == 0 and r.speed_max_error_mps < 0.2
     assert not r.replans_failed, r.replans_failed
     assert abs(r.soc_final - 0.25) < 0.01
