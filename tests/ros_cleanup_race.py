@@ -69,8 +69,8 @@ def main():
     def on_diag(m):
         for st in m.status:
             if st.name == "ems_dp: planner":
-                got["diag"].append((int.from_bytes(st.level, "little") if isinstance(st.level, bytes) else int(st.level),
-                                    st.message, {kv.key: kv.value for kv in st.values}))
+                level = int.from_bytes(st.level, "little") if isinstance(st.level, bytes) else int(st.level)
+                got["diag"].append((level, st.message, {kv.key: kv.value for kv in st.values}))
     probe.create_subscription(Plan, TOPIC_PLAN, lambda m: got["plan"].append(time.monotonic()), QOS_LATCHED)
     probe.create_subscription(SetPoint, TOPIC_SETPOINT, lambda m: got["setpoint"].append(time.monotonic()), QOS_STREAM)
     probe.create_subscription(DiagnosticArray, TOPIC_DIAGNOSTICS, on_diag, 10)

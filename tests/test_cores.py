@@ -256,7 +256,7 @@ def test_simulator_fallback_takes_the_planners_last_price(params, vail):
         pts = StepPoints(params)
         n = pts.fill(dd.power, dd.speed, dd.stopped, d.dt, dd.air_density, soc * params.e_cap)
         ok = np.ones(pts.gear.size, np.bool_)
-        torque_reserve(pts.gear, pts.t_em, pts.mode, n, dd.speed, dd.power, d.dt, params, pts.battery, ok)
+        torque_reserve(pts.gear, pts.t_em, pts.mode, n, dd.speed, dd.power, d.dt, params, pts.battery, False, ok)
         s = min(max(2.5 + 5.0 * (sim.priced.soc_ref - soc), 0.0), 10.0)
         none = np.zeros(1)
         j = choose(pts.fuel, pts.de, pts.mode, n, soc * params.e_cap, params.e_min, params.e_max, 0.0, none, none,

@@ -56,8 +56,8 @@ def test_value_window_is_the_cost_to_go(lookup, params, plan_and_drive):
 
 def _keeps_reserve(params, gear, mode, t_em, speed, power, dt):
     """The motor keeps >= 10 N m and 15 % of its limit beyond |t_em| at the step's mean speed and at the
-    speed the step ends at (mean + half a step at the power's acceleration), and a running engine stays
-    below its top speed there."""
+    speed the step ends at (mean + half a step at the power's acceleration), a running engine stays
+    below its top speed there, and in traction the battery gives the motor 10 N m more."""
     from ems_dp.vehicle.model import motor_torque_max, shaft_speed
     if gear < 1:
         return True
@@ -67,9 +67,9 @@ def _keeps_reserve(params, gear, mode, t_em, speed, power, dt):
     need = abs(t_em) + max(10.0, 0.15 * tmax)
     engine_ok = mode != MODE_HYBRID or shaft_speed(v_end, ratio, params.r_wheel) <= params.eng_wmax
     ok = tmax >= need and motor_torque_max(shaft_speed(v_end, ratio, params.r_wheel), params) >= need and engine_ok
-    if ok and power > 0:    # in traction the battery must give the reserve too, at both speeds
+    if ok and power > 0:    # in traction the battery must give 10 N m more, at both speeds
         from ems_dp.vehicle.model import motor_battery_power
-        more = t_em + max(10.0, 0.15 * tmax)
+        more = t_em + 10.0
         ok = all(np.isfinite(motor_battery_power(more, shaft_speed(v, ratio, params.r_wheel), params,
                                                  battery_at(0.0, params)))
                  for v in (speed, v_end))
@@ -147,7 +147,7 @@ def test_the_motor_keeps_its_reserve_to_the_end_of_an_accelerating_step(params):
     v_end = step_end_speed(power, speed, 1.0, params)
     assert v_end > params.mot_wmax * params.r_wheel / params.ratios[0] > speed
     ok = np.ones(n, np.bool_)
-    torque_reserve(pts.gear, pts.t_em, pts.mode, n, speed, power, 1.0, params, pts.battery, ok)
+    torque_reserve(pts.gear, pts.t_em, pts.mode, n, speed, power, 1.0, params, pts.battery, False, ok)
     electric = [i for i in range(n) if pts.mode[i] != MODE_HYBRID]
     assert not any(ok[i] for i in electric if pts.gear[i] == 1)
     assert all(ok[i] for i in electric if pts.gear[i] in (2, 3))

@@ -99,7 +99,7 @@ def test_cdcs_depletes_electric_first(params, solver_cfg):
                          sim.soc[k] * params.e_cap)
             ok = np.zeros(n, bool)
             torque_reserve(pts.gear, pts.t_em, pts.mode, n, demand.speed[k], demand.power[k], 1.0, params, pts.battery,
-                           ok)
+                           True, ok)
             assert not np.any((pts.mode[:n] != MODE_HYBRID) & ok), k     # no electric way to drive step k
             engine_cd += 1
     assert engine_cd > 0 and not unmet

@@ -219,7 +219,8 @@ class Executor:
         row = np.zeros(3)
         choose(pts.fuel, pts.de, pts.mode, n, 0.5 * (self.params.e_min + self.params.e_max), self.params.e_min,
                self.params.e_max, 0.0, np.array([-1.0, 0.0, 1.0]), row, row, False, 0.0, -1.0, self._cap, self._ok)
-        torque_reserve(pts.gear, pts.t_em, pts.mode, n, 10.0, 1e4, self.dt, self.params, pts.battery, self._ok)
+        torque_reserve(pts.gear, pts.t_em, pts.mode, n, 10.0, 1e4, self.dt, self.params, pts.battery, False,
+                       self._ok)
 
     def kinetic_credit(self, plan: Plan, i: int, speed: float) -> float:
         """J of battery energy the car's state is worth beyond its battery at plan step i, at mean speed
@@ -264,7 +265,7 @@ class Executor:
             return None
         ok = self._ok
         torque_reserve(pts.gear, pts.t_em, pts.mode, n, float(demand.speed), float(demand.power), self.dt, p,
-                       pts.battery, ok)
+                       pts.battery, False, ok)
         if self._gears:
             fuel = self._gear_fuel(n, demand, rho, int(plan.gear[i]) if inside else 0)
         else:

@@ -98,7 +98,8 @@ class PricedFallback:
         if n == 0:
             return None
         ok = self._ok
-        torque_reserve(pts.gear, pts.t_em, pts.mode, n, float(speed), float(power), self.dt, p, pts.battery, ok)
+        torque_reserve(pts.gear, pts.t_em, pts.mode, n, float(speed), float(power), self.dt, p, pts.battery, False,
+                       ok)
         none = np.zeros(1)
         j = choose(pts.fuel, pts.de, pts.mode, n, e, p.e_min, p.e_max, 0.0, none, none, none, bool(engine_on),
                    p.eng_start, s / p.lhv, self.price_max / p.lhv, ok)

@@ -12,7 +12,8 @@
 
 Among the points it may take, the rule takes one that leaves the motor a torque reserve for the driver's
 correction within the step (step_points.torque_reserve, as the planner's per-step decisions do) where one
-exists: an electric point at the battery's current limit fell short of the demand within the step (2 of
+exists, the battery giving that whole reserve too (the planner's decisions ask less of it: they price the
+battery): an electric point at the battery's current limit fell short of the demand within the step (2 of
 1000 fallback steps under overload). A controller: one decision per step from the step's demand and the
 measured SOC. It is also the simulated powertrain's fallback rule when set-points are missing or invalid.
 """
@@ -72,7 +73,7 @@ class ChargeDepletingSustaining:
         ok = self._ok[:n]
         if power > 0.0:     # (braking: the friction brakes take what the motor does not)
             torque_reserve(pts.gear, pts.t_em, pts.mode, n, float(speed), float(power), self.dt, self.params,
-                           pts.battery, ok)
+                           pts.battery, True, ok)
         else:
             ok[:] = True
         electric = _prefer(np.flatnonzero(mode != MODE_HYBRID), ok)      # fuel-free (and the standstill point)

@@ -38,6 +38,13 @@ ENGINE_SUBDIVISIONS = 4     # engine torques per interval of the map's torque ax
 # behind its trace on the 2 h drive under a grade-biased prediction
 RESERVE_NM = 10.0          # N m
 RESERVE_SHARE = 0.15       # of the limit at the step's speed
+# torque the battery must still give the motor in traction, for a decision priced by a cost-to-go or an
+# equivalence factor: the driver's correction within a step (a speed error of ~0.1 m/s) needs little. The
+# motor's whole reserve asked of the battery (7-8 kW) ran the engine wherever the battery was near its limit:
+# in the prediction study a wash on the shorter drives (within 0.2 points a row), the 2 h drive's 5 min
+# horizon +5.72 % against +5.42 % with this. The CD-CS rule, which prices nothing, asks the whole reserve
+# (full_battery_reserve): its engine then helps near the battery's limit, 1.3 % less fuel on Vail 1903 s
+BATTERY_RESERVE_NM = 10.0  # N m
 
 
 @njit(cache=True, nogil=True)
@@ -201,13 +208,14 @@ def step_end_speed(power, speed, dt, p):
 
 
 @njit(cache=True, nogil=True)
-def torque_reserve(gear, t_em, mode, n, speed, power, dt, p, b, out):
+def torque_reserve(gear, t_em, mode, n, speed, power, dt, p, b, full_battery_reserve, out):
     """out[i]: point i leaves the motor a reserve for the driver's correction within the step (at least
     RESERVE_NM and RESERVE_SHARE of its torque limit, either direction) at the step's mean speed (m/s) and
     at the speed it ends at (step_end_speed of its mean wheel power, W, over dt s), and a hybrid point's
     engine stays below its top speed there. In traction (power > 0) the battery must also give the motor
-    that reserve: an electric point at the battery's current limit fell short of the demand within its step
-    (friction brakes cover a braking step's shortfall). b: the battery (`battery_at`)."""
+    BATTERY_RESERVE_NM more at both speeds (full_battery_reserve: the motor's whole reserve): an electric
+    point at the battery's current limit fell short of the demand within its step (friction brakes cover a
+    braking step's shortfall). b: the battery (`battery_at`)."""
     v_end = step_end_speed(power, speed, dt, p)
     for i in range(n):
         g = gear[i]
@@ -223,6 +231,6 @@ def torque_reserve(gear, t_em, mode, n, speed, power, dt, p, b, out):
         ok = (tmax >= need and motor_torque_max(w_end, p) >= need
               and (mode[i] != MODE_HYBRID or w_end <= p.eng_wmax))
         if ok and power > 0.0:
-            ok = (motor_battery_power(t_em[i] + reserve, w, p, b) < INF
-                  and motor_battery_power(t_em[i] + reserve, w_end, p, b) < INF)
+            more = t_em[i] + (reserve if full_battery_reserve else BATTERY_RESERVE_NM)
+            ok = motor_battery_power(more, w, p, b) < INF and motor_battery_power(more, w_end, p, b) < INF
         out[i] = ok
