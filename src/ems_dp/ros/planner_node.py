@@ -368,8 +368,9 @@ class PlannerNode(LifecycleNode):
         core = self.core
         if core is None or not self._active:
             return
-        self._collect_results()
         k = self._owed_step()
+        if k is None or core.plan is None or (self._solving is not None and self._solving.step < k):
+            self._collect_results()     # the decision may wait for it (else it waits for the set-point)
         if k is None:
             return
         # before the drive's first set-point only (the powertrain re-sends its first inputs until one comes):
@@ -406,6 +407,7 @@ class PlannerNode(LifecycleNode):
         self._decided_step = k
         self._waiting_step = None
         self._publish_setpoint(k)
+        self._collect_results()
         if self._solving is None:
             self._start_replan(k)
 
@@ -439,9 +441,12 @@ class PlannerNode(LifecycleNode):
 
     def _collect_results(self) -> None:
         """Executor thread: install and publish the solves that finished, if they still apply. Every
-        decision collects them first, so a result never waits on its task alone: a task created from the
-        solve thread that the executor ran late, or never, would leave the planner deciding nothing more
-        (suspected in a chaos run in CI, whose restarted planner never planned; not reproduced)."""
+        decision collects them, so a result never waits on its task alone: a task created from the solve
+        thread that the executor ran late, or never, would leave the planner deciding nothing more
+        (suspected in a chaos run in CI, whose restarted planner never planned; not reproduced). First where
+        the decision may wait for one (no plan yet, or a replan an earlier step triggered), else after its
+        set-point is out: installing and publishing a plan takes milliseconds, a step's slot in real time at
+        200 steps/s five."""
         while True:
             try:
                 config_id, req, plan, error = self._results.get_nowait()
