@@ -11,16 +11,15 @@ import time
 
 import rclpy
 from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray
 from ems_dp_msgs.msg import DriverDemand, Plan, RoutePrediction, SetPoint
 from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import BatteryState
 
 from ems_dp.contract import TOPIC_DIAGNOSTICS, TOPIC_PLAN, TOPIC_SETPOINT
-from ems_dp.ros.interfaces import QOS_LATCHED, QOS_STREAM, f64
-from diagnostic_msgs.msg import DiagnosticArray
-
 from ems_dp.ros import planner_node
+from ems_dp.ros.interfaces import QOS_LATCHED, QOS_STREAM, f64
 from ems_dp.ros.planner_node import PlannerNode
 from ems_dp.ros.runner import make_executor
 from ems_dp.vehicle.route import load_drive
